@@ -1,0 +1,32 @@
+# Everything a fresh machine needs: `make demo` and `make test` create .venv and install what is missing.
+VENV ?= .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.radcal-installed
+TORCH_PIN := torch==2.13.0
+
+.PHONY: demo test bench bench-quick install clean
+
+$(STAMP): pyproject.toml
+	@bash .ci/install-system-deps
+	@[ -x $(PY) ] || python3 -m venv $(VENV)
+	@# Pin torch first: an unpinned torch would pull a multi-GB CUDA build.
+	@$(PY) -c "import torch" 2>/dev/null || $(PY) -m pip install -q "$(TORCH_PIN)"
+	$(PY) -m pip install -q -e '.[dev]'
+	@touch $(STAMP)
+
+install: $(STAMP)
+
+demo: $(STAMP)
+	$(VENV)/bin/radcal demo --out runs/demo --force
+
+test: $(STAMP)
+	$(PY) -m pytest -q
+
+bench: $(STAMP)
+	$(PY) benchmarks/run_all.py --write BENCHMARKS.md
+
+bench-quick: $(STAMP)
+	$(PY) benchmarks/run_all.py --quick
+
+clean:
+	rm -rf $(VENV) build src/*.egg-info .pytest_cache

@@ -1,0 +1,90 @@
+"""The radcal command line: a typer app. Known errors map to one line and exit code 2 here, in one place.
+
+Each command is a thin wrapper: it parses options, calls library functions (which never print),
+shows progress with rich, and prints a short summary.
+"""
+
+from __future__ import annotations
+
+import logging
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.console import Console
+
+from radcal import __version__
+from radcal.errors import RadcalError
+
+app = typer.Typer(
+    name="radcal",
+    help="Calibrate a spinning radar (Navtech polar scans) to a 3D lidar from corner reflectors.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+console = Console(stderr=False)
+err_console = Console(stderr=True)
+
+EXIT_USER_ERROR = 2
+
+
+def _version_callback(value: bool) -> None:
+    if value:
+        console.print(f"radcal {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _main(
+    verbose: bool = typer.Option(False, "--verbose", "-v", help="Log debug messages."),
+    version: Optional[bool] = typer.Option(None, "--version", callback=_version_callback, is_eager=True),
+) -> None:
+    logging.basicConfig(
+        level=logging.DEBUG if verbose else logging.WARNING,
+        format="%(levelname)s %(name)s: %(message)s",
+    )
+
+
+# --- commands ----------------------------------------------------------------------------------
+# Each command lives in its own module under radcal/commands/ and registers itself on `app`.
+# Keep the imports inside the commands' bodies light: `radcal --help` must stay fast.
+from radcal import commands as _commands  # noqa: E402  (registers the commands)
+
+_commands.register(app)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Console-script entry point: run the app, mapping RadcalError to one line and exit code 2."""
+    try:
+        app(args=argv, standalone_mode=False)
+    except RadcalError as exc:
+        err_console.print(f"radcal: error: {exc}", markup=False, highlight=False, soft_wrap=True)
+        return EXIT_USER_ERROR
+    except typer.Exit as exc:
+        return int(exc.exit_code or 0)
+    except typer.Abort:
+        err_console.print("radcal: aborted", markup=False)
+        return 130
+    except KeyboardInterrupt:
+        err_console.print("radcal: interrupted; finished stages are saved, run again to resume", markup=False)
+        return 130
+    except Exception as exc:
+        if _is_click_exception(exc):  # a usage error: unknown command, bad option, missing file
+            exc.show()  # type: ignore[attr-defined]
+            return EXIT_USER_ERROR
+        raise
+    return 0
+
+
+def _is_click_exception(exc: BaseException) -> bool:
+    """Usage errors come from click, which newer typer vendors as typer._click."""
+    return any(
+        cls.__name__ == "ClickException" and cls.__module__.split(".")[-1] == "exceptions"
+        for cls in type(exc).__mro__
+    )
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,237 @@
+"""Configuration: one strict pydantic model per stage, a root RunConfig, and dataset.yaml's model.
+
+Strict means an unknown or misspelt key is an error that names the key and suggests the nearest
+valid one (a silently ignored `sample_radius: 0.3` would give a silently wrong calibration).
+"""
+
+from __future__ import annotations
+
+import difflib
+from pathlib import Path
+from typing import Any, Literal, TypeVar
+
+import yaml
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+
+from radcal.errors import ConfigError
+
+M = TypeVar("M", bound="StrictModel")
+
+
+class StrictModel(BaseModel):
+    """Base of every config model: unknown keys are errors, values are validated on assignment."""
+
+    model_config = ConfigDict(extra="forbid", validate_assignment=True, frozen=False)
+
+
+def _nearest_key(model: type[BaseModel], loc: tuple[Any, ...]) -> str:
+    """Suggest the nearest valid key for an unknown key at `loc` inside `model`."""
+    current: Any = model
+    for part in loc[:-1]:
+        if isinstance(part, int):
+            continue
+        info = getattr(current, "model_fields", {}).get(part)
+        if info is None:
+            return ""
+        annotation = info.annotation
+        current = annotation if isinstance(annotation, type) and issubclass(annotation, BaseModel) else None
+        if current is None:
+            return ""
+    valid = list(getattr(current, "model_fields", {}).keys())
+    close = difflib.get_close_matches(str(loc[-1]), valid, n=1, cutoff=0.5)
+    return f" (did you mean '{close[0]}'?)" if close else f" (valid keys: {', '.join(valid)})"
+
+
+def format_validation_error(model: type[BaseModel], exc: ValidationError) -> str:
+    """One line per problem: the dotted key, what is wrong, and a suggestion for unknown keys."""
+    parts = []
+    for err in exc.errors():
+        loc = tuple(err["loc"])
+        key = ".".join(str(p) for p in loc) or "(root)"
+        if err["type"] == "extra_forbidden":
+            parts.append(f"unknown key '{key}'{_nearest_key(model, loc)}")
+        elif err["type"] == "missing":
+            parts.append(f"missing required key '{key}'")
+        else:
+            parts.append(f"'{key}': {err['msg']}")
+    return "; ".join(parts)
+
+
+def validate_config(model: type[M], data: Any, source: str | Path | None = None) -> M:
+    """Validate a mapping against `model`, raising ConfigError with a readable one-line message."""
+    if data is None:
+        data = {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"expected a mapping of keys, got {type(data).__name__}", source)
+    try:
+        return model.model_validate(data)
+    except ValidationError as exc:
+        raise ConfigError(format_validation_error(model, exc), source) from None
+
+
+def read_yaml(path: str | Path) -> Any:
+    """Read a YAML file; a missing or malformed file is a ConfigError naming it."""
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ConfigError("file not found", path) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"cannot read file ({exc.__class__.__name__}: {exc})", path) from None
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f" at line {mark.line + 1}" if mark is not None else ""
+        raise ConfigError(f"not valid YAML{where}: {getattr(exc, 'problem', exc)}", path) from None
+
+
+def load_config(model: type[M], path: str | Path) -> M:
+    """Read and validate a YAML file into `model`."""
+    return validate_config(model, read_yaml(path), path)
+
+
+def dump_config(config: BaseModel) -> str:
+    """YAML text of a config, in field order, that load_config reads back equal."""
+    return yaml.safe_dump(config.model_dump(mode="json"), sort_keys=False)
+
+
+# --- dataset.yaml -----------------------------------------------------------------------------
+
+
+class RadarSpec(StrictModel):
+    """The radar as dataset.yaml and problem.yaml declare it."""
+
+    range_resolution_m: float = Field(0.0438, gt=0)
+    range_offset_m: float = 0.0
+    encoder_size: int = Field(5600, gt=0)
+    azimuth_direction: Literal["cw", "ccw"] = "cw"
+    elevation_beamwidth_deg: float = Field(1.8, gt=0, lt=90)
+    azimuth_beamwidth_deg: float = Field(1.8, gt=0, lt=90)
+    layout: Literal["oxford", "radiate"] = "oxford"
+    num_azimuths: int = Field(400, gt=0)  # RADIATE layout only: no encoder metadata
+
+
+class LidarSpec(StrictModel):
+    fields: list[str] = Field(default_factory=lambda: ["x", "y", "z", "intensity"])
+
+    @field_validator("fields")
+    @classmethod
+    def _has_xyz(cls, v: list[str]) -> list[str]:
+        missing = [n for n in ("x", "y", "z") if n not in v]
+        if missing:
+            raise ValueError(f"lidar fields must include x, y and z (missing {', '.join(missing)})")
+        if len(set(v)) != len(v):
+            raise ValueError("lidar fields must be unique")
+        return v
+
+
+class ImuSpec(StrictModel):
+    file: str = "imu.csv"
+
+
+class TargetSpec(StrictModel):
+    type: Literal["octahedral_reflector"] = "octahedral_reflector"
+    count: int = Field(3, ge=1)
+    circumradius_m: float = Field(0.2, gt=0, lt=5)
+
+
+class InitialGuess(StrictModel):
+    """T_radar_lidar as a translation (m) and roll, pitch, yaw (deg, R = Rz Ry Rx)."""
+
+    xyz_m: tuple[float, float, float] = (0.5, -0.25, 0.05)
+    rpy_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
+
+    def as_matrix(self):  # -> (4, 4) ndarray
+        from radcal.geometry import transform_from_xyz_rpy
+
+        return transform_from_xyz_rpy(self.xyz_m, self.rpy_deg)
+
+
+class DatasetConfig(StrictModel):
+    """dataset.yaml of dataset format v1."""
+
+    format: Literal["radcal-dataset/1"] = "radcal-dataset/1"
+    radar: RadarSpec = Field(default_factory=RadarSpec)
+    lidar: LidarSpec = Field(default_factory=LidarSpec)
+    imu: ImuSpec | None = Field(default_factory=ImuSpec)
+    targets: TargetSpec = Field(default_factory=TargetSpec)
+    initial_guess: InitialGuess = Field(default_factory=InitialGuess)
+    scenes: list[str] | None = None  # default: every scene folder
+
+
+# --- stages -----------------------------------------------------------------------------------
+# Each stage owns one model; the factory that builds a stage's component unpacks it.
+
+
+class StopsConfig(StrictModel):
+    max_angular_rate_rad_s: float = Field(0.02, gt=0)
+    max_accel_deviation_m_s2: float = Field(0.15, gt=0)
+    min_duration_s: float = Field(1.0, gt=0)
+    lidar_motion_threshold_m: float = Field(0.02, gt=0)  # used when there is no IMU
+
+
+class MapConfig(StrictModel):
+    voxel_size_m: float = Field(0.2, gt=0)
+    icp_backend: Literal["small_gicp", "open3d"] = "small_gicp"
+    min_fitness: float = Field(0.3, ge=0, le=1)
+    max_rmse_m: float = Field(0.15, gt=0)
+
+
+class TargetDetectConfig(StrictModel):
+    ground_distance_m: float = Field(0.15, gt=0)
+    cluster_eps_m: float = Field(0.25, gt=0)
+    min_points: int = Field(30, ge=3)
+
+
+class RadarDetectConfig(StrictModel):
+    method: Literal["cfar", "fixed"] = "cfar"
+    fixed_threshold: float = Field(80.0, ge=0)
+    cfar_guard_bins: int = Field(4, ge=0)
+    cfar_train_bins: int = Field(16, ge=1)
+    cfar_scale_db: float = Field(12.0, ge=0)
+    search_window_m: float = Field(1.0, gt=0)
+    search_window_deg: float = Field(4.0, gt=0)
+    sample_radius_m: float = Field(0.6, gt=0)
+
+
+class CalibConfig(StrictModel):
+    """The paper's optimiser (section III-C); defaults are the paper's."""
+
+    loss: str = "rep"
+    iterations: int = Field(1500, ge=1)
+    w_rep: float = Field(1000.0, ge=0)
+    w_mlp: float = Field(1000.0, ge=0)
+    w_ray: float = Field(100.0, ge=0)
+    w_range: float = Field(1.0, ge=0)
+    w_azimuth: float = Field(1.0, ge=0)
+    lr_network: float = Field(0.005, gt=0)
+    lr_rotation: float = Field(0.005, gt=0)
+    lr_translation: float = Field(0.001, gt=0)
+    hidden_size: int = Field(128, ge=1)
+    num_layers: int = Field(4, ge=2)
+    num_frequencies: int = Field(4, ge=0)
+    estimate_range_offset: bool = False
+    seed: int = 0
+
+
+class MonteCarloConfig(StrictModel):
+    runs: int = Field(100, ge=0)
+    fraction: float = Field(0.5, gt=0, le=1)
+    seed: int = 0
+
+
+class ReportConfig(StrictModel):
+    title: str = "radcal calibration report"
+
+
+class RunConfig(StrictModel):
+    """The root config of `radcal run`: one section per stage."""
+
+    stops: StopsConfig = Field(default_factory=StopsConfig)
+    map: MapConfig = Field(default_factory=MapConfig)
+    targets: TargetDetectConfig = Field(default_factory=TargetDetectConfig)
+    radar: RadarDetectConfig = Field(default_factory=RadarDetectConfig)
+    calib: CalibConfig = Field(default_factory=CalibConfig)
+    monte_carlo: MonteCarloConfig = Field(default_factory=MonteCarloConfig)
+    report: ReportConfig = Field(default_factory=ReportConfig)
