@@ -169,6 +169,10 @@ class StopsConfig(StrictModel):
     max_accel_deviation_m_s2: float = Field(0.15, gt=0)
     min_duration_s: float = Field(1.0, gt=0)
     lidar_motion_threshold_m: float = Field(0.02, gt=0)  # used when there is no IMU
+    lidar_motion_threshold_deg: float = Field(0.1, gt=0)
+    lidar_voxel_m: float = Field(0.1, gt=0)  # downsampling for the lidar motion check
+    smoothing_s: float = Field(0.1, gt=0)  # IMU smoothing; windows are shrunk by it at each end
+    verify_with_lidar: bool = True  # an IMU cannot tell rest from constant velocity
 
 
 class MapConfig(StrictModel):
