@@ -180,6 +180,17 @@ class MapConfig(StrictModel):
     icp_backend: Literal["small_gicp", "open3d"] = "small_gicp"
     min_fitness: float = Field(0.3, ge=0, le=1)
     max_rmse_m: float = Field(0.15, gt=0)
+    icp_voxel_m: float = Field(0.1, gt=0)  # ICP and dense map; voxel_size_m is the FPFH scale
+    map_voxel_m: float = Field(0.1, gt=0)  # voxel of the saved dense map
+    min_range_m: float = Field(1.0, ge=0)  # the rig itself
+    max_range_m: float = Field(80.0, gt=0)
+    icp_max_correspondence_m: float = Field(0.3, gt=0)
+    icp_max_iterations: int = Field(30, ge=1)
+    ransac_max_iterations: int = Field(100000, ge=1)
+    skip_global_fitness: float = Field(1.01, ge=0)  # a guess this good after ICP skips RANSAC
+    max_parent_tries: int = Field(3, ge=1)  # earlier stops a stop is tried against
+    loop_closure_radius_m: float = Field(20.0, gt=0)
+    num_threads: int = Field(2, ge=1)
 
 
 class TargetDetectConfig(StrictModel):
