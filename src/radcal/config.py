@@ -228,11 +228,21 @@ class CalibConfig(StrictModel):
     num_frequencies: int = Field(4, ge=0)
     estimate_range_offset: bool = False
     seed: int = 0
+    # Where the paper is silent (radcal.calib.optimize explains each choice and its measurement):
+    rep_warmup_iterations: int = Field(300, ge=0)  # energy configs: reprojection alone first
+    network_warmup_iterations: int = Field(100, ge=0)  # then the MLP alone, extrinsic held
+    lr_final_fraction: float = Field(0.01, gt=0, le=1)  # cosine decay of every learning rate
+    max_samples_per_observation: int = Field(64, ge=0)  # 0: all of them
+    sample_radius_m: float = Field(0.6, gt=0)  # positions are divided by it before the encoding
+    energy_scale: float = Field(255.0, gt=0)  # energies are divided by it (Navtech raw full scale)
+    weak_angle_std_deg: float = Field(0.5, gt=0)  # warn when a parameter's std exceeds these
+    weak_translation_std_m: float = Field(0.05, gt=0)
 
 
 class MonteCarloConfig(StrictModel):
     runs: int = Field(100, ge=0)
     fraction: float = Field(0.5, gt=0, le=1)
+    chunk_size: int = Field(25, ge=1)  # runs optimised together in one batch
     seed: int = 0
 
 
