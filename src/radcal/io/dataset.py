@@ -1,0 +1,409 @@
+"""Dataset format v1 (DESIGN.md): write a dataset folder, and open one lazily.
+
+```
+DATASET/
+  dataset.yaml          format: radcal-dataset/1 (radcal.config.DatasetConfig)
+  ground_truth.yaml     optional: format: radcal-ground-truth/1 (see GROUND_TRUTH_FORMAT)
+  SCENE/radar/<t_us>.png, SCENE/lidar/<t_us>.bin (.pcd .ply .npy .csv), SCENE/imu.csv
+```
+
+Opening reads dataset.yaml and checks each scene's folders; the timestamps of a scene are
+indexed from file names when first asked for, and frames load on demand, so a dataset of
+hundreds of full-size frames opens at once. The writer writes every file atomically and
+dataset.yaml last, so a folder with a dataset.yaml is a complete dataset.
+"""
+
+from __future__ import annotations
+
+import difflib
+import os
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from numpy.typing import NDArray
+from pydantic import Field
+
+from radcal.config import DatasetConfig, StrictModel, dump_config, load_config, read_yaml, validate_config
+from radcal.errors import ConfigError, DatasetError, SensorFileError
+from radcal.io.atomic import prepare_output_dir, write_bytes_atomic, write_text_atomic
+from radcal.io.lidar_files import LIDAR_SUFFIXES, read_lidar, write_lidar_bin
+from radcal.io.radar_png import decode_radar_png, encode_radar_png, encode_radiate_png, read_radiate_png
+from radcal.types import GroundTruth, ImuData, LidarFrame, RadarScan
+
+DATASET_YAML = "dataset.yaml"
+GROUND_TRUTH_YAML = "ground_truth.yaml"
+GROUND_TRUTH_FORMAT = "radcal-ground-truth/1"
+IMU_COLUMNS = ("t_us", "wx", "wy", "wz", "ax", "ay", "az")
+_STAMP = re.compile(r"(\d+)")
+
+
+# --- ground_truth.yaml --------------------------------------------------------------------------
+
+
+class _SceneTruth(StrictModel):
+    T_scene_target: dict[int, list[list[float]]] = Field(default_factory=dict)
+    T_scene_lidar: dict[int, list[list[float]]] = Field(default_factory=dict)
+    static_windows_us: list[tuple[int, int]] = Field(default_factory=list)
+
+
+class _GroundTruthFile(StrictModel):
+    format: str = GROUND_TRUTH_FORMAT
+    T_radar_lidar: list[list[float]]
+    T_lidar_imu: list[list[float]] | None = None
+    scenes: dict[str, _SceneTruth] = Field(default_factory=dict)
+
+
+def _matrix(values: Any, what: str, path: Path) -> NDArray[np.float64]:
+    T = np.asarray(values, dtype=np.float64)
+    if T.shape != (4, 4) or not np.all(np.isfinite(T)):
+        raise DatasetError(f"{what} must be a finite 4x4 matrix, got shape {T.shape}", path)
+    return T
+
+
+def _rows(T: NDArray[np.float64]) -> list[list[float]]:
+    return [[float(v) for v in row] for row in np.asarray(T, dtype=np.float64)]
+
+
+def ground_truth_to_yaml(gt: GroundTruth) -> str:
+    """YAML text of a GroundTruth; floats are written in full (repr) so reading gives them back exactly."""
+    scenes: dict[str, Any] = {}
+    names = sorted(set(gt.T_scene_target) | set(gt.T_scene_lidar) | set(gt.static_windows_us))
+    for scene in names:
+        scenes[scene] = {
+            "T_scene_target": {int(k): _rows(v) for k, v in sorted(gt.T_scene_target.get(scene, {}).items())},
+            "T_scene_lidar": {int(k): _rows(v) for k, v in sorted(gt.T_scene_lidar.get(scene, {}).items())},
+            "static_windows_us": [[int(a), int(b)] for a, b in gt.static_windows_us.get(scene, [])],
+        }
+    doc: dict[str, Any] = {"format": GROUND_TRUTH_FORMAT, "T_radar_lidar": _rows(gt.T_radar_lidar)}
+    if gt.T_lidar_imu is not None:
+        doc["T_lidar_imu"] = _rows(gt.T_lidar_imu)
+    doc["scenes"] = scenes
+    return yaml.safe_dump(doc, sort_keys=False, default_flow_style=None, width=200)
+
+
+def write_ground_truth(path: str | Path, gt: GroundTruth) -> Path:
+    return write_text_atomic(path, ground_truth_to_yaml(gt))
+
+
+def read_ground_truth(path: str | Path) -> GroundTruth:
+    """Read ground_truth.yaml; a misspelt key is a ConfigError, a bad matrix a DatasetError, naming the file."""
+    path = Path(path)
+    doc = validate_config(_GroundTruthFile, read_yaml(path), path)
+    if doc.format != GROUND_TRUTH_FORMAT:
+        raise ConfigError(f"format is '{doc.format}', expected '{GROUND_TRUTH_FORMAT}'", path)
+    T_scene_target: dict[str, dict[int, NDArray[np.float64]]] = {}
+    T_scene_lidar: dict[str, dict[int, NDArray[np.float64]]] = {}
+    windows: dict[str, list[tuple[int, int]]] = {}
+    for scene, truth in doc.scenes.items():
+        T_scene_target[scene] = {k: _matrix(v, f"scenes.{scene}.T_scene_target.{k}", path) for k, v in truth.T_scene_target.items()}
+        T_scene_lidar[scene] = {k: _matrix(v, f"scenes.{scene}.T_scene_lidar.{k}", path) for k, v in truth.T_scene_lidar.items()}
+        windows[scene] = [(int(a), int(b)) for a, b in truth.static_windows_us]
+    return GroundTruth(
+        T_radar_lidar=_matrix(doc.T_radar_lidar, "T_radar_lidar", path),
+        T_scene_target=T_scene_target,
+        T_scene_lidar=T_scene_lidar,
+        static_windows_us=windows,
+        T_lidar_imu=None if doc.T_lidar_imu is None else _matrix(doc.T_lidar_imu, "T_lidar_imu", path),
+    )
+
+
+# --- imu.csv ----------------------------------------------------------------------------------
+
+
+def imu_to_csv(imu: ImuData) -> str:
+    """imu.csv text: t_us,wx,wy,wz,ax,ay,az; floats with 17 significant digits (exact round trip)."""
+    t = np.asarray(imu.t_us, dtype=np.int64)
+    gyro = np.asarray(imu.gyro, dtype=np.float64).reshape(-1, 3)
+    accel = np.asarray(imu.accel, dtype=np.float64).reshape(-1, 3)
+    if not (len(t) == len(gyro) == len(accel)):
+        raise DatasetError(f"IMU data has {len(t)} times, {len(gyro)} gyro and {len(accel)} accel rows")
+    lines = [",".join(IMU_COLUMNS)]
+    values = np.concatenate([gyro, accel], axis=1)
+    lines += [f"{ti}," + ",".join(repr(float(v)) for v in row) for ti, row in zip(t.tolist(), values)]
+    return "\n".join(lines) + "\n"
+
+
+def write_imu_csv(path: str | Path, imu: ImuData) -> Path:
+    return write_text_atomic(path, imu_to_csv(imu))
+
+
+def read_imu_csv(path: str | Path) -> ImuData:
+    """Read imu.csv (header t_us,wx,wy,wz,ax,ay,az; rad/s and m/s^2)."""
+    path = Path(path)
+    try:
+        with open(path, encoding="utf-8") as fh:
+            header = [h.strip() for h in fh.readline().strip().split(",")]
+    except OSError as exc:
+        raise DatasetError(f"cannot read IMU file ({exc})", path) from None
+    if header != list(IMU_COLUMNS):
+        raise DatasetError(f"IMU CSV header is '{','.join(header)}', expected '{','.join(IMU_COLUMNS)}'", path)
+    try:
+        t_us = np.loadtxt(path, delimiter=",", skiprows=1, usecols=0, dtype=np.int64, ndmin=1)
+        values = np.loadtxt(path, delimiter=",", skiprows=1, usecols=range(1, 7), dtype=np.float64, ndmin=2)
+    except ValueError as exc:
+        raise DatasetError(f"cannot parse IMU CSV ({exc})", path) from None
+    if len(t_us) and np.any(np.diff(t_us) <= 0):
+        k = int(np.flatnonzero(np.diff(t_us) <= 0)[0]) + 1
+        raise DatasetError(f"IMU times must increase; row {k + 1} has t_us {t_us[k]} after {t_us[k - 1]}", path)
+    if not np.all(np.isfinite(values)):
+        raise DatasetError("IMU CSV has NaN or infinite values", path)
+    return ImuData(t_us=t_us, gyro=values[:, :3].copy(), accel=values[:, 3:].copy())
+
+
+# --- reading a dataset ------------------------------------------------------------------------
+
+
+@dataclass
+class _SceneIndex:
+    radar: dict[int, Path] = field(default_factory=dict)
+    lidar: dict[int, Path] = field(default_factory=dict)
+
+
+def _index_folder(folder: Path, suffixes: tuple[str, ...], what: str) -> dict[int, Path]:
+    """{t_us: path} of `<t_us>.<suffix>` files, from names alone (no file is opened)."""
+    index: dict[int, Path] = {}
+    with os.scandir(folder) as entries:
+        for entry in entries:
+            name = entry.name
+            if name.startswith("."):  # hidden, or an atomic write in progress
+                continue
+            stem, dot, suffix = name.partition(".")
+            if ("." + suffix.lower()) not in suffixes or not _STAMP.fullmatch(stem):
+                raise DatasetError(
+                    f"unexpected file in {what} folder; expected <timestamp_us>{'/'.join(suffixes)}", folder / name
+                )
+            t_us = int(stem)
+            if t_us in index:
+                raise DatasetError(f"two {what} files for timestamp {t_us}: {index[t_us].name} and {name}", folder)
+            index[t_us] = folder / name
+    return index
+
+
+def _nearest_note(index: dict[int, Path], t_us: int) -> str:
+    if not index:
+        return " (there is none)"
+    stamps = np.fromiter(index.keys(), dtype=np.int64)
+    nearest = int(stamps[np.argmin(np.abs(stamps - t_us))])
+    return f" (nearest: {nearest})"
+
+
+class Dataset:
+    """A dataset folder opened lazily. Use open_dataset(root)."""
+
+    def __init__(self, root: Path, config: DatasetConfig, scenes: tuple[str, ...]) -> None:
+        self.root = root
+        self.config = config
+        self.scenes = scenes
+        self._index: dict[str, _SceneIndex] = {}
+        self._ground_truth: GroundTruth | None = None
+        self._ground_truth_read = False
+
+    def __repr__(self) -> str:
+        return f"Dataset({str(self.root)!r}, scenes={list(self.scenes)})"
+
+    # -- index ---------------------------------------------------------------------------------
+
+    def _scene(self, scene: str) -> _SceneIndex:
+        if scene not in self.scenes:
+            close = difflib.get_close_matches(scene, self.scenes, n=1)
+            hint = f" (did you mean '{close[0]}'?)" if close else f" (scenes: {', '.join(self.scenes)})"
+            raise DatasetError(f"no scene '{scene}'{hint}", self.root)
+        if scene not in self._index:
+            folder = self.root / scene
+            self._index[scene] = _SceneIndex(
+                radar=_index_folder(folder / "radar", (".png",), "radar"),
+                lidar=_index_folder(folder / "lidar", LIDAR_SUFFIXES, "lidar"),
+            )
+        return self._index[scene]
+
+    def radar_timestamps(self, scene: str) -> NDArray[np.int64]:
+        """(S,) sorted timestamps (us) of the scene's radar scans."""
+        return np.array(sorted(self._scene(scene).radar), dtype=np.int64)
+
+    def lidar_timestamps(self, scene: str) -> NDArray[np.int64]:
+        """(S,) sorted timestamps (us) of the scene's lidar frames."""
+        return np.array(sorted(self._scene(scene).lidar), dtype=np.int64)
+
+    def radar_path(self, scene: str, t_us: int) -> Path:
+        index = self._scene(scene).radar
+        if int(t_us) not in index:
+            raise DatasetError(f"no radar scan at {int(t_us)} us in scene '{scene}'{_nearest_note(index, int(t_us))}", self.root / scene / "radar")
+        return index[int(t_us)]
+
+    def lidar_path(self, scene: str, t_us: int) -> Path:
+        index = self._scene(scene).lidar
+        if int(t_us) not in index:
+            raise DatasetError(f"no lidar frame at {int(t_us)} us in scene '{scene}'{_nearest_note(index, int(t_us))}", self.root / scene / "lidar")
+        return index[int(t_us)]
+
+    # -- loading -------------------------------------------------------------------------------
+
+    def load_radar(self, scene: str, t_us: int) -> RadarScan:
+        path = self.radar_path(scene, t_us)
+        radar = self.config.radar
+        if radar.layout == "radiate":
+            return read_radiate_png(
+                path,
+                radar.range_resolution_m,
+                timestamp_us=int(t_us),
+                range_offset_m=radar.range_offset_m,
+                encoder_size=radar.encoder_size,
+                azimuth_direction=radar.azimuth_direction,
+            )
+        return decode_radar_png(
+            path,
+            range_resolution_m=radar.range_resolution_m,
+            range_offset_m=radar.range_offset_m,
+            encoder_size=radar.encoder_size,
+            azimuth_direction=radar.azimuth_direction,
+        )
+
+    def load_lidar(self, scene: str, t_us: int) -> LidarFrame:
+        return read_lidar(self.lidar_path(scene, t_us), fields=self.config.lidar.fields, timestamp_us=int(t_us))
+
+    def imu_path(self, scene: str) -> Path | None:
+        self._scene(scene)
+        if self.config.imu is None:
+            return None
+        path = self.root / scene / self.config.imu.file
+        return path if path.is_file() else None
+
+    def load_imu(self, scene: str) -> ImuData | None:
+        """The scene's IMU samples, or None when the dataset has none for it."""
+        path = self.imu_path(scene)
+        return None if path is None else read_imu_csv(path)
+
+    @property
+    def ground_truth(self) -> GroundTruth | None:
+        """ground_truth.yaml when present (simulated data), else None; read on first use."""
+        if not self._ground_truth_read:
+            path = self.root / GROUND_TRUTH_YAML
+            self._ground_truth = read_ground_truth(path) if path.is_file() else None
+            self._ground_truth_read = True
+        return self._ground_truth
+
+    @property
+    def has_ground_truth(self) -> bool:
+        return (self.root / GROUND_TRUTH_YAML).is_file()
+
+
+def open_dataset(root: str | Path) -> Dataset:
+    """Open a dataset folder of format v1: reads dataset.yaml and checks the scene folders only.
+
+    Raises DatasetError (missing folder or dataset.yaml, a scene without radar/ or lidar/) or
+    ConfigError (a misspelt or invalid key in dataset.yaml), naming the file.
+    """
+    root = Path(root)
+    if not root.exists():
+        raise DatasetError("dataset folder not found", root)
+    if not root.is_dir():
+        raise DatasetError("not a dataset folder (it is a file)", root)
+    config_path = root / DATASET_YAML
+    if not config_path.is_file():
+        raise DatasetError(f"no {DATASET_YAML} here: not a radcal dataset folder (format radcal-dataset/1)", root)
+    config = load_config(DatasetConfig, config_path)
+    if config.scenes is not None:
+        scenes = tuple(config.scenes)
+        for scene in scenes:
+            if not (root / scene).is_dir():
+                raise DatasetError(f"scene '{scene}' listed in {DATASET_YAML} has no folder", root / scene)
+    else:
+        scenes = tuple(sorted(e.name for e in os.scandir(root) if e.is_dir() and not e.name.startswith(".")))
+    if not scenes:
+        raise DatasetError("dataset has no scene folder", root)
+    for scene in scenes:
+        for sensor in ("radar", "lidar"):
+            if not (root / scene / sensor).is_dir():
+                raise DatasetError(f"scene '{scene}' has no {sensor}/ folder", root / scene)
+    return Dataset(root, config, scenes)
+
+
+# --- writing a dataset ------------------------------------------------------------------------
+
+
+class DatasetWriter:
+    """Write a dataset folder frame by frame; close() writes ground_truth.yaml then dataset.yaml.
+
+    Refuses a non-empty `root` unless force. Frames are written atomically as they come, named
+    by their timestamp (a radar scan by its first azimuth's time). Also a context manager that
+    closes (without ground truth) when the block ends without error.
+    """
+
+    def __init__(self, root: str | Path, config: DatasetConfig, force: bool = False) -> None:
+        self.root = prepare_output_dir(root, force, what="dataset folder")
+        self.config = config
+        self._scenes: list[str] = []
+        self._written: dict[tuple[str, str], set[int]] = {}
+        self._closed = False
+
+    def __enter__(self) -> "DatasetWriter":
+        return self
+
+    def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:
+        if exc_type is None and not self._closed:
+            self.close()
+
+    def _target(self, scene: str, sensor: str, t_us: int, suffix: str) -> Path:
+        if self._closed:
+            raise DatasetError("dataset writer is closed", self.root)
+        if not scene or "/" in scene or scene.startswith(".") or scene in (DATASET_YAML, GROUND_TRUTH_YAML):
+            raise DatasetError(f"invalid scene name '{scene}'", self.root)
+        if t_us < 0:
+            raise DatasetError(f"negative {sensor} timestamp {t_us} us in scene '{scene}'", self.root)
+        if scene not in self._scenes:
+            self._scenes.append(scene)
+            for s in ("radar", "lidar"):
+                (self.root / scene / s).mkdir(parents=True, exist_ok=True)
+        seen = self._written.setdefault((scene, sensor), set())
+        if t_us in seen:
+            raise DatasetError(f"a {sensor} frame at {t_us} us was already written to scene '{scene}'", self.root / scene)
+        seen.add(t_us)
+        return self.root / scene / sensor / f"{t_us}{suffix}"
+
+    def add_radar(self, scene: str, scan: RadarScan, *, quantize: bool = False) -> Path:
+        """Write scene/radar/<t_us>.png in the layout dataset.yaml declares (power 0..255)."""
+        path = self._target(scene, "radar", scan.timestamp_us, ".png")
+        if self.config.radar.layout == "radiate":
+            data = encode_radiate_png(scan, quantize=quantize)
+        else:
+            data = encode_radar_png(scan, quantize=quantize)
+        return write_bytes_atomic(path, data)
+
+    def add_lidar(self, scene: str, frame: LidarFrame) -> Path:
+        """Write scene/lidar/<t_us>.bin with dataset.yaml's lidar.fields."""
+        path = self._target(scene, "lidar", int(frame.timestamp_us), ".bin")
+        try:
+            return write_lidar_bin(path, frame, self.config.lidar.fields)
+        except SensorFileError as exc:
+            raise SensorFileError(exc.reason, path) from None
+
+    def write_imu(self, scene: str, imu: ImuData) -> Path:
+        if self.config.imu is None:
+            raise DatasetError("dataset.yaml declares no IMU (imu: null); cannot write IMU data", self.root)
+        if scene not in self._scenes:
+            self._target_scene_only(scene)
+        return write_imu_csv(self.root / scene / self.config.imu.file, imu)
+
+    def _target_scene_only(self, scene: str) -> None:
+        if not scene or "/" in scene or scene.startswith("."):
+            raise DatasetError(f"invalid scene name '{scene}'", self.root)
+        self._scenes.append(scene)
+        for s in ("radar", "lidar"):
+            (self.root / scene / s).mkdir(parents=True, exist_ok=True)
+
+    def close(self, ground_truth: GroundTruth | None = None) -> Path:
+        """Write ground_truth.yaml (when given) and then dataset.yaml; returns the dataset root."""
+        if self._closed:
+            raise DatasetError("dataset writer is already closed", self.root)
+        config = self.config
+        if config.scenes is None:
+            config = config.model_copy(update={"scenes": list(self._scenes)})
+        if ground_truth is not None:
+            write_ground_truth(self.root / GROUND_TRUTH_YAML, ground_truth)
+        write_text_atomic(self.root / DATASET_YAML, dump_config(config))
+        self._closed = True
+        return self.root

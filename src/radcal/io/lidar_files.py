@@ -1,0 +1,345 @@
+"""Lidar frames from files: .bin (float32 records), .pcd, .ply, .npy, .csv -> LidarFrame.
+
+Field names are matched case-insensitively to LidarFrame's: x, y, z; intensity (also `i`,
+`intensities`); ring (also `r`, `ring_id`, `laser_id`, `channel`); per-point time (also `t`,
+`time_s`, `timestamp`, `timestamps`), in seconds. Other fields are read and ignored.
+
+Per-point time: LidarFrame.time_s is relative to the frame's timestamp. A time field whose values
+exceed ABSOLUTE_TIME_THRESHOLD_S is taken as absolute (epoch) seconds, as in PJLab's PCD and
+ROS-converted clouds, and made relative; smaller values are taken as already relative (Boreas's
+.bin `time` field is seconds since the file name's timestamp).
+
+Points whose x, y or z is NaN or infinite are dropped (organised clouds - Ouster, PCL - mark a
+missing return that way; they carry no information), and their count is logged. A file with no
+finite point left is a SensorFileError: an empty frame is never a valid answer.
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+from numpy.typing import NDArray
+
+from radcal.errors import MissingDependencyError, SensorFileError
+from radcal.io.atomic import write_bytes_atomic
+from radcal.types import LidarFrame
+
+log = logging.getLogger(__name__)
+
+DEFAULT_BIN_FIELDS = ("x", "y", "z", "intensity")
+BOREAS_BIN_FIELDS = ("x", "y", "z", "intensity", "ring", "time")
+RADIATE_CSV_FIELDS = ("x", "y", "z", "intensity", "ring")
+LIDAR_SUFFIXES = (".bin", ".pcd", ".ply", ".npy", ".csv")
+ABSOLUTE_TIME_THRESHOLD_S = 1e5  # a day: no sweep lasts that long, every epoch time exceeds it
+
+_ALIASES = {
+    "x": "x",
+    "y": "y",
+    "z": "z",
+    "intensity": "intensity",
+    "intensities": "intensity",
+    "i": "intensity",
+    "ring": "ring",
+    "r": "ring",
+    "ring_id": "ring",
+    "laser_id": "ring",
+    "channel": "ring",
+    "time": "time",
+    "t": "time",
+    "time_s": "time",
+    "timestamp": "time",
+    "timestamps": "time",
+}
+
+
+def canonical_field(name: str) -> str | None:
+    """LidarFrame's name for a file's field name (x, y, z, intensity, ring, time), or None."""
+    return _ALIASES.get(name.strip().lower())
+
+
+def _timestamp_from_name(path: Path) -> int | None:
+    return int(path.stem) if re.fullmatch(r"\d+", path.stem) else None
+
+
+def frame_from_columns(
+    columns: dict[str, NDArray],
+    path: str | Path,
+    timestamp_us: int | None = None,
+) -> LidarFrame:
+    """Build a LidarFrame from named columns of one file (names as in the file; aliases resolved).
+
+    timestamp_us: the frame's time; default the file name's digits, else the earliest absolute
+    per-point time, else 0.
+    """
+    path = Path(path)
+    named: dict[str, NDArray] = {}
+    for name, values in columns.items():
+        key = canonical_field(name)
+        if key is not None and key not in named:
+            named[key] = np.asarray(values).reshape(-1)
+    missing = [k for k in ("x", "y", "z") if k not in named]
+    if missing:
+        raise SensorFileError(
+            f"lidar file has no {', '.join(missing)} field (fields: {', '.join(columns) or 'none'})", path
+        )
+    xyz = np.stack([named["x"], named["y"], named["z"]], axis=1).astype(np.float64)
+    if xyz.shape[0] == 0:
+        raise SensorFileError("lidar file holds no points", path)
+    finite = np.all(np.isfinite(xyz), axis=1)
+    num_dropped = int(xyz.shape[0] - finite.sum())
+    if num_dropped == xyz.shape[0]:
+        raise SensorFileError(f"lidar file holds no finite point (all {num_dropped} are NaN or infinite)", path)
+    if num_dropped:
+        log.debug("%s: dropped %d of %d points with non-finite x, y or z", path, num_dropped, xyz.shape[0])
+    xyz = xyz[finite]
+
+    intensity = named["intensity"][finite].astype(np.float64) if "intensity" in named else None
+    ring = None
+    if "ring" in named:
+        ring_f = named["ring"][finite].astype(np.float64)
+        if not np.all(np.isfinite(ring_f)):
+            raise SensorFileError("ring field has NaN or infinite values", path)
+        ring = np.rint(ring_f).astype(np.int64)
+
+    if timestamp_us is None:
+        timestamp_us = _timestamp_from_name(path)
+    time_s = None
+    if "time" in named:
+        t = named["time"][finite].astype(np.float64)
+        absolute = bool(np.nanmax(np.abs(t)) > ABSOLUTE_TIME_THRESHOLD_S) if np.any(np.isfinite(t)) else False
+        if absolute:
+            if timestamp_us is None:
+                timestamp_us = int(np.floor(np.nanmin(t) * 1e6))
+            time_s = t - timestamp_us / 1e6  # float64 epoch seconds resolve ~0.2 us: enough
+        else:
+            time_s = t
+    return LidarFrame(
+        timestamp_us=int(timestamp_us or 0), xyz=xyz, intensity=intensity, ring=ring, time_s=time_s
+    )
+
+
+# --- readers, one per format ----------------------------------------------------------------
+
+
+def read_lidar_bin(path: str | Path, fields: Sequence[str] | None = None, timestamp_us: int | None = None) -> LidarFrame:
+    """float32 records of len(fields) values each (default x, y, z, intensity; Boreas: BOREAS_BIN_FIELDS)."""
+    path = Path(path)
+    fields = tuple(fields or DEFAULT_BIN_FIELDS)
+    record = 4 * len(fields)
+    size = path.stat().st_size
+    if size == 0:
+        raise SensorFileError("lidar .bin file is empty (0 bytes)", path)
+    if size % record:
+        raise SensorFileError(
+            f"size {size} bytes is not a multiple of the {record}-byte record of {len(fields)} float32 fields"
+            f" ({', '.join(fields)}); are the declared lidar fields right?",
+            path,
+        )
+    values = np.fromfile(path, dtype="<f4").reshape(-1, len(fields))
+    return frame_from_columns({name: values[:, k] for k, name in enumerate(fields)}, path, timestamp_us)
+
+
+def _pcd_header(path: Path) -> dict[str, list[str]]:
+    """The PCD header's keys (upper case) and values, checked enough to give clear messages."""
+    header: dict[str, list[str]] = {}
+    with open(path, "rb") as fh:
+        for _ in range(64):
+            raw = fh.readline(4096)
+            if not raw:
+                break
+            line = raw.decode("ascii", errors="replace").strip()
+            if not line or line.startswith("#"):
+                continue
+            key, _, value = line.partition(" ")
+            header[key.upper()] = value.split()
+            if key.upper() == "DATA":
+                break
+    if "DATA" not in header:
+        raise SensorFileError("not a PCD file: no DATA line in its header", path)
+    for key in ("FIELDS", "SIZE", "TYPE"):
+        if key not in header:
+            raise SensorFileError(f"PCD header has no {key} line", path)
+    encoding = (header["DATA"] or ["(none)"])[0].lower()
+    if encoding not in ("ascii", "binary", "binary_compressed"):
+        raise SensorFileError(
+            f"unknown PCD encoding 'DATA {encoding}' (expected ascii, binary or binary_compressed)", path
+        )
+    fields, sizes, types = header["FIELDS"], header["SIZE"], header["TYPE"]
+    counts = header.get("COUNT", ["1"] * len(fields))
+    if not (len(fields) == len(sizes) == len(types) == len(counts)):
+        raise SensorFileError(
+            f"PCD header lists {len(fields)} FIELDS but {len(sizes)} SIZE, {len(types)} TYPE, {len(counts)} COUNT", path
+        )
+    valid_types = {("F", "4"), ("F", "8"), ("F", "2"), ("U", "1"), ("U", "2"), ("U", "4"), ("U", "8"),
+                   ("I", "1"), ("I", "2"), ("I", "4"), ("I", "8")}  # fmt: skip
+    for name, size, kind in zip(fields, sizes, types):
+        if (kind.upper(), size) not in valid_types:
+            raise SensorFileError(f"PCD field '{name}' has unknown type {kind} of size {size}", path)
+    return header
+
+
+def read_lidar_pcd(path: str | Path, timestamp_us: int | None = None) -> LidarFrame:
+    """A PCD file (v0.5-0.7; ascii, binary or binary_compressed; any field set) through pypcd4."""
+    path = Path(path)
+    if path.stat().st_size == 0:
+        raise SensorFileError("PCD file is empty (0 bytes)", path)
+    header = _pcd_header(path)
+    try:
+        import pypcd4
+    except ImportError:  # pragma: no cover - a dependency
+        raise MissingDependencyError("reading .pcd needs pypcd4: pip install pypcd4", path) from None
+    # pypcd4 raises what numpy, lzf and pydantic raise on a damaged file; each means "cannot decode".
+    try:
+        cloud = pypcd4.PointCloud.from_path(path)
+        data = cloud.pc_data
+        expected = int(cloud.metadata.points)
+    except Exception as exc:  # noqa: BLE001
+        reason = str(exc).splitlines()[0] if str(exc) else exc.__class__.__name__
+        raise SensorFileError(f"cannot decode PCD ({header['DATA'][0]}): {reason}", path) from None
+    if len(data) != expected:
+        raise SensorFileError(f"PCD is truncated: header says {expected} points, data holds {len(data)}", path)
+    names = data.dtype.names or ()
+    return frame_from_columns({n: data[n] for n in names}, path, timestamp_us)
+
+
+def read_lidar_ply(path: str | Path, timestamp_us: int | None = None) -> LidarFrame:
+    """A PLY point cloud through Open3D's tensor IO, which keeps custom per-point properties."""
+    path = Path(path)
+    if path.stat().st_size == 0:
+        raise SensorFileError("PLY file is empty (0 bytes)", path)
+    with open(path, "rb") as fh:
+        if fh.read(3) != b"ply":
+            raise SensorFileError("not a PLY file (it does not start with 'ply')", path)
+    try:
+        import open3d as o3d
+    except ImportError:
+        raise MissingDependencyError("reading .ply needs open3d: pip install open3d-cpu", path) from None
+    try:
+        cloud = o3d.t.io.read_point_cloud(str(path))
+        columns: dict[str, NDArray] = {}
+        for key in cloud.point:
+            values = cloud.point[key].numpy()
+            if key == "positions":
+                columns.update(x=values[:, 0], y=values[:, 1], z=values[:, 2])
+            elif values.ndim == 1 or values.shape[1] == 1:
+                columns[key] = values.reshape(-1)
+    except Exception as exc:  # noqa: BLE001
+        raise SensorFileError(f"cannot decode PLY ({exc})", path) from None
+    if "x" not in columns:
+        raise SensorFileError("PLY file holds no vertices with x, y, z", path)
+    return frame_from_columns(columns, path, timestamp_us)
+
+
+def _columns_from_matrix(values: NDArray, fields: Sequence[str] | None, path: Path, what: str) -> dict[str, NDArray]:
+    if values.ndim != 2:
+        raise SensorFileError(f"{what} must be a 2D array of points x fields, got shape {values.shape}", path)
+    num_cols = values.shape[1]
+    if fields is None:
+        defaults = {3: ("x", "y", "z"), 4: DEFAULT_BIN_FIELDS, 5: RADIATE_CSV_FIELDS, 6: BOREAS_BIN_FIELDS}
+        if num_cols not in defaults:
+            raise SensorFileError(f"{what} has {num_cols} columns and no field names; declare the lidar fields", path)
+        fields = defaults[num_cols]
+    if len(fields) != num_cols:
+        raise SensorFileError(f"{what} has {num_cols} columns but {len(fields)} fields are declared ({', '.join(fields)})", path)
+    return {name: values[:, k] for k, name in enumerate(fields)}
+
+
+def read_lidar_npy(path: str | Path, fields: Sequence[str] | None = None, timestamp_us: int | None = None) -> LidarFrame:
+    """A .npy array: structured (field names from its dtype) or (N, k) with declared or default fields."""
+    path = Path(path)
+    try:
+        values = np.load(path, allow_pickle=False)
+    except Exception as exc:  # noqa: BLE001 - numpy raises ValueError/OSError/EOFError on damaged files
+        raise SensorFileError(f"cannot read .npy ({exc})", path) from None
+    if values.dtype.names:
+        return frame_from_columns({n: values[n] for n in values.dtype.names}, path, timestamp_us)
+    if not np.issubdtype(values.dtype, np.number):
+        raise SensorFileError(f".npy array has non-numeric dtype {values.dtype}", path)
+    return frame_from_columns(_columns_from_matrix(values, fields, path, ".npy array"), path, timestamp_us)
+
+
+def read_lidar_csv(path: str | Path, fields: Sequence[str] | None = None, timestamp_us: int | None = None) -> LidarFrame:
+    """A comma-separated file; a first line with names is the header, else fields as declared or by
+    column count (5 columns: RADIATE's x, y, z, intensity, ring)."""
+    path = Path(path)
+    with open(path, encoding="utf-8", errors="replace") as fh:
+        first = fh.readline()
+    if not first.strip():
+        raise SensorFileError("CSV file is empty", path)
+    tokens = [t.strip() for t in first.split(",")]
+    has_header = any(not _is_number(t) for t in tokens)
+    try:
+        values = np.loadtxt(path, delimiter=",", skiprows=1 if has_header else 0, ndmin=2, dtype=np.float64)
+    except ValueError as exc:
+        raise SensorFileError(f"cannot parse CSV as numbers ({exc})", path) from None
+    if has_header:
+        fields = tokens
+    return frame_from_columns(_columns_from_matrix(values, fields, path, "CSV"), path, timestamp_us)
+
+
+def _is_number(token: str) -> bool:
+    try:
+        float(token)
+    except ValueError:
+        return False
+    return True
+
+
+def read_lidar(path: str | Path, fields: Sequence[str] | None = None, timestamp_us: int | None = None) -> LidarFrame:
+    """Read one lidar frame; the format follows the suffix (.bin .pcd .ply .npy .csv).
+
+    fields: the column names of a .bin (required unless x, y, z, intensity), .npy or header-less
+    .csv; PCD, PLY and structured .npy name their own fields.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise SensorFileError("lidar file not found" if not path.exists() else "not a file", path)
+    suffix = path.suffix.lower()
+    if suffix == ".bin":
+        return read_lidar_bin(path, fields, timestamp_us)
+    if suffix == ".pcd":
+        return read_lidar_pcd(path, timestamp_us)
+    if suffix == ".ply":
+        return read_lidar_ply(path, timestamp_us)
+    if suffix == ".npy":
+        return read_lidar_npy(path, fields, timestamp_us)
+    if suffix == ".csv":
+        return read_lidar_csv(path, fields, timestamp_us)
+    raise SensorFileError(f"unknown lidar file type '{suffix}' (expected one of {', '.join(LIDAR_SUFFIXES)})", path)
+
+
+# --- writing ----------------------------------------------------------------------------------
+
+
+def lidar_frame_to_records(frame: LidarFrame, fields: Sequence[str] = DEFAULT_BIN_FIELDS) -> NDArray[np.float32]:
+    """(N, len(fields)) float32 of a frame, columns in `fields` order."""
+    columns = []
+    for name in fields:
+        key = canonical_field(name)
+        if key in ("x", "y", "z"):
+            values = frame.xyz[:, "xyz".index(key)]
+        elif key == "intensity":
+            values = frame.intensity
+        elif key == "ring":
+            values = frame.ring
+        elif key == "time":
+            values = frame.time_s
+        else:
+            raise SensorFileError(f"cannot write unknown lidar field '{name}' (known: x, y, z, intensity, ring, time)")
+        if values is None:
+            raise SensorFileError(f"lidar frame at {frame.timestamp_us} us has no '{name}' to write (its fields: {', '.join(frame.fields)})")
+        columns.append(np.asarray(values, dtype=np.float32))
+    return np.stack(columns, axis=1)
+
+
+def write_lidar_bin(path: str | Path, frame: LidarFrame, fields: Sequence[str] = DEFAULT_BIN_FIELDS) -> Path:
+    """Write a frame as float32 records of `fields` (atomically); read_lidar_bin reads it back.
+
+    float32 keeps about 7 digits: exact for points given as float32, ~1e-6 m at 10 m otherwise.
+    """
+    records = np.ascontiguousarray(lidar_frame_to_records(frame, fields), dtype="<f4")
+    return write_bytes_atomic(path, records.tobytes())
