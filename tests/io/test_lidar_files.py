@@ -83,3 +83,115 @@ def test_unknown_suffix_and_missing_file(tmp_path):
     (tmp_path / "a.las").write_bytes(b"x")
     with pytest.raises(SensorFileError, match="unknown lidar file type '.las'"):
         read_lidar(tmp_path / "a.las")
+
+
+# --- PCD, PLY, NPY, CSV ---------------------------------------------------------------------
+
+
+def _pcd(tmp_path, rng, encoding: str, n: int = 300):
+    import pypcd4
+
+    xyz = rng.normal(0, 5, (n, 3)).astype(np.float32)
+    data = np.zeros(n, dtype=[("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("intensity", "<f4"), ("ring", "<u2"), ("timestamp", "<f8")])
+    data["x"], data["y"], data["z"] = xyz.T
+    data["intensity"] = rng.integers(0, 255, n)
+    data["ring"] = rng.integers(0, 64, n)
+    data["timestamp"] = 1602494819.25 + np.sort(rng.random(n)) * 0.1
+    cloud = pypcd4.PointCloud.from_points(
+        [data[k] for k in data.dtype.names], data.dtype.names, [data.dtype[k].type for k in data.dtype.names]
+    )
+    path = tmp_path / f"cloud_{encoding}.pcd"
+    cloud.save(path, encoding=pypcd4.Encoding(encoding))
+    return path, data
+
+
+@pytest.mark.parametrize("encoding", ["ascii", "binary", "binary_compressed"])
+def test_pcd_encodings(tmp_path, rng, encoding):
+    path, data = _pcd(tmp_path, rng, encoding)
+    frame = read_lidar(path)
+    np.testing.assert_allclose(frame.xyz[:, 0], data["x"], rtol=1e-6)
+    np.testing.assert_array_equal(frame.ring, data["ring"])
+    np.testing.assert_allclose(frame.intensity, data["intensity"])
+    # absolute epoch times become relative to the frame time (the earliest point here)
+    assert frame.timestamp_us == int(np.floor(data["timestamp"].min() * 1e6))
+    np.testing.assert_allclose(frame.time_s, data["timestamp"] - data["timestamp"].min(), atol=2e-6)
+
+
+def test_real_pjlab_pcd(realdata):
+    frame = read_lidar(realdata / "pjlab_lidar.pcd")
+    assert frame.num_points == 94_816
+    assert np.all(np.isfinite(frame.xyz))
+    assert frame.fields == ("x", "y", "z", "intensity", "ring", "time_s")
+    assert np.unique(frame.ring).size == 64
+    assert frame.timestamp_us == 1602494819390133
+    assert 0.0 <= frame.time_s.min() < 1e-6 and frame.time_s.max() == pytest.approx(0.0999, abs=1e-3)
+
+
+def test_pcd_with_unknown_encoding(tmp_path, rng):
+    path, _ = _pcd(tmp_path, rng, "binary")
+    path.write_bytes(path.read_bytes().replace(b"DATA binary", b"DATA binary_lz4", 1))
+    with pytest.raises(SensorFileError, match="unknown PCD encoding 'DATA binary_lz4'") as info:
+        read_lidar(path)
+    assert str(path) in str(info.value)
+
+
+def test_pcd_with_unknown_field_type(tmp_path, rng):
+    path, _ = _pcd(tmp_path, rng, "binary")
+    path.write_bytes(path.read_bytes().replace(b"SIZE 4 4 4 4 2 8", b"SIZE 4 4 4 3 2 8", 1))
+    with pytest.raises(SensorFileError, match="PCD field 'intensity' has unknown type F of size 3"):
+        read_lidar(path)
+
+
+def test_truncated_pcd(tmp_path, rng):
+    for encoding in ("binary", "binary_compressed", "ascii"):
+        path, _ = _pcd(tmp_path, rng, encoding)
+        path.write_bytes(path.read_bytes()[:-700])
+        with pytest.raises(SensorFileError, match="PCD") as info:
+            read_lidar(path)
+        assert str(path) in str(info.value)
+
+
+def test_ply_round_trip(tmp_path, rng):
+    import open3d as o3d
+
+    xyz = rng.normal(size=(50, 3)).astype(np.float32)
+    cloud = o3d.t.geometry.PointCloud()
+    cloud.point.positions = o3d.core.Tensor(xyz)
+    cloud.point.intensity = o3d.core.Tensor(np.arange(50, dtype=np.float32).reshape(-1, 1))
+    path = tmp_path / "123.ply"
+    o3d.t.io.write_point_cloud(str(path), cloud)
+    frame = read_lidar(path)
+    assert frame.timestamp_us == 123
+    np.testing.assert_array_equal(frame.xyz, xyz)
+    np.testing.assert_array_equal(frame.intensity, np.arange(50))
+
+
+def test_npy_plain_and_structured(tmp_path, rng):
+    values = rng.normal(size=(30, 4))
+    np.save(tmp_path / "a.npy", values)
+    frame = read_lidar(tmp_path / "a.npy")
+    np.testing.assert_array_equal(frame.xyz, values[:, :3])
+    np.testing.assert_array_equal(frame.intensity, values[:, 3])
+    structured = np.zeros(5, dtype=[("x", "f8"), ("y", "f8"), ("z", "f8"), ("ring", "u2")])
+    structured["ring"] = [1, 2, 3, 4, 5]
+    np.save(tmp_path / "b.npy", structured)
+    assert read_lidar(tmp_path / "b.npy").ring.tolist() == [1, 2, 3, 4, 5]
+    np.save(tmp_path / "c.npy", values[:, :2])
+    with pytest.raises(SensorFileError, match="2 columns and no field names"):
+        read_lidar(tmp_path / "c.npy")
+
+
+def test_csv_with_and_without_header(tmp_path):
+    (tmp_path / "h.csv").write_text("x,y,z,ring\n1,2,3,4\n5,6,7,8\n")
+    frame = read_lidar(tmp_path / "h.csv")
+    assert frame.ring.tolist() == [4, 8] and frame.intensity is None
+    (tmp_path / "bad.csv").write_text("1,2,3\n1,2,oops\n")
+    with pytest.raises(SensorFileError, match="cannot parse CSV"):
+        read_lidar(tmp_path / "bad.csv")
+
+
+def test_real_radiate_csv(realdata):
+    frame = read_lidar(realdata / "radiate_velo_lidar_000018.csv")
+    assert frame.num_points == 20_265
+    assert frame.fields == ("x", "y", "z", "intensity", "ring")
+    assert frame.ring.min() >= 0 and frame.ring.max() <= 31  # HDL-32E

@@ -141,3 +141,35 @@ def test_backwards_timestamps_and_bad_encoder(tmp_path, rng):
     path.write_bytes(_png(big))
     with pytest.raises(SensorFileError, match="encoder counter 6000 in row 7 is not below the encoder size 5600"):
         decode_radar_png(path, range_resolution_m=0.0438)
+
+
+def _fraction_on_bright_cells(scan, points_radar: np.ndarray) -> float:
+    bright = scan.power > np.percentile(scan.power, 95)
+    r = np.hypot(points_radar[:, 0], points_radar[:, 1])
+    keep = (r > 3) & (r < 90) & (points_radar[:, 2] > -1.0)
+    theta = np.arctan2(points_radar[keep, 1], points_radar[keep, 0])
+    az = np.mod(scan.azimuth_rad, 2 * np.pi)
+    order = np.argsort(az)
+    step = 2 * np.pi / scan.num_azimuths  # evenly spaced: nearest row by rounding
+    rows = order[np.mod(np.rint((np.mod(theta, 2 * np.pi) - az[order[0]]) / step).astype(int), scan.num_azimuths)]
+    bins = np.clip(np.rint(r[keep] / scan.range_resolution_m - 0.5).astype(int), 0, scan.num_bins - 1)
+    return float(bright[rows, bins].mean())
+
+
+def test_radiate_azimuth_convention_matches_its_lidar(realdata):
+    """The RADIATE lidar (Velodyne frame: y forward) placed by RADIATE's calibration lands on the
+    radar's bright cells with the assumed convention, clearly better than with the mirrored one."""
+    from radcal.geometry import transform_from_xyz_rpy, transform_points
+    from radcal.io.lidar_files import read_lidar
+
+    lidar = read_lidar(realdata / "radiate_velo_lidar_000018.csv")
+    T_radar_lidar = transform_from_xyz_rpy([0, 0, 0], [0, 0, -90]) @ transform_from_xyz_rpy([0.6003, -0.120102, 0.250012], [0, 0, 0])
+    points = transform_points(T_radar_lidar, lidar.xyz)
+    png = realdata / "radiate_navtech_polar_000001.png"
+    assumed = _fraction_on_bright_cells(read_radiate_png(png, 0.173611), points)
+    others = [
+        _fraction_on_bright_cells(read_radiate_png(png, 0.173611, azimuth_direction=d, azimuth_start_rad=np.radians(s)), points)
+        for d, s in [("cw", 90), ("cw", 180), ("cw", 270), ("ccw", 0), ("ccw", 90), ("ccw", 180), ("ccw", 270)]
+    ]
+    assert assumed > 0.26  # measured 0.291; the best other convention gives 0.231
+    assert assumed > max(others) + 0.04

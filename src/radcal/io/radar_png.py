@@ -189,22 +189,32 @@ def read_radiate_png(
     range_offset_m: float = 0.0,
     encoder_size: int = 5600,
     azimuth_direction: str = "cw",
+    azimuth_start_rad: float = 0.0,
 ) -> RadarScan:
     """Read a RADIATE polar PNG (B range rows x A azimuth columns, no metadata) into a RadarScan.
 
-    RADIATE stores no per-azimuth metadata, so: every azimuth gets `timestamp_us` (the file's
-    timestamp from RADIATE's timestamp list), column a is taken to lie at encoder counter
-    round(a * encoder_size / A), i.e. the columns are evenly spaced, column 0 at azimuth 0
-    (straight ahead, +x) and the sweep turning clockwise seen from above (`cw`, DESIGN.md's
-    default for Navtech). This was checked on the real scan in shared/realdata: with it, the
-    RADIATE lidar placed by RADIATE's calibration lands on the bright radar returns.
+    RADIATE stores no per-azimuth metadata, so every azimuth gets `timestamp_us` and the columns
+    are taken as evenly spaced: column a lies at encoder counter round(c0 + a * encoder_size / A),
+    c0 the counter of `azimuth_start_rad`. Defaults: column 0 at azimuth 0 (the radar's x axis)
+    and the sweep clockwise seen from above (`cw`), as RADIATE documents ("index 0 is 0 degrees,
+    399 is 360") and as the Navtech encoder runs.
+
+    Measured on the real scan and lidar in shared/realdata: RADIATE's lidar is in the Velodyne's
+    native frame (x right, y forward) and its calibration translation is given in that frame.
+    Placing the lidar with that translation and then a yaw of -90 deg (Velodyne y -> radar x), 29%
+    of its points within 3-90 m land on the brightest 5% of radar cells with these defaults; the
+    mirrored sweep (`ccw`) at its best start angle (180 deg) gives 23%, the other six
+    direction/start combinations (quarter turns) 1-15%.
     """
     name = _source_name(source)
     pixels = _read_grey_png(source)
     num_bins, num_azimuths = pixels.shape
     if num_azimuths < 2 or num_bins < 1:
         raise SensorFileError(f"RADIATE polar PNG of shape {pixels.shape} has too few azimuth columns", name)
-    encoder = np.round(np.arange(num_azimuths) * (encoder_size / num_azimuths)).astype(np.int64)
+    sign = -1.0 if azimuth_direction == "cw" else 1.0
+    c0 = sign * float(azimuth_start_rad) / (2.0 * np.pi) * encoder_size
+    counters = c0 + np.arange(num_azimuths) * (encoder_size / num_azimuths)
+    encoder = np.mod(np.round(counters), encoder_size).astype(np.int64)
     return make_radar_scan(
         np.full(num_azimuths, int(timestamp_us), dtype=np.int64),
         encoder,
