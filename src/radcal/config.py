@@ -196,7 +196,19 @@ class MapConfig(StrictModel):
 class TargetDetectConfig(StrictModel):
     ground_distance_m: float = Field(0.15, gt=0)
     cluster_eps_m: float = Field(0.25, gt=0)
-    min_points: int = Field(30, ge=3)
+    min_points: int = Field(30, ge=3)  # raw points on a target for a fit
+    dbscan_min_points: int = Field(5, ge=1)  # on the voxelised map
+    max_target_height_m: float = Field(3.0, gt=0)  # points higher than this above ground are ignored
+    head_height_factor: float = Field(2.2, gt=0)  # head = top of a cluster, this many circumradii tall
+    min_size_factor: float = Field(1.0, gt=0)  # head's horizontal size, in circumradii
+    max_size_factor: float = Field(3.5, gt=0)
+    max_mast_radius_m: float = Field(0.1, gt=0)  # what is under the head must be this thin
+    gather_radius_factor: float = Field(2.0, gt=0)  # raw points within this many circumradii are fitted
+    model_spacing_m: float = Field(0.01, gt=0)
+    fit_truncate_m: float = Field(0.05, gt=0)
+    num_yaw_starts: int = Field(24, ge=1)
+    num_icp_starts: int = Field(8, ge=1)
+    max_fit_rmse_m: float = Field(0.04, gt=0)
 
 
 class RadarDetectConfig(StrictModel):
