@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import base64
 import csv
+import dataclasses
 import datetime as _dt
 import html
 import io
@@ -681,6 +682,11 @@ def _csv(t: Mapping[str, Any]) -> str:
 
 
 def _plain(v: Any) -> Any:
+    """JSON-safe builtins: numpy to lists and scalars, dataclasses to dicts, non-finite floats to null."""
+    if dataclasses.is_dataclass(v) and not isinstance(v, type):
+        return {f.name: _plain(getattr(v, f.name)) for f in dataclasses.fields(v)}
+    if isinstance(v, Path):
+        return str(v)
     if isinstance(v, dict):
         return {str(k): _plain(x) for k, x in v.items()}
     if isinstance(v, (list, tuple)):
@@ -695,10 +701,12 @@ def _plain(v: Any) -> Any:
 
 
 def write_report(report: Report, html_path: str | Path) -> dict[str, Path]:
-    """Write the HTML page and, beside it, report.csv and report.json (each atomically)."""
+    """Write the HTML page and, beside it, its tables as <stem>.csv and <stem>.json (each atomically).
+
+    The HTML goes last, so a report.html next to its CSV and JSON means all three are complete.
+    """
     html_path = Path(html_path)
-    folder = html_path.parent
-    paths = {"html": html_path, "csv": folder / "report.csv", "json": folder / "report.json"}
+    paths = {"html": html_path, "csv": html_path.with_suffix(".csv"), "json": html_path.with_suffix(".json")}
     write_text_atomic(paths["csv"], report.csv_text)
     write_text_atomic(paths["json"], report.json_text)
     write_text_atomic(paths["html"], report.html)

@@ -1,0 +1,45 @@
+"""`radcal report RUN [--out FILE]`: the HTML report (plus CSV and JSON of its tables) of a run folder."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("report")
+    def report(
+        run: Path = typer.Argument(..., help="Run folder (radcal run / calibrate / demo output) holding result.json files."),
+        out: Optional[Path] = typer.Option(None, "--out", "-o", help="HTML file to write (default RUN/report.html)."),
+        config: Optional[str] = typer.Option(None, "--config", help="Configuration the verdict speaks of (default: mlp+ray, else the best there is)."),
+        force: bool = typer.Option(False, "--force", help="Overwrite an existing report."),
+    ) -> None:
+        """Write one self-contained HTML report of a calibration run, with report.csv and report.json beside it."""
+        from radcal.cli import console
+
+        paths = write_run_report(run, out, config=config, force=force)
+        console.print(f"report: {paths['html']}  (tables: {paths['csv'].name}, {paths['json'].name})")
+
+
+def write_run_report(run: Path, out: Optional[Path] = None, *, config: Optional[str] = None,
+                     force: bool = False, notes: Optional[list[str]] = None) -> dict[str, Path]:
+    """Load the run, build the report and write it; an existing report is kept unless force."""
+    from radcal.cli import console
+    from radcal.errors import ConfigError, OutputExistsError
+    from radcal.evaluate.report import build_report, write_report
+    from radcal.evaluate.run_folder import load_run
+
+    html_path = Path(out) if out is not None else Path(run) / "report.html"
+    if html_path.exists() and not force:
+        raise OutputExistsError("report already exists; pass --force to overwrite it", html_path)
+    inp = load_run(run)
+    if config is not None and config not in inp.results:
+        raise ConfigError(f"--config {config}: no such configuration in this run (have: {', '.join(inp.results)})", run)
+    inp.primary = config
+    if notes:
+        inp.notes = list(notes) + inp.notes
+    with console.status("building the report"):
+        report = build_report(inp)
+    return write_report(report, html_path)
