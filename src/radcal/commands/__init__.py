@@ -11,6 +11,8 @@ import importlib
 import typer
 
 COMMAND_MODULES: tuple[str, ...] = (
+    "report",
+    "demo",
     # "inspect", "simulate", "calibrate", ... : one line per command module
 )
 
