@@ -13,6 +13,7 @@ import typer
 COMMAND_MODULES: tuple[str, ...] = (
     "report",
     "demo",
+    "inspect",
     # "inspect", "simulate", "calibrate", ... : one line per command module
 )
 

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import logging
 import re
+import warnings
 from pathlib import Path
 from typing import Sequence
 
@@ -101,8 +102,8 @@ def frame_from_columns(
     ring = None
     if "ring" in named:
         ring_f = named["ring"][finite].astype(np.float64)
-        if not np.all(np.isfinite(ring_f)):
-            raise SensorFileError("ring field has NaN or infinite values", path)
+        if not np.all(np.isfinite(ring_f)) or np.any(np.abs(ring_f) > 65535):
+            raise SensorFileError("ring field has NaN, infinite or out-of-range values (a beam index is 0..65535)", path)
         ring = np.rint(ring_f).astype(np.int64)
 
     if timestamp_us is None:
@@ -194,7 +195,9 @@ def read_lidar_pcd(path: str | Path, timestamp_us: int | None = None) -> LidarFr
         raise MissingDependencyError("reading .pcd needs pypcd4: pip install pypcd4", path) from None
     # pypcd4 raises what numpy, lzf and pydantic raise on a damaged file; each means "cannot decode".
     try:
-        cloud = pypcd4.PointCloud.from_path(path)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # numpy's "input contained no data": the count check below says it
+            cloud = pypcd4.PointCloud.from_path(path)
         data = cloud.pc_data
         expected = int(cloud.metadata.points)
     except Exception as exc:  # noqa: BLE001

@@ -139,7 +139,7 @@ def decode_radar_png(
         raise SensorFileError(
             f"PNG is {num_cols} columns wide; an Oxford/Boreas radar PNG has {METADATA_COLUMNS} metadata"
             " columns (timestamp, encoder, valid flag) and then at least one power bin"
-            " (a RADIATE scan? use layout 'radiate')",
+            " (a RADIATE scan? use layout radiate)",
             name,
         )
     meta = np.ascontiguousarray(pixels[:, :METADATA_COLUMNS])
@@ -151,7 +151,7 @@ def decode_radar_png(
         k = int(backwards[0]) + 1
         raise SensorFileError(
             f"azimuth timestamps go backwards at row {k} ({timestamps_us[k - 1]} then {timestamps_us[k]} us);"
-            " not an Oxford/Boreas polar scan or a damaged one",
+            " not an Oxford/Boreas polar scan (a RADIATE scan? use layout radiate) or a damaged one",
             name,
         )
     if timestamps_us[0] < 0:

@@ -1,0 +1,145 @@
+"""`radcal inspect PATH [--plot FILE.png]`: summarise a radar PNG, a lidar file or a dataset folder."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+
+def _fmt_span(span: tuple[int, int] | None) -> str:
+    if span is None:
+        return "-"
+    return f"{(span[1] - span[0]) * 1e-6:.3f} s ({span[0]} .. {span[1]} us)"
+
+
+def radar_lines(summary) -> list[str]:
+    pct = "  ".join(f"p{p} {v:g}" for p, v in summary.power_percentiles.items())
+    return [
+        f"radar scan: {summary.path}",
+        f"  layout       {summary.layout} (encoder {summary.encoder_min}..{summary.encoder_max} of {summary.encoder_size}, {summary.azimuth_direction})",
+        f"  azimuths     {summary.num_azimuths} ({summary.num_valid} valid)",
+        f"  range bins   {summary.num_bins} x {summary.range_resolution_m:g} m, max range {summary.max_range_m:.2f} m",
+        f"  sweep        {summary.sweep_s:.4f} s ({summary.first_timestamp_us} .. {summary.last_timestamp_us} us)",
+        f"  power        {pct}  max {summary.power_max:g}",
+    ]
+
+
+def lidar_lines(summary) -> list[str]:
+    lo, hi = summary.xyz_min, summary.xyz_max
+    lines = [
+        f"lidar frame: {summary.path}",
+        f"  points       {summary.num_points} (finite)",
+        f"  fields       {', '.join(summary.fields)}",
+        f"  timestamp    {summary.timestamp_us} us",
+        f"  bounds (m)   x {lo[0]:.2f} .. {hi[0]:.2f}   y {lo[1]:.2f} .. {hi[1]:.2f}   z {lo[2]:.2f} .. {hi[2]:.2f}",
+        f"  max range    {summary.max_horizontal_range_m:.2f} m (horizontal)",
+    ]
+    if summary.num_rings is not None:
+        lines.append(f"  rings        {summary.num_rings}")
+    if summary.intensity_range is not None:
+        lines.append(f"  intensity    {summary.intensity_range[0]:g} .. {summary.intensity_range[1]:g}")
+    if summary.time_span_s is not None:
+        lines.append(f"  point times  {summary.time_span_s[0]:.6f} .. {summary.time_span_s[1]:.6f} s after the timestamp")
+    return lines
+
+
+def dataset_lines(summary) -> list[str]:
+    lines = [
+        f"dataset: {summary.root}",
+        f"  radar        layout {summary.radar_layout}, {summary.range_resolution_m:g} m per bin",
+        f"  lidar fields {', '.join(summary.lidar_fields)}",
+        f"  ground truth {'yes' if summary.has_ground_truth else 'no'}",
+        f"  scenes       {len(summary.scenes)}",
+    ]
+    for s in summary.scenes:
+        imu = "no IMU" if s.imu_samples is None else f"IMU {s.imu_samples} samples"
+        fmt = f" ({' '.join(s.lidar_formats)})" if s.lidar_formats else ""
+        lines.append(f"  {s.name}: {s.num_radar} radar scans over {_fmt_span(s.radar_span_us)}; "
+                     f"{s.num_lidar} lidar frames{fmt} over {_fmt_span(s.lidar_span_us)}; {imu}")
+    return lines
+
+
+def inspect_path(
+    path: Path,
+    plot: Path | None = None,
+    layout: str = "oxford",
+    range_resolution_m: float | None = None,
+    fields: list[str] | None = None,
+    force: bool = False,
+) -> list[str]:
+    """The summary lines for `path`, drawing `plot` when asked (refusing to overwrite unless force)."""
+    from radcal.errors import OutputExistsError
+    from radcal.io import summary as s
+
+    if plot is not None and plot.exists() and not force:
+        raise OutputExistsError("plot file exists; pass --force to overwrite it", plot)
+    kind = s.file_kind(path)
+    if kind == "radar":
+        scan = s.read_radar_file(path, layout=layout, range_resolution_m=range_resolution_m)
+        lines = radar_lines(s.summarize_radar_scan(scan, path, layout))
+        if plot is not None:
+            from radcal.evaluate.plots_sensors import new_figure, plot_radar_cartesian, save_figure
+
+            fig, ax = new_figure()
+            artist = plot_radar_cartesian(ax, scan, title=f"{path.name}")
+            fig.colorbar(artist, ax=ax, shrink=0.8, label="power")
+            save_figure(fig, plot)
+    elif kind == "lidar":
+        frame = s.read_lidar(path, fields=fields)
+        lines = lidar_lines(s.summarize_lidar_frame(frame, path))
+        if plot is not None:
+            from radcal.evaluate.plots_sensors import new_figure, plot_lidar_bev, save_figure
+
+            fig, ax = new_figure()
+            artist = plot_lidar_bev(ax, frame, title=f"{path.name}")
+            fig.colorbar(artist, ax=ax, shrink=0.8, label="z (m)")
+            save_figure(fig, plot)
+    else:
+        from radcal.io.dataset import open_dataset
+
+        ds = open_dataset(path)
+        lines = dataset_lines(s.summarize_dataset(ds))
+        if plot is not None:
+            from radcal.evaluate.plots_sensors import new_figure, plot_dataset_timeline, save_figure
+
+            imu_spans = []
+            for scene in ds.scenes:
+                imu = ds.load_imu(scene)
+                imu_spans.append(None if imu is None or len(imu.t_us) == 0 else (int(imu.t_us[0]), int(imu.t_us[-1])))
+            fig, ax = new_figure(9.0, 1.2 + 0.6 * len(ds.scenes))
+            plot_dataset_timeline(
+                ax,
+                ds.scenes,
+                [ds.radar_timestamps(sc) for sc in ds.scenes],
+                [ds.lidar_timestamps(sc) for sc in ds.scenes],
+                imu_spans,
+            )
+            ax.set_title(f"{path.name}: frames per scene")
+            save_figure(fig, plot)
+    if plot is not None:
+        lines.append(f"plot written to {plot}")
+    return lines
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("inspect")
+    def inspect_command(
+        path: Path = typer.Argument(..., help="A radar .png, a lidar file (.bin .pcd .ply .npy .csv) or a dataset folder."),
+        plot: Optional[Path] = typer.Option(None, "--plot", help="Also draw it into this image (radar: Cartesian image; lidar: bird's-eye view by height; dataset: frame timeline)."),
+        layout: str = typer.Option("oxford", "--layout", help="Radar PNG layout: oxford (Oxford/Boreas, with metadata columns) or radiate."),
+        range_resolution: Optional[float] = typer.Option(None, "--range-resolution", help="Radar metres per range bin [default: 0.0438 for oxford, 0.173611 for radiate]."),
+        fields: Optional[str] = typer.Option(None, "--fields", help="Lidar .bin/.npy/.csv columns, comma-separated [default: x,y,z,intensity]; e.g. x,y,z,intensity,ring,time for Boreas."),
+        force: bool = typer.Option(False, "--force", help="Overwrite an existing plot file."),
+    ) -> None:
+        """Summarise a radar scan, a lidar frame or a dataset folder; optionally draw it."""
+        from radcal.errors import ConfigError
+
+        if layout not in ("oxford", "radiate"):
+            raise ConfigError(f"--layout must be oxford or radiate, got '{layout}'")
+        if range_resolution is not None and not range_resolution > 0:
+            raise ConfigError(f"--range-resolution must be positive, got {range_resolution}")
+        field_list = [f.strip() for f in fields.split(",") if f.strip()] if fields else None
+        for line in inspect_path(path, plot, layout, range_resolution, field_list, force):
+            typer.echo(line)
