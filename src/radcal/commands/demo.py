@@ -64,11 +64,23 @@ class DemoSummary:
     headline: dict[str, Any]
 
 
+def _need(module: str, name: str) -> Any:
+    """`module.name`, or a one-line error saying that this part of radcal is not in this build yet."""
+    import importlib
+
+    from radcal.errors import MissingDependencyError
+
+    try:
+        return getattr(importlib.import_module(module), name)
+    except (ImportError, AttributeError):
+        raise MissingDependencyError(f"radcal demo needs {module}.{name}, which this build does not have yet") from None
+
+
 def _full_path_available() -> bool:
     try:
-        from radcal.pipeline import run_pipeline  # noqa: F401
-        from radcal.sim import simulate_dataset  # noqa: F401
-    except ImportError:
+        _need("radcal.pipeline", "run_pipeline")
+        _need("radcal.sim", "simulate_dataset")
+    except Exception:
         return False
     return True
 
@@ -97,8 +109,9 @@ def run_demo(out: Path, *, force: bool = False, seed: int = 0, mc_runs: int = DE
 
 def _demo_full(out: Path, seed: int, mc_runs: int, say: Callable[[str], None]) -> list[str]:
     from radcal.config import RunConfig
-    from radcal.pipeline import run_pipeline
-    from radcal.sim import simulate_dataset
+
+    run_pipeline = _need("radcal.pipeline", "run_pipeline")
+    simulate_dataset = _need("radcal.sim", "simulate_dataset")
 
     steps = []
     say("simulating a paper-like dataset")
@@ -116,10 +129,11 @@ def _demo_full(out: Path, seed: int, mc_runs: int, say: Callable[[str], None]) -
 
 
 def _demo_problem(out: Path, seed: int, mc_runs: int, say: Callable[[str], None]) -> list[str]:
-    from radcal.calib import calibrate_all
     from radcal.config import CalibConfig, MonteCarloConfig
     from radcal.io.problem import write_problem
-    from radcal.sim import simulate_problem
+
+    simulate_problem = _need("radcal.sim", "simulate_problem")
+    calibrate_all = _need("radcal.calib", "calibrate_all")
 
     steps = []
     say("simulating a paper-like calibration problem")
@@ -148,8 +162,8 @@ def _demo_problem(out: Path, seed: int, mc_runs: int, say: Callable[[str], None]
 def _with_monte_carlo(problem, results: dict, config, mc) -> tuple[dict, str]:
     """Each result with its Monte Carlo runs and their uncertainty attached (when radcal.calib has one)."""
     try:
-        from radcal.calib import monte_carlo
-    except ImportError:
+        monte_carlo = _need("radcal.calib", "monte_carlo")
+    except Exception:
         return results, "not run (radcal.calib.monte_carlo is not in this build yet)"
     out = {}
     for name, res in results.items():

@@ -97,7 +97,7 @@ def plot_reprojection_histograms(ax: Axes, errors_m: Mapping[str, ArrayLike], bi
 # --- Fig. 7 -----------------------------------------------------------------------------------
 
 
-def plot_elevation_vs_range(ax: Axes, check: ElevationCheck | None, title: str = "") -> Axes:
+def plot_elevation_vs_range(ax: Axes, check: ElevationCheck | None, title: str = "", legend: bool = True) -> Axes:
     """Elevation of the lidar target centres in the radar frame against range, with both bounds (Fig. 7).
 
     Red dashed: the paper's bound of a zero-width ray, |elevation| = asin(r / R). Orange dotted:
@@ -132,7 +132,8 @@ def plot_elevation_vs_range(ax: Axes, check: ElevationCheck | None, title: str =
     n = len(check.range_m)
     ax.set_title(f"{title}: outside {check.count_outside_ray}/{n} (ray), {check.count_outside_beam}/{n} (beam)",
                  fontsize=10)
-    ax.legend(fontsize=7, loc="upper right")
+    if legend:
+        ax.legend(fontsize=7, loc="upper right", framealpha=0.7)
     return ax
 
 
@@ -252,7 +253,8 @@ def plot_loss_curves(ax: Axes, loss_curves: Mapping[str, ArrayLike] | None, titl
 
 def plot_overlay(ax: Axes, view: str, radar_xyz: ArrayLike | None, *, lidar_xyz: ArrayLike | None = None,
                  target_centres: ArrayLike | None = None, circumradius_m: float = 0.2,
-                 radar_energy: ArrayLike | None = None, title: str = "", max_lidar_points: int = 60000,
+                 radar_energy: ArrayLike | None = None, radar_centres: ArrayLike | None = None,
+                 title: str = "", max_lidar_points: int = 60000,
                  seed: int = 0) -> Axes:
     """Radar returns (coloured by energy) drawn over lidar points and target spheres, all in one lidar/scene frame.
 
@@ -294,6 +296,10 @@ def plot_overlay(ax: Axes, view: str, radar_xyz: ArrayLike | None, *, lidar_xyz:
                     linewidths=0, label="radar returns")
     if energy is not None:
         ax.figure.colorbar(sc, ax=ax, fraction=0.04, pad=0.01, label="radar energy")
+    if radar_centres is not None and len(np.asarray(radar_centres)):
+        uc, vc = project(np.asarray(radar_centres, dtype=float))
+        ax.scatter(uc, vc, s=14, facecolors="none", edgecolors="#d62728", linewidths=1.0,
+                   label="radar target centres")
     if view == "bev":
         ax.set_aspect("equal", adjustable="box")
         ax.set_xlabel("x (m)")

@@ -340,7 +340,7 @@ def _figures(inp: ReportInput, primary: str) -> dict[str, bytes]:
     fig, axes = plots.new_figure(nrows, ncols, 5.2, 3.6)
     for i, (n, T) in enumerate(entries):
         check = metrics.elevation_check(inp.problem, T) if inp.problem is not None else None
-        plots.plot_elevation_vs_range(axes.flat[i], check, title=n)
+        plots.plot_elevation_vs_range(axes.flat[i], check, title=n, legend=i == 0)
     for j in range(len(entries), nrows * ncols):
         axes.flat[j].set_visible(False)
     figs["fig-7"] = plots.figure_png(fig)
@@ -407,6 +407,9 @@ def overlay_data(inp: ReportInput, T_radar_lidar: FloatArray) -> dict[str, Any]:
             T_frame_lidar[k] = sc.T_scene_lidar[int(prob.stop[k])]
         lidar_xyz = sc.map_xyz
     centres = np.stack([T_frame_lidar[k] @ prob.T_lidar_target[k][:, 3] for k in rows])[:, :3] if len(rows) else None
+    r, a = prob.radar_range_m[rows], prob.radar_azimuth_rad[rows]
+    measured = transform_points(T_lidar_radar, np.stack([r * np.cos(a), r * np.sin(a), np.zeros_like(r)], axis=1))
+    measured = np.einsum("nij,nj->ni", T_frame_lidar[rows][:, :3, :3], measured) + T_frame_lidar[rows][:, :3, 3]
     if prob.has_samples:
         assert prob.sample_obs_index is not None and prob.sample_xyz_radar is not None
         keep = np.isin(prob.sample_obs_index, rows)
@@ -415,12 +418,9 @@ def overlay_data(inp: ReportInput, T_radar_lidar: FloatArray) -> dict[str, Any]:
         pts = np.einsum("nij,nj->ni", T_frame_lidar[idx][:, :3, :3], pts) + T_frame_lidar[idx][:, :3, 3]
         energy = np.asarray(prob.sample_energy, dtype=float)[keep]
     else:
-        r, a = prob.radar_range_m[rows], prob.radar_azimuth_rad[rows]
-        radar = np.stack([r * np.cos(a), r * np.sin(a), np.zeros_like(r)], axis=1)
-        pts = transform_points(T_lidar_radar, radar)
-        pts = np.einsum("nij,nj->ni", T_frame_lidar[rows][:, :3, :3], pts) + T_frame_lidar[rows][:, :3, 3]
-        energy = None
-    return {"radar_xyz": pts, "radar_energy": energy, "target_centres": centres, "lidar_xyz": lidar_xyz}
+        pts, energy = measured, None
+    return {"radar_xyz": pts, "radar_energy": energy, "radar_centres": measured, "target_centres": centres,
+            "lidar_xyz": lidar_xyz}
 
 
 def _overlay_figure(inp: ReportInput, primary: str, init_T: FloatArray) -> bytes:
@@ -438,7 +438,8 @@ def _overlay_figure(inp: ReportInput, primary: str, init_T: FloatArray) -> bytes
             name = "bird's-eye view" if view == "bev" else "side view"
             plots.plot_overlay(axes[row, col], view, d["radar_xyz"], lidar_xyz=d["lidar_xyz"],
                                target_centres=d["target_centres"], circumradius_m=inp.problem.circumradius_m,
-                               radar_energy=d["radar_energy"], title=f"{label}: {name} ({frame})")
+                               radar_energy=d["radar_energy"], radar_centres=d["radar_centres"],
+                               title=f"{label}: {name} ({frame})")
     # the same limits on both sides, so the two columns compare point for point
     for row in range(2):
         a, b = axes[row, 0], axes[row, 1]
@@ -638,8 +639,8 @@ def _html(inp: ReportInput, primary: str, t: Mapping[str, Any], figs: Mapping[st
                           _img(figs, "fig-10", "Fig. 10 regression error histograms")))
     parts.append(_section("loss-curves", "Loss curves", _img(figs, "loss-curves", "loss curves")))
     parts.append(_section("overlay", "Radar over lidar: initial guess against the calibration",
-                          "<p>Radar cells around every target (colour: energy) taken into the lidar frame, with the "
-                          "lidar target spheres (black). Bird's-eye view above, side view (horizontal distance "
+                          "<p>Radar cells around every target (colour: energy) and the radar's target centres (red rings) "
+                          "taken into the lidar frame, with the lidar target spheres (black). Bird's-eye view above, side view (horizontal distance "
                           "against height) below: with a good extrinsic the returns sit on the targets in both.</p>"
                           + _img(figs, "overlay", "radar over lidar overlay")))
     res_cols = [("rank", "#", 0), ("obs_id", "obs", 0), ("scene", "scene", -1), ("stop", "stop", 0),
