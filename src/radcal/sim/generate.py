@@ -1,0 +1,314 @@
+"""simulate_dataset (dataset format v1 + ground_truth.yaml) and simulate_problem (problem format v1).
+
+Recording layout. A real bag is continuous, but full-rate lidar over ~100 stops would take far
+longer than the 3-minute budget and gigabytes of disk, and the calibration only uses the stops.
+So each stop is recorded in a short window: `approach_s` before it, the stop itself
+(`stop_duration_s`), and `depart_s` after it. Inside the window the radar runs continuously at
+4 Hz (every scan wholly inside the window is written; with the default 1.5 s stop at least five
+are wholly inside the stop), the lidar keeps `moving_lidar_frames` frames before and after the
+stop (taken while the robot brakes or pulls away, so they are distorted) and
+`static_lidar_frames` inside it; the IMU is continuous over the whole scene (it is cheap). All
+sensors share one clock (file times are `EPOCH_US` + scene time) and a scene's frames lie on
+each sensor's own fixed grid, so they look like a bag with gaps.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from radcal.config import DatasetConfig, InitialGuess, LidarSpec, RadarSpec, TargetSpec
+from radcal.geometry import invert_transform, transform_from_xyz_rpy
+from radcal.sim.presets import SimConfig, make_config
+from radcal.sim.scene import Scene, build_scene
+from radcal.types import CalibrationProblem, GroundTruth
+
+log = logging.getLogger(__name__)
+
+EPOCH_US = 1_700_000_000_000_000
+"""File timestamps are this plus scene time: a plausible Unix time in microseconds."""
+
+SCENE_GAP_US = 1_000_000_000
+"""Scene k starts k * SCENE_GAP_US after EPOCH_US, so scenes never share a timestamp."""
+
+Progress = Callable[[str, int, int], None]
+"""progress(what, done, total): called as work advances (the CLI draws a bar from it)."""
+
+
+def _rngs(seed: int, scene_index: int, n: int) -> list[np.random.Generator]:
+    """Independent generators for one scene, the same for dataset and problem of the same seed."""
+    return [np.random.default_rng(s) for s in np.random.SeedSequence([seed, scene_index]).spawn(n)]
+
+
+def true_extrinsic(cfg: SimConfig) -> np.ndarray:
+    return transform_from_xyz_rpy(cfg.mount.xyz_m, cfg.mount.rpy_deg)
+
+
+def initial_guess(cfg: SimConfig, seed: int) -> InitialGuess:
+    """The true mount perturbed by the configured error on every axis, with seeded random signs."""
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 999_999]))
+    signs = rng.choice([-1.0, 1.0], size=6)
+    m = cfg.mount
+    rpy = tuple(float(v + s * m.guess_error_deg) for v, s in zip(m.rpy_deg, signs[:3]))
+    xyz = tuple(float(v + s * m.guess_error_m) for v, s in zip(m.xyz_m, signs[3:]))
+    return InitialGuess(xyz_m=xyz, rpy_deg=rpy)  # type: ignore[arg-type]
+
+
+def dataset_config(cfg: SimConfig, seed: int) -> DatasetConfig:
+    r = cfg.radar
+    return DatasetConfig(
+        radar=RadarSpec(
+            range_resolution_m=r.range_resolution_m, range_offset_m=0.0, encoder_size=r.encoder_size,
+            azimuth_direction="cw", elevation_beamwidth_deg=r.elevation_pattern.beamwidth_deg,
+            azimuth_beamwidth_deg=r.azimuth_pattern.beamwidth_deg,
+        ),
+        lidar=LidarSpec(fields=["x", "y", "z", "intensity"]),
+        targets=TargetSpec(count=cfg.scene.targets, circumradius_m=cfg.scene.circumradius_m),
+        initial_guess=initial_guess(cfg, seed),
+    )  # fmt: skip
+
+
+def scene_names(cfg: SimConfig) -> list[str]:
+    return [f"scene_{k:02d}" for k in range(cfg.scene.scenes)]
+
+
+# --- recording layout ---------------------------------------------------------------------------
+
+
+def radar_scan_times(scene: Scene, cfg: SimConfig, phase_s: float) -> list[float]:
+    """Start times (scene s) of the scans wholly inside any stop's recording window."""
+    m, period = cfg.motion, cfg.radar.rotation_period_s
+    times: set[float] = set()
+    for s, e in scene.trajectory.stops_s:
+        ws, we = s - m.approach_s, e + m.depart_s
+        k0 = int(np.ceil((ws - phase_s) / period))
+        k1 = int(np.floor((we - period - phase_s) / period))
+        times.update(round(phase_s + k * period, 6) for k in range(k0, k1 + 1))
+    return sorted(t for t in times if t >= 0)
+
+
+def lidar_frame_times(scene: Scene, cfg: SimConfig, phase_s: float) -> list[tuple[float, bool]]:
+    """(start time, static) of the lidar frames kept around each stop."""
+    m, period = cfg.motion, cfg.lidar.frame_period_s
+    out: set[tuple[float, bool]] = set()
+    grid = lambda k: round(phase_s + k * period, 6)  # noqa: E731
+    margin = 0.15  # moving frames end (start) this far from the stop: the robot is really moving
+    for s, e in scene.trajectory.stops_s:
+        inside = [grid(k) for k in range(int(np.ceil((s - phase_s) / period)), int(np.floor((e - period - phase_s) / period)) + 1)]
+        if inside:
+            mid = len(inside) // 2
+            pick = sorted(inside, key=lambda t: abs(inside.index(t) - mid))[: m.static_lidar_frames]
+            out.update((t, True) for t in pick)
+        before = [grid(k) for k in range(int(np.ceil((s - m.approach_s - phase_s) / period)), int(np.floor((s - margin - period - phase_s) / period)) + 1)]
+        after = [grid(k) for k in range(int(np.ceil((e + margin - phase_s) / period)), int(np.floor((e + m.depart_s - period - phase_s) / period)) + 1)]
+        out.update((t, False) for t in before[::-1][: m.moving_lidar_frames] if t >= 0)
+        out.update((t, False) for t in after[: m.moving_lidar_frames])
+    return sorted(out)
+
+
+# --- the dataset ---------------------------------------------------------------------------------
+
+
+def simulate_dataset(
+    out: str | Path,
+    preset: str = "paper",
+    seed: int = 0,
+    *,
+    force: bool = False,
+    progress: Progress | None = None,
+    **overrides: Any,
+) -> Path:
+    """Write a simulated dataset (format v1) with ground_truth.yaml into `out`; returns its root.
+
+    overrides are nested sections of SimConfig, e.g. scene={"stops": 5}, radar={"multipath": True}.
+    Same preset, seed and overrides give the same bytes.
+    """
+    from radcal.io.dataset import DatasetWriter
+    from radcal.sim.imu import simulate_imu
+    from radcal.sim.lidar import LidarSimulator
+    from radcal.sim.radar import RadarSimulator
+
+    cfg = make_config(preset, overrides)
+    T_radar_lidar = true_extrinsic(cfg)
+    T_lidar_radar = invert_transform(T_radar_lidar)
+    writer = DatasetWriter(out, dataset_config(cfg, seed), force=force)
+    names = scene_names(cfg)
+    gt_targets: dict[str, dict[int, np.ndarray]] = {}
+    gt_lidar: dict[str, dict[int, np.ndarray]] = {}
+    gt_static: dict[str, list[tuple[int, int]]] = {}
+    plans = []
+    for k, name in enumerate(names):
+        r_scene, r_radar, r_lidar, r_imu, r_phase = _rngs(seed, k, 5)
+        scene = build_scene(cfg, name, r_scene)
+        radar_phase = float(r_phase.uniform(0, cfg.radar.rotation_period_s))
+        lidar_phase = float(r_phase.uniform(0, cfg.lidar.frame_period_s))
+        plans.append((scene, radar_scan_times(scene, cfg, radar_phase), lidar_frame_times(scene, cfg, lidar_phase), r_radar, r_lidar, r_imu))
+    total = sum(len(p[1]) + len(p[2]) for p in plans)
+    done = 0
+    for k, (scene, radar_times, lidar_times, r_radar, r_lidar, r_imu) in enumerate(plans):
+        name = scene.name
+        epoch = EPOCH_US + k * SCENE_GAP_US
+        radar = RadarSimulator(scene, cfg.radar, T_lidar_radar)
+        for t in radar_times:
+            writer.add_radar(name, radar.scan(t, r_radar, epoch_us=epoch))
+            done += 1
+            if progress:
+                progress(name, done, total)
+        lidar = LidarSimulator(scene, cfg.lidar)
+        gt_lidar[name] = {}
+        for t, _static in lidar_times:
+            t_us = epoch + int(round(t * 1e6))
+            T_cols = scene.trajectory.T_scene_lidar(t + lidar.column_time_s)
+            writer.add_lidar(name, lidar.frame(T_cols, t_us, r_lidar))
+            gt_lidar[name][t_us] = T_cols[0]
+            done += 1
+            if progress:
+                progress(name, done, total)
+        imu = simulate_imu(scene.trajectory, cfg.imu, r_imu)
+        writer.write_imu(name, type(imu)(t_us=imu.t_us + epoch, gyro=imu.gyro, accel=imu.accel))
+        gt_targets[name] = {i: T for i, T in enumerate(scene.T_scene_target)}
+        gt_static[name] = [(epoch + int(round(s * 1e6)), epoch + int(round(e * 1e6))) for s, e in scene.trajectory.stops_s]
+    T_lidar_imu = np.eye(4)
+    T_lidar_imu[:3, 3] = cfg.imu.xyz_in_lidar_m
+    truth = GroundTruth(
+        T_radar_lidar=T_radar_lidar, T_scene_target=gt_targets, T_scene_lidar=gt_lidar,
+        static_windows_us=gt_static, T_lidar_imu=T_lidar_imu,
+    )  # fmt: skip
+    return writer.close(truth)
+
+
+# --- the calibration problem ---------------------------------------------------------------------
+
+
+def _refine_peak(values: np.ndarray, i: int) -> float:
+    """Sub-cell offset of a peak at index i by a parabola through it and its neighbours."""
+    if i <= 0 or i >= len(values) - 1:
+        return 0.0
+    a, b, c = float(values[i - 1]), float(values[i]), float(values[i + 1])
+    den = a - 2.0 * b + c
+    return 0.0 if den >= 0 else float(np.clip(0.5 * (a - c) / den, -0.5, 0.5))
+
+
+def simulate_problem(
+    out: str | Path | None = None,
+    preset: str = "paper",
+    seed: int = 0,
+    *,
+    force: bool = False,
+    progress: Progress | None = None,
+    **overrides: Any,
+) -> CalibrationProblem:
+    """A calibration problem straight from the geometry of the same scenes simulate_dataset makes.
+
+    Per stop and visible target: T_lidar_target with lidar-fit noise (problem.target_*_noise), the
+    radar centre from the peak of a simulated scan (the same radar model) near where the true
+    extrinsic puts the target, refined by parabolas in range and azimuth, and the scan's cells
+    within problem.sample_radius_m of that centre as energy samples. Targets occluded for the
+    lidar, outside its field of view, or weaker than problem.min_peak_snr_db are left out.
+    Written as problem format v1 to `out` when given.
+    """
+    from radcal.sim.lidar import OS1_128_BEAM_ALTITUDE_DEG, LidarSimulator
+    from radcal.sim.radar import RadarSimulator, navtech_encode
+
+    cfg = make_config(preset, overrides)
+    T_radar_lidar = true_extrinsic(cfg)
+    T_lidar_radar = invert_transform(T_radar_lidar)
+    pspec = cfg.problem
+    max_target_range = cfg.scene.target_range_m[1] + 2.0
+    radar_spec = cfg.radar.model_copy(update={"num_bins": int(min(cfg.radar.num_bins, np.ceil(max_target_range / cfg.radar.range_resolution_m)))})
+    rows: dict[str, list[Any]] = {k: [] for k in ("scene", "stop", "target", "T", "range", "az")}
+    samples_obs, samples_xyz, samples_e = [], [], []
+    alt_lo, alt_hi = np.radians(min(OS1_128_BEAM_ALTITUDE_DEG)), np.radians(max(OS1_128_BEAM_ALTITUDE_DEG))
+    noise_db = 10.0 * np.log10(cfg.radar.noise_mean_counts)
+    names = scene_names(cfg)
+    for k, name in enumerate(names):
+        r_scene, r_radar, _r_lidar, _r_imu, _r_phase, r_noise = _rngs(seed, k, 6)
+        scene = build_scene(cfg, name, r_scene)
+        radar = RadarSimulator(scene, radar_spec, T_lidar_radar)
+        lidar = LidarSimulator(scene, cfg.lidar.model_copy(update={"columns": 8, "beam_stride": 64}))
+        A, B = radar_spec.num_azimuths, radar_spec.num_bins
+        res = radar_spec.range_resolution_m
+        for stop_index, (s, _e) in enumerate(scene.trajectory.stops_s):
+            T_scene_lidar = scene.trajectory.T_scene_lidar(np.array([s + 0.1]))[0]
+            T_rows = np.broadcast_to(T_scene_lidar @ T_lidar_radar, (A, 4, 4)).copy()
+            scan = navtech_encode(radar.power_counts(T_rows, r_radar))
+            T_lidar_scene = invert_transform(T_scene_lidar)
+            for t_index, T_scene_target in enumerate(scene.T_scene_target):
+                T_lt = T_lidar_scene @ T_scene_target
+                c = T_lt[:3, 3]
+                dist = float(np.linalg.norm(c))
+                alt = np.arcsin(c[2] / dist)
+                if not (alt_lo <= alt <= alt_hi) or dist > cfg.lidar.max_range_m:
+                    continue
+                t_hit, _, _ = lidar.cast(T_scene_lidar[None, :3, 3], (T_scene_lidar[:3, :3] @ (c / dist))[None])
+                if np.isfinite(t_hit[0]) and t_hit[0] < dist - 1.5 * scene.circumradius_m:
+                    continue  # something else is in front of it
+                p = T_radar_lidar[:3, :3] @ c + T_radar_lidar[:3, 3]
+                r_true = float(np.linalg.norm(p[:2]))
+                az_true = float(np.arctan2(p[1], p[0]))
+                row0 = int(np.round(np.mod(-az_true / (2 * np.pi) * A, A)))
+                bin0 = int(np.floor(np.linalg.norm(p) / res))
+                win_rows = (row0 + np.arange(-3, 4)) % A
+                win_bins = np.clip(bin0 + np.arange(-11, 12), 0, B - 1)
+                win = scan[np.ix_(win_rows, win_bins)]
+                i, j = np.unravel_index(int(np.argmax(win)), win.shape)
+                if win[i, j] / 2.0 - noise_db < pspec.min_peak_snr_db:
+                    continue
+                peak_row, peak_bin = int(win_rows[i]), int(win_bins[j])
+                d_bin = _refine_peak(scan[peak_row], peak_bin)
+                col = scan[(peak_row + np.arange(-1, 2)) % A, peak_bin]
+                d_row = _refine_peak(col, 1)
+                range_m = (peak_bin + d_bin + 0.5) * res
+                az_m = float(radar.row_azimuth[peak_row] - d_row * 2.0 * np.pi / A)  # rows run clockwise
+                # lidar target fit noise, in the lidar frame
+                from scipy.spatial.transform import Rotation
+
+                dR = Rotation.from_rotvec(np.radians(r_noise.normal(0.0, pspec.target_rotation_noise_deg, 3))).as_matrix()
+                T_meas = T_lt.copy()
+                T_meas[:3, :3] = T_lt[:3, :3] @ dR
+                T_meas[:3, 3] = c + r_noise.normal(0.0, pspec.target_position_noise_m, 3)
+                obs_row = len(rows["scene"])
+                rows["scene"].append(name), rows["stop"].append(stop_index), rows["target"].append(t_index)
+                rows["T"].append(T_meas), rows["range"].append(range_m), rows["az"].append(az_m)
+                # samples: the scan's cells within sample_radius of the measured centre
+                centre = np.array([range_m * np.cos(az_m), range_m * np.sin(az_m)])
+                half_rows = int(np.ceil(pspec.sample_radius_m / max(range_m - pspec.sample_radius_m, 0.3) / (2 * np.pi / A))) + 1
+                rr = (peak_row + np.arange(-half_rows, half_rows + 1)) % A
+                hb = int(np.ceil(pspec.sample_radius_m / res)) + 1
+                bb = np.arange(max(peak_bin - hb, 0), min(peak_bin + hb + 1, B))
+                az_c = radar.row_azimuth[rr][:, None]
+                r_c = ((bb + 0.5) * res)[None, :]
+                x, y = r_c * np.cos(az_c), r_c * np.sin(az_c)
+                near = np.hypot(x - centre[0], y - centre[1]) <= pspec.sample_radius_m
+                e = scan[np.ix_(rr, bb)]
+                samples_obs.append(np.full(int(near.sum()), obs_row))
+                samples_xyz.append(np.stack([x[near], y[near], np.zeros(int(near.sum()))], 1))
+                samples_e.append(e[near].astype(float))
+            if progress:
+                progress(name, stop_index + 1, len(scene.trajectory.stops_s))
+    K = len(rows["scene"])
+    problem = CalibrationProblem(
+        obs_id=np.arange(K, dtype=np.int64), scene=tuple(rows["scene"]),
+        stop=np.asarray(rows["stop"], dtype=np.int64), target=np.asarray(rows["target"], dtype=np.int64),
+        T_lidar_target=np.asarray(rows["T"]).reshape(K, 4, 4), radar_range_m=np.asarray(rows["range"], dtype=float),
+        radar_azimuth_rad=np.asarray(rows["az"], dtype=float),
+        T_radar_lidar_initial=initial_guess(cfg, seed).as_matrix(),
+        circumradius_m=cfg.scene.circumradius_m,
+        elevation_beamwidth_deg=cfg.radar.elevation_pattern.beamwidth_deg,
+        azimuth_beamwidth_deg=cfg.radar.azimuth_pattern.beamwidth_deg,
+        range_resolution_m=cfg.radar.range_resolution_m,
+        sample_obs_index=np.concatenate(samples_obs).astype(np.int64) if samples_obs else None,
+        sample_xyz_radar=np.concatenate(samples_xyz) if samples_xyz else None,
+        sample_energy=np.concatenate(samples_e) if samples_e else None,
+        T_radar_lidar_true=T_radar_lidar,
+        metadata={"simulator": {"preset": preset, "seed": seed, "elevation_pattern": cfg.radar.elevation_pattern.model_dump(mode="json")}},
+    )  # fmt: skip
+    if out is not None:
+        from radcal.io.problem import write_problem
+
+        write_problem(problem, out, force=force)
+    return problem

@@ -1,0 +1,432 @@
+"""A simulated yard: ground, clutter, reflectors on tripods, and the robot's stop-and-go trajectory.
+
+One `Scene` holds everything both sensors need: triangle meshes for the lidar (with a material
+per triangle), point scatterers for the radar (with RCS, facing normal and a fixed phase), the
+true target poses, and a `Trajectory` giving T_scene_lidar at any time. The robot is planar
+(flat ground, lidar `height_m` above it), drives straight between stops with a trapezoidal speed
+profile (ramp up, cruise, brake) and turns while it drives; at stops it is exactly still.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from radcal.sim.presets import SimConfig
+from radcal.sim.targets import box_mesh, reflector_mesh, target_transform
+
+FloatArray = NDArray[np.float64]
+
+# Lidar reflectivity (0..1) per material: the intensity channel and weak-return noise use it.
+MATERIALS: dict[str, float] = {
+    "ground": 0.15, "wall": 0.5, "pole": 0.6, "vehicle": 0.35, "bush": 0.25,
+    "tripod": 0.3, "metal": 0.9, "foam": 0.8,
+}  # fmt: skip
+MATERIAL_NAMES = tuple(MATERIALS)
+
+# Radar clutter per metre-ish patch (m^2 per scatterer point; a surface's points carry
+# sigma0 * area and fall with cos^2 of incidence through their normal).
+WALL_SIGMA0 = 0.3  # about -5 dB: concrete/brick at 77 GHz near normal incidence
+VEHICLE_SIGMA0 = 0.8
+POLE_RCS_M2 = 1.0  # per 0.25 m of metal pole, omnidirectional
+WHEEL_RCS_M2 = 3.0  # wheel arches and bumpers: bright points of a parked vehicle
+BUSH_RCS_M2 = 0.02  # mean (exponential) of a vegetation scatterer
+TRIPOD_RCS_M2 = 0.01
+
+
+@dataclass
+class Mesh:
+    vertices: FloatArray  # (V, 3) scene frame
+    triangles: NDArray[np.int32]  # (T, 3)
+    material: NDArray[np.int32]  # (T,) index into MATERIAL_NAMES
+
+
+@dataclass
+class Scatterers:
+    """Radar point scatterers (scene frame). normal zero means omnidirectional."""
+
+    xyz: FloatArray  # (N, 3)
+    rcs_m2: FloatArray  # (N,)
+    normal: FloatArray  # (N, 3)
+    phase_rad: FloatArray  # (N,)
+
+
+@dataclass
+class Trajectory:
+    """Piecewise motion of the lidar frame: drive segments and stops, contiguous in time.
+
+    Segment k runs from t0_s[k] for duration_s[k], from (xy0, yaw0) to (xy1, yaw1); a stop has
+    equal ends. Times are seconds from the scene's start.
+    """
+
+    t0_s: FloatArray
+    duration_s: FloatArray
+    xy0: FloatArray  # (S, 2)
+    xy1: FloatArray
+    yaw0: FloatArray
+    yaw1: FloatArray
+    ramp_s: float
+    height_m: float
+    stops_s: FloatArray  # (P, 2) start, end of each stop
+
+    @property
+    def end_s(self) -> float:
+        return float(self.t0_s[-1] + self.duration_s[-1])
+
+    def _profile(self, t_s: FloatArray) -> tuple[NDArray[np.int64], FloatArray, FloatArray, FloatArray]:
+        """Segment index and normalised progress u, du/dt, d2u/dt2 at times t_s."""
+        t = np.clip(np.asarray(t_s, dtype=float), 0.0, self.end_s)
+        k = np.clip(np.searchsorted(self.t0_s, t, side="right") - 1, 0, len(self.t0_s) - 1)
+        T = self.duration_s[k]
+        tau = t - self.t0_s[k]
+        r = np.minimum(self.ramp_s, T / 2.0)
+        vp = 1.0 / (T - r)  # peak normalised speed: the trapezoid covers u = 0..1
+        a = vp / r
+        up = tau < r
+        down = tau > T - r
+        u = np.where(up, 0.5 * a * tau**2, vp * (tau - r / 2.0))
+        u = np.where(down, 1.0 - 0.5 * a * (T - tau) ** 2, u)
+        du = np.where(up, a * tau, np.where(down, a * (T - tau), vp))
+        ddu = np.where(up, a, np.where(down, -a, 0.0))
+        return k, np.clip(u, 0.0, 1.0), du, ddu
+
+    def planar(self, t_s: FloatArray) -> dict[str, FloatArray]:
+        """xy (N, 2), yaw (N,), their first and second time derivatives at times t_s."""
+        k, u, du, ddu = self._profile(t_s)
+        dxy = self.xy1[k] - self.xy0[k]
+        dyaw = self.yaw1[k] - self.yaw0[k]
+        return {
+            "xy": self.xy0[k] + u[:, None] * dxy,
+            "yaw": self.yaw0[k] + u * dyaw,
+            "vxy": du[:, None] * dxy,
+            "yaw_rate": du * dyaw,
+            "axy": ddu[:, None] * dxy,
+            "yaw_acc": ddu * dyaw,
+        }
+
+    def T_scene_lidar(self, t_s: FloatArray) -> FloatArray:
+        """(N, 4, 4) lidar poses at times t_s (seconds)."""
+        p = self.planar(np.atleast_1d(t_s))
+        n = len(p["yaw"])
+        c, s = np.cos(p["yaw"]), np.sin(p["yaw"])
+        T = np.zeros((n, 4, 4))
+        T[:, 0, 0], T[:, 0, 1], T[:, 1, 0], T[:, 1, 1] = c, -s, s, c
+        T[:, 2, 2] = 1.0
+        T[:, 3, 3] = 1.0
+        T[:, :2, 3] = p["xy"]
+        T[:, 2, 3] = self.height_m
+        return T
+
+    def is_static(self, t_s: FloatArray) -> NDArray[np.bool_]:
+        t = np.asarray(t_s, dtype=float)[..., None]
+        return np.any((t >= self.stops_s[:, 0]) & (t <= self.stops_s[:, 1]), axis=-1)
+
+
+@dataclass
+class Scene:
+    name: str
+    meshes: list[Mesh]
+    scatterers: Scatterers
+    T_scene_target: FloatArray  # (K, 4, 4)
+    trajectory: Trajectory
+    circumradius_m: float
+    centre_xy: FloatArray = field(default_factory=lambda: np.zeros(2))
+
+    def combined_mesh(self) -> Mesh:
+        verts, tris, mats = [], [], []
+        offset = 0
+        for m in self.meshes:
+            verts.append(m.vertices)
+            tris.append(m.triangles + offset)
+            mats.append(m.material)
+            offset += len(m.vertices)
+        return Mesh(np.vstack(verts), np.vstack(tris).astype(np.int32), np.concatenate(mats).astype(np.int32))
+
+
+# --- building blocks --------------------------------------------------------------------------
+
+
+def _mesh(vertices: FloatArray, triangles: NDArray[np.int32], material: str | NDArray[np.int32]) -> Mesh:
+    if isinstance(material, str):
+        mat = np.full(len(triangles), MATERIAL_NAMES.index(material), dtype=np.int32)
+    else:
+        mat = np.asarray(material, dtype=np.int32)
+    return Mesh(np.asarray(vertices, dtype=float), np.asarray(triangles, dtype=np.int32), mat)
+
+
+def _transform_vertices(v: FloatArray, yaw: float, xyz: FloatArray) -> FloatArray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return v @ R.T + np.asarray(xyz, dtype=float)
+
+
+def _cylinder(radius: float, height: float, segments: int = 12) -> tuple[FloatArray, NDArray[np.int32]]:
+    """A closed vertical cylinder from z = 0 to height, axis through the origin."""
+    ang = np.linspace(0.0, 2.0 * np.pi, segments, endpoint=False)
+    ring = np.stack([radius * np.cos(ang), radius * np.sin(ang)], axis=1)
+    v = np.vstack([np.c_[ring, np.zeros(segments)], np.c_[ring, np.full(segments, height)], [[0, 0, 0], [0, 0, height]]])
+    tris = []
+    for i in range(segments):
+        j = (i + 1) % segments
+        tris += [[i, j, segments + i], [j, segments + j, segments + i]]
+        tris += [[2 * segments, j, i], [2 * segments + 1, segments + i, segments + j]]
+    return v, np.asarray(tris, dtype=np.int32)
+
+
+def _ellipsoid(radii: FloatArray, n_lat: int = 6, n_lon: int = 10) -> tuple[FloatArray, NDArray[np.int32]]:
+    lat = np.linspace(-np.pi / 2, np.pi / 2, n_lat + 1)[1:-1]
+    lon = np.linspace(0, 2 * np.pi, n_lon, endpoint=False)
+    v = [[0, 0, -1.0]]
+    for la in lat:
+        for lo in lon:
+            v.append([np.cos(la) * np.cos(lo), np.cos(la) * np.sin(lo), np.sin(la)])
+    v.append([0, 0, 1.0])
+    v = np.asarray(v) * np.asarray(radii)
+    tris = []
+    top = len(v) - 1
+    for j in range(n_lon):
+        tris.append([0, 1 + (j + 1) % n_lon, 1 + j])
+    for i in range(n_lat - 2):
+        for j in range(n_lon):
+            a, b = 1 + i * n_lon + j, 1 + i * n_lon + (j + 1) % n_lon
+            c, d = a + n_lon, b + n_lon
+            tris += [[a, b, c], [b, d, c]]
+    base = 1 + (n_lat - 2) * n_lon
+    for j in range(n_lon):
+        tris.append([top, base + j, base + (j + 1) % n_lon])
+    return v, np.asarray(tris, dtype=np.int32)
+
+
+def _surface_points(
+    length: float, height: float, step: float, heights: FloatArray | None = None
+) -> FloatArray:
+    """Points (u, z) on a vertical strip of the given length, centred on u = 0."""
+    u = np.arange(-length / 2 + step / 2, length / 2, step)
+    z = np.arange(0.25, height, 0.5) if heights is None else heights
+    uu, zz = np.meshgrid(u, z, indexing="ij")
+    return np.stack([uu.ravel(), zz.ravel()], axis=1)
+
+
+class _ScatterBuilder:
+    def __init__(self) -> None:
+        self.xyz: list[FloatArray] = []
+        self.rcs: list[FloatArray] = []
+        self.normal: list[FloatArray] = []
+
+    def add(self, xyz: FloatArray, rcs: FloatArray | float, normal: FloatArray | None = None) -> None:
+        xyz = np.atleast_2d(np.asarray(xyz, dtype=float))
+        self.xyz.append(xyz)
+        self.rcs.append(np.broadcast_to(np.asarray(rcs, dtype=float), (len(xyz),)).copy())
+        self.normal.append(np.zeros_like(xyz) if normal is None else np.broadcast_to(normal, xyz.shape).copy())
+
+    def build(self, rng: np.random.Generator) -> Scatterers:
+        if not self.xyz:
+            z = np.zeros((0, 3))
+            return Scatterers(z, np.zeros(0), z.copy(), np.zeros(0))
+        xyz = np.vstack(self.xyz)
+        return Scatterers(
+            xyz=xyz + rng.normal(0.0, 0.01, xyz.shape),  # sub-cell jitter: no grid-locked phases
+            rcs_m2=np.concatenate(self.rcs),
+            normal=np.vstack(self.normal),
+            phase_rad=rng.uniform(0.0, 2.0 * np.pi, len(xyz)),
+        )
+
+
+def _add_wall(meshes: list[Mesh], sc: _ScatterBuilder, centre: FloatArray, yaw: float, length: float, height: float) -> None:
+    thickness = 0.25
+    v, t = box_mesh(np.array([-length / 2, -thickness / 2, 0.0]), np.array([length / 2, thickness / 2, height]))
+    meshes.append(_mesh(_transform_vertices(v, yaw, [*centre, 0.0]), t, "wall"))
+    uz = _surface_points(length, height, 0.25)
+    # The face towards the scene centre carries the scatterers (the wall's local -y side faces in).
+    local = np.c_[uz[:, 0], np.full(len(uz), -thickness / 2), uz[:, 1]]
+    normal = _transform_vertices(np.array([[0.0, -1.0, 0.0]]), yaw, np.zeros(3))[0]
+    sc.add(_transform_vertices(local, yaw, [*centre, 0.0]), WALL_SIGMA0 * 0.25 * 0.5, normal)
+
+
+def _add_vehicle(meshes: list[Mesh], sc: _ScatterBuilder, centre: FloatArray, yaw: float) -> None:
+    L, W, H = 4.5, 1.8, 1.5
+    v, t = box_mesh(np.array([-L / 2, -W / 2, 0.25]), np.array([L / 2, W / 2, H]))
+    meshes.append(_mesh(_transform_vertices(v, yaw, [*centre, 0.0]), t, "vehicle"))
+    heights = np.array([0.4, 0.8, 1.2])
+    for length, offset, n_local in ((L, W / 2, (0, 1)), (L, -W / 2, (0, -1)), (W, L / 2, (1, 0)), (W, -L / 2, (-1, 0))):
+        uz = _surface_points(length, H, 0.3, heights)
+        if n_local[0] == 0:
+            local = np.c_[uz[:, 0], np.full(len(uz), offset), uz[:, 1]]
+        else:
+            local = np.c_[np.full(len(uz), offset), uz[:, 0], uz[:, 1]]
+        normal = _transform_vertices(np.array([[n_local[0], n_local[1], 0.0]], dtype=float), yaw, np.zeros(3))[0]
+        sc.add(_transform_vertices(local, yaw, [*centre, 0.0]), VEHICLE_SIGMA0 * 0.3 * 0.4, normal)
+    wheels = np.array([[sx * 1.4, sy * W / 2, 0.35] for sx in (1, -1) for sy in (1, -1)])
+    sc.add(_transform_vertices(wheels, yaw, [*centre, 0.0]), WHEEL_RCS_M2)
+
+
+def _add_pole(meshes: list[Mesh], sc: _ScatterBuilder, xy: FloatArray, radius: float, height: float) -> None:
+    v, t = _cylinder(radius, height)
+    meshes.append(_mesh(v + [*xy, 0.0], t, "pole"))
+    z = np.arange(0.125, height, 0.25)
+    sc.add(np.c_[np.full(len(z), xy[0]), np.full(len(z), xy[1]), z], POLE_RCS_M2)
+
+
+def _add_bush(meshes: list[Mesh], sc: _ScatterBuilder, xy: FloatArray, radii: FloatArray, rng: np.random.Generator) -> None:
+    v, t = _ellipsoid(radii)
+    centre = np.array([*xy, radii[2]])
+    meshes.append(_mesh(v + centre, t, "bush"))
+    n = 25
+    inside = rng.uniform(-1.0, 1.0, (4 * n, 3))
+    inside = inside[np.linalg.norm(inside, axis=1) < 1.0][:n] * radii + centre
+    sc.add(inside, rng.exponential(BUSH_RCS_M2, len(inside)))
+
+
+def _add_target(meshes: list[Mesh], sc: _ScatterBuilder, T_scene_target: FloatArray, circumradius_m: float, foam: bool) -> None:
+    v, t, part = reflector_mesh(circumradius_m, foam)
+    vs = v @ T_scene_target[:3, :3].T + T_scene_target[:3, 3]
+    mats = np.where(part == 0, MATERIAL_NAMES.index("metal"), MATERIAL_NAMES.index("foam"))
+    meshes.append(_mesh(vs, t, mats.astype(np.int32)))
+    # Tripod: a 3 cm mast from the ground to just under the reflector, weakly radar-reflective.
+    top = T_scene_target[2, 3] - circumradius_m
+    if top > 0.05:
+        mv, mt = _cylinder(0.015, top, segments=6)
+        meshes.append(_mesh(mv + [T_scene_target[0, 3], T_scene_target[1, 3], 0.0], mt, "tripod"))
+        z = np.arange(0.15, top, 0.3)
+        sc.add(np.c_[np.full(len(z), T_scene_target[0, 3]), np.full(len(z), T_scene_target[1, 3]), z], TRIPOD_RCS_M2)
+
+
+# --- the scene --------------------------------------------------------------------------------
+
+
+def _place_targets(cfg: SimConfig, rng: np.random.Generator) -> FloatArray:
+    s = cfg.scene
+    lo, hi = s.target_height_m
+    xyz = []
+    for k in range(s.targets):
+        for _ in range(1000):
+            r = s.target_spread_m * np.sqrt(rng.uniform())
+            a = rng.uniform(0, 2 * np.pi)
+            p = np.array([r * np.cos(a), r * np.sin(a)])
+            if all(np.linalg.norm(p - q[:2]) > 2.5 for q in xyz):
+                break
+        # Heights spread evenly over the range (then shuffled), so every scene has low and high targets.
+        xyz.append(np.array([p[0], p[1], 0.0]))
+    heights = lo + (hi - lo) * (np.arange(s.targets) + rng.uniform(0.2, 0.8, s.targets)) / s.targets
+    rng.shuffle(heights)
+    return np.array([[q[0], q[1], h] for q, h in zip(xyz, heights)])
+
+
+def _place_stops(cfg: SimConfig, targets_xyz: FloatArray, obstacles: list[tuple[FloatArray, float]], rng: np.random.Generator) -> FloatArray:
+    """(P, 3) stop poses (x, y, yaw), ordered as a nearest-neighbour tour."""
+    s = cfg.scene
+    rmin, rmax = s.target_range_m
+    radius = min(rmax, s.extent_m - 3.0)
+    stops: list[FloatArray] = []
+    for _ in range(20000):
+        if len(stops) == s.stops:
+            break
+        r = radius * np.sqrt(rng.uniform())
+        a = rng.uniform(0, 2 * np.pi)
+        p = np.array([r * np.cos(a), r * np.sin(a)])
+        d = np.linalg.norm(targets_xyz[:, :2] - p, axis=1)
+        if d.min() < rmin or d.max() > rmax:
+            continue
+        if any(np.linalg.norm(p - c) < rad + 1.5 for c, rad in obstacles):
+            continue
+        if any(np.linalg.norm(p - q[:2]) < 1.0 for q in stops):
+            continue
+        stops.append(np.array([p[0], p[1], rng.uniform(-np.pi, np.pi)]))
+    if not stops:
+        from radcal.errors import ConfigError
+
+        raise ConfigError("no stop satisfies the target range limits; widen scene.target_range_m or extent_m")
+    order = [0]
+    left = list(range(1, len(stops)))
+    while left:
+        last = stops[order[-1]][:2]
+        j = min(left, key=lambda i: np.linalg.norm(stops[i][:2] - last))
+        order.append(j)
+        left.remove(j)
+    return np.array([stops[i] for i in order])
+
+
+def _segment_duration(cfg: SimConfig, dist: float, dyaw: float) -> float:
+    m = cfg.motion
+    return max(dist / m.max_speed_m_s, abs(dyaw) / m.max_yaw_rate_rad_s, m.ramp_s) + m.ramp_s
+
+
+def _make_trajectory(cfg: SimConfig, stop_poses: FloatArray, rng: np.random.Generator) -> Trajectory:
+    """Start 3-5 m before the first stop, visit every stop, leave 3-5 m after the last."""
+    m = cfg.motion
+
+    def offset(pose: FloatArray) -> FloatArray:
+        a = rng.uniform(0, 2 * np.pi)
+        d = rng.uniform(3.0, 5.0)
+        return np.array([pose[0] + d * np.cos(a), pose[1] + d * np.sin(a), pose[2] + rng.uniform(-0.5, 0.5)])
+
+    waypoints = [offset(stop_poses[0]), *stop_poses, offset(stop_poses[-1])]
+    t0, dur, xy0, xy1, yaw0, yaw1, stops = [], [], [], [], [], [], []
+    t = 0.0
+    for i in range(len(waypoints) - 1):
+        a, b = waypoints[i], waypoints[i + 1]
+        dyaw = float(np.angle(np.exp(1j * (b[2] - a[2]))))  # turn the short way
+        T = _segment_duration(cfg, float(np.linalg.norm(b[:2] - a[:2])), dyaw)
+        t0.append(t), dur.append(T), xy0.append(a[:2]), xy1.append(b[:2]), yaw0.append(a[2]), yaw1.append(a[2] + dyaw)
+        waypoints[i + 1] = np.array([b[0], b[1], a[2] + dyaw])
+        t += T
+        if i < len(waypoints) - 2:  # a stop at waypoint i + 1
+            p = waypoints[i + 1]
+            t0.append(t), dur.append(m.stop_duration_s), xy0.append(p[:2]), xy1.append(p[:2]), yaw0.append(p[2]), yaw1.append(p[2])
+            stops.append((t, t + m.stop_duration_s))
+            t += m.stop_duration_s
+    return Trajectory(
+        t0_s=np.array(t0), duration_s=np.array(dur), xy0=np.array(xy0), xy1=np.array(xy1),
+        yaw0=np.array(yaw0), yaw1=np.array(yaw1), ramp_s=m.ramp_s, height_m=cfg.lidar.height_m,
+        stops_s=np.array(stops),
+    )  # fmt: skip
+
+
+def _random_ring(rng: np.random.Generator, r_lo: float, r_hi: float) -> FloatArray:
+    r = rng.uniform(r_lo, r_hi)
+    a = rng.uniform(0, 2 * np.pi)
+    return np.array([r * np.cos(a), r * np.sin(a)])
+
+
+def build_scene(cfg: SimConfig, name: str, rng: np.random.Generator) -> Scene:
+    """A random yard after cfg.scene: targets near the centre, clutter around, walls at the edge."""
+    s = cfg.scene
+    meshes: list[Mesh] = []
+    sc = _ScatterBuilder()
+    half = s.extent_m + 40.0
+    gv = np.array([[-half, -half, 0.0], [half, -half, 0.0], [half, half, 0.0], [-half, half, 0.0]])
+    meshes.append(_mesh(gv, np.array([[0, 1, 2], [0, 2, 3]], dtype=np.int32), "ground"))
+
+    targets_xyz = _place_targets(cfg, rng)
+    T_targets = np.stack([target_transform(p, rng.uniform(-np.pi, np.pi)) for p in targets_xyz])
+    for T in T_targets:
+        _add_target(meshes, sc, T, s.circumradius_m, s.foam)
+
+    obstacles: list[tuple[FloatArray, float]] = []
+    inner = s.target_spread_m + 3.0
+    for _ in range(s.walls):
+        a = rng.uniform(0, 2 * np.pi)
+        r = rng.uniform(0.85, 1.0) * s.extent_m
+        centre = np.array([r * np.cos(a), r * np.sin(a)])
+        _add_wall(meshes, sc, centre, a - np.pi / 2 + rng.uniform(-0.2, 0.2), rng.uniform(10, 25), rng.uniform(2.5, 4.0))
+    for _ in range(s.vehicles):
+        xy = _random_ring(rng, inner + 1.0, max(inner + 2.0, s.extent_m - 4.0))
+        _add_vehicle(meshes, sc, xy, rng.uniform(-np.pi, np.pi))
+        obstacles.append((xy, 2.5))
+    for _ in range(s.poles):
+        xy = _random_ring(rng, inner, s.extent_m)
+        _add_pole(meshes, sc, xy, rng.uniform(0.05, 0.12), rng.uniform(3.0, 6.0))
+        obstacles.append((xy, 0.2))
+    for _ in range(s.bushes):
+        xy = _random_ring(rng, inner - 1.0, s.extent_m)
+        radii = np.array([rng.uniform(0.3, 1.0), rng.uniform(0.3, 1.0), rng.uniform(0.3, 0.8)])
+        _add_bush(meshes, sc, xy, radii, rng)
+        obstacles.append((xy, float(radii[:2].max())))
+    for T in T_targets:
+        obstacles.append((T[:2, 3], 0.5))
+
+    stop_poses = _place_stops(cfg, targets_xyz, obstacles, rng)
+    trajectory = _make_trajectory(cfg, stop_poses, rng)
+    return Scene(name, meshes, sc.build(rng), T_targets, trajectory, s.circumradius_m)
