@@ -14,6 +14,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "report",
     "demo",
     "inspect",
+    "simulate",
     # "inspect", "simulate", "calibrate", ... : one line per command module
 )
 

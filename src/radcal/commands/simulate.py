@@ -1,0 +1,90 @@
+"""`radcal simulate OUT --preset paper|quick --seed N [--problem] [--force] [--set KEY=VALUE ...]`.
+
+Writes a simulated dataset (format v1, with ground_truth.yaml) or, with --problem, a calibration
+problem (format v1, with the true extrinsic in problem.yaml). `--set scene.stops=5` overrides any
+simulator parameter (see radcal.sim.presets); the value is read as YAML.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any, Optional
+
+import typer
+
+
+def parse_overrides(items: list[str]) -> dict[str, Any]:
+    """`a.b=value` strings -> nested dict; the value is parsed as YAML (numbers, lists, true/false)."""
+    import yaml
+
+    from radcal.errors import ConfigError
+
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"--set expects KEY=VALUE (like scene.stops=5), got '{item}'")
+        node = out
+        parts = key.strip().split(".")
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+            if not isinstance(node, dict):
+                raise ConfigError(f"--set {key}: '{part}' is set to a value and used as a section")
+        try:
+            node[parts[-1]] = yaml.safe_load(value)
+        except yaml.YAMLError:
+            raise ConfigError(f"--set {key}: cannot read value '{value}'") from None
+    return out
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("simulate")
+    def simulate(
+        out: Path = typer.Argument(..., help="Folder to write (refused when it holds files, unless --force)."),
+        preset: str = typer.Option("paper", "--preset", help="paper (the paper's experiment) or quick (seconds)."),
+        seed: int = typer.Option(0, "--seed", help="Seed: same seed, same bytes."),
+        problem: bool = typer.Option(False, "--problem", help="Write a calibration problem instead of a dataset."),
+        force: bool = typer.Option(False, "--force", help="Replace what is in OUT."),
+        set_: Optional[list[str]] = typer.Option(None, "--set", help="Override a simulator parameter, e.g. scene.stops=5."),
+    ) -> None:
+        """Simulate a radar-lidar-IMU recording of corner reflectors with known truth."""
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+        from radcal.cli import console
+        from radcal.io.atomic import prepare_output_dir
+        from radcal.sim import make_config, simulate_dataset, simulate_problem
+
+        overrides = parse_overrides(set_ or [])
+        make_config(preset, overrides)  # a bad key or preset fails here, before any work
+        prepare_output_dir(out, force, what="simulation output folder")
+        t0 = time.perf_counter()
+        columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
+        with Progress(*columns, console=console, transient=True) as bar:
+            task = bar.add_task("simulating", total=None)
+
+            def progress(what: str, done: int, total: int) -> None:
+                bar.update(task, description=f"simulating {what}", completed=done, total=total)
+
+            if problem:
+                result = simulate_problem(out, preset, seed, force=True, progress=progress, **overrides)
+            else:
+                simulate_dataset(out, preset, seed, force=True, progress=progress, **overrides)
+        elapsed = time.perf_counter() - t0
+        if problem:
+            n_samples = 0 if result.sample_energy is None else len(result.sample_energy)
+            console.print(
+                f"wrote problem {out}: {result.num_observations} observations, {n_samples} energy samples"
+                f" ({preset}, seed {seed}, {elapsed:.1f} s)"
+            )
+        else:
+            from radcal.io.dataset import open_dataset
+
+            ds = open_dataset(out)
+            n_radar = sum(len(ds.radar_timestamps(s)) for s in ds.scenes)
+            n_lidar = sum(len(ds.lidar_timestamps(s)) for s in ds.scenes)
+            n_stops = sum(len(w) for w in ds.ground_truth.static_windows_us.values()) if ds.ground_truth else 0
+            console.print(
+                f"wrote dataset {out}: {len(ds.scenes)} scenes, {n_stops} stops, {n_radar} radar scans,"
+                f" {n_lidar} lidar frames ({preset}, seed {seed}, {elapsed:.1f} s)"
+            )
