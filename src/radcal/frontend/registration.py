@@ -1,0 +1,357 @@
+"""Scene maps: every stop's lidar sweep of one scene registered into one dense map.
+
+Per stop: voxel-downsample early (a full OS1-128 sweep is 262k points; the map needs far fewer),
+FPFH features on a coarse copy for global registration (RANSAC, Open3D), ICP refinement on a
+finer copy, then an Open3D pose graph over every pair of stops that overlap. The scene frame is
+the frame of the first registered stop's lidar. Robot odometry is not given, so between
+consecutive stops the global (FPFH) answer competes, after ICP, with two cheap guesses that are
+right whenever the robot moved little: no motion, and the previous stop-to-stop motion.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from radcal.config import MapConfig
+from radcal.errors import MissingDependencyError
+from radcal.geometry import invert_transform, transform_points
+
+log = logging.getLogger(__name__)
+
+FloatArray = NDArray[np.float64]
+
+
+def _o3d():
+    try:
+        import open3d as o3d
+    except ImportError:  # pragma: no cover - open3d is a core dependency
+        raise MissingDependencyError("scene maps need open3d: pip install open3d-cpu (Linux x86_64) or open3d") from None
+    return o3d
+
+
+@dataclass
+class PreparedSweep:
+    """One stop's sweep, downsampled: `fine` for ICP and the map, `coarse` + `fpfh` for RANSAC."""
+
+    stop_index: int
+    fine: object  # open3d.geometry.PointCloud with normals
+    coarse: object  # open3d.geometry.PointCloud with normals
+    fpfh: object  # open3d.pipelines.registration.Feature
+    fine_xyz: FloatArray  # (N, 3) the fine points
+    _gicp: tuple | None = None  # small_gicp (PointCloud with covariances, KdTree), built once
+
+    def gicp(self, num_threads: int = 1) -> tuple:
+        if self._gicp is None:
+            import small_gicp
+
+            cloud = small_gicp.PointCloud(self.fine_xyz)
+            tree = small_gicp.KdTree(cloud, num_threads=num_threads)
+            small_gicp.estimate_covariances(cloud, tree, num_neighbors=20, num_threads=num_threads)
+            self._gicp = (cloud, tree)
+        return self._gicp
+
+
+@dataclass(frozen=True)
+class PairRegistration:
+    """T_target_source of one stop pair after ICP, with its overlap quality."""
+
+    source: int
+    target: int
+    T_target_source: FloatArray  # (4, 4)
+    fitness: float  # fraction of source points with a target point within the ICP distance
+    rmse_m: float
+    how: str  # "fpfh", "identity", "previous" or "pose" (the guess that won)
+
+
+@dataclass(frozen=True)
+class SceneMap:
+    """Result of the map stage for one scene."""
+
+    scene: str
+    stop_index: tuple[int, ...]  # registered stops, in order
+    T_scene_lidar: FloatArray  # (S, 4, 4), row s for stop_index[s]
+    fitness: FloatArray  # (S,) best overlap with another stop after the pose graph
+    rmse_m: FloatArray  # (S,)
+    points: NDArray[np.float32]  # (N, 3) dense map in the scene frame, voxel-downsampled
+    dropped: tuple[str, ...] = ()  # one line per stop that did not register: which and why
+    edges: tuple[PairRegistration, ...] = ()
+    icp_backend: str = "small_gicp"
+
+    def pose_of(self, stop_index: int) -> FloatArray:
+        return self.T_scene_lidar[self.stop_index.index(stop_index)]
+
+
+def crop_range(xyz: FloatArray, min_range_m: float, max_range_m: float) -> FloatArray:
+    r = np.linalg.norm(xyz, axis=1)
+    keep = (r >= min_range_m) & (r <= max_range_m) & np.all(np.isfinite(xyz), axis=1)
+    return xyz[keep]
+
+
+def prepare_sweep(stop_index: int, xyz: FloatArray, config: MapConfig) -> PreparedSweep:
+    """Downsample a sweep (fine for ICP, coarse for FPFH), estimate normals and FPFH features."""
+    o3d = _o3d()
+    pts = crop_range(np.asarray(xyz, dtype=np.float64), config.min_range_m, config.max_range_m)
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+    fine = pcd.voxel_down_sample(config.icp_voxel_m)
+    fine.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=3 * config.icp_voxel_m, max_nn=30))
+    coarse = pcd.voxel_down_sample(config.voxel_size_m)
+    coarse.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=2 * config.voxel_size_m, max_nn=30))
+    fpfh = o3d.pipelines.registration.compute_fpfh_feature(
+        coarse, o3d.geometry.KDTreeSearchParamHybrid(radius=5 * config.voxel_size_m, max_nn=100)
+    )
+    return PreparedSweep(stop_index, fine, coarse, fpfh, np.asarray(fine.points))
+
+
+def global_registration(source: PreparedSweep, target: PreparedSweep, config: MapConfig, seed: int = 0) -> FloatArray:
+    """T_target_source from FPFH correspondences and RANSAC (Open3D), before refinement."""
+    o3d = _o3d()
+    reg = o3d.pipelines.registration
+    o3d.utility.random.seed(seed)
+    dist = 1.5 * config.voxel_size_m
+    result = reg.registration_ransac_based_on_feature_matching(
+        source.coarse,
+        target.coarse,
+        source.fpfh,
+        target.fpfh,
+        True,  # mutual filter
+        dist,
+        reg.TransformationEstimationPointToPoint(False),
+        3,
+        [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9), reg.CorrespondenceCheckerBasedOnDistance(dist)],
+        reg.RANSACConvergenceCriteria(config.ransac_max_iterations, 0.999),
+    )
+    return np.asarray(result.transformation)
+
+
+def refine(
+    source: PreparedSweep, target: PreparedSweep, init_T_target_source: FloatArray, config: MapConfig
+) -> tuple[FloatArray, float, float]:
+    """ICP refinement of T_target_source; returns it with Open3D's fitness and inlier RMSE.
+
+    Backends (MapConfig.icp_backend), measured on the same sweeps in benchmarks/bench_frontend.py:
+    small_gicp GICP and Open3D point-to-plane reach the same accuracy on these scenes (the
+    distribution of plane-rich outdoor scans suits both), small_gicp in a fraction of the time,
+    so it is the default; Open3D stays selectable as the reference implementation.
+    """
+    o3d = _o3d()
+    max_dist = config.icp_max_correspondence_m
+    init = np.asarray(init_T_target_source, dtype=np.float64)
+    if config.icp_backend == "small_gicp":
+        import small_gicp
+
+        T = init
+        target_cloud, target_tree = target.gicp(config.num_threads)
+        source_cloud, _ = source.gicp(config.num_threads)
+        # Coarse-to-fine correspondence distance: a wide first pass pulls in from a rough guess,
+        # the tight second pass keeps outliers (other objects, ground far off) from biasing.
+        for dist in (4 * max_dist, max_dist):
+            res = small_gicp.align(
+                target_cloud,
+                source_cloud,
+                target_tree,
+                init_T_target_source=T,
+                registration_type="GICP",
+                max_correspondence_distance=dist,
+                num_threads=config.num_threads,
+                max_iterations=config.icp_max_iterations,
+            )
+            T = np.asarray(res.T_target_source)
+    else:
+        reg = o3d.pipelines.registration
+        T = init
+        for dist in (4 * max_dist, max_dist):
+            res = reg.registration_icp(
+                source.fine,
+                target.fine,
+                dist,
+                T,
+                reg.TransformationEstimationPointToPlane(),
+                reg.ICPConvergenceCriteria(max_iteration=config.icp_max_iterations),
+            )
+            T = np.asarray(res.transformation)
+    ev = o3d.pipelines.registration.evaluate_registration(source.fine, target.fine, max_dist, T)
+    return T, float(ev.fitness), float(ev.inlier_rmse)
+
+
+def register_pair(
+    source: PreparedSweep,
+    target: PreparedSweep,
+    config: MapConfig,
+    guesses: Sequence[tuple[str, FloatArray]] = (),
+) -> PairRegistration:
+    """Best of FPFH+RANSAC and the given guesses, each refined by ICP (highest fitness, then lowest RMSE)."""
+    candidates: list[PairRegistration] = []
+    for how, init in guesses:
+        T, fit, rmse = refine(source, target, init, config)
+        candidates.append(PairRegistration(source.stop_index, target.stop_index, T, fit, rmse, how))
+    # A good guess saves the RANSAC, by far the most expensive step.
+    if not any(_accept(c, config) and c.fitness >= config.skip_global_fitness for c in candidates):
+        init = global_registration(source, target, config, seed=source.stop_index * 1000 + target.stop_index)
+        T, fit, rmse = refine(source, target, init, config)
+        candidates.append(PairRegistration(source.stop_index, target.stop_index, T, fit, rmse, "fpfh"))
+    return max(candidates, key=lambda c: (round(c.fitness, 3), -c.rmse_m))
+
+
+def _accept(pair: PairRegistration, config: MapConfig) -> bool:
+    return pair.fitness >= config.min_fitness and pair.rmse_m <= config.max_rmse_m
+
+
+def _information(source: PreparedSweep, target: PreparedSweep, T: FloatArray, config: MapConfig) -> FloatArray:
+    o3d = _o3d()
+    return np.asarray(
+        o3d.pipelines.registration.get_information_matrix_from_point_clouds(
+            source.fine, target.fine, config.icp_max_correspondence_m, T
+        )
+    )
+
+
+def optimise_pose_graph(
+    poses: dict[int, FloatArray],
+    edges: Sequence[PairRegistration],
+    infos: Sequence[FloatArray],
+    config: MapConfig,
+) -> dict[int, FloatArray]:
+    """Open3D pose graph (Levenberg-Marquardt) over the stops; node 0 of `poses` is held fixed."""
+    o3d = _o3d()
+    reg = o3d.pipelines.registration
+    order = list(poses)
+    node = {s: i for i, s in enumerate(order)}
+    graph = reg.PoseGraph()
+    for s in order:
+        graph.nodes.append(reg.PoseGraphNode(poses[s]))
+    for e, info in zip(edges, infos):
+        uncertain = abs(node[e.source] - node[e.target]) != 1
+        graph.edges.append(reg.PoseGraphEdge(node[e.source], node[e.target], e.T_target_source, info, uncertain=uncertain))
+    option = reg.GlobalOptimizationOption(
+        max_correspondence_distance=config.icp_max_correspondence_m,
+        edge_prune_threshold=0.25,
+        preference_loop_closure=1.0,
+        reference_node=0,
+    )
+    with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
+        reg.global_optimization(graph, reg.GlobalOptimizationLevenbergMarquardt(), reg.GlobalOptimizationConvergenceCriteria(), option)
+    return {s: np.asarray(graph.nodes[node[s]].pose) for s in order}
+
+
+def build_scene_map(
+    scene: str,
+    stop_indices: Sequence[int],
+    load_sweep: Callable[[int], FloatArray],
+    config: MapConfig,
+    progress: Callable[[str], None] | None = None,
+) -> SceneMap:
+    """Register the sweeps of one scene's stops into one map (see the module docstring).
+
+    `load_sweep(stop_index)` returns that stop's lidar points (N, 3) in its lidar frame; sweeps are
+    loaded one at a time and only their downsampled copies are kept.
+    """
+    sweeps: dict[int, PreparedSweep] = {}
+    for s in stop_indices:
+        sweeps[s] = prepare_sweep(s, load_sweep(s), config)
+        if progress:
+            progress(f"{scene}: prepared stop {s}")
+    dropped: list[str] = []
+    poses: dict[int, FloatArray] = {}
+    edges: list[PairRegistration] = []
+    previous_motion = np.eye(4)
+    for s in stop_indices:
+        if len(sweeps[s].fine_xyz) < 100:
+            dropped.append(f"{scene} stop {s}: dropped, its sweep has only {len(sweeps[s].fine_xyz)} points after downsampling")
+            continue
+        if not poses:
+            poses[s] = np.eye(4)
+            continue
+        placed = list(poses)
+        best: PairRegistration | None = None
+        # Most recent registered stops first: they are the likeliest to overlap.
+        for t in reversed(placed[-config.max_parent_tries :]):
+            guesses = [("identity", np.eye(4))]
+            if t == placed[-1]:
+                guesses.append(("previous", invert_transform(previous_motion)))
+            pair = register_pair(sweeps[s], sweeps[t], config, guesses)
+            if best is None or pair.fitness > best.fitness:
+                best = pair
+            if _accept(pair, config):
+                break
+        assert best is not None
+        if not _accept(best, config):
+            dropped.append(
+                f"{scene} stop {s}: dropped, it does not register to any earlier stop "
+                f"(best fitness {best.fitness:.2f} < {config.min_fitness} or RMSE {best.rmse_m:.3f} m > {config.max_rmse_m} m, "
+                f"against stop {best.target})"
+            )
+            continue
+        poses[s] = poses[best.target] @ best.T_target_source
+        if best.target == placed[-1]:
+            previous_motion = invert_transform(best.T_target_source)
+        edges.append(best)
+        if progress:
+            progress(f"{scene}: registered stop {s} ({best.how}, fitness {best.fitness:.2f})")
+    for line in dropped:
+        log.warning(line)
+    edges += _loop_closures(sweeps, poses, {(e.source, e.target) for e in edges}, config)
+    if len(poses) > 2 and len(edges) >= len(poses):
+        infos = [_information(sweeps[e.source], sweeps[e.target], e.T_target_source, config) for e in edges]
+        poses = optimise_pose_graph(poses, edges, infos, config)
+    order = list(poses)
+    T = np.stack([poses[s] for s in order]) if order else np.zeros((0, 4, 4))
+    fitness, rmse = _final_quality(sweeps, poses, edges, config)
+    points = _dense_map(sweeps, poses, config)
+    return SceneMap(scene, tuple(order), T, fitness, rmse, points, tuple(dropped), tuple(edges), config.icp_backend)
+
+
+def _loop_closures(
+    sweeps: dict[int, PreparedSweep], poses: dict[int, FloatArray], done: set[tuple[int, int]], config: MapConfig
+) -> list[PairRegistration]:
+    """ICP between every further pair of stops closer than loop_closure_radius_m that overlaps enough."""
+    out = []
+    order = list(poses)
+    for i, s in enumerate(order):
+        for t in order[:i]:
+            if (s, t) in done or (t, s) in done:
+                continue
+            if np.linalg.norm(poses[s][:3, 3] - poses[t][:3, 3]) > config.loop_closure_radius_m:
+                continue
+            init = invert_transform(poses[t]) @ poses[s]
+            T, fit, rmse = refine(sweeps[s], sweeps[t], init, config)
+            moved = np.linalg.norm(T[:3, 3] - init[:3, 3])
+            pair = PairRegistration(s, t, T, fit, rmse, "pose")
+            if _accept(pair, config) and moved < config.loop_closure_radius_m * 0.1:
+                out.append(pair)
+    return out
+
+
+def _final_quality(
+    sweeps: dict[int, PreparedSweep], poses: dict[int, FloatArray], edges: Sequence[PairRegistration], config: MapConfig
+) -> tuple[FloatArray, FloatArray]:
+    """Per stop, the overlap with its best partner under the final poses (fitness, RMSE)."""
+    o3d = _o3d()
+    order = list(poses)
+    fitness = np.full(len(order), np.nan)
+    rmse = np.full(len(order), np.nan)
+    if len(order) == 1:
+        return np.ones(1), np.zeros(1)
+    for e in edges:
+        T = invert_transform(poses[e.target]) @ poses[e.source]
+        ev = o3d.pipelines.registration.evaluate_registration(
+            sweeps[e.source].fine, sweeps[e.target].fine, config.icp_max_correspondence_m, T
+        )
+        for s in (e.source, e.target):
+            k = order.index(s)
+            if not ev.fitness <= fitness[k]:  # also replaces NaN
+                fitness[k], rmse[k] = ev.fitness, ev.inlier_rmse
+    return fitness, rmse
+
+
+def _dense_map(sweeps: dict[int, PreparedSweep], poses: dict[int, FloatArray], config: MapConfig) -> NDArray[np.float32]:
+    o3d = _o3d()
+    parts = [transform_points(poses[s], sweeps[s].fine_xyz) for s in poses]
+    if not parts:
+        return np.zeros((0, 3), np.float32)
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.concatenate(parts)))
+    return np.asarray(pcd.voxel_down_sample(config.map_voxel_m).points, dtype=np.float32)

@@ -1,0 +1,256 @@
+"""Targets: find each reflector in a scene map and fit its model to get T_scene_target.
+
+Detection runs on the dense (voxelised) map: ground removal (RANSAC plane), DBSCAN clustering,
+and gates on the cluster's shape: a reflector is a compact head of about two circumradii on a
+thin mast (or on nothing), unlike poles (thin and tall), bushes (wide down to the ground),
+walls and vehicles (large). The fit runs on the raw points of every stop's sweep near the head,
+so the map's voxel size does not limit the accuracy.
+
+The model is the simulator's own geometry (radcal.sim.targets.reflector_mesh: three orthogonal
+plates plus two foam blocks); the plates alone are symmetric under the 24 rotations of a cube,
+the foam makes the orientation unique. The fit is point-to-plane ICP of the data onto the model
+surface from many starting orientations, scored by the truncated data-to-model distance.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial import cKDTree
+from scipy.spatial.transform import Rotation
+
+from radcal.config import TargetDetectConfig
+from radcal.geometry import invert_transform, make_transform, transform_points
+from radcal.types import TargetPose
+
+log = logging.getLogger(__name__)
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class TargetCandidate:
+    """A cluster that passed the shape gates: the centre of its head and the head's size."""
+
+    centre: FloatArray  # (3,) scene frame
+    bottom_height_m: float  # height above the ground plane of the head's lowest point
+    extent: FloatArray  # (3,) axis-aligned size of the head
+    num_points: int
+
+
+@dataclass(frozen=True)
+class SceneTargets:
+    scene: str
+    targets: tuple[TargetPose, ...]
+    expected: int
+    candidates: int
+    warnings: tuple[str, ...] = ()
+
+
+def target_model_points(circumradius_m: float, spacing_m: float = 0.01) -> tuple[FloatArray, FloatArray]:
+    """Points (P, 3) and normals (P, 3) sampled on the reflector+foam surface, in the target frame.
+
+    Foam faces inside the metal octant they cover are kept: the lidar sees the foam's outside
+    only, and the truncated score does not mind unseen surface.
+    """
+    from radcal.sim.targets import reflector_mesh
+
+    v, t, _ = reflector_mesh(circumradius_m, foam=True)
+    tri = v[t]  # (T, 3, 3)
+    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    area = 0.5 * np.linalg.norm(cross, axis=1)
+    normals = cross / np.maximum(2 * area, 1e-12)[:, None]
+    n = int(area.sum() / spacing_m**2)
+    rng = np.random.default_rng(0)  # the model must be the same on every call
+    which = rng.choice(len(t), n, p=area / area.sum())
+    u, w = rng.random(n), rng.random(n)
+    flip = u + w > 1
+    u[flip], w[flip] = 1 - u[flip], 1 - w[flip]
+    e0, e1, e2 = tri[which, 0], tri[which, 1], tri[which, 2]
+    points = e0 + u[:, None] * (e1 - e0) + w[:, None] * (e2 - e0)
+    return points, normals[which]
+
+
+def remove_ground(points: FloatArray, distance_m: float, seed: int = 0) -> tuple[FloatArray, FloatArray]:
+    """(points above the ground plane, plane (a, b, c, d) with n up) by RANSAC (Open3D)."""
+    import open3d as o3d
+
+    o3d.utility.random.seed(seed)
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, dtype=np.float64)))
+    plane, _ = pcd.segment_plane(distance_m, 3, 1000)
+    plane = np.asarray(plane, dtype=float)
+    if plane[2] < 0:
+        plane = -plane
+    height = points @ plane[:3] + plane[3]
+    return points[height > distance_m], plane
+
+
+def cluster(points: FloatArray, eps_m: float, min_points: int) -> list[FloatArray]:
+    """DBSCAN clusters (Open3D), largest first; noise dropped."""
+    import open3d as o3d
+
+    if len(points) == 0:
+        return []
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.asarray(points, dtype=np.float64)))
+    with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
+        labels = np.asarray(pcd.cluster_dbscan(eps_m, min_points))
+    out = [points[labels == k] for k in range(labels.max() + 1)] if labels.size else []
+    return sorted(out, key=len, reverse=True)
+
+
+def head_of(cluster_points: FloatArray, plane: FloatArray, circumradius_m: float, config: TargetDetectConfig) -> TargetCandidate | None:
+    """The cluster's head if it looks like a reflector on a mast, else None (see module docstring)."""
+    a = circumradius_m
+    height = cluster_points @ plane[:3] + plane[3]
+    top = height.max()
+    head = cluster_points[height >= top - config.head_height_factor * a]
+    below = cluster_points[height < top - config.head_height_factor * a]
+    lo, hi = head.min(axis=0), head.max(axis=0)
+    extent = hi - lo
+    horizontal = float(max(extent[0], extent[1]))
+    if not (config.min_size_factor * a <= horizontal <= config.max_size_factor * a):
+        return None
+    if np.linalg.norm(extent) > 2 * config.max_size_factor * a:
+        return None
+    if len(below):
+        # What lies under the head must be a mast: thin around the head's vertical axis.
+        centre_xy = head[:, :2].mean(axis=0)
+        spread = np.linalg.norm(below[:, :2] - centre_xy, axis=1)
+        if np.quantile(spread, 0.9) > config.max_mast_radius_m:
+            return None
+    return TargetCandidate(head.mean(axis=0), float(top - config.head_height_factor * a), extent, len(head))
+
+
+def detect_candidates(map_points: FloatArray, circumradius_m: float, config: TargetDetectConfig) -> tuple[list[TargetCandidate], FloatArray]:
+    above, plane = remove_ground(np.asarray(map_points, dtype=np.float64), config.ground_distance_m)
+    height = above @ plane[:3] + plane[3]
+    above = above[height < config.max_target_height_m]
+    out = []
+    for c in cluster(above, config.cluster_eps_m, config.dbscan_min_points):
+        cand = head_of(c, plane, circumradius_m, config)
+        if cand is not None:
+            out.append(cand)
+    return out, plane
+
+
+def candidate_rotations(num_yaw: int = 24) -> FloatArray:
+    """(R, 3, 3) starting orientations: the 24 proper cube rotations, each turned about the vertical.
+
+    The plates' faces line up with the data in one of the 24 cube orientations once the yaw is
+    right; the foam then tells them apart. Turning every one about z covers any mounting whose
+    plates are not tilted off those 24 by more than ICP's basin (tens of degrees).
+    """
+    cube = Rotation.create_group("O").as_matrix()  # 24
+    yaws = Rotation.from_euler("z", (np.arange(num_yaw) * 2 * np.pi / num_yaw)[:, None]).as_matrix()
+    from radcal.sim.targets import catch_rain_rotation
+
+    tilts = [np.eye(3), catch_rain_rotation()]
+    return np.array([y @ t @ c for y in yaws for t in tilts for c in cube])
+
+
+def _score(tree: cKDTree, pts_target: FloatArray, truncate_m: float) -> float:
+    d, _ = tree.query(pts_target, distance_upper_bound=truncate_m)
+    d = np.minimum(d, truncate_m)
+    return float(np.mean(d**2))
+
+
+def fit_target(points_scene: FloatArray, centre_guess: FloatArray | None, circumradius_m: float, config: TargetDetectConfig, seed: int = 0) -> tuple[FloatArray, float]:
+    """T_scene_target and the RMS point-to-model distance of the best fit of the model to the points."""
+    import open3d as o3d
+
+    model_xyz, model_normals = target_model_points(circumradius_m, config.model_spacing_m)
+    tree = cKDTree(model_xyz)
+    model = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(model_xyz))
+    model.normals = o3d.utility.Vector3dVector(model_normals)
+    pts = np.asarray(points_scene, dtype=np.float64)
+    rng = np.random.default_rng(seed)
+    sub = pts[rng.choice(len(pts), min(len(pts), 200), replace=False)]
+    centroid = pts.mean(axis=0) if centre_guess is None else np.asarray(centre_guess, float)
+    model_centroid = model_xyz.mean(axis=0)  # the foam puts it well off the target's origin
+    trunc = config.fit_truncate_m
+    # Coarse: score every start orientation, its centre placed so that the model's centroid
+    # lies on the data's, and keep the best few for ICP.
+    R = candidate_rotations(config.num_yaw_starts)  # (C, 3, 3)
+    # x_target = R^T (x_scene - centroid) + model_centroid, for all C starts at once
+    local = np.einsum("cji,nj->cni", R, sub - centroid) + model_centroid
+    d, _ = tree.query(local.reshape(-1, 3), distance_upper_bound=3 * trunc)
+    cost = np.mean(np.minimum(d, 3 * trunc).reshape(len(R), -1) ** 2, axis=1)
+    scored = [
+        (float(cost[c]), make_transform(R[c], centroid - R[c] @ model_centroid)) for c in np.argsort(cost)
+    ]
+    reg = o3d.pipelines.registration
+    data = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
+    best: tuple[float, FloatArray] | None = None
+    for _, T0 in scored[: config.num_icp_starts]:
+        init = invert_transform(T0)
+        T = init
+        for dist in (3 * trunc, trunc):
+            res = reg.registration_icp(
+                data, model, dist, T, reg.TransformationEstimationPointToPlane(reg.TukeyLoss(k=dist)),
+                reg.ICPConvergenceCriteria(max_iteration=40),
+            )
+            T = np.asarray(res.transformation)
+        s = _score(tree, transform_points(T, pts), trunc)
+        if best is None or s < best[0]:
+            best = (s, T)
+    assert best is not None
+    return invert_transform(best[1]), float(np.sqrt(best[0]))
+
+
+def gather_points(sweeps_scene: Iterable[FloatArray], centres: FloatArray, radius_m: float) -> list[FloatArray]:
+    """For each centre, the points of all sweeps (already in the scene frame) within radius_m of it."""
+    parts: list[list[FloatArray]] = [[] for _ in range(len(centres))]
+    for xyz in sweeps_scene:
+        if len(centres) == 0:
+            break
+        d = np.linalg.norm(xyz[:, None, :] - centres[None, :, :], axis=2) if len(xyz) * len(centres) < 5e7 else None
+        for k in range(len(centres)):
+            near = d[:, k] < radius_m if d is not None else np.linalg.norm(xyz - centres[k], axis=1) < radius_m
+            parts[k].append(xyz[near])
+    return [np.concatenate(p) if p else np.zeros((0, 3)) for p in parts]
+
+
+def find_targets(
+    scene: str,
+    map_points: FloatArray,
+    sweeps_scene: Iterable[FloatArray],
+    circumradius_m: float,
+    expected: int,
+    config: TargetDetectConfig,
+) -> SceneTargets:
+    """Detect and fit the reflectors of one scene; `sweeps_scene` yields each stop's raw points in the scene frame.
+
+    Keeps the `expected` best fits when more candidates pass (the rest are clutter that happened
+    to pass the gates); says so when fewer are found.
+    """
+    cands, plane = detect_candidates(map_points, circumradius_m, config)
+    centres = np.array([c.centre for c in cands]).reshape(-1, 3)
+    near = gather_points(sweeps_scene, centres, config.gather_radius_factor * circumradius_m)
+    fits = []
+    for k, (cand, pts) in enumerate(zip(cands, near)):
+        h = pts @ plane[:3] + plane[3]
+        # The mast (and the ground) below the head would pull the fit down.
+        pts = pts[(h > config.ground_distance_m) & (h >= cand.bottom_height_m)]
+        if len(pts) < config.min_points:
+            continue
+        T, rmse = fit_target(pts, None, circumradius_m, config, seed=k)
+        if rmse > config.max_fit_rmse_m:
+            continue
+        fits.append((rmse, T, len(pts)))
+    fits.sort(key=lambda f: f[0])
+    warnings = []
+    if len(fits) > expected:
+        warnings.append(f"{scene}: {len(fits)} reflector-like objects found, kept the {expected} best fits")
+        fits = fits[:expected]
+    if len(fits) < expected:
+        warnings.append(f"{scene}: found {len(fits)} of {expected} targets ({len(cands)} candidates passed the shape gates)")
+    # Stable ids: order by position (x, then y) so the id does not depend on fit order.
+    fits.sort(key=lambda f: (round(float(f[1][0, 3]), 1), float(f[1][1, 3])))
+    targets = tuple(TargetPose(scene, i, T, rmse, n) for i, (rmse, T, n) in enumerate(fits))
+    for w in warnings:
+        log.warning(w)
+    return SceneTargets(scene, targets, expected, len(cands), tuple(warnings))
