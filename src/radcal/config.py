@@ -167,7 +167,7 @@ class DatasetConfig(StrictModel):
 class StopsConfig(StrictModel):
     max_angular_rate_rad_s: float = Field(0.02, gt=0)
     max_accel_deviation_m_s2: float = Field(0.15, gt=0)
-    min_duration_s: float = Field(1.0, gt=0)
+    min_duration_s: float = Field(0.5, gt=0)  # two radar turns; the simulator's stops last 1-1.5 s
     lidar_motion_threshold_m: float = Field(0.02, gt=0)  # used when there is no IMU
     lidar_motion_threshold_deg: float = Field(0.1, gt=0)
     lidar_voxel_m: float = Field(0.1, gt=0)  # downsampling for the lidar motion check
