@@ -1,0 +1,379 @@
+"""Public dataset folders and Ouster captures -> dataset format v1 (DESIGN.md).
+
+- Boreas sequence (boreas-YYYY-MM-DD-HH-MM/): radar/<t_us>.png (Oxford layout; 0.0596 m bins
+  before BOREAS_RESOLUTION_CHANGE_S, 0.04381 m after, as pyboreas decodes them), lidar/<t_us>.bin
+  (x, y, z, intensity, ring, time: float32, time in s after the file name's stamp), and
+  calib/T_radar_lidar.txt, given for Boreas's z-down radar frame (x forward, y right, z down)
+  and converted here to radcal's z-up one (DESIGN.md). Range of bin i is (i + 0.5) * resolution,
+  as pyboreas's polar-to-Cartesian code has it: range offset 0 in DESIGN.md's formula.
+- Oxford Radar RobotCar sequence: radar/<t_us>.png (0.0438 m), velodyne_left/<t_us>.bin (float32
+  stored as 4 x N: all x, then all y, z, reflectance); extrinsics/*.txt (x y z roll pitch yaw of
+  each sensor in the vehicle's z-down frame) give T_radar_lidar when present.
+- RADIATE sequence: Navtech_Polar/NNNNNN.png (range rows x azimuth columns, 0.173611 m),
+  Navtech_Polar.txt and velo_lidar.txt ("Frame: NNNNNN Time: <epoch s>"), velo_lidar/NNNNNN.csv
+  (x, y, z, intensity, ring), and RADIATE's calibration YAML (lidar_calib T in metres, R in
+  degrees), with the convention measured on shared/realdata (radcal.io.radar_png.read_radiate_png).
+- Ouster .pcap (+ metadata .json) or .osf through ouster-sdk (radcal.io.ouster): lidar only.
+
+A known extrinsic goes into dataset.yaml's initial_guess (T_radar_lidar). alignment_score()
+says in metres how well a lidar frame placed by an extrinsic lies on the radar's bright cells.
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from radcal.errors import ConfigError, DatasetError, SensorFileError
+from radcal.geometry import (
+    check_transform,
+    invert_transform,
+    transform_from_xyz_rpy,
+    transform_points,
+    transform_to_xyz_rpy,
+)
+from radcal.io.rosbag import ImportSummary
+from radcal.types import LidarFrame, RadarScan
+
+log = logging.getLogger(__name__)
+
+BOREAS_RESOLUTION_CHANGE_S = 1_632_182_400  # 2021-09-21 00:00 UTC, pyboreas's `upgrade_time`
+BOREAS_RESOLUTION_BEFORE_M = 0.0596
+BOREAS_RESOLUTION_AFTER_M = 0.04381
+OXFORD_RANGE_RESOLUTION_M = 0.0438
+RADIATE_RANGE_RESOLUTION_M = 0.173611
+RADIATE_NUM_AZIMUTHS = 400
+
+Z_DOWN_TO_Z_UP = np.diag([1.0, -1.0, -1.0, 1.0])
+"""T_radcal_boreas for a radar frame: x forward, y right, z down -> x forward, y left, z up."""
+
+RADIATE_LIDAR_TO_RADAR_YAW_DEG = -90.0
+"""RADIATE's Velodyne frame has y forward; a yaw of -90 deg takes it to the radar's x forward."""
+
+KINDS = ("boreas", "oxford", "radiate", "ouster")
+ProgressFn = Callable[[int, str, int], None]
+
+
+# --- calibration files ------------------------------------------------------------------------
+
+
+def boreas_range_resolution(t_us: int) -> float:
+    """The Boreas radar's bin size at a time: 0.0596 m until 2021-09-21, 0.04381 m after."""
+    return BOREAS_RESOLUTION_AFTER_M if t_us / 1e6 > BOREAS_RESOLUTION_CHANGE_S else BOREAS_RESOLUTION_BEFORE_M
+
+
+def read_matrix_txt(path: str | Path) -> NDArray[np.float64]:
+    """A 4 x 4 transform written as text (4 rows of 4 numbers)."""
+    path = Path(path)
+    try:
+        values = np.loadtxt(path, dtype=np.float64, ndmin=2)
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"cannot read a 4 x 4 transform ({exc})", path) from None
+    if values.shape != (4, 4):
+        raise ConfigError(f"expected a 4 x 4 transform, found {values.shape[0]} x {values.shape[1]} numbers", path)
+    try:
+        values = check_transform(values, "the transform", tol=1e-3)  # text files keep ~6 digits
+    except Exception as exc:  # noqa: BLE001 - check_transform's own error names the problem
+        raise ConfigError(str(exc), path) from None
+    u, _, vt = np.linalg.svd(values[:3, :3])  # the nearest rotation, so products stay rigid
+    values[:3, :3] = u @ vt
+    return values
+
+
+def boreas_T_radar_lidar(path: str | Path) -> NDArray[np.float64]:
+    """calib/T_radar_lidar.txt of a Boreas sequence, converted to radcal's z-up radar frame."""
+    return Z_DOWN_TO_Z_UP @ read_matrix_txt(path)
+
+
+def read_radiate_calib(path: str | Path) -> NDArray[np.float64]:
+    """T_radar_lidar from RADIATE's calibration YAML (lidar_calib: T metres, R degrees).
+
+    RADIATE places the radar at the origin and gives the lidar's T and R in the Velodyne's own
+    frame (x right, y forward); radcal's radar frame is x forward, so T_radar_lidar is
+    Rz(-90 deg) @ T(T, R). Measured on shared/realdata: with it the lidar lies a median 0.35 m from
+    bright radar pixels (alignment_score), against 0.57 m with the translation applied after the
+    yaw and 1.0-4.2 m with the other quarter turns or a mirror (tests/io/test_importers.py).
+    """
+    from radcal.config import read_yaml
+
+    doc = read_yaml(path)
+    try:
+        calib = doc["lidar_calib"]
+        t = [float(v) for v in calib["T"]]
+        r = [float(v) for v in calib.get("R", [0.0, 0.0, 0.0])]
+    except (TypeError, KeyError, ValueError) as exc:
+        raise ConfigError(f"not a RADIATE calibration: needs lidar_calib: {{T: [x, y, z], R: [rx, ry, rz]}} ({exc})", path) from None
+    if len(t) != 3 or len(r) != 3:
+        raise ConfigError("lidar_calib T and R must have 3 values each", path)
+    return transform_from_xyz_rpy([0, 0, 0], [0, 0, RADIATE_LIDAR_TO_RADAR_YAW_DEG]) @ transform_from_xyz_rpy(t, r)
+
+
+def read_radiate_timestamps(path: str | Path) -> dict[int, int]:
+    """RADIATE's <sensor>.txt: 'Frame: 000001 Time: 1574859771.744660' -> {frame: t_us}."""
+    path = Path(path)
+    try:
+        lines = path.read_text(encoding="utf-8").splitlines()
+    except OSError as exc:
+        raise DatasetError(f"cannot read RADIATE timestamps ({exc})", path) from None
+    out: dict[int, int] = {}
+    for number, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
+        m = re.match(r"\s*Frame:\s*(\d+)\s+Time:\s*([0-9.]+)", line)
+        if m is None:
+            raise DatasetError(f"line {number} is not 'Frame: NNNNNN Time: SECONDS': {line.strip()!r}", path)
+        seconds, _, fraction = m.group(2).partition(".")
+        out[int(m.group(1))] = int(seconds) * 1_000_000 + int((fraction + "000000")[:6])
+    if not out:
+        raise DatasetError("no timestamp in RADIATE timestamp file", path)
+    return out
+
+
+def read_oxford_extrinsics(folder: str | Path, lidar: str = "velodyne_left") -> NDArray[np.float64]:
+    """T_radar_lidar from the Oxford SDK's extrinsics/radar.txt and <lidar>.txt (x y z r p y,
+    metres and radians, R = Rz Ry Rx, in the vehicle's z-down frame), in radcal's z-up radar frame."""
+    folder = Path(folder)
+
+    def pose(name: str) -> NDArray[np.float64]:
+        path = folder / f"{name}.txt"
+        try:
+            values = [float(v) for v in path.read_text(encoding="utf-8").split()]
+        except (OSError, ValueError) as exc:
+            raise ConfigError(f"cannot read Oxford extrinsics ({exc})", path) from None
+        if len(values) != 6:
+            raise ConfigError(f"expected 'x y z roll pitch yaw', found {len(values)} numbers", path)
+        return transform_from_xyz_rpy(values[:3], np.degrees(values[3:]))
+
+    return Z_DOWN_TO_Z_UP @ invert_transform(pose("radar")) @ pose(lidar)
+
+
+def initial_guess_of(T_radar_lidar: NDArray[np.float64]) -> dict[str, list[float]]:
+    """dataset.yaml's initial_guess (xyz_m, rpy_deg) of a transform."""
+    xyz, rpy = transform_to_xyz_rpy(T_radar_lidar)
+    return {"xyz_m": [float(v) for v in xyz], "rpy_deg": [float(v) for v in rpy]}
+
+
+# --- alignment score --------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class AlignmentScore:
+    """How well a lidar frame placed by T_radar_lidar lies on the radar's bright cells.
+
+    median_distance_m: median, over lidar points within `plane_band_m` of the radar plane and
+    3 m to `max_range_m` away, of the distance to the nearest bright pixel of the radar's
+    Cartesian image (pixels above the `bright_percentile` of those within that range). A right
+    extrinsic puts walls and poles on their radar returns (RADIATE: 0.35 m); a wrong one does not.
+    """
+
+    median_distance_m: float
+    num_points: int
+    num_bright_pixels: int
+
+
+def alignment_score(
+    scan: RadarScan,
+    lidar_xyz: NDArray[np.float64],
+    T_radar_lidar: NDArray[np.float64],
+    *,
+    max_range_m: float = 50.0,
+    pixel_m: float = 0.1,
+    bright_percentile: float = 98.0,
+    plane_band_m: float = 0.5,
+) -> AlignmentScore:
+    """See AlignmentScore. lidar_xyz (N, 3) in the lidar frame."""
+    from scipy.spatial import cKDTree
+
+    from radcal.io.radar_png import polar_to_cartesian
+
+    size = int(round(2 * max_range_m / pixel_m))
+    image = polar_to_cartesian(scan, size, max_range_m)
+    centres = max_range_m * (1.0 - 2.0 * (np.arange(size) + 0.5) / size)
+    x, y = np.meshgrid(centres, centres, indexing="ij")
+    radius = np.hypot(x, y)
+    ring = (radius > 3.0) & (radius < max_range_m)
+    bright = ring & (image > np.percentile(image[ring], bright_percentile))
+    points = transform_points(T_radar_lidar, np.asarray(lidar_xyz, dtype=np.float64))
+    r = np.hypot(points[:, 0], points[:, 1])
+    keep = (np.abs(points[:, 2]) < plane_band_m) & (r > 3.0) & (r < max_range_m)
+    if not np.any(keep) or not np.any(bright):
+        return AlignmentScore(float("inf"), int(keep.sum()), int(bright.sum()))
+    distance, _ = cKDTree(np.stack([x[bright], y[bright]], axis=1)).query(points[keep, :2])
+    return AlignmentScore(float(np.median(distance)), int(keep.sum()), int(bright.sum()))
+
+
+# --- importers --------------------------------------------------------------------------------
+
+
+def _stamped_files(folder: Path, suffix: str, what: str) -> list[tuple[int, Path]]:
+    if not folder.is_dir():
+        raise DatasetError(f"no {what} folder", folder)
+    files = sorted((int(p.stem), p) for p in folder.iterdir() if p.suffix.lower() == suffix and p.stem.isdigit())
+    if not files:
+        raise DatasetError(f"no {what} files (<timestamp>{suffix}) in the folder", folder)
+    return files
+
+
+def _in_window(t_us: int, start_us: int | None, end_us: int | None) -> bool:
+    return (start_us is None or t_us >= start_us) and (end_us is None or t_us <= end_us)
+
+
+def _write(
+    out: Path,
+    radar: Sequence[tuple[int, Callable[[], RadarScan]]],
+    lidar: Sequence[tuple[int, Callable[[], LidarFrame]]],
+    radar_spec: dict[str, Any],
+    lidar_fields: list[str],
+    T_radar_lidar: NDArray[np.float64] | None,
+    source: str,
+    force: bool,
+    progress: ProgressFn | None,
+    extra: dict[str, Any] | None = None,
+) -> ImportSummary:
+    from radcal.config import DatasetConfig
+    from radcal.io.dataset import DatasetWriter
+
+    if not radar and not lidar:
+        raise DatasetError("nothing to import in the time window", source)
+    doc: dict[str, Any] = {"radar": radar_spec, "lidar": {"fields": lidar_fields}, "imu": None}
+    if T_radar_lidar is not None:
+        doc["initial_guess"] = initial_guess_of(T_radar_lidar)
+    doc.update(extra or {})
+    config = DatasetConfig.model_validate(doc)
+    summary = ImportSummary(Path(out))
+    scene = "scene_00"
+    summary.sources[scene] = source
+    total = len(radar) + len(lidar)
+    with DatasetWriter(out, config, force=force) as writer:
+        for kind, items in (("radar", radar), ("lidar", lidar)):
+            for _, load in items:
+                if kind == "radar":
+                    writer.add_radar(scene, load())  # type: ignore[arg-type]
+                else:
+                    writer.add_lidar(scene, load())  # type: ignore[arg-type]
+                summary.count(scene, kind)
+                if progress is not None:
+                    progress(1, f"{kind} -> {scene}", total)
+    if T_radar_lidar is not None:
+        summary.notes.append("initial_guess = the dataset's own calibration (T_radar_lidar)")
+    return summary
+
+
+def import_boreas(
+    sequence: str | Path, out: str | Path, *, force: bool = False, start_us: int | None = None,
+    end_us: int | None = None, progress: ProgressFn | None = None,
+) -> ImportSummary:
+    """A Boreas sequence folder -> dataset (one scene); calib/T_radar_lidar.txt -> initial_guess."""
+    from radcal.io.lidar_files import BOREAS_BIN_FIELDS, read_lidar
+    from radcal.io.radar_png import decode_radar_png
+
+    seq = Path(sequence)
+    radar_files = [(t, p) for t, p in _stamped_files(seq / "radar", ".png", "Boreas radar") if _in_window(t, start_us, end_us)]
+    lidar_files = [(t, p) for t, p in _stamped_files(seq / "lidar", ".bin", "Boreas lidar") if _in_window(t, start_us, end_us)]
+    resolutions = {boreas_range_resolution(t) for t, _ in radar_files}
+    if len(resolutions) > 1:
+        raise DatasetError("the time window spans the Boreas radar's resolution change (2021-09-21): import each side apart", seq)
+    resolution = resolutions.pop() if resolutions else BOREAS_RESOLUTION_AFTER_M
+    calib = seq / "calib" / "T_radar_lidar.txt"
+    T = boreas_T_radar_lidar(calib) if calib.is_file() else None
+    radar = [(t, lambda p=p: decode_radar_png(p, range_resolution_m=resolution)) for t, p in radar_files]
+    lidar = [(t, lambda p=p: read_lidar(p, BOREAS_BIN_FIELDS)) for t, p in lidar_files]
+    spec = {"range_resolution_m": resolution, "range_offset_m": 0.0, "encoder_size": 5600, "azimuth_direction": "cw"}
+    return _write(Path(out), radar, lidar, spec, ["x", "y", "z", "intensity", "ring", "time"], T, str(seq), force, progress)
+
+
+def read_oxford_velodyne_bin(path: str | Path, timestamp_us: int | None = None) -> LidarFrame:
+    """An Oxford Radar RobotCar Velodyne .bin: float32 stored as 4 x N (x, y, z, reflectance rows)."""
+    from radcal.io.lidar_files import frame_from_columns
+
+    path = Path(path)
+    data = np.fromfile(path, dtype="<f4")
+    if data.size == 0 or data.size % 4:
+        raise SensorFileError(f"an Oxford Velodyne .bin holds 4 x N float32, this one {data.size} values", path)
+    rows = data.reshape(4, -1)
+    return frame_from_columns({"x": rows[0], "y": rows[1], "z": rows[2], "intensity": rows[3]}, path, timestamp_us)
+
+
+def import_oxford(
+    sequence: str | Path, out: str | Path, *, lidar: str = "velodyne_left", extrinsics: str | Path | None = None,
+    force: bool = False, start_us: int | None = None, end_us: int | None = None, progress: ProgressFn | None = None,
+) -> ImportSummary:
+    """An Oxford Radar RobotCar sequence folder -> dataset (one scene)."""
+    from radcal.io.radar_png import decode_radar_png
+
+    seq = Path(sequence)
+    radar_files = [(t, p) for t, p in _stamped_files(seq / "radar", ".png", "Oxford radar") if _in_window(t, start_us, end_us)]
+    lidar_files = [(t, p) for t, p in _stamped_files(seq / lidar, ".bin", f"Oxford {lidar}") if _in_window(t, start_us, end_us)]
+    folder = Path(extrinsics) if extrinsics is not None else next(
+        (c for c in (seq / "extrinsics", seq.parent / "extrinsics") if (c / "radar.txt").is_file()), None
+    )
+    T = read_oxford_extrinsics(folder, lidar) if folder is not None else None
+    radar = [(t, lambda p=p: decode_radar_png(p, range_resolution_m=OXFORD_RANGE_RESOLUTION_M)) for t, p in radar_files]
+    frames = [(t, lambda p=p, t=t: read_oxford_velodyne_bin(p, t)) for t, p in lidar_files]
+    spec = {"range_resolution_m": OXFORD_RANGE_RESOLUTION_M, "encoder_size": 5600, "azimuth_direction": "cw"}
+    return _write(Path(out), radar, frames, spec, ["x", "y", "z", "intensity"], T, str(seq), force, progress)
+
+
+def import_radiate(
+    sequence: str | Path, out: str | Path, *, calib: str | Path | None = None, force: bool = False,
+    start_us: int | None = None, end_us: int | None = None, progress: ProgressFn | None = None,
+) -> ImportSummary:
+    """A RADIATE sequence folder -> dataset (one scene), in the Oxford layout; its calibration
+    YAML (given, or default-calib.yaml / *calib*.yaml in or beside the folder) -> initial_guess."""
+    from radcal.io.lidar_files import RADIATE_CSV_FIELDS, read_lidar
+    from radcal.io.radar_png import read_radiate_png
+
+    seq = Path(sequence)
+    radar_times = read_radiate_timestamps(seq / "Navtech_Polar.txt")
+    lidar_times = read_radiate_timestamps(seq / "velo_lidar.txt")
+    radar = []
+    for frame, t in sorted(radar_times.items()):
+        png = seq / "Navtech_Polar" / f"{frame:06d}.png"
+        if png.is_file() and _in_window(t, start_us, end_us):
+            radar.append((t, lambda p=png, t=t: read_radiate_png(p, RADIATE_RANGE_RESOLUTION_M, timestamp_us=t)))
+    lidar = []
+    for frame, t in sorted(lidar_times.items()):
+        csv = seq / "velo_lidar" / f"{frame:06d}.csv"
+        if csv.is_file() and _in_window(t, start_us, end_us):
+            lidar.append((t, lambda p=csv, t=t: read_lidar(p, RADIATE_CSV_FIELDS, timestamp_us=t)))
+    if calib is None:
+        found = [c for folder in (seq, seq.parent) for c in sorted(folder.glob("*calib*.yaml"))]
+        calib = found[0] if found else None
+    T = read_radiate_calib(calib) if calib is not None else None
+    # Written in the Oxford layout: every azimuth row carries the scan's time and its encoder counter.
+    spec = {"range_resolution_m": RADIATE_RANGE_RESOLUTION_M, "encoder_size": 5600, "azimuth_direction": "cw"}
+    return _write(Path(out), radar, lidar, spec, ["x", "y", "z", "intensity", "ring"], T, str(seq), force, progress)
+
+
+def import_ouster(
+    capture: str | Path, out: str | Path, *, metadata: str | Path | None = None, force: bool = False,
+    progress: ProgressFn | None = None,
+) -> ImportSummary:
+    """An Ouster .pcap/.osf -> dataset of its lidar frames (scene_00/lidar; add the radar scans
+    from a bag or folder of your own)."""
+    from radcal.io.ouster import read_ouster
+
+    frames, (rows, columns) = read_ouster(capture, metadata)
+    summary = _write(
+        Path(out), [], [(f.timestamp_us, lambda f=f: f) for f in frames], {}, ["x", "y", "z", "intensity", "ring", "time"],
+        None, str(capture), force, progress,
+    )
+    summary.notes.append(f"{len(frames)} frames of {rows} x {columns} (beams x columns)")
+    return summary
+
+
+def import_dataset(kind: str, path: str | Path, out: str | Path, **options: Any) -> ImportSummary:
+    """Dispatch on `kind` (one of KINDS)."""
+    importers = {"boreas": import_boreas, "oxford": import_oxford, "radiate": import_radiate, "ouster": import_ouster}
+    if kind not in importers:
+        raise DatasetError(f"unknown dataset kind '{kind}' (known: {', '.join(KINDS)})")
+    if not Path(path).exists():
+        raise DatasetError(f"{kind} input not found", path)
+    return importers[kind](path, out, **options)
