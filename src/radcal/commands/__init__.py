@@ -15,6 +15,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "demo",
     "inspect",
     "simulate",
+    "import_bag",
     # "inspect", "simulate", "calibrate", ... : one line per command module
 )
 
