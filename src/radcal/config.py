@@ -220,6 +220,39 @@ class RadarDetectConfig(StrictModel):
     search_window_m: float = Field(1.0, gt=0)
     search_window_deg: float = Field(4.0, gt=0)
     sample_radius_m: float = Field(0.6, gt=0)
+    saturation_value: float = Field(255.0, gt=0)  # a peak at this value is clipped: rejected
+    ambiguity_db: float = Field(6.0, ge=0)  # a second return this close to the peak: rejected
+    ambiguity_guard_bins: int = Field(8, ge=1)  # the main return's own lobe, excluded from that test
+    ambiguity_guard_rows: int = Field(3, ge=1)
+
+
+class EnergyConfig(StrictModel):
+    """The structured energy model of the `energy` configuration (radcal.calib.energy explains
+    each choice and the measurement behind it)."""
+
+    db_per_unit: float = Field(0.5, gt=0)  # sample energy -> dB (Navtech uint8: half-dB steps)
+    saturation_units: float = Field(255.0, gt=0)  # a peak at or above this is clipped: left out
+    range_exponent: float = Field(4.0, gt=0)  # received power ~ r^-exponent (radar equation)
+    beam_half_width_deg: float = Field(8.0, gt=0)  # the learnt elevation pattern spans +- this
+    beam_knot_spacing_deg: float = Field(0.3, gt=0)
+    beam_smoothness: float = Field(0.3, gt=0)  # prior std (dB) of the third differences of the knots
+    rcs_order: int = Field(6, ge=0)  # Fourier order of the reflector's RCS against aspect azimuth
+    rcs_prior_db: float = Field(1.5, gt=0)  # prior std of each RCS Fourier coefficient
+    robust_scale: float = Field(2.5, gt=0)  # Cauchy scale of the energy residuals, in their std
+    beam_ray: bool = True  # beam-aware ray hinge on observations the energy puts in the main lobe
+    mainlobe_db: float = Field(6.0, gt=0)  # main lobe: within this of the beam's peak (two-way)
+    min_mainlobe_observations: int = Field(8, ge=1)  # guard: fewer -> reprojection only
+    max_energy_std_db: float = Field(6.0, gt=0)  # guard: a worse fit -> reprojection only
+    max_consistency_chi2: float = Field(40.0, gt=0)  # guard: further from rep's fit -> rep only
+    min_information_gain: float = Field(1.5, ge=1)  # guard: roll/pitch/z std must shrink this much
+    passes: int = Field(2, ge=1)  # refits with the noise levels re-estimated from the residuals
+    # parts that can be switched off, for the ablation (each True/as set is the measured best)
+    beam_shape: Literal["spline", "gaussian"] = "spline"  # learnt shape, or a Gaussian of learnt width
+    beam_floor: bool = True  # the sidelobe floor of the elevation pattern
+    robust: bool = True  # Cauchy on the energy residuals (False: least squares)
+    rep_first: bool = True  # staging: reprojection alone first, then the joint fit
+    beam_from_data: bool = True  # initialise the beam's centre and width from the data
+    guard: bool = True  # fall back to reprojection where the energy is uninformative
 
 
 class CalibConfig(StrictModel):
@@ -249,6 +282,7 @@ class CalibConfig(StrictModel):
     energy_scale: float = Field(255.0, gt=0)  # energies are divided by it (Navtech raw full scale)
     weak_angle_std_deg: float = Field(0.5, gt=0)  # warn when a parameter's std exceeds these
     weak_translation_std_m: float = Field(0.05, gt=0)
+    energy: EnergyConfig = Field(default_factory=EnergyConfig)  # the `energy` configuration
 
 
 class MonteCarloConfig(StrictModel):
