@@ -1,0 +1,119 @@
+"""`radcal import-bag BAG [BAG ...] --out DATASET` and `radcal import-dataset KIND PATH --out DATASET`.
+
+Both write dataset format v1 (DESIGN.md) through radcal.io.dataset.DatasetWriter, with a rich
+progress bar, and print what each scene holds. `--list` shows a bag's topics without importing.
+"""
+
+from __future__ import annotations
+
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any, Callable, Iterator, List, Optional
+
+import typer
+
+
+@contextmanager
+def _progress(description: str) -> Iterator[Callable[[int, str, int], None]]:
+    """A rich progress bar as the importers' progress(advance, description, total) callback."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from radcal.cli import console
+
+    with Progress(
+        TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+        console=console, transient=True,
+    ) as progress:
+        task = progress.add_task(description, total=None)
+
+        def advance(n: int, what: str, total: int) -> None:
+            progress.update(task, advance=n, total=total, description=what)
+
+        yield advance
+
+
+def _print_summary(summary: Any, what: str) -> None:
+    from radcal.cli import console
+
+    console.print(f"imported {what} -> {summary.root}", highlight=False)
+    for scene, counts in summary.scenes.items():
+        parts = [f"{counts.get(k, 0)} {k}" for k in ("radar", "lidar")]
+        parts += [f"{counts[k]} {k} samples" for k in ("imu", "odometry") if counts.get(k)]
+        if counts.get("skipped"):
+            parts.append(f"{counts['skipped']} repeated frames skipped")
+        console.print(f"  {scene}: {', '.join(parts)}  <- {summary.sources.get(scene, '')}", highlight=False)
+    for note in summary.notes:
+        console.print(f"  {note}", highlight=False)
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("import-bag")
+    def import_bag(
+        bags: List[Path] = typer.Argument(..., help="ROS 1 .bag, ROS 2 .db3/.mcap or ROS 2 bag folder; one scene each."),
+        out: Optional[Path] = typer.Option(None, "--out", "-o", help="Dataset folder to write (format v1)."),
+        radar_topic: Optional[str] = typer.Option(None, "--radar-topic", help="Radar topic (Image in the Oxford layout or navtech RadarBScanMsg)."),
+        lidar_topic: Optional[str] = typer.Option(None, "--lidar-topic", help="Lidar topic (PointCloud2)."),
+        imu_topic: Optional[str] = typer.Option(None, "--imu-topic", help="IMU topic (sensor_msgs/Imu)."),
+        odom_topic: Optional[str] = typer.Option(None, "--odom-topic", help="Odometry topic (nav_msgs/Odometry)."),
+        range_resolution: Optional[float] = typer.Option(None, "--range-resolution", help="Radar bin size in metres (default: the driver's configuration message)."),
+        range_offset: Optional[float] = typer.Option(None, "--range-offset", help="Radar range offset in metres."),
+        encoder_size: Optional[int] = typer.Option(None, "--encoder-size", help="Radar encoder counts per turn (default 5600)."),
+        azimuth_direction: str = typer.Option("cw", "--azimuth-direction", help="cw (Navtech) or ccw."),
+        scene_gap: Optional[float] = typer.Option(None, "--scene-gap", help="Start a new scene where radar and lidar pause longer than this (s)."),
+        list_topics: bool = typer.Option(False, "--list", help="Only list each bag's topics."),
+        force: bool = typer.Option(False, "--force", help="Replace an existing dataset folder."),
+    ) -> None:
+        """Import ROS bags (no ROS install needed) into a radcal dataset folder."""
+        from radcal.cli import console
+        from radcal.errors import ConfigError
+        from radcal.io.rosbag import BagReader, BagReadOptions, import_bags
+
+        if list_topics:
+            for bag in bags:
+                with BagReader(bag) as reader:
+                    console.print(f"{bag} ({reader.kind}):", highlight=False)
+                    for info in reader.topics.values():
+                        console.print(f"  {info}", highlight=False)
+            return
+        if out is None:
+            raise ConfigError("give the dataset folder to write with --out DATASET")
+        if azimuth_direction not in ("cw", "ccw"):
+            raise ConfigError(f"--azimuth-direction must be cw or ccw, not '{azimuth_direction}'")
+        options = BagReadOptions(
+            radar_topic=radar_topic, lidar_topic=lidar_topic, imu_topic=imu_topic, odometry_topic=odom_topic,
+            range_resolution_m=range_resolution, range_offset_m=range_offset, encoder_size=encoder_size,
+            azimuth_direction=azimuth_direction, scene_gap_s=scene_gap,
+        )
+        with _progress("reading bags") as progress:
+            summary = import_bags(bags, out, options, force=force, progress=progress)
+        _print_summary(summary, f"{len(bags)} bag(s)")
+
+    @app.command("import-dataset")
+    def import_dataset_cmd(
+        kind: str = typer.Argument(..., help="boreas | oxford | radiate | ouster"),
+        path: Path = typer.Argument(..., help="Sequence folder (Boreas, Oxford, RADIATE) or Ouster .pcap/.osf."),
+        out: Path = typer.Option(..., "--out", "-o", help="Dataset folder to write (format v1)."),
+        calib: Optional[Path] = typer.Option(None, "--calib", help="RADIATE calibration YAML (default: *calib*.yaml beside the sequence)."),
+        meta: Optional[Path] = typer.Option(None, "--meta", help="Ouster sensor metadata .json (default: the one beside the .pcap)."),
+        lidar: str = typer.Option("velodyne_left", "--lidar", help="Oxford: velodyne_left or velodyne_right."),
+        start: Optional[float] = typer.Option(None, "--start", help="Import from this time on (epoch seconds)."),
+        end: Optional[float] = typer.Option(None, "--end", help="Import up to this time (epoch seconds)."),
+        force: bool = typer.Option(False, "--force", help="Replace an existing dataset folder."),
+    ) -> None:
+        """Import a Boreas, Oxford Radar RobotCar or RADIATE sequence, or an Ouster capture."""
+        from radcal.io.importers import import_dataset
+
+        kind = kind.lower()
+        options: dict[str, Any] = {"force": force}
+        if kind != "ouster":
+            options.update(start_us=None if start is None else int(start * 1e6), end_us=None if end is None else int(end * 1e6))
+        if kind == "radiate" and calib is not None:
+            options["calib"] = calib
+        if kind == "ouster" and meta is not None:
+            options["metadata"] = meta
+        if kind == "oxford":
+            options["lidar"] = lidar
+        with _progress(f"importing {kind}") as progress:
+            options["progress"] = progress
+            summary = import_dataset(kind, path, out, **options)
+        _print_summary(summary, f"{kind} {path}")
