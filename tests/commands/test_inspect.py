@@ -93,11 +93,22 @@ def test_inspect_dataset_with_plot(tmp_path, rng, capsys):
     assert (tmp_path / "timeline.png").exists()
 
 
+def _narrow_png() -> bytes:
+    import io
+
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(np.zeros((400, 10), np.uint8)).save(buf, format="PNG")
+    return buf.getvalue()
+
+
 @pytest.mark.parametrize(
     "name, content, problem",
     [
         ("bad.png", b"\x89PNG\r\n\x1a\n\0\0\0\rIHDR", "damaged or truncated"),
         ("empty.png", b"", "empty"),
+        ("narrow.png", _narrow_png(), "PNG is 10 columns wide"),
         ("odd.bin", b"\0" * 10, "not a multiple of the 16-byte record"),
         ("x.pcd", b"VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 1\nHEIGHT 1\nPOINTS 1\nDATA zip\n", "unknown PCD encoding"),
         ("notes.txt", b"hi", "cannot inspect a '.txt' file"),

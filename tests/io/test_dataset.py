@@ -169,3 +169,32 @@ def test_ground_truth_misspelt_key(tmp_path, rng):
     with pytest.raises(ConfigError, match="unknown key 'T_radar_lidr'") as info:
         read_ground_truth(path)
     assert str(path) in str(info.value)
+
+
+def test_radiate_layout_dataset(tmp_path, rng):
+    from radcal.config import RadarSpec
+    from radcal.errors import SensorFileError
+    from radcal.io.radar_png import read_radiate_png
+
+    config = DatasetConfig(radar=RadarSpec(layout="radiate", range_resolution_m=0.173611, num_azimuths=40))
+    scan = read_radiate_png(_radiate_bytes(rng, 40), 0.173611, timestamp_us=123)
+    writer = DatasetWriter(tmp_path / "r", config)
+    writer.add_radar("s", scan)
+    writer.add_lidar("s", _lidar(rng, 124))
+    ds = open_dataset(writer.close())
+    back = ds.load_radar("s", 123)
+    np.testing.assert_array_equal(back.power, scan.power)
+    np.testing.assert_array_equal(back.azimuth_rad, scan.azimuth_rad)
+    (tmp_path / "r" / "dataset.yaml").write_text((tmp_path / "r" / "dataset.yaml").read_text().replace("num_azimuths: 40", "num_azimuths: 400"))
+    with pytest.raises(SensorFileError, match="40 azimuth columns, dataset.yaml radar.num_azimuths says 400"):
+        open_dataset(tmp_path / "r").load_radar("s", 123)
+
+
+def _radiate_bytes(rng, num_azimuths: int) -> bytes:
+    import io
+
+    from PIL import Image
+
+    buf = io.BytesIO()
+    Image.fromarray(rng.integers(0, 256, (30, num_azimuths)).astype(np.uint8)).save(buf, format="PNG")
+    return buf.getvalue()

@@ -93,3 +93,20 @@ def test_bin_reader(tmp_path, body, num_fields):
     except RadcalError:
         return
     assert frame.num_points > 0 and np.all(np.isfinite(frame.xyz))
+
+
+PLY_HEADER = (b"ply\nformat binary_little_endian 1.0\nelement vertex 4\nproperty float x\nproperty float y\n"
+              b"property float z\nproperty uchar intensity\nend_header\n")
+
+
+@FUZZ
+@given(ascii_format=st.booleans(), body=st.binary(max_size=200), edits=edits)
+def test_ply_reader(tmp_path, ascii_format, body, edits):
+    header = PLY_HEADER.replace(b"binary_little_endian", b"ascii") if ascii_format else PLY_HEADER
+    path = tmp_path / "f.ply"
+    path.write_bytes(_mutate(header, edits, None) + body)
+    try:
+        frame = read_lidar(path)
+    except RadcalError:
+        return
+    assert frame.num_points > 0 and np.all(np.isfinite(frame.xyz))

@@ -151,7 +151,8 @@ def test_truncated_pcd(tmp_path, rng):
         assert str(path) in str(info.value)
 
 
-def test_ply_round_trip(tmp_path, rng):
+@pytest.mark.parametrize("ascii_format", [False, True])
+def test_ply_round_trip_through_open3d(tmp_path, rng, ascii_format):
     import open3d as o3d
 
     xyz = rng.normal(size=(50, 3)).astype(np.float32)
@@ -159,11 +160,42 @@ def test_ply_round_trip(tmp_path, rng):
     cloud.point.positions = o3d.core.Tensor(xyz)
     cloud.point.intensity = o3d.core.Tensor(np.arange(50, dtype=np.float32).reshape(-1, 1))
     path = tmp_path / "123.ply"
-    o3d.t.io.write_point_cloud(str(path), cloud)
+    o3d.t.io.write_point_cloud(str(path), cloud, write_ascii=ascii_format)
     frame = read_lidar(path)
     assert frame.timestamp_us == 123
-    np.testing.assert_array_equal(frame.xyz, xyz)
+    np.testing.assert_allclose(frame.xyz, xyz, rtol=0, atol=1e-5 if ascii_format else 0)  # Open3D ascii: 6 digits
     np.testing.assert_array_equal(frame.intensity, np.arange(50))
+
+
+def _ply(fmt: str, body: bytes, n: int = 3) -> bytes:
+    return (f"ply\nformat {fmt} 1.0\ncomment radcal\nelement vertex {n}\nproperty float x\nproperty float y\n"
+            "property float z\nproperty ushort ring\nelement face 1\nproperty list uchar int vertex_indices\n"
+            "end_header\n").encode() + body
+
+
+def test_ply_big_endian_and_errors(tmp_path):
+    records = np.zeros(3, dtype=[("x", ">f4"), ("y", ">f4"), ("z", ">f4"), ("ring", ">u2")])
+    records["x"] = [1, 2, 3]
+    records["ring"] = [7, 8, 9]
+    path = tmp_path / "a.ply"
+    path.write_bytes(_ply("binary_big_endian", records.tobytes()))
+    with pytest.raises(SensorFileError, match="list property"):  # a mesh's faces come after its vertices
+        read_lidar(path)
+    header = _ply("binary_big_endian", b"").replace(b"element face 1\nproperty list uchar int vertex_indices\n", b"")
+    path.write_bytes(header + records.tobytes())
+    frame = read_lidar(path)
+    assert frame.xyz[:, 0].tolist() == [1, 2, 3] and frame.ring.tolist() == [7, 8, 9]
+    path.write_bytes(header + records.tobytes()[:-5])
+    with pytest.raises(SensorFileError, match="PLY is truncated: 3 vertices need 42 bytes, the file holds 37") as info:
+        read_lidar(path)
+    assert str(path) in str(info.value)
+    path.write_bytes(header.replace(b"binary_big_endian", b"binary_zip"))
+    with pytest.raises(SensorFileError, match="unknown PLY format 'binary_zip'"):
+        read_lidar(path)
+    ascii_header = header.replace(b"binary_big_endian", b"ascii")
+    path.write_bytes(ascii_header + b"1 2 3 4\n5 6 7 8\n")
+    with pytest.raises(SensorFileError, match="header says 3 vertices, the file holds 2"):
+        read_lidar(path)
 
 
 def test_npy_plain_and_structured(tmp_path, rng):

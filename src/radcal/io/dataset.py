@@ -246,7 +246,7 @@ class Dataset:
         path = self.radar_path(scene, t_us)
         radar = self.config.radar
         if radar.layout == "radiate":
-            return read_radiate_png(
+            scan = read_radiate_png(
                 path,
                 radar.range_resolution_m,
                 timestamp_us=int(t_us),
@@ -254,6 +254,12 @@ class Dataset:
                 encoder_size=radar.encoder_size,
                 azimuth_direction=radar.azimuth_direction,
             )
+            if scan.num_azimuths != radar.num_azimuths:
+                raise SensorFileError(
+                    f"RADIATE scan has {scan.num_azimuths} azimuth columns, dataset.yaml radar.num_azimuths says {radar.num_azimuths}",
+                    path,
+                )
+            return scan
         return decode_radar_png(
             path,
             range_resolution_m=radar.range_resolution_m,

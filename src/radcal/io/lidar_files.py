@@ -209,32 +209,94 @@ def read_lidar_pcd(path: str | Path, timestamp_us: int | None = None) -> LidarFr
     return frame_from_columns({n: data[n] for n in names}, path, timestamp_us)
 
 
+_PLY_TYPES = {
+    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1", "short": "i2", "int16": "i2",
+    "ushort": "u2", "uint16": "u2", "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
+    "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
+}  # fmt: skip
+
+
+def _ply_header(fh, path: Path) -> tuple[str, list[tuple[str, int, list[tuple[str, str]]]]]:
+    """(format, [(element name, count, [(property, numpy type)])]) of a PLY header."""
+    if fh.readline().strip() != b"ply":
+        raise SensorFileError("not a PLY file (it does not start with 'ply')", path)
+    fmt = ""
+    elements: list[tuple[str, int, list[tuple[str, str]]]] = []
+    for _ in range(10_000):
+        raw = fh.readline()
+        if not raw:
+            raise SensorFileError("PLY header has no end_header line", path)
+        words = raw.decode("ascii", errors="replace").split()
+        if not words or words[0] in ("comment", "obj_info"):
+            continue
+        if words[0] == "end_header":
+            break
+        if words[0] == "format" and len(words) >= 2:
+            fmt = words[1]
+        elif words[0] == "element" and len(words) == 3 and words[2].isdigit():
+            elements.append((words[1], int(words[2]), []))
+        elif words[0] == "property" and elements:
+            if words[1] == "list":
+                raise SensorFileError(f"PLY element '{elements[-1][0]}' has a list property; only point clouds are read", path)
+            if len(words) != 3 or words[1] not in _PLY_TYPES:
+                raise SensorFileError(f"PLY property line '{' '.join(words)}' has an unknown type", path)
+            elements[-1][2].append((words[2], _PLY_TYPES[words[1]]))
+        else:
+            raise SensorFileError(f"unexpected PLY header line '{' '.join(words)[:60]}'", path)
+    else:
+        raise SensorFileError("PLY header has no end_header line", path)
+    if fmt not in ("ascii", "binary_little_endian", "binary_big_endian"):
+        raise SensorFileError(f"unknown PLY format '{fmt}' (expected ascii, binary_little_endian or binary_big_endian)", path)
+    return fmt, elements
+
+
 def read_lidar_ply(path: str | Path, timestamp_us: int | None = None) -> LidarFrame:
-    """A PLY point cloud through Open3D's tensor IO, which keeps custom per-point properties."""
+    """A PLY point cloud: the `vertex` element's scalar properties (ascii or binary).
+
+    Own reader rather than Open3D's: on a truncated file Open3D warns on stdout and returns
+    uninitialised memory as points (measured), which would be a silently wrong answer.
+    """
     path = Path(path)
     if path.stat().st_size == 0:
         raise SensorFileError("PLY file is empty (0 bytes)", path)
     with open(path, "rb") as fh:
-        if fh.read(3) != b"ply":
-            raise SensorFileError("not a PLY file (it does not start with 'ply')", path)
-    try:
-        import open3d as o3d
-    except ImportError:
-        raise MissingDependencyError("reading .ply needs open3d: pip install open3d-cpu", path) from None
-    try:
-        cloud = o3d.t.io.read_point_cloud(str(path))
-        columns: dict[str, NDArray] = {}
-        for key in cloud.point:
-            values = cloud.point[key].numpy()
-            if key == "positions":
-                columns.update(x=values[:, 0], y=values[:, 1], z=values[:, 2])
-            elif values.ndim == 1 or values.shape[1] == 1:
-                columns[key] = values.reshape(-1)
-    except Exception as exc:  # noqa: BLE001
-        raise SensorFileError(f"cannot decode PLY ({exc})", path) from None
-    if "x" not in columns:
-        raise SensorFileError("PLY file holds no vertices with x, y, z", path)
-    return frame_from_columns(columns, path, timestamp_us)
+        fmt, elements = _ply_header(fh, path)
+        body = fh.read()
+    names = [e[0] for e in elements]
+    if "vertex" not in names:
+        raise SensorFileError("PLY file has no vertex element", path)
+    endian = ">" if fmt == "binary_big_endian" else "<"
+    offset = 0
+    lines = body.splitlines() if fmt == "ascii" else []
+    for name, count, props in elements:
+        if not props:
+            raise SensorFileError(f"PLY element '{name}' has no properties", path)
+        dtype = np.dtype([(p, endian + t) for p, t in props])
+        if fmt == "ascii":
+            rows = lines[offset : offset + count]
+            offset += count
+            if name != "vertex":
+                continue
+            if len(rows) != count:
+                raise SensorFileError(f"PLY is truncated: header says {count} vertices, the file holds {len(rows)}", path)
+            try:
+                table = np.array([[float(v) for v in r.split()] for r in rows], dtype=np.float64).reshape(count, len(props))
+            except ValueError:
+                raise SensorFileError(f"PLY vertex lines do not hold {len(props)} numbers each", path) from None
+            columns = {p: table[:, k] for k, (p, _) in enumerate(props)}
+        else:
+            size = dtype.itemsize * count
+            if name != "vertex":
+                offset += size
+                continue
+            if len(body) - offset < size:
+                raise SensorFileError(
+                    f"PLY is truncated: {count} vertices need {size} bytes, the file holds {max(len(body) - offset, 0)}", path
+                )
+            data = np.frombuffer(body, dtype=dtype, count=count, offset=offset)
+            columns = {p: data[p] for p in dtype.names or ()}
+        return frame_from_columns(columns, path, timestamp_us)
+    raise AssertionError("unreachable")  # pragma: no cover
 
 
 def _columns_from_matrix(values: NDArray, fields: Sequence[str] | None, path: Path, what: str) -> dict[str, NDArray]:
