@@ -173,3 +173,18 @@ def test_radiate_azimuth_convention_matches_its_lidar(realdata):
     ]
     assert assumed > 0.26  # measured 0.291; the best other convention gives 0.231
     assert assumed > max(others) + 0.04
+
+
+def test_polar_to_cartesian_is_bilinear_on_a_ramp():
+    """Power linear in range (the same on every azimuth): bilinear resampling must give the ramp exactly."""
+    num_az, num_bins, res = 360, 80, 0.25
+    encoder = np.round(np.arange(num_az) * 5600 / num_az).astype(int)
+    bins = np.arange(num_bins, dtype=np.float32)
+    power = np.broadcast_to(bins, (num_az, num_bins)).copy()
+    scan = make_radar_scan(np.arange(num_az), encoder, power, range_resolution_m=res)
+    image = polar_to_cartesian(scan, size_px=101, max_range_m=15.0)
+    c = 15.0 * (1 - 2 * (np.arange(101) + 0.5) / 101)
+    r = np.hypot(c[:, None], c[None, :])
+    inside = (r > res) & (r < (num_bins - 1) * res)
+    expected = r / res - 0.5
+    np.testing.assert_allclose(image[inside], expected[inside], atol=1e-4)

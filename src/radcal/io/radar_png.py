@@ -262,11 +262,12 @@ def radar_scan_to_pixels(scan: RadarScan, *, quantize: bool = False) -> NDArray[
     return pixels
 
 
-def encode_radar_png(scan: RadarScan, *, quantize: bool = False, compress_level: int = 6) -> bytes:
+def encode_radar_png(scan: RadarScan, *, quantize: bool = False, compress_level: int = 3) -> bytes:
     """PNG bytes of a scan in the Oxford/Boreas layout; decode_radar_png gives the same arrays back.
 
     Power must already be whole numbers in 0..255 (what a Navtech gives) unless quantize=True,
-    which rounds and clips.
+    which rounds and clips. compress_level 3: on the real Oxford scan (400 x 3779) it encodes in
+    0.22 s to 453 kB, against 0.58 s / 406 kB at zlib's default 6 and 0.19 s / 510 kB at 1.
     """
     from PIL import Image
 
