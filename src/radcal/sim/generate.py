@@ -53,8 +53,8 @@ def initial_guess(cfg: SimConfig, seed: int) -> InitialGuess:
     rng = np.random.default_rng(np.random.SeedSequence([seed, 999_999]))
     signs = rng.choice([-1.0, 1.0], size=6)
     m = cfg.mount
-    rpy = tuple(float(v + s * m.guess_error_deg) for v, s in zip(m.rpy_deg, signs[:3]))
-    xyz = tuple(float(v + s * m.guess_error_m) for v, s in zip(m.xyz_m, signs[3:]))
+    rpy = tuple(round(float(v + s * m.guess_error_deg), 9) for v, s in zip(m.rpy_deg, signs[:3]))
+    xyz = tuple(round(float(v + s * m.guess_error_m), 9) for v, s in zip(m.xyz_m, signs[3:]))
     return InitialGuess(xyz_m=xyz, rpy_deg=rpy)  # type: ignore[arg-type]
 
 
