@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from radcal.config import DatasetConfig, LidarSpec
-from radcal.errors import ConfigError, DatasetError, OutputExistsError
+from radcal.errors import ConfigError, DatasetError, OutputExistsError, SensorFileError
 from radcal.geometry import transform_from_xyz_rpy
 from radcal.io.dataset import DatasetWriter, open_dataset, read_ground_truth, write_ground_truth
 from radcal.io.radar_png import make_radar_scan
@@ -97,6 +97,12 @@ def test_writer_refuses_to_overwrite_and_duplicate(tmp_path, rng):
     with pytest.raises(OutputExistsError, match="--force"):
         DatasetWriter(root, DatasetConfig())
     writer = DatasetWriter(root, DatasetConfig(), force=True)
+    float_scan = _radar(rng, 9)
+    float_scan.power[0, 0] = 0.5
+    with pytest.raises(SensorFileError, match="whole numbers in 0..255") as info:
+        writer.add_radar("a", float_scan)
+    assert str(root / "a" / "radar" / "9.png") in str(info.value)
+    writer.add_radar("a", float_scan, quantize=True)  # a failed write does not count as written
     writer.add_radar("a", _radar(rng, 5))
     with pytest.raises(DatasetError, match="already written"):
         writer.add_radar("a", _radar(rng, 5))

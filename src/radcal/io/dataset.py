@@ -364,26 +364,31 @@ class DatasetWriter:
             self._scenes.append(scene)
             for s in ("radar", "lidar"):
                 (self.root / scene / s).mkdir(parents=True, exist_ok=True)
-        seen = self._written.setdefault((scene, sensor), set())
-        if t_us in seen:
+        if t_us in self._written.setdefault((scene, sensor), set()):
             raise DatasetError(f"a {sensor} frame at {t_us} us was already written to scene '{scene}'", self.root / scene)
-        seen.add(t_us)
         return self.root / scene / sensor / f"{t_us}{suffix}"
+
+    def _done(self, scene: str, sensor: str, path: Path) -> Path:
+        self._written[(scene, sensor)].add(int(path.name.partition(".")[0]))
+        return path
 
     def add_radar(self, scene: str, scan: RadarScan, *, quantize: bool = False) -> Path:
         """Write scene/radar/<t_us>.png in the layout dataset.yaml declares (power 0..255)."""
         path = self._target(scene, "radar", scan.timestamp_us, ".png")
-        if self.config.radar.layout == "radiate":
-            data = encode_radiate_png(scan, quantize=quantize)
-        else:
-            data = encode_radar_png(scan, quantize=quantize)
-        return write_bytes_atomic(path, data)
+        try:
+            if self.config.radar.layout == "radiate":
+                data = encode_radiate_png(scan, quantize=quantize)
+            else:
+                data = encode_radar_png(scan, quantize=quantize)
+        except SensorFileError as exc:
+            raise SensorFileError(exc.reason, path) from None
+        return self._done(scene, "radar", write_bytes_atomic(path, data))
 
     def add_lidar(self, scene: str, frame: LidarFrame) -> Path:
         """Write scene/lidar/<t_us>.bin with dataset.yaml's lidar.fields."""
         path = self._target(scene, "lidar", int(frame.timestamp_us), ".bin")
         try:
-            return write_lidar_bin(path, frame, self.config.lidar.fields)
+            return self._done(scene, "lidar", write_lidar_bin(path, frame, self.config.lidar.fields))
         except SensorFileError as exc:
             raise SensorFileError(exc.reason, path) from None
 
