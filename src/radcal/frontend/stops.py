@@ -88,12 +88,12 @@ def static_mask_imu(imu: ImuData, config: StopsConfig) -> NDArray[np.bool_]:
 def windows_from_mask(
     t_us: NDArray[np.int64], mask: NDArray[np.bool_], min_duration_s: float, margin_us: int = 0
 ) -> list[Window]:
-    """Windows of consecutive True samples, shrunk by margin_us at each end, at least min_duration_s long."""
+    """Windows of consecutive True samples at least min_duration_s long, then shrunk by margin_us at each end."""
     out: list[Window] = []
     for a, b in _runs(mask):
-        start, end = int(t_us[a]) + margin_us, int(t_us[b]) - margin_us
-        if end - start >= min_duration_s * 1e6:
-            out.append((start, end))
+        start, end = int(t_us[a]), int(t_us[b])
+        if end - start >= min_duration_s * 1e6 and end - start > 2 * margin_us:
+            out.append((start + margin_us, end - margin_us))
     return out
 
 
@@ -153,11 +153,12 @@ def static_windows_lidar(
 
 
 def frame_period_us(timestamps_us: Sequence[int], default_us: int) -> int:
-    """Median spacing of consecutive timestamps: the duration of one sweep/turn."""
-    t = np.sort(np.asarray(timestamps_us, dtype=np.int64))
-    if len(t) < 2:
-        return default_us
-    return int(np.median(np.diff(t)))
+    """Smallest spacing of consecutive timestamps: the duration of one sweep/turn.
+
+    Not the median: a recording may keep only the frames around its stops (the simulator does).
+    """
+    d = np.diff(np.unique(np.asarray(timestamps_us, dtype=np.int64)))
+    return int(d.min()) if len(d) else default_us
 
 
 def sensor_data_in_window(

@@ -1,0 +1,175 @@
+"""Front-end accuracy against a simulated dataset's ground truth (what issue 5 is checked by).
+
+The map's scene frame is the first registered stop's lidar frame, not the simulator's scene
+frame, so estimated poses are first aligned to the truth by one rigid transform per scene (the
+mean of T_true @ inv(T_est) over the stops: rotation by the chordal mean, then translation),
+and errors are measured after that. Radar centres are compared with the true projection of the
+true target centre through the true extrinsic.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
+
+from radcal.geometry import invert_transform, make_transform, rotation_angle_deg, transform_points, wrap_angle
+from radcal.types import GroundTruth
+
+FloatArray = NDArray[np.float64]
+
+
+def align_scene(T_est: FloatArray, T_true: FloatArray) -> FloatArray:
+    """G (4, 4) with G @ T_est[i] ~ T_true[i] over the stops (rotation mean, then translation mean)."""
+    G_all = np.einsum("nij,njk->nik", T_true, invert_transform(T_est))
+    R = Rotation.from_matrix(G_all[:, :3, :3]).mean().as_matrix()
+    t = np.mean(T_true[:, :3, 3] - np.einsum("ij,nj->ni", R, T_est[:, :3, 3]), axis=0)
+    return make_transform(R, t)
+
+
+@dataclass
+class FrontendErrors:
+    """Errors of every front-end artefact against truth; medians in `summary()`."""
+
+    stops_true: int = 0
+    stops_found: int = 0  # true windows holding at least one found stop
+    moving_frames_used: int = 0  # lidar sweeps or radar scans of a stop not wholly inside a true window
+    pose_err_m: list[float] = field(default_factory=list)
+    pose_err_deg: list[float] = field(default_factory=list)
+    targets_expected: int = 0
+    targets_found: int = 0
+    target_err_m: list[float] = field(default_factory=list)
+    target_err_deg: list[float] = field(default_factory=list)
+    radar_err_range_m: list[float] = field(default_factory=list)
+    radar_err_azimuth_deg: list[float] = field(default_factory=list)
+    false_associations: int = 0
+    observations: int = 0
+    notes: list[str] = field(default_factory=list)
+
+    def summary(self) -> dict[str, Any]:
+        def med(x: list[float]) -> float | None:
+            return float(np.median(np.abs(x))) if x else None
+
+        return {
+            "stops_found_fraction": self.stops_found / max(self.stops_true, 1),
+            "stops_true": self.stops_true,
+            "moving_frames_used": self.moving_frames_used,
+            "pose_median_m": med(self.pose_err_m),
+            "pose_median_deg": med(self.pose_err_deg),
+            "targets_found": self.targets_found,
+            "targets_expected": self.targets_expected,
+            "target_median_m": med(self.target_err_m),
+            "target_median_deg": med(self.target_err_deg),
+            "radar_median_range_m": med(self.radar_err_range_m),
+            "radar_median_azimuth_deg": med(self.radar_err_azimuth_deg),
+            "false_association_fraction": self.false_associations / max(self.observations, 1),
+            "observations": self.observations,
+        }
+
+
+def check_stops(stops: dict, gt: GroundTruth, out: FrontendErrors, radar_span_us: int = 250_000, lidar_span_us: int = 100_000) -> None:
+    for scene, r in stops.items():
+        true = gt.static_windows_us.get(scene, [])
+        out.stops_true += len(true)
+        out.stops_found += sum(any(a <= s.start_us and s.end_us <= b for s in r.stops) for a, b in true)
+        for s in r.stops:
+            frames = [(t, t + lidar_span_us) for t in s.lidar_timestamps_us] + [(t, t + radar_span_us - 1) for t in s.radar_timestamps_us]
+            out.moving_frames_used += sum(not any(a <= f0 and f1 <= b for a, b in true) for f0, f1 in frames)
+
+
+def _true_pose(gt: GroundTruth, scene: str, stop) -> FloatArray | None:
+    poses = gt.T_scene_lidar.get(scene, {})
+    for t in stop.lidar_timestamps_us:
+        if t in poses:
+            return np.asarray(poses[t])
+    return None
+
+
+def check_maps_and_targets(stops: dict, maps: dict, targets: dict | None, gt: GroundTruth, out: FrontendErrors) -> dict[str, FloatArray]:
+    """Pose and target errors; returns the alignment G per scene (true scene <- estimated scene)."""
+    G_of: dict[str, FloatArray] = {}
+    for scene, m in maps.items():
+        by_index = {s.index: s for s in stops[scene].stops}
+        est, true = [], []
+        for i, T in zip(m.stop_index, m.T_scene_lidar):
+            Tt = _true_pose(gt, scene, by_index[i])
+            if Tt is not None:
+                est.append(T)
+                true.append(Tt)
+        if not est:
+            out.notes.append(f"{scene}: no true lidar pose for any stop")
+            continue
+        G = align_scene(np.array(est), np.array(true))
+        G_of[scene] = G
+        for Te, Tt in zip(est, true):
+            Ta = G @ Te
+            out.pose_err_m.append(float(np.linalg.norm(Ta[:3, 3] - Tt[:3, 3])))
+            out.pose_err_deg.append(rotation_angle_deg(Ta[:3, :3], Tt[:3, :3]))
+        if targets is None:
+            continue
+        truth = gt.T_scene_target.get(scene, {})
+        out.targets_expected += len(truth)
+        for tgt in targets[scene].targets:
+            Ta = G @ tgt.T_scene_target
+            k = min(truth, key=lambda j: np.linalg.norm(np.asarray(truth[j])[:3, 3] - Ta[:3, 3]))
+            Tt = np.asarray(truth[k])
+            err = float(np.linalg.norm(Tt[:3, 3] - Ta[:3, 3]))
+            if err > 0.2:
+                out.notes.append(f"{scene}: target {tgt.target_id} is {err:.2f} m from any true target (a false target)")
+                continue
+            out.targets_found += 1
+            out.target_err_m.append(err)
+            out.target_err_deg.append(rotation_angle_deg(Ta[:3, :3], Tt[:3, :3]))
+    return G_of
+
+
+def check_radar(problem, stops: dict, maps: dict, targets: dict, gt: GroundTruth, G_of: dict[str, FloatArray], out: FrontendErrors,
+                false_range_m: float = 0.3, false_azimuth_deg: float = 1.0) -> None:
+    """Radar centres vs the true projection of the true target through the true extrinsic."""
+    for k in range(problem.num_observations):
+        scene, i, tid = problem.scene[k], int(problem.stop[k]), int(problem.target[k])
+        stop = next(s for s in stops[scene].stops if s.index == i)
+        T_scene_lidar = _true_pose(gt, scene, stop)
+        if T_scene_lidar is None or scene not in G_of:
+            continue
+        est = next(t for t in targets[scene].targets if t.target_id == tid)
+        centre_true_scene = (G_of[scene] @ est.T_scene_target)[:3, 3]
+        truth = gt.T_scene_target[scene]
+        j = min(truth, key=lambda q: np.linalg.norm(np.asarray(truth[q])[:3, 3] - centre_true_scene))
+        p_lidar = transform_points(invert_transform(T_scene_lidar), np.asarray(truth[j])[:3, 3][None])
+        p_radar = transform_points(gt.T_radar_lidar, p_lidar)[0]
+        r_true = float(np.linalg.norm(p_radar))
+        az_true = float(np.arctan2(p_radar[1], p_radar[0]))
+        dr = float(problem.radar_range_m[k] - r_true)
+        daz = float(np.degrees(wrap_angle(problem.radar_azimuth_rad[k] - az_true)))
+        out.observations += 1
+        if abs(dr) > false_range_m or abs(daz) > false_azimuth_deg:
+            out.false_associations += 1
+            continue
+        out.radar_err_range_m.append(dr)
+        out.radar_err_azimuth_deg.append(daz)
+
+
+def check_run(run_dir, dataset) -> FrontendErrors:
+    """Every front-end check on a run folder of `radcal run` over a simulated dataset."""
+    from pathlib import Path
+
+    from radcal import pipeline
+    from radcal.io.problem import read_problem
+
+    run_dir = Path(run_dir)
+    gt = dataset.ground_truth
+    out = FrontendErrors()
+    stops = pipeline.load_stops(run_dir / "stops")
+    check_stops(stops, gt, out)
+    if not (run_dir / "map" / pipeline.STAGE_FILE).is_file():
+        return out
+    maps = pipeline.load_maps(run_dir / "map")
+    targets = pipeline.load_targets(run_dir / "targets") if (run_dir / "targets" / pipeline.STAGE_FILE).is_file() else None
+    G_of = check_maps_and_targets(stops, maps, targets, gt, out)
+    if targets is not None and (run_dir / "radar" / pipeline.STAGE_FILE).is_file():
+        check_radar(read_problem(run_dir / "problem"), stops, maps, targets, gt, G_of, out)
+    return out
