@@ -178,8 +178,8 @@ class StopsConfig(StrictModel):
 class MapConfig(StrictModel):
     voxel_size_m: float = Field(0.4, gt=0)  # FPFH scale: 0.2 m failed on 32-beam sweeps 10 m apart, 0.4 m did not
     icp_backend: Literal["small_gicp", "open3d"] = "small_gicp"
-    min_fitness: float = Field(0.3, ge=0, le=1)
-    max_rmse_m: float = Field(0.15, gt=0)
+    min_fitness: float = Field(0.6, ge=0, le=1)  # off-ground points with a partner: right poses 0.85-0.99, wrong ones 0.55 (quick preset)
+    max_rmse_m: float = Field(0.2, gt=0)  # inlier RMSE within icp_max_correspondence_m; sparse sweeps reach 0.17 when right
     icp_voxel_m: float = Field(0.1, gt=0)  # ICP and dense map; voxel_size_m is the FPFH scale
     ground_distance_m: float = Field(0.1, gt=0)  # RANSAC ground plane of each sweep
     ground_range_m: float = Field(12.0, gt=0)  # ground kept for ICP within this (beyond: rings only)
