@@ -43,6 +43,7 @@ class PreparedSweep:
     coarse: object  # open3d.geometry.PointCloud with normals
     fpfh: object  # open3d.pipelines.registration.Feature
     fine_xyz: FloatArray  # (N, 3) the fine points
+    objects: object = None  # open3d.geometry.PointCloud: the fine points off the ground (overlap score)
     _gicp: tuple | None = None  # small_gicp (PointCloud with covariances, KdTree), built once
 
     def gicp(self, num_threads: int = 1) -> tuple:
@@ -92,19 +93,50 @@ def crop_range(xyz: FloatArray, min_range_m: float, max_range_m: float) -> Float
     return xyz[keep]
 
 
+def split_ground(pcd, distance_m: float, seed: int = 0):
+    """(ground, rest) of an Open3D cloud: the dominant plane below the sensor (RANSAC), and the rest.
+
+    Ground is what a spinning lidar sees as concentric rings; rings match themselves under any
+    turn about the sensor, so a fitness counted on them rewards wrong poses. The plane is only
+    taken as ground when it lies below the sensor and is roughly level.
+    """
+    o3d = _o3d()
+    if len(pcd.points) < 50:
+        return pcd.select_by_index([]), pcd
+    o3d.utility.random.seed(seed)
+    plane, inliers = pcd.segment_plane(distance_m, 3, 500)
+    a, b, c, d = plane
+    level = abs(c) / np.linalg.norm([a, b, c]) > 0.9
+    below = d / c > 0 if c != 0 else False  # the sensor (origin) lies above the plane
+    if not (level and below) or len(inliers) < 0.1 * len(pcd.points):
+        return pcd.select_by_index([]), pcd
+    return pcd.select_by_index(inliers), pcd.select_by_index(inliers, invert=True)
+
+
 def prepare_sweep(stop_index: int, xyz: FloatArray, config: MapConfig) -> PreparedSweep:
-    """Downsample a sweep (fine for ICP, coarse for FPFH), estimate normals and FPFH features."""
+    """Downsample a sweep, split off the ground, and build what registration needs.
+
+    `fine` (for ICP and the map) holds the non-ground points plus the ground within
+    ground_range_m (the near ground carries z, roll and pitch; far ground is only rings);
+    `objects` (non-ground only) scores overlap; `coarse` + `fpfh` (non-ground) feed RANSAC.
+    """
     o3d = _o3d()
     pts = crop_range(np.asarray(xyz, dtype=np.float64), config.min_range_m, config.max_range_m)
     pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(pts))
-    fine = pcd.voxel_down_sample(config.icp_voxel_m)
+    down = pcd.voxel_down_sample(config.icp_voxel_m)
+    ground, objects = split_ground(down, config.ground_distance_m, seed=stop_index)
+    g = np.asarray(ground.points)
+    near_ground = g[np.linalg.norm(g[:, :2], axis=1) <= config.ground_range_m]
+    fine_xyz = np.concatenate([np.asarray(objects.points), near_ground])
+    fine = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(fine_xyz))
     fine.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=3 * config.icp_voxel_m, max_nn=30))
-    coarse = pcd.voxel_down_sample(config.voxel_size_m)
+    objects.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=3 * config.icp_voxel_m, max_nn=30))
+    coarse = objects.voxel_down_sample(config.voxel_size_m)
     coarse.estimate_normals(o3d.geometry.KDTreeSearchParamHybrid(radius=2 * config.voxel_size_m, max_nn=30))
     fpfh = o3d.pipelines.registration.compute_fpfh_feature(
         coarse, o3d.geometry.KDTreeSearchParamHybrid(radius=5 * config.voxel_size_m, max_nn=100)
     )
-    return PreparedSweep(stop_index, fine, coarse, fpfh, np.asarray(fine.points))
+    return PreparedSweep(stop_index, fine, coarse, fpfh, fine_xyz, objects)
 
 
 def global_registration(source: PreparedSweep, target: PreparedSweep, config: MapConfig, seed: int = 0) -> FloatArray:
@@ -174,8 +206,14 @@ def refine(
                 reg.ICPConvergenceCriteria(max_iteration=config.icp_max_iterations),
             )
             T = np.asarray(res.transformation)
-    ev = o3d.pipelines.registration.evaluate_registration(source.fine, target.fine, max_dist, T)
-    return T, float(ev.fitness), float(ev.inlier_rmse)
+    return (T, *overlap(source, target, T, max_dist))
+
+
+def overlap(source: PreparedSweep, target: PreparedSweep, T_target_source: FloatArray, max_dist: float) -> tuple[float, float]:
+    """(fitness, inlier RMSE) of the non-ground points: the ground's rings would flatter wrong poses."""
+    o3d = _o3d()
+    ev = o3d.pipelines.registration.evaluate_registration(source.objects, target.objects, max_dist, T_target_source)
+    return float(ev.fitness), float(ev.inlier_rmse)
 
 
 def register_pair(
@@ -338,13 +376,11 @@ def _final_quality(
         return np.ones(1), np.zeros(1)
     for e in edges:
         T = invert_transform(poses[e.target]) @ poses[e.source]
-        ev = o3d.pipelines.registration.evaluate_registration(
-            sweeps[e.source].fine, sweeps[e.target].fine, config.icp_max_correspondence_m, T
-        )
+        fit, err = overlap(sweeps[e.source], sweeps[e.target], T, config.icp_max_correspondence_m)
         for s in (e.source, e.target):
             k = order.index(s)
-            if not ev.fitness <= fitness[k]:  # also replaces NaN
-                fitness[k], rmse[k] = ev.fitness, ev.inlier_rmse
+            if not fit <= fitness[k]:  # also replaces NaN
+                fitness[k], rmse[k] = fit, err
     return fitness, rmse
 
 
