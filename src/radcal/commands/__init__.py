@@ -16,6 +16,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "inspect",
     "simulate",
     "import_bag",
+    "run",
     # "inspect", "simulate", "calibrate", ... : one line per command module
 )
 
