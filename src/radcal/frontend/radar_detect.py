@@ -18,7 +18,6 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.ndimage import uniform_filter1d
 
 from radcal.config import RadarDetectConfig
 from radcal.geometry import cartesian_to_polar, transform_points, wrap_angle
@@ -58,14 +57,28 @@ def _db(value: NDArray) -> FloatArray:
 
 
 def cfar_threshold_db(power_db: FloatArray, guard: int, train: int, scale_db: float) -> FloatArray:
-    """Cell-averaging CFAR along range, per row: mean linear power of the training cells either
-    side (beyond the guard cells) times the scale. (A, B) dB in, (A, B) dB threshold out."""
+    """Smallest-of cell-averaging CFAR along range, per row: (A, B) dB in, (A, B) dB threshold out.
+
+    The noise estimate is the smaller of the mean linear power of the `train` cells before and
+    after each cell (beyond `guard` cells), times `scale_db`. Smallest-of rather than plain
+    averaging because a second reflector or a pole within the training span would otherwise
+    raise the threshold over the target itself (measured: two returns 0.6 m apart both missed).
+    """
     lin = 10.0 ** (power_db / 10.0)
-    n_out = 2 * (guard + train) + 1
-    n_in = 2 * guard + 1
-    sum_out = uniform_filter1d(lin, n_out, axis=1, mode="nearest") * n_out
-    sum_in = uniform_filter1d(lin, n_in, axis=1, mode="nearest") * n_in
-    noise = (sum_out - sum_in) / (2 * train)
+    B = lin.shape[1]
+    c = np.concatenate([np.zeros((lin.shape[0], 1)), np.cumsum(lin, axis=1)], axis=1)
+    i = np.arange(B)
+
+    def mean(lo: NDArray[np.int64], hi: NDArray[np.int64]) -> FloatArray:  # mean of bins [lo, hi)
+        lo, hi = np.clip(lo, 0, B), np.clip(hi, 0, B)
+        n = np.maximum(hi - lo, 1)
+        out = (c[:, hi] - c[:, lo]) / n
+        return np.where(hi - lo > 0, out, np.inf)
+
+    before = mean(i - guard - train, i - guard)
+    after = mean(i + guard + 1, i + guard + 1 + train)
+    noise = np.minimum(before, after)
+    noise = np.where(np.isfinite(noise), noise, np.nanmax(np.where(np.isfinite(before), before, 0)))
     return 10.0 * np.log10(np.maximum(noise, 1e-12)) + scale_db
 
 
