@@ -192,6 +192,7 @@ class MapConfig(StrictModel):
     skip_global_fitness: float = Field(1.01, ge=0)  # a guess this good after ICP skips RANSAC
     max_parent_tries: int = Field(3, ge=1)  # earlier stops a stop is tried against
     loop_closure_radius_m: float = Field(20.0, gt=0)
+    max_loop_closures: int = Field(3, ge=0)  # extra pose-graph edges per stop, to its nearest earlier stops
     num_threads: int = Field(2, ge=1)
 
 
