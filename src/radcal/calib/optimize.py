@@ -1,0 +1,342 @@
+"""The paper's optimiser (section III-C): Adam on T_radar_lidar (and the MLP) under a loss
+configuration, for one run or a batch of independent runs at once.
+
+Where the paper is silent, each choice below was measured on simulated problems with known truth
+(tests/calib/problem_factory.py; figures in BENCHMARKS.md) and is a CalibConfig field:
+
+- Learning rates decay along a cosine to lr_final_fraction of their start. With constant rates
+  (0.005 rad for the rotation) Adam on an L1 loss keeps hopping by about the learning rate, which
+  is 0.29 degree: more than the yaw aim. Decayed, the last steps are 100x smaller.
+- Energy configurations are staged: the extrinsic is first fitted by their other terms alone
+  (rep_warmup_iterations), then the network alone with the extrinsic held
+  (network_warmup_iterations), then everything jointly (iterations). Joint from the initial
+  guess, the network learns the energy field of the wrong extrinsic and holds it there
+  (DESIGN.md), and every iteration of the joint stage costs an MLP pass over every sample.
+- Energies are divided by energy_scale (255, Navtech full scale): raw energies under weight 1000
+  make the regression term hundreds of times larger than the reprojection term and its noise
+  then steers the translation, which the reprojection knows far better.
+- At most max_samples_per_observation samples per observation: the strongest half and an even
+  spread of the rest. Cells far from the target hold only the noise floor; the cost of the MLP is
+  linear in the samples.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from radcal.calib.losses import (
+    LOSS_CONFIGS,
+    LOSS_TERMS,
+    TERMS_NEEDING_NETWORK,
+    LossInputs,
+    LossState,
+    needs_samples,
+    reprojection_residuals,
+)
+from radcal.calib.model import BatchedExtrinsic, BatchedMLP, mlp_input_features
+from radcal.config import CalibConfig
+from radcal.errors import ConfigError, ProblemError
+from radcal.types import LOSS_NAMES, CalibrationProblem, CalibrationResult
+
+log = logging.getLogger(__name__)
+
+Progress = Callable[[int, int], None]
+"""progress(done, total) is called after every iteration (the CLI draws its bar with it)."""
+
+
+def check_loss(problem: CalibrationProblem, loss: str) -> None:
+    """Raise a one-line ProblemError when `loss` is unknown or needs samples the problem lacks."""
+    if loss not in LOSS_CONFIGS:
+        raise ConfigError(f"unknown loss configuration '{loss}' (known: {', '.join(LOSS_CONFIGS)})")
+    if needs_samples(loss) and not problem.has_samples:
+        raise ProblemError(
+            f"loss '{loss}' needs the radar samples around each target (samples.csv), and this problem has "
+            f"none; use --loss rep or --loss rep+ray"
+        )
+
+
+def select_samples(problem: CalibrationProblem, max_per_observation: int) -> np.ndarray:
+    """Indices of the samples the regression uses: per observation, all of them when there are at
+    most max_per_observation, else the strongest half and an even spread of the others.
+
+    The choice depends on each observation's own samples only, so a subset of the observations
+    selects the same samples (the Monte Carlo relies on this)."""
+    assert problem.sample_obs_index is not None and problem.sample_energy is not None
+    order = np.argsort(problem.sample_obs_index, kind="stable")
+    counts = np.bincount(problem.sample_obs_index, minlength=problem.num_observations)
+    if max_per_observation <= 0 or counts.max(initial=0) <= max_per_observation:
+        return np.arange(len(problem.sample_obs_index))
+    keep = []
+    start = 0
+    n_strong = max_per_observation // 2
+    for c in counts:
+        idx = order[start : start + c]
+        start += c
+        if c <= max_per_observation:
+            keep.append(idx)
+            continue
+        by_energy = np.argsort(-problem.sample_energy[idx], kind="stable")
+        strong = by_energy[:n_strong]
+        rest = np.sort(by_energy[n_strong:])
+        spread = rest[np.linspace(0, len(rest) - 1, max_per_observation - n_strong).round().astype(int)]
+        keep.append(idx[np.sort(np.concatenate([strong, spread]))])
+    return np.sort(np.concatenate(keep))
+
+
+def _build_inputs(
+    problem: CalibrationProblem, config: CalibConfig, obs_masks: np.ndarray, with_samples: bool
+) -> LossInputs:
+    f64 = torch.float64
+    inputs = LossInputs(
+        p_lidar=torch.as_tensor(problem.T_lidar_target[:, :3, 3], dtype=f64),
+        R_lidar_target=torch.as_tensor(problem.T_lidar_target[:, :3, :3], dtype=f64),
+        range_m=torch.as_tensor(problem.radar_range_m, dtype=f64),
+        azimuth_rad=torch.as_tensor(problem.radar_azimuth_rad, dtype=f64),
+        obs_mask=torch.as_tensor(obs_masks, dtype=f64),
+        circumradius_m=float(problem.circumradius_m),
+        sample_radius_m=config.sample_radius_m,
+        num_frequencies=config.num_frequencies,
+        w_range=config.w_range,
+        w_azimuth=config.w_azimuth,
+    )
+    if not with_samples:
+        return inputs
+    assert problem.sample_obs_index is not None and problem.sample_xyz_radar is not None
+    assert problem.sample_energy is not None
+    chosen = select_samples(problem, config.max_samples_per_observation)
+    obs_of = problem.sample_obs_index[chosen]
+    per_run = [chosen[obs_masks[b][obs_of]] for b in range(obs_masks.shape[0])]
+    S = max(1, max(len(p) for p in per_run))
+    B = len(per_run)
+    idx = np.zeros((B, S), dtype=np.int64)
+    mask = np.zeros((B, S), dtype=np.float32)
+    for b, p in enumerate(per_run):
+        idx[b, : len(p)] = p
+        mask[b, : len(p)] = 1.0
+    idx_t = torch.as_tensor(idx)
+    inputs.sample_xyz_radar = torch.as_tensor(problem.sample_xyz_radar, dtype=f64)[idx_t]
+    inputs.sample_obs = torch.as_tensor(problem.sample_obs_index, dtype=torch.int64)[idx_t]
+    inputs.sample_energy = (torch.as_tensor(problem.sample_energy, dtype=torch.float32) / config.energy_scale)[idx_t]
+    inputs.sample_mask = torch.as_tensor(mask)
+    return inputs
+
+
+@dataclass
+class BatchFit:
+    """What optimise_batch returns for B runs."""
+
+    loss: str
+    T_radar_lidar: np.ndarray  # (B, 4, 4)
+    range_offset_m: np.ndarray  # (B,)
+    loss_curves: dict[str, np.ndarray]  # term name and "total" -> (B, iterations)
+    final_losses: dict[str, np.ndarray]  # -> (B,)
+    residual_range_m: np.ndarray  # (B, N), NaN where the observation is not in the run
+    residual_azimuth_rad: np.ndarray  # (B, N)
+    iterations: int
+    converged: np.ndarray  # (B,) bool
+    elapsed_s: float
+    num_samples: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # (B,)
+
+
+def stage_plan(loss: str, config: CalibConfig) -> list[tuple[str, tuple[str, ...], int]]:
+    """(what is fitted, terms, iterations) of each stage of a configuration."""
+    terms = LOSS_CONFIGS[loss]
+    if not any(t in TERMS_NEEDING_NETWORK for t in terms):
+        return [("extrinsic", terms, config.iterations)]
+    geometric = tuple(t for t in terms if t not in TERMS_NEEDING_NETWORK)
+    net_terms = tuple(t for t in terms if t in TERMS_NEEDING_NETWORK)
+    plan = []
+    if config.rep_warmup_iterations and geometric:
+        plan.append(("extrinsic", geometric, config.rep_warmup_iterations))
+    if config.network_warmup_iterations:
+        plan.append(("network", net_terms, config.network_warmup_iterations))
+    plan.append(("all", terms, config.iterations))
+    return plan
+
+
+def _cosine(i: int, n: int, final_fraction: float) -> float:
+    return final_fraction + (1.0 - final_fraction) * 0.5 * (1.0 + math.cos(math.pi * i / max(n, 1)))
+
+
+class _Curves:
+    def __init__(self) -> None:
+        self.rows: dict[str, list[torch.Tensor]] = {}
+        self.length = 0
+
+    def add(self, values: dict[str, torch.Tensor], total: torch.Tensor) -> None:
+        for name, v in list(values.items()) + [("total", total)]:
+            rows = self.rows.setdefault(name, [])
+            rows.extend([torch.full_like(total, float("nan"))] * (self.length - len(rows)))
+            rows.append(v.detach())
+        self.length += 1
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        out = {}
+        for name, rows in self.rows.items():
+            rows = rows + [torch.full_like(rows[0], float("nan"))] * (self.length - len(rows))
+            out[name] = torch.stack(rows, -1).numpy().astype(np.float64)
+        return out
+
+
+def optimise_batch(
+    problem: CalibrationProblem,
+    config: CalibConfig,
+    obs_masks: np.ndarray,
+    seeds: Sequence[int],
+    loss: str | None = None,
+    progress: Progress | None = None,
+) -> BatchFit:
+    """Fit B runs at once: run b uses the observations where obs_masks[b] is True and seed seeds[b].
+
+    Every run starts from problem.T_radar_lidar_initial. Losses are per-run means summed over the
+    runs, so each run's gradient, and with Adam each run's path, is that of the run alone.
+    """
+    loss = loss or config.loss
+    check_loss(problem, loss)
+    if config.num_frequencies < 1 and needs_samples(loss):
+        raise ConfigError("calib.num_frequencies must be at least 1 for the regression loss")
+    t0 = time.perf_counter()
+    obs_masks = np.asarray(obs_masks, dtype=bool)
+    B = obs_masks.shape[0]
+    if np.any(obs_masks.sum(1) < 3):
+        raise ProblemError("every run needs at least 3 observations to fix 6 parameters")
+    with_samples = needs_samples(loss)
+    inputs = _build_inputs(problem, config, obs_masks, with_samples)
+    extrinsic = BatchedExtrinsic(problem.T_radar_lidar_initial, B, config.estimate_range_offset)
+    mlp = None
+    if with_samples:
+        mlp = BatchedMLP(mlp_input_features(config.num_frequencies), config.hidden_size, config.num_layers, seeds)
+    state = LossState(extrinsic=extrinsic, mlp=mlp)
+    weights = {name: float(getattr(config, f"w_{name}")) for name in LOSS_CONFIGS[loss]}
+
+    plan = stage_plan(loss, config)
+    total_iters = sum(n for _, _, n in plan)
+    curves = _Curves()
+    done = 0
+    converged = np.zeros(B, dtype=bool)
+    for what, terms, n_iter in plan:
+        groups = []
+        if what in ("extrinsic", "all"):
+            groups.append({"params": [extrinsic.rotation], "lr": config.lr_rotation})
+            trans = [extrinsic.translation] + ([extrinsic.range_offset] if config.estimate_range_offset else [])
+            groups.append({"params": trans, "lr": config.lr_translation})
+        if what in ("network", "all") and mlp is not None:
+            groups.append({"params": list(mlp.parameters()), "lr": config.lr_network})
+        opt = torch.optim.Adam(groups)
+        base_lrs = [g["lr"] for g in groups]
+        snapshot = None
+        for i in range(n_iter):
+            if i == int(0.9 * n_iter):
+                snapshot = _extrinsic_vector(extrinsic)
+            opt.zero_grad(set_to_none=True)
+            values = {t: LOSS_TERMS[t](state, inputs) for t in terms}
+            total = sum(weights[t] * values[t] for t in terms)
+            total.sum().backward()
+            opt.step()
+            scale = _cosine(i + 1, n_iter, config.lr_final_fraction)
+            for g, lr0 in zip(opt.param_groups, base_lrs):
+                g["lr"] = lr0 * scale
+            curves.add(values, total)
+            done += 1
+            if progress is not None:
+                progress(done, total_iters)
+        if what != "network" and snapshot is not None:
+            step = _extrinsic_vector(extrinsic) - snapshot
+            converged = (np.degrees(np.abs(step[:, :3])).max(1) < 0.01) & (np.abs(step[:, 3:]).max(1) < 1e-3)
+
+    with torch.no_grad():
+        final = {t: LOSS_TERMS[t](state, inputs) for t in LOSS_CONFIGS[loss]}
+        final_total = sum(weights[t] * final[t] for t in LOSS_CONFIGS[loss])
+        dr, daz = reprojection_residuals(state, inputs)
+    nan = np.where(obs_masks, 1.0, np.nan)
+    final_np = {k: v.numpy().astype(np.float64) for k, v in final.items()}
+    final_np["total"] = final_total.numpy().astype(np.float64)
+    return BatchFit(
+        loss=loss,
+        T_radar_lidar=extrinsic.matrices(),
+        range_offset_m=extrinsic.range_offset.detach().numpy().copy(),
+        loss_curves=curves.arrays(),
+        final_losses=final_np,
+        residual_range_m=dr.numpy() * nan,
+        residual_azimuth_rad=daz.numpy() * nan,
+        iterations=total_iters,
+        converged=converged,
+        elapsed_s=time.perf_counter() - t0,
+        num_samples=(inputs.sample_mask.sum(1).numpy().astype(np.int64) if inputs.sample_mask is not None
+                     else np.zeros(B, dtype=np.int64)),
+    )
+
+
+def _extrinsic_vector(extrinsic: BatchedExtrinsic) -> np.ndarray:
+    """(B, 6) rotation vector and translation, detached."""
+    return torch.cat([extrinsic.rotation, extrinsic.translation], 1).detach().numpy().copy()
+
+
+def calibrate(
+    problem: CalibrationProblem, config: CalibConfig | None = None, progress: Progress | None = None
+) -> CalibrationResult:
+    """Calibrate T_radar_lidar with the loss configuration config.loss; returns a CalibrationResult
+    with the curvature uncertainty of the reprojection part attached."""
+    from radcal.calib.uncertainty import curvature_uncertainty
+
+    config = config or CalibConfig()
+    fit = optimise_batch(problem, config, np.ones((1, problem.num_observations), dtype=bool), [config.seed],
+                         progress=progress)
+    T = fit.T_radar_lidar[0]
+    uncertainty = curvature_uncertainty(problem, T, config, range_offset_m=float(fit.range_offset_m[0]))
+    warnings = []
+    if not fit.converged[0]:
+        warnings.append(
+            f"{fit.loss}: not converged (the extrinsic still moved more than 0.01 deg / 1 mm over the last "
+            f"10% of iterations); raise calib.iterations"
+        )
+    warnings += [
+        f"{name} is barely constrained by the data (curvature std {s:.3g} {'deg' if i < 3 else 'm'})"
+        for i, (name, s) in enumerate(zip(("roll", "pitch", "yaw", "x", "y", "z"), uncertainty.std))
+        if name in uncertainty.poorly_constrained
+    ]
+    extras = {
+        "range_offset_m": float(fit.range_offset_m[0]) if config.estimate_range_offset else None,
+        "num_samples_used": int(fit.num_samples[0]),
+        "stages": [{"fit": w, "terms": list(t), "iterations": n} for w, t, n in stage_plan(fit.loss, config)],
+        "uncertainties": {"curvature": uncertainty},
+        "config": config.model_dump(mode="json"),
+    }
+    return CalibrationResult(
+        loss=fit.loss,
+        T_radar_lidar=T,
+        T_radar_lidar_initial=np.asarray(problem.T_radar_lidar_initial, dtype=np.float64),
+        final_losses={k: float(v[0]) for k, v in fit.final_losses.items()},
+        loss_curves={k: v[0] for k, v in fit.loss_curves.items()},
+        residual_range_m=fit.residual_range_m[0],
+        residual_azimuth_rad=fit.residual_azimuth_rad[0],
+        obs_id=problem.obs_id.copy(),
+        iterations=fit.iterations,
+        converged=bool(fit.converged[0]),
+        elapsed_s=fit.elapsed_s,
+        uncertainty=uncertainty,
+        warnings=tuple(warnings),
+        extras=extras,
+    )
+
+
+def calibrate_all(
+    problem: CalibrationProblem,
+    config: CalibConfig | None = None,
+    losses: Sequence[str] = LOSS_NAMES,
+    progress: Callable[[str, int, int], None] | None = None,
+) -> dict[str, CalibrationResult]:
+    """calibrate() under each configuration in `losses` (default: the paper's four)."""
+    config = config or CalibConfig()
+    out = {}
+    for name in losses:
+        cb = (lambda d, n, _name=name: progress(_name, d, n)) if progress is not None else None
+        out[name] = calibrate(problem, config.model_copy(update={"loss": name}), progress=cb)
+    return out

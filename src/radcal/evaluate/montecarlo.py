@@ -1,0 +1,122 @@
+"""Monte Carlo robustness (the paper's Fig. 8): K runs, each on a random subsample of the
+observations, all from the same initial guess, fitted together as one batched optimisation.
+
+Runs are independent inside the batch (radcal.calib.model explains why), so the batch gives what
+K sequential calibrations with the same subsets and seeds give (`monte_carlo_sequential`, the
+reference the tests compare it with). Chunks of `chunk_size` runs bound the memory and keep
+each chunk's activations small enough for the cache (DESIGN.md measured 100 MLPs in one bmm
+twice slower per model than one).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from radcal.calib.optimize import calibrate, optimise_batch
+from radcal.calib.uncertainty import monte_carlo_uncertainty
+from radcal.config import CalibConfig, MonteCarloConfig
+from radcal.errors import ProblemError
+from radcal.geometry import transform_to_xyz_rpy
+from radcal.types import CalibrationProblem, Uncertainty
+
+
+@dataclass(frozen=True)
+class MonteCarloResult:
+    loss: str
+    parameters: np.ndarray  # (runs, 6) roll, pitch, yaw (deg), x, y, z (m)
+    T_radar_lidar: np.ndarray  # (runs, 4, 4)
+    rows: np.ndarray  # (runs, n) observation rows of each run
+    seeds: np.ndarray  # (runs,) network seed of each run
+    converged: np.ndarray  # (runs,) bool
+    uncertainty: Uncertainty
+    elapsed_s: float
+
+
+def monte_carlo_subsets(num_observations: int, mc: MonteCarloConfig) -> np.ndarray:
+    """(runs, n) sorted observation rows, n = round(fraction * N), drawn from mc.seed."""
+    n = int(round(mc.fraction * num_observations))
+    if n < 3:
+        raise ProblemError(
+            f"a Monte Carlo run of {mc.fraction:.0%} of {num_observations} observations keeps {n}; at least 3 are needed"
+        )
+    rng = np.random.default_rng(mc.seed)
+    return np.stack([np.sort(rng.choice(num_observations, n, replace=False)) for _ in range(mc.runs)])
+
+
+def _seeds(config: CalibConfig, runs: int) -> np.ndarray:
+    return config.seed + np.arange(runs, dtype=np.int64)
+
+
+def _parameters(T: np.ndarray) -> np.ndarray:
+    out = []
+    for Tk in T:
+        xyz, rpy = transform_to_xyz_rpy(Tk)
+        out.append(np.concatenate([rpy, xyz]))
+    return np.array(out)
+
+
+def monte_carlo(
+    problem: CalibrationProblem,
+    config: CalibConfig,
+    mc: MonteCarloConfig | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> MonteCarloResult:
+    """mc.runs calibrations under config.loss on random subsamples, batched chunk by chunk.
+
+    progress(runs_done, runs) is called after each chunk."""
+    mc = mc or MonteCarloConfig()
+    t0 = time.perf_counter()
+    rows = monte_carlo_subsets(problem.num_observations, mc)
+    seeds = _seeds(config, mc.runs)
+    T_all, conv = [], []
+    for start in range(0, mc.runs, mc.chunk_size):
+        chunk = slice(start, min(start + mc.chunk_size, mc.runs))
+        masks = np.zeros((len(rows[chunk]), problem.num_observations), dtype=bool)
+        for b, r in enumerate(rows[chunk]):
+            masks[b, r] = True
+        fit = optimise_batch(problem, config, masks, list(seeds[chunk]))
+        T_all.append(fit.T_radar_lidar)
+        conv.append(fit.converged)
+        if progress is not None:
+            progress(chunk.stop, mc.runs)
+    T = np.concatenate(T_all) if T_all else np.zeros((0, 4, 4))
+    params = _parameters(T)
+    return MonteCarloResult(
+        loss=config.loss,
+        parameters=params,
+        T_radar_lidar=T,
+        rows=rows,
+        seeds=seeds,
+        converged=np.concatenate(conv) if conv else np.zeros(0, dtype=bool),
+        uncertainty=monte_carlo_uncertainty(params, config),
+        elapsed_s=time.perf_counter() - t0,
+    )
+
+
+def monte_carlo_sequential(
+    problem: CalibrationProblem, config: CalibConfig, mc: MonteCarloConfig | None = None
+) -> MonteCarloResult:
+    """The reference: the same runs one after another through calibrate() on problem.subset()."""
+    mc = mc or MonteCarloConfig()
+    t0 = time.perf_counter()
+    rows = monte_carlo_subsets(problem.num_observations, mc)
+    seeds = _seeds(config, mc.runs)
+    results = [
+        calibrate(problem.subset(r), config.model_copy(update={"seed": int(s)})) for r, s in zip(rows, seeds)
+    ]
+    T = np.stack([r.T_radar_lidar for r in results])
+    params = _parameters(T)
+    return MonteCarloResult(
+        loss=config.loss,
+        parameters=params,
+        T_radar_lidar=T,
+        rows=rows,
+        seeds=seeds,
+        converged=np.array([r.converged for r in results]),
+        uncertainty=monte_carlo_uncertainty(params, config),
+        elapsed_s=time.perf_counter() - t0,
+    )
