@@ -1,0 +1,146 @@
+"""`radcal calibrate PROBLEM --out DIR [--loss NAME | --all-losses] [--monte-carlo K] [--config FILE]
+[--estimate-range-offset] [--force]`.
+
+Reads a problem (format v1), calibrates it, and writes result.json and the exports (calibration
+yaml/json, URDF joint, ROS static transforms, Boreas txt) into DIR; with --all-losses one
+sub-folder per configuration and summary.json. A problem without samples.csv runs the
+configurations that need none (rep, rep+ray).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, Optional
+
+import typer
+
+
+def _folder_name(loss: str) -> str:
+    return loss.replace("+", "_")
+
+
+def load_calib_configs(path: Path | None) -> tuple[Any, Any]:
+    """(CalibConfig, MonteCarloConfig) from a YAML with `calib:` / `monte_carlo:` sections (a run.yaml)."""
+    from radcal.config import RunConfig, load_config
+
+    run = load_config(RunConfig, path) if path is not None else RunConfig()
+    return run.calib, run.monte_carlo
+
+
+def attach_monte_carlo(result: Any, mcr: Any, mc: Any) -> Any:
+    """The result with the Monte Carlo runs, and their uncertainty as the primary one."""
+    import dataclasses
+
+    extras = dict(result.extras)
+    extras["uncertainties"] = {**extras.get("uncertainties", {}), "monte_carlo": mcr.uncertainty}
+    extras["monte_carlo_info"] = {"fraction": mc.fraction, "seed": mc.seed, "elapsed_s": mcr.elapsed_s,
+                                  "converged_runs": int(mcr.converged.sum())}
+    warnings = list(result.warnings) + [
+        f"{name} is barely constrained by the data (Monte Carlo std "
+        f"{mcr.uncertainty.std[i]:.3g} {'deg' if i < 3 else 'm'})"
+        for i, name in enumerate(("roll", "pitch", "yaw", "x", "y", "z"))
+        if name in mcr.uncertainty.poorly_constrained
+    ]
+    return dataclasses.replace(result, monte_carlo=mcr.parameters, uncertainty=mcr.uncertainty,
+                               warnings=tuple(dict.fromkeys(warnings)), extras=extras)
+
+
+def _table(console: Any, results: dict[str, Any], truth: Any) -> None:
+    import numpy as np
+    from rich.table import Table
+
+    from radcal.geometry import transform_to_xyz_rpy
+
+    table = Table(title="T_radar_lidar (roll, pitch, yaw in deg; x, y, z in m)")
+    for col in ("loss", "roll", "pitch", "yaw", "x", "y", "z", "s", "converged"):
+        table.add_column(col, justify="left" if col == "loss" else "right")
+    ref = None
+    if truth is not None:
+        xyz, rpy = transform_to_xyz_rpy(truth)
+        ref = np.concatenate([rpy, xyz])
+        table.add_row("truth", *[f"{v:.3f}" for v in ref], "", "")
+    for name, r in results.items():
+        p = r.parameters
+        table.add_row(name, *[f"{v:.3f}" for v in p], f"{r.elapsed_s:.1f}", "yes" if r.converged else "NO")
+        if r.uncertainty is not None:
+            table.add_row(f"  std ({r.uncertainty.source})", *[f"{v:.3f}" for v in r.uncertainty.std], "", "")
+        if ref is not None:
+            table.add_row("  error", *[f"{v:+.3f}" for v in p - ref], "", "")
+    console.print(table)
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("calibrate")
+    def calibrate_cmd(
+        problem_dir: Path = typer.Argument(..., metavar="PROBLEM", help="Problem folder (format v1: problem.yaml, observations.csv, samples.csv)."),
+        out: Path = typer.Option(..., "--out", help="Folder to write result.json and the exports into."),
+        loss: Optional[str] = typer.Option(None, "--loss", help="Loss configuration: rep, mlp, mlp+ray, rep+ray (default: the config's, rep)."),
+        all_losses: bool = typer.Option(False, "--all-losses", help="Run the paper's four configurations."),
+        monte_carlo_runs: int = typer.Option(0, "--monte-carlo", min=0, help="K Monte Carlo runs on random 50% subsamples (0: none)."),
+        config_file: Optional[Path] = typer.Option(None, "--config", help="YAML with calib: and monte_carlo: sections."),
+        estimate_range_offset: bool = typer.Option(False, "--estimate-range-offset", help="Fit a radar range offset jointly."),
+        force: bool = typer.Option(False, "--force", help="Replace what is in --out."),
+    ) -> None:
+        """Calibrate T_radar_lidar from a problem folder and write result.json and the exports."""
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+        from radcal.calib import calibrate, check_loss, monte_carlo
+        from radcal.calib.losses import needs_samples
+        from radcal.cli import console, err_console
+        from radcal.errors import ConfigError
+        from radcal.io.atomic import prepare_output_dir, write_text_atomic
+        from radcal.io.problem import read_problem
+        from radcal.io.result import plain, write_result
+        from radcal.types import LOSS_NAMES
+
+        if loss is not None and all_losses:
+            raise ConfigError("give --loss NAME or --all-losses, not both")
+        calib, mc = load_calib_configs(config_file)
+        if estimate_range_offset:
+            calib = calib.model_copy(update={"estimate_range_offset": True})
+        if monte_carlo_runs:
+            mc = mc.model_copy(update={"runs": monte_carlo_runs})
+        problem = read_problem(problem_dir)
+        if all_losses:
+            names = [n for n in LOSS_NAMES if problem.has_samples or not needs_samples(n)]
+            skipped = [n for n in LOSS_NAMES if n not in names]
+            if skipped:
+                err_console.print(f"radcal: {', '.join(skipped)} skipped: the problem has no samples.csv "
+                                  "(the regression needs the radar samples)", markup=False, highlight=False)
+        else:
+            names = [loss or calib.loss]
+        for name in names:
+            check_loss(problem, name)  # a refusal is one line, before any file is written
+        prepare_output_dir(out, force, what="calibration output folder")
+
+        results = {}
+        with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                      console=console, transient=True) as bar:
+            for name in names:
+                cfg = calib.model_copy(update={"loss": name})
+                task = bar.add_task(f"{name}: optimising", total=None)
+                result = calibrate(problem, cfg, progress=lambda d, n, _t=task: bar.update(_t, completed=d, total=n))
+                if mc.runs > 0:
+                    bar.update(task, description=f"{name}: Monte Carlo", completed=0, total=mc.runs)
+                    mcr = monte_carlo(problem, cfg, mc, progress=lambda d, n, _t=task: bar.update(_t, completed=d))
+                    result = attach_monte_carlo(result, mcr, mc)
+                results[name] = result
+                bar.remove_task(task)
+
+        folders = {}
+        for name, result in results.items():
+            folder = out / _folder_name(name) if all_losses else out
+            write_result(result, folder)
+            folders[name] = folder
+        if all_losses:
+            summary = {"format": "radcal-calibrate-summary/1", "problem": str(problem_dir),
+                       "results": {n: {"folder": _folder_name(n), "parameters": dict(zip(
+                           ("roll", "pitch", "yaw", "x", "y", "z"), r.parameters)),
+                           "converged": r.converged, "elapsed_s": r.elapsed_s} for n, r in results.items()}}
+            write_text_atomic(out / "summary.json", json.dumps(plain(summary), indent=1) + "\n")
+        _table(console, results, problem.T_radar_lidar_true)
+        for name, r in results.items():
+            for w in r.warnings:
+                err_console.print(f"radcal: warning: {w}", markup=False, highlight=False)
+        console.print(f"wrote {', '.join(str(f / 'result.json') for f in folders.values())}", markup=False)
