@@ -17,6 +17,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "simulate",
     "import_bag",
     "run",
+    "calibrate",
     # "inspect", "simulate", "calibrate", ... : one line per command module
 )
 
