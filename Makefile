@@ -11,7 +11,8 @@ $(STAMP): pyproject.toml
 	@[ -x $(PY) ] || python3 -m venv $(VENV)
 	@# Pin torch first: an unpinned torch would pull a multi-GB CUDA build.
 	@$(PY) -c "import torch" 2>/dev/null || $(PY) -m pip install -q "$(TORCH_PIN)"
-	$(PY) -m pip install -q -e '.[dev]'
+	@# The ouster extra too, so that the real Ouster capture test runs (it pins rosbags 0.9.23, which radcal supports).
+	$(PY) -m pip install -q -e '.[dev,ouster]'
 	@touch $(STAMP)
 
 install: $(STAMP)

@@ -35,20 +35,21 @@ def _has_mcap_writer() -> bool:
     return True
 
 
-def make_data(rng: np.random.Generator, t0_us: int = T0_US, num_scans: int = 3, num_frames: int = 6):
+def make_data(rng: np.random.Generator, t0_us: int = T0_US, num_scans: int = 3, num_frames: int = 6,
+              num_bins: int = 250, num_points: int = 700, num_imu: int = 80):
     """Radar scans (Navtech-like: 400 azimuths, 4 Hz), Ouster-like frames (10 Hz), IMU (100 Hz)."""
     scans = [
         make_radar_scan(
             t0_us + k * 250_000 + np.arange(400) * 625,
             (np.arange(400) * 14 + k) % 5600,
-            rng.integers(0, 256, (400, 250)),
+            rng.integers(0, 256, (400, num_bins)),
             range_resolution_m=0.0438,
         )
         for k in range(num_scans)
     ]
     frames = []
     for k in range(num_frames):
-        n = 700
+        n = num_points
         frames.append(
             LidarFrame(
                 timestamp_us=t0_us + 3 + k * 100_000,
@@ -58,9 +59,38 @@ def make_data(rng: np.random.Generator, t0_us: int = T0_US, num_scans: int = 3, 
                 time_s=np.rint(np.sort(rng.uniform(0, 0.1, n)) * 1e9) / 1e9,
             )
         )
-    t = t0_us + np.arange(80) * 10_000
-    imu = ImuData(t_us=t, gyro=rng.normal(0, 0.01, (80, 3)), accel=rng.normal([0, 0, 9.81], 0.05, (80, 3)))
+    t = t0_us + np.arange(num_imu) * 10_000
+    imu = ImuData(t_us=t, gyro=rng.normal(0, 0.01, (num_imu, 3)), accel=rng.normal([0, 0, 9.81], 0.05, (num_imu, 3)))
     return scans, frames, imu
+
+
+MCAP_FIXTURE = Path(__file__).parent / "data" / "rosbag2_v9_mcap"
+
+
+def mcap_fixture_data():
+    """What tests/io/data/rosbag2_v9_mcap holds (written by rosbags 0.11 with write_bag)."""
+    return make_data(np.random.default_rng(2024), num_scans=2, num_frames=2, num_bins=8, num_points=40, num_imu=5)
+
+
+def test_committed_mcap_v9_bag_reads_with_any_rosbags(tmp_path: Path) -> None:
+    """A ROS 2 MCAP bag of metadata version 9 (ROS 2 Jazzy on) imports with rosbags 0.9.23 as with 0.11.
+
+    Regenerate (rosbags >= 0.10): cd tests/io && python -c "import test_rosbag; test_rosbag.write_mcap_fixture()".
+    """
+    summary = import_bags([MCAP_FIXTURE], tmp_path / "ds", BagReadOptions(range_resolution_m=0.0438))
+    assert summary.scenes["scene_00"]["radar"] == 2
+    assert_same_dataset(tmp_path / "ds", *mcap_fixture_data())
+    mcap_file = next(MCAP_FIXTURE.glob("*.mcap"))
+    summary = import_bags([mcap_file], tmp_path / "ds2", BagReadOptions(range_resolution_m=0.0438))
+    assert summary.scenes["scene_00"]["lidar"] == 2
+
+
+def write_mcap_fixture() -> None:
+    import shutil
+
+    shutil.rmtree(MCAP_FIXTURE, ignore_errors=True)
+    scans, frames, imu = mcap_fixture_data()
+    write_bag(MCAP_FIXTURE, "mcap", radar=scans, lidar=frames, imu=imu)
 
 
 def assert_same_dataset(root: Path, scans, frames, imu, scene: str = "scene_00") -> None:
@@ -221,3 +251,13 @@ def test_not_a_bag(tmp_path: Path) -> None:
         BagReader(tmp_path / "notes.txt")
     with pytest.raises(SensorFileError, match="bag not found"):
         BagReader(tmp_path / "missing.bag")
+
+
+def test_a_bag_that_redefines_a_standard_type_wins() -> None:
+    class Conn:
+        topic, msgtype, msgcount = "/imu", "sensor_msgs/Imu", 1
+        msgdef = "float64 only_this\n"
+
+    store, problems = build_typestore([Conn()], ros2=False)
+    assert not problems
+    assert list(store.types["sensor_msgs/msg/Imu"].__dataclass_fields__)[:1] == ["only_this"]

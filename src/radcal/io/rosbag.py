@@ -199,7 +199,7 @@ def build_typestore(connections: Sequence[Any], ros2: bool) -> tuple[Any, dict[s
     still unknown.
     """
     _rosbags()
-    from rosbags.typesys import Stores, get_types_from_idl, get_types_from_msg, get_typestore
+    from rosbags.typesys import Stores, TypesysError, get_types_from_idl, get_types_from_msg, get_typestore
 
     base = get_typestore(Stores.ROS2_HUMBLE if ros2 else Stores.ROS1_NOETIC)
     typs: dict[str, Any] = _fielddefs(base)
@@ -225,15 +225,22 @@ def build_typestore(connections: Sequence[Any], ros2: bool) -> tuple[Any, dict[s
             problems[msgtype] = f"its message definition in the bag cannot be parsed ({exc})"
             continue
         from_bag.update(parsed)
-    typs.update(from_bag)
+    navtech: dict[str, Any] = {}
     for msgtype, text in NAVTECH_MSG_DEFINITIONS.items():
-        if msgtype not in typs:
-            typs.update(get_types_from_msg(text, msgtype))
-    store = get_typestore(Stores.EMPTY)
-    store.register(typs)
+        if msgtype not in typs and msgtype not in from_bag:
+            navtech.update(get_types_from_msg(text, msgtype))
+    try:  # fast: the standard store plus what the bag adds
+        store = base
+        store.register({**navtech, **from_bag})
+    except TypesysError:  # the bag redefines a standard type: its definition wins
+        typs.update(from_bag)
+        typs.update({k: v for k, v in navtech.items() if k not in typs})
+        store = get_typestore(Stores.EMPTY)
+        store.register(typs)
+    known = _fielddefs(store)
     for connection in connections:
         msgtype = normalize_msgtype(connection.msgtype)
-        if msgtype not in typs and msgtype not in problems:
+        if msgtype not in known and msgtype not in problems:
             problems[msgtype] = "the bag carries no definition of it and it is not a standard ROS type"
     return store, problems
 
@@ -251,21 +258,50 @@ class BagReader:
         self._reader: Any = None
         self._store: Any = None
         self._problems: dict[str, str] = {}
+        self._shadow: Path | None = None
 
     def _open_path(self) -> Path:
-        """The path rosbags is given: rosbags 0.9 opens ROS 2 bags by folder only."""
-        if self.kind == "ros2" and self.path.is_file():
-            from rosbags.rosbag2 import Reader
+        """The path rosbags is given.
 
-            if "dir" not in getattr(Reader, "STORAGE_PLUGINS", {}):  # rosbags < 0.10
-                if (self.path.parent / "metadata.yaml").is_file():
-                    return self.path.parent
+        rosbags 0.9 (what ouster-sdk pins) opens ROS 2 bags by folder only, and only up to
+        metadata version 8; a version 9 bag (ROS 2 Jazzy on) differs in how QoS profiles are
+        written, which reading ignores, so it is opened through a shadow folder whose
+        metadata.yaml says version 8 (the storage files are linked, not copied).
+        """
+        if self.kind != "ros2":
+            return self.path
+        from rosbags.rosbag2 import Reader
+
+        if "dir" in getattr(Reader, "STORAGE_PLUGINS", {}):  # rosbags >= 0.10 opens everything
+            return self.path
+        folder = self.path
+        if self.path.is_file():
+            if not (self.path.parent / "metadata.yaml").is_file():
                 raise SensorFileError(
                     "this rosbags version opens ROS 2 bags by their folder (with metadata.yaml) only;"
                     " give the bag folder, or pip install 'rosbags>=0.10' to open a bare .db3/.mcap",
                     self.path,
                 )
-        return self.path
+            folder = self.path.parent
+        return self._shadow_if_newer(folder)
+
+    def _shadow_if_newer(self, folder: Path) -> Path:
+        import re
+        import tempfile
+
+        text = (folder / "metadata.yaml").read_text(encoding="utf-8")
+        match = re.search(r"^(\s*)version:\s*(\d+)\s*$", text, flags=re.MULTILINE)
+        if match is None or int(match.group(2)) <= 8:
+            return folder
+        shadow = Path(tempfile.mkdtemp(prefix="radcal-bag-"))
+        self._shadow = shadow
+        for entry in folder.iterdir():
+            if entry.name != "metadata.yaml":
+                (shadow / entry.name).symlink_to(entry.resolve())
+        patched = text[: match.start()] + f"{match.group(1)}version: 8" + text[match.end() :]
+        (shadow / "metadata.yaml").write_text(patched, encoding="utf-8")
+        log.debug("%s: rosbag2 metadata version %s read as version 8 (rosbags < 0.10)", folder, match.group(2))
+        return shadow
 
     def __enter__(self) -> "BagReader":
         self.open()
@@ -284,18 +320,25 @@ class BagReader:
             reader = reader_cls(self._open_path())
             reader.open()
         except RadcalError:
+            self.close()
             raise
         except Exception as exc:  # noqa: BLE001 - rosbags raises many kinds on a damaged file
+            self.close()
             raise SensorFileError(f"cannot open ROS bag, it is truncated or damaged ({_reason(exc)})", self.path) from None
         self._reader = reader
         self._store, self._problems = build_typestore(reader.connections, ros2=self.kind == "ros2")
 
     def close(self) -> None:
-        if self._reader is not None:
-            try:
+        try:
+            if self._reader is not None:
                 self._reader.close()
-            finally:
-                self._reader = None
+        finally:
+            self._reader = None
+            if self._shadow is not None:
+                import shutil
+
+                shutil.rmtree(self._shadow, ignore_errors=True)
+                self._shadow = None
 
     @property
     def topics(self) -> dict[str, TopicInfo]:
