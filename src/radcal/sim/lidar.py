@@ -85,7 +85,7 @@ class LidarSimulator:
         """One frame given the lidar pose at every column's time, (W, 4, 4)."""
         spec = self.spec
         R = T_scene_lidar_columns[:, :3, :3]
-        dirs_scene = np.einsum("wij,wbj->wbi", R, self.directions)
+        dirs_scene = np.matmul(self.directions, R.transpose(0, 2, 1))  # (W, B, 3): batched BLAS, not einsum
         W, B = self.directions.shape[:2]
         origins = np.broadcast_to(T_scene_lidar_columns[:, None, :3, 3], (W, B, 3))
         t_hit, prim, normal = self.cast(origins.reshape(-1, 3), dirs_scene.reshape(-1, 3))
@@ -93,7 +93,7 @@ class LidarSimulator:
         idx = np.flatnonzero(hit)
         r = t_hit[idx]
         d_scene = dirs_scene.reshape(-1, 3)[idx]
-        cos_inc = np.abs(np.einsum("ij,ij->i", d_scene, normal[idx]))
+        cos_inc = np.abs((d_scene * normal[idx]).sum(axis=1))
         refl = self._reflectivity[prim[idx]]
         # Return strength 0..1: Lambertian reflectivity * cos(incidence) / range^2, saturating near.
         strength = np.clip(refl * cos_inc * (10.0 / np.maximum(r, 1.0)) ** 2, 0.0, 1.0)

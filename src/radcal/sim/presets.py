@@ -96,8 +96,8 @@ class MotionSpec(StrictModel):
     max_yaw_rate_rad_s: float = Field(0.6, gt=0)
     ramp_s: float = Field(0.5, gt=0)  # accelerate and brake in this long (trapezoidal speed)
     stop_duration_s: float = Field(1.5, gt=0)
-    approach_s: float = Field(0.5, ge=0)  # recorded before each stop
-    depart_s: float = Field(0.5, ge=0)  # recorded after each stop
+    approach_s: float = Field(0.4, ge=0)  # recorded before each stop
+    depart_s: float = Field(0.4, ge=0)  # recorded after each stop
     static_lidar_frames: int = Field(2, ge=1)  # lidar frames kept inside each stop
     moving_lidar_frames: int = Field(1, ge=0)  # lidar frames kept before and after each stop
 

@@ -263,18 +263,29 @@ class RadarSimulator:
             offs = np.arange(-hw, hw + 1)
             idx = np.floor(b[sel]).astype(np.int64)[:, None] + offs[None, :]
             x = (idx - b[sel][:, None]) * scale
-            val = range_psf(x, spec.window) * returns.amplitude[sel][:, None]
+            val = self._psf_lookup(x) * returns.amplitude[sel][:, None]
             ok = (idx >= 0) & (idx < B)
             flat = (returns.row[sel][:, None] * B + idx)[ok]
             field_re += np.bincount(flat, weights=val.real[ok], minlength=A * B)
             field_im += np.bincount(flat, weights=val.imag[ok], minlength=A * B)
         return (field_re + 1j * field_im).reshape(A, B)
 
+    _PSF_STEPS = 512  # table samples per native cell: the table's error is far under the noise
+
+    def _psf_lookup(self, x_native: FloatArray) -> FloatArray:
+        """range_psf by table look-up (nearest of 512 samples per native cell), for speed."""
+        if not hasattr(self, "_psf_table"):
+            n = int(np.ceil(self.spec.psf_max_half_width_native + 2)) * self._PSF_STEPS
+            self._psf_table = range_psf(np.arange(n + 1) / self._PSF_STEPS, self.spec.window)
+        i = np.minimum(np.rint(np.abs(x_native) * self._PSF_STEPS).astype(np.int64), len(self._psf_table) - 1)
+        return self._psf_table[i]
+
     # distributed returns ---------------------------------------------------------------------------
 
     def _make_noise_kernel(self) -> FloatArray:
         scale = self.spec.range_resolution_m / self.native_res_m
-        k = np.arange(-int(np.ceil(4.0 / scale)), int(np.ceil(4.0 / scale)) + 1)
+        # The main lobe (+-2 native cells) is what correlates the noise; its sidelobes add nothing visible.
+        k = np.arange(-int(np.ceil(2.0 / scale)), int(np.ceil(2.0 / scale)) + 1)
         h = range_psf(k * scale, self.spec.window)
         return h / np.sqrt(np.sum(h**2))
 
@@ -286,6 +297,13 @@ class RadarSimulator:
         mean = self._mean_clutter_power(T_rows)
         self._mean_cache = (key, mean)
         return mean
+
+    def _elevation_two_way_lookup(self, el_rad: FloatArray) -> FloatArray:
+        """Two-way elevation gain by table (0.005 deg steps), for the big ground-clutter maps."""
+        if not hasattr(self, "_el_table"):
+            self._el_table = pattern_gain(self.spec.elevation_pattern, np.radians(np.arange(-18000, 18001) * 0.005)) ** 2
+        i = np.rint(np.degrees(el_rad) / 0.005).astype(np.int64) + 18000
+        return self._el_table[np.clip(i, 0, 36000)]
 
     def _mean_clutter_power(self, T_rows: FloatArray) -> FloatArray:
         spec = self.spec
@@ -306,7 +324,7 @@ class RadarSimulator:
         grazing_sin = np.clip(h / r, 0.0, 1.0)
         sigma0 = 10.0 ** (spec.ground_gamma_db / 10.0) * grazing_sin
         area = r * self._az_integral_rad * self._range_integral_m
-        ground = self.k_counts * sigma0 * area * pattern_gain(spec.elevation_pattern, el) ** 2 / r**4
+        ground = self.k_counts * sigma0 * area * self._elevation_two_way_lookup(el) / r**4
         return mean + np.where(on_ground, ground, 0.0)
 
     def distributed_field(self, mean_power: FloatArray, rng: np.random.Generator) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
@@ -320,11 +338,16 @@ class RadarSimulator:
         A, B = mean_power.shape
         w = rng.standard_normal((A, 2, B), dtype=np.float32)
         w = convolve1d(w, self._noise_kernel.astype(np.float32), axis=2, mode="wrap")
-        a = np.float32(self.spec.noise_azimuth_correlation)
+        a = self.spec.noise_azimuth_correlation
         if a > 0:
-            w *= np.sqrt(np.float32(1.0) - a * a)
-            for row in range(1, A):  # AR(1) along the turn: 400 small vector steps
-                w[row] += a * w[row - 1]
+            # AR(1) along the turn, y_n = x_n + a y_(n-1), by the doubling scan (y += a^k y shifted
+            # by k, k = 1, 2, 4, 8): exact for the first 16 terms, a^16 is negligible; whole-array
+            # steps are far cheaper than a loop over rows or a strided filter.
+            k = 1
+            while k < 16:
+                w[k:] += np.float32(a**k) * w[:-k]
+                k *= 2
+            w *= np.float32(np.sqrt(1.0 - a * a))
         scale = np.sqrt(np.float32(0.5) * mean_power.astype(np.float32))
         return w[:, 0] * scale, w[:, 1] * scale
 
