@@ -99,7 +99,9 @@ def test_strongest_return_is_where_the_true_extrinsic_puts_each_target(quick_sce
             if win[i, j] < 60:  # 27 dB over the noise: a target the front end would use
                 continue
             checked += 1
-            assert abs(bins[j] - bin_f) <= 1.0, (r, bins[j], bin_f)
+            # the half-dB encoding flattens a strong peak's top: take the middle of the plateau
+            plateau = np.flatnonzero(win[i] == win[i, j])
+            assert abs(bins[plateau].mean() - bin_f) <= 1.0, (r, bins[plateau], bin_f)
             d_row = (rows[i] - row_f + A / 2) % A - A / 2
             assert abs(d_row) <= 1.0, (az, rows[i], row_f)
     assert checked >= 4

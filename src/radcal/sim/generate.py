@@ -185,12 +185,17 @@ def simulate_dataset(
 
 
 def _refine_peak(values: np.ndarray, i: int) -> float:
-    """Sub-cell offset of a peak at index i by a parabola through it and its neighbours."""
-    if i <= 0 or i >= len(values) - 1:
-        return 0.0
-    a, b, c = float(values[i - 1]), float(values[i]), float(values[i + 1])
-    den = a - 2.0 * b + c
-    return 0.0 if den >= 0 else float(np.clip(0.5 * (a - c) / den, -0.5, 0.5))
+    """Sub-cell offset of the peak at index i: the power centroid of the contiguous cells within
+    3 dB (6 half-dB steps) of it. The half-dB encoding makes a strong peak's top flat over several
+    bins, where a parabola through three cells would stick to the first of them."""
+    level = float(values[i]) - 6.0
+    lo, hi = i, i
+    while lo > 0 and values[lo - 1] >= level:
+        lo -= 1
+    while hi < len(values) - 1 and values[hi + 1] >= level:
+        hi += 1
+    w = 10.0 ** (np.asarray(values[lo : hi + 1], dtype=float) / 20.0)
+    return float(np.sum(w * np.arange(lo - i, hi - i + 1)) / np.sum(w))
 
 
 def simulate_problem(

@@ -47,7 +47,10 @@ class RadarModelSpec(StrictModel):
     encoder_size: int = Field(5600, gt=0)
     range_resolution_m: float = Field(0.0438, gt=0)  # bin size (oversampled)
     num_bins: int = Field(800, gt=0)  # 800 bins = 35 m: the configured range (targets <= 25 m)
-    sweep_bandwidth_hz: float = Field(1.0e9, gt=0)  # true resolution c / 2B = 0.15 m
+    # Range resolution c / 2B = 0.25 m. Measured on the Oxford CTS350-X scan (benchmarks/sim_realism.py):
+    # point returns are 8 bins wide at -3 dB and the noise is correlated over ~3 bins, which a
+    # Hann-windowed 0.6 GHz sweep reproduces; the nominal 1 GHz (0.15 m) gives 5 bins and less correlation.
+    sweep_bandwidth_hz: float = Field(0.6e9, gt=0)
     window: Literal["hann", "rect"] = "hann"  # range window: Hann sidelobes -31 dB, width 1.44 c/2B
     psf_max_half_width_native: float = Field(40.0, gt=1)  # longest range sidelobe tail drawn
     frequency_hz: float = Field(76.5e9, gt=0)  # 76-77 GHz band
@@ -58,7 +61,7 @@ class RadarModelSpec(StrictModel):
     azimuth_window_deg: float = Field(15.0, gt=0)  # pattern evaluated within this of a scatterer
     reference_level_db: float = Field(48.0)  # received power (dB of output counts) of 1 m^2 at 10 m on boresight
     noise_mean_counts: float = Field(2.3, gt=0)  # mean receiver-noise power; fitted to Oxford's empty cells
-    noise_azimuth_correlation: float = Field(0.6, ge=0, lt=1)  # AR(1) of noise amplitude row to row
+    noise_azimuth_correlation: float = Field(0.7, ge=0, lt=1)  # AR(1) of noise amplitude row to row (Oxford: 0.49 lag-1 in uint8)
     near_field_counts: float = Field(150.0, ge=0)  # transmitter leakage power at zero range
     near_field_range_m: float = Field(1.6, gt=0)  # leakage falls off past this range
     ground_gamma_db: float = Field(-20.0)  # constant-gamma ground clutter: sigma0 = gamma sin(grazing)

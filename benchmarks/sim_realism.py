@@ -1,0 +1,159 @@
+"""How like a real Navtech scan is a simulated one? Compares with the Oxford Radar RobotCar scan.
+
+Measures, for both: the power histogram of empty cells (noise floor and speckle), the range and
+azimuth correlation of that noise, the width (-3 dB) of point-like returns in range and
+azimuth, and the fraction of cells above thresholds. Prints JSON; with --figure writes the
+side-by-side figure (docs/simulator_vs_oxford.png). Needs ../shared/realdata/.
+Usage: `.venv/bin/python benchmarks/sim_realism.py [--figure docs/simulator_vs_oxford.png]`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+import numpy as np
+
+REALDATA = Path(__file__).resolve().parents[1].parent / "shared" / "realdata"
+OXFORD = "oxford_radar_1547131046353776.png"
+THRESHOLDS = (20, 40, 60, 80, 100, 120)
+
+
+def noise_stats(values: np.ndarray) -> dict[str, float]:
+    """Statistics of uint8 values of empty cells (A, B)."""
+    v = values.astype(float)
+    x = v - v.mean()
+    corr = lambda axis, lag: float((x * np.roll(x, lag, axis)).mean() / x.var())  # noqa: E731
+    hist = np.bincount(values.astype(int).ravel(), minlength=256) / values.size
+    return {
+        "mean": round(float(v.mean()), 2),
+        "std": round(float(v.std()), 2),
+        "fraction_zero": round(float(hist[0]), 3),
+        "p50": float(np.percentile(v, 50)),
+        "p90": float(np.percentile(v, 90)),
+        "p99": float(np.percentile(v, 99)),
+        "range_corr_lag1": round(corr(1, 1), 3),
+        "range_corr_lag3": round(corr(1, 3), 3),
+        "azimuth_corr_lag1": round(corr(0, 1), 3),
+        "azimuth_corr_lag2": round(corr(0, 2), 3),
+    }
+
+
+def point_widths(power: np.ndarray, min_value: float, max_count: int = 40, exclude_bins: int = 60) -> dict[str, float]:
+    """Median -3 dB (6 counts) widths in bins and rows of isolated local maxima >= min_value."""
+    from scipy.ndimage import maximum_filter
+
+    p = power.astype(float)
+    peaks = (p == maximum_filter(p, size=(7, 31), mode="wrap")) & (p >= min_value)
+    peaks[:, :exclude_bins] = False  # skip the transmitter leakage at short range
+    rows, bins = np.nonzero(peaks)
+    order = np.argsort(-p[rows, bins])[:max_count]
+    wr, wa = [], []
+    for a, b in zip(rows[order], bins[order]):
+        level = p[a, b] - 6.0  # half power: 3 dB = 6 half-dB steps
+        line = p[a]
+        lo, hi = b, b
+        while lo > 0 and line[lo - 1] >= level:
+            lo -= 1
+        while hi < len(line) - 1 and line[hi + 1] >= level:
+            hi += 1
+        col = p[:, b]
+        up, down = 0, 0
+        while up < 20 and col[(a - up - 1) % len(col)] >= level:
+            up += 1
+        while down < 20 and col[(a + down + 1) % len(col)] >= level:
+            down += 1
+        wr.append(hi - lo + 1)
+        wa.append(up + down + 1)
+    return {"count": len(wr), "range_bins_median": float(np.median(wr)) if wr else float("nan"),
+            "azimuth_rows_median": float(np.median(wa)) if wa else float("nan")}  # fmt: skip
+
+
+def above(power: np.ndarray) -> dict[str, float]:
+    return {f">{t}": round(float((power > t).mean()), 5) for t in THRESHOLDS}
+
+
+def simulated(seed: int = 0):
+    """A paper-preset scan at a stop, the (A, B) mask of its empty cells, and its target cells."""
+    from radcal.geometry import invert_transform
+    from radcal.sim import make_config
+    from radcal.sim.generate import true_extrinsic
+    from radcal.sim.radar import RadarSimulator
+    from radcal.sim.scene import build_scene
+
+    cfg = make_config("paper")
+    scene = build_scene(cfg, "scene_00", np.random.default_rng(seed))
+    radar = RadarSimulator(scene, cfg.radar, invert_transform(true_extrinsic(cfg)))
+    t = float(scene.trajectory.stops_s[0, 0] + 0.2)
+    scan = radar.scan(t, np.random.default_rng(seed + 1))
+    T_rows = radar.row_poses(t)
+    coherent = np.abs(radar.accumulate(radar.point_returns(T_rows))) ** 2
+    mean = radar.mean_clutter_power(T_rows)
+    empty = (coherent < 0.05 * cfg.radar.noise_mean_counts) & (mean < 1.1 * cfg.radar.noise_mean_counts)
+    return scan, empty
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--figure", type=Path, default=None)
+    args = parser.parse_args()
+    from radcal.io.radar_png import decode_radar_png
+
+    real = decode_radar_png(REALDATA / OXFORD, range_resolution_m=0.0438)
+    real_empty = real.power[:, 3000:3700]  # 131-162 m: the emptiest part of the urban scan
+    sim, empty = simulated()
+    sim_empty_values = sim.power[empty]
+    # reshape-free stats for the simulated mask: correlations need a rectangle, take the far bins
+    far = sim.power[:, -150:]
+    result = {
+        "oxford": {"noise": noise_stats(real_empty), "points": point_widths(real.power, 90), "above": above(real.power)},
+        "simulator": {
+            "noise": {**noise_stats(far), "fraction_zero_all_empty_cells": round(float((sim_empty_values == 0).mean()), 3)},
+            "points": point_widths(sim.power, 90),
+            "above": above(sim.power),
+        },
+        "note": "Oxford: urban street, 3768 bins (165 m); simulator: paper yard, 800 bins (35 m).",
+    }
+    print(json.dumps(result, indent=2))
+    if args.figure:
+        figure(real, real_empty, sim, sim_empty_values, args.figure)
+
+
+def figure(real, real_empty, sim, sim_empty_values, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from radcal.io.atomic import write_with_atomic
+
+    fig, axes = plt.subplots(2, 2, figsize=(13, 8))
+    n = sim.num_bins
+    axes[0, 0].imshow(real.power[:, :n], aspect="auto", cmap="gray", vmin=0, vmax=120, interpolation="nearest")
+    axes[0, 0].set_title(f"Oxford CTS350-X scan, first {n} bins (35 m)")
+    axes[0, 1].imshow(sim.power, aspect="auto", cmap="gray", vmin=0, vmax=120, interpolation="nearest")
+    axes[0, 1].set_title("simulated scan (paper preset, at a stop)")
+    for ax in axes[0]:
+        ax.set_xlabel("range bin (0.0438 m)")
+        ax.set_ylabel("azimuth row")
+    bins = np.arange(0, 81)
+    axes[1, 0].hist(real_empty.ravel(), bins=bins, density=True, alpha=0.6, label="Oxford, bins 3000-3700")
+    axes[1, 0].hist(sim_empty_values, bins=bins, density=True, alpha=0.6, label="simulator, empty cells")
+    axes[1, 0].set_yscale("log")
+    axes[1, 0].set_xlabel("uint8 power (half dB)")
+    axes[1, 0].set_title("empty cells: noise floor and speckle")
+    axes[1, 0].legend()
+    thr = np.arange(0, 160, 5)
+    axes[1, 1].semilogy(thr, [(real.power > t).mean() for t in thr], label="Oxford (urban, 165 m)")
+    axes[1, 1].semilogy(thr, [(sim.power > t).mean() for t in thr], label="simulator (yard, 35 m)")
+    axes[1, 1].set_xlabel("threshold (uint8)")
+    axes[1, 1].set_ylabel("fraction of cells above")
+    axes[1, 1].legend()
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_with_atomic(path, lambda tmp: fig.savefig(tmp, dpi=80, format="png"))
+
+
+if __name__ == "__main__":
+    main()
