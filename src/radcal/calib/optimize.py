@@ -32,6 +32,7 @@ import numpy as np
 import torch
 
 from radcal.calib.losses import (
+    FURTHER_CONFIGS,
     LOSS_CONFIGS,
     LOSS_TERMS,
     TERMS_NEEDING_NETWORK,
@@ -53,8 +54,11 @@ Progress = Callable[[int, int], None]
 
 def check_loss(problem: CalibrationProblem, loss: str) -> None:
     """Raise a one-line ProblemError when `loss` is unknown or needs samples the problem lacks."""
+    if loss in FURTHER_CONFIGS:
+        return
     if loss not in LOSS_CONFIGS:
-        raise ConfigError(f"unknown loss configuration '{loss}' (known: {', '.join(LOSS_CONFIGS)})")
+        known = ", ".join([*LOSS_CONFIGS, *FURTHER_CONFIGS])
+        raise ConfigError(f"unknown loss configuration '{loss}' (known: {known})")
     if needs_samples(loss) and not problem.has_samples:
         raise ProblemError(
             f"loss '{loss}' needs the radar samples around each target (samples.csv), and this problem has "
@@ -287,6 +291,11 @@ def calibrate(
     from radcal.calib.uncertainty import curvature_uncertainty
 
     config = config or CalibConfig()
+    if config.loss in FURTHER_CONFIGS:  # a configuration with its own solver (losses.FURTHER_CONFIGS)
+        import importlib
+
+        module, function = FURTHER_CONFIGS[config.loss].split(":")
+        return getattr(importlib.import_module(module), function)(problem, config, progress)
     fit = optimise_batch(problem, config, np.ones((1, problem.num_observations), dtype=bool), [config.seed],
                          progress=progress)
     T = fit.T_radar_lidar[0]

@@ -69,6 +69,10 @@ def monte_carlo(
 
     progress(runs_done, runs) is called after each chunk."""
     mc = mc or MonteCarloConfig()
+    from radcal.calib.losses import FURTHER_CONFIGS
+
+    if config.loss in FURTHER_CONFIGS:  # their own solvers are not batched: the runs one by one
+        return monte_carlo_sequential(problem, config, mc)
     t0 = time.perf_counter()
     rows = monte_carlo_subsets(problem.num_observations, mc)
     seeds = _seeds(config, mc.runs)
