@@ -22,7 +22,7 @@ def _progress(description: str) -> Iterator[Callable[[int, str, int], None]]:
 
     with Progress(
         TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-        console=console, transient=True,
+        console=console, transient=True, disable=not console.is_terminal,
     ) as progress:
         task = progress.add_task(description, total=None)
 
@@ -35,15 +35,15 @@ def _progress(description: str) -> Iterator[Callable[[int, str, int], None]]:
 def _print_summary(summary: Any, what: str) -> None:
     from radcal.cli import console
 
-    console.print(f"imported {what} -> {summary.root}", highlight=False)
+    console.print(f"imported {what} -> {summary.root}", highlight=False, soft_wrap=True)
     for scene, counts in summary.scenes.items():
         parts = [f"{counts.get(k, 0)} {k}" for k in ("radar", "lidar")]
         parts += [f"{counts[k]} {k} samples" for k in ("imu", "odometry") if counts.get(k)]
         if counts.get("skipped"):
             parts.append(f"{counts['skipped']} repeated frames skipped")
-        console.print(f"  {scene}: {', '.join(parts)}  <- {summary.sources.get(scene, '')}", highlight=False)
+        console.print(f"  {scene}: {', '.join(parts)}  <- {summary.sources.get(scene, '')}", highlight=False, soft_wrap=True)
     for note in summary.notes:
-        console.print(f"  {note}", highlight=False)
+        console.print(f"  {note}", highlight=False, soft_wrap=True)
 
 
 def register(app: typer.Typer) -> None:
@@ -71,9 +71,9 @@ def register(app: typer.Typer) -> None:
         if list_topics:
             for bag in bags:
                 with BagReader(bag) as reader:
-                    console.print(f"{bag} ({reader.kind}):", highlight=False)
+                    console.print(f"{bag} ({reader.kind}):", highlight=False, soft_wrap=True)
                     for info in reader.topics.values():
-                        console.print(f"  {info}", highlight=False)
+                        console.print(f"  {info}", highlight=False, soft_wrap=True)
             return
         if out is None:
             raise ConfigError("give the dataset folder to write with --out DATASET")

@@ -263,6 +263,14 @@ def _write(
                     progress(1, f"{kind} -> {scene}", total)
     if T_radar_lidar is not None:
         summary.notes.append("initial_guess = the dataset's own calibration (T_radar_lidar)")
+        if radar and lidar:
+            t_radar, load_radar = radar[0]
+            _, load_lidar = min(lidar, key=lambda item: abs(item[0] - t_radar))
+            score = alignment_score(load_radar(), load_lidar().xyz, T_radar_lidar)
+            summary.notes.append(
+                f"alignment check: placed by it, the lidar lies a median {score.median_distance_m:.2f} m from bright"
+                " radar pixels (first scan; RADIATE's calibration gives 0.35 m, wrong axis conventions 1-4 m)"
+            )
     return summary
 
 
