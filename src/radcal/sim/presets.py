@@ -118,6 +118,8 @@ class SceneSpec(StrictModel):
     poles: int = Field(8, ge=0)
     vehicles: int = Field(3, ge=0)
     bushes: int = Field(25, ge=0)
+    ground_scatterers: int = Field(2500, ge=0)  # stones, tufts, ruts: discrete returns all over the yard
+    ground_scatterer_rcs_m2: float = Field(0.03, ge=0)  # mean of an exponential distribution
     extent_m: float = Field(32.0, gt=0)  # clutter lies within this radius of the scene centre
 
 
@@ -169,7 +171,7 @@ def preset_dict(preset: str) -> dict[str, Any]:
         # every 4th beam, 1 s stops, and a radar range cut to 17.5 m.
         return {
             "preset": "quick",
-            "scene": {"scenes": 2, "stops": 3, "walls": 2, "poles": 4, "vehicles": 1, "bushes": 8,
+            "scene": {"scenes": 2, "stops": 3, "walls": 2, "poles": 4, "vehicles": 1, "bushes": 8, "ground_scatterers": 400,
                       "target_range_m": [3.0, 14.0], "target_spread_m": 5.0, "extent_m": 20.0},
             "lidar": {"columns": 512, "beam_stride": 4},
             "radar": {"num_bins": 400},

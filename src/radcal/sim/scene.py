@@ -426,6 +426,11 @@ def build_scene(cfg: SimConfig, name: str, rng: np.random.Generator) -> Scene:
         obstacles.append((xy, float(radii[:2].max())))
     for T in T_targets:
         obstacles.append((T[:2, 3], 0.5))
+    # Radar-only texture of a real yard (no mesh: too small for the lidar to matter).
+    n = s.ground_scatterers
+    r = s.extent_m * np.sqrt(rng.uniform(size=n))
+    a = rng.uniform(0, 2 * np.pi, n)
+    sc.add(np.c_[r * np.cos(a), r * np.sin(a), rng.uniform(0.0, 0.3, n)], rng.exponential(s.ground_scatterer_rcs_m2, n))
 
     stop_poses = _place_stops(cfg, targets_xyz, obstacles, rng)
     trajectory = _make_trajectory(cfg, stop_poses, rng)
