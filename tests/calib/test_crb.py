@@ -1,0 +1,67 @@
+"""The Cramer-Rao bound (radcal.calib.crb)."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from energy_factory import make_energy_problem
+
+from radcal.calib import energy as en
+from radcal.calib.crb import cramer_rao_bound
+from radcal.config import CalibConfig
+from radcal.errors import ProblemError
+
+
+@pytest.fixture(scope="module")
+def problem_and_fit():
+    p = make_energy_problem(0, "gaussian")
+    return p, en.fit_energy(p, CalibConfig(loss="energy"))
+
+
+KW = dict(sigma_range_m=0.015, sigma_azimuth_rad=math.radians(0.08))
+
+
+def test_the_rep_bound_scales_with_the_noise_and_grows_with_lidar_nuisance(problem_and_fit):
+    p, _ = problem_and_fit
+    a = cramer_rao_bound(p, "rep", **KW)
+    b = cramer_rao_bound(p, "rep", sigma_range_m=0.03, sigma_azimuth_rad=math.radians(0.16))
+    np.testing.assert_allclose(b.std, 2 * a.std, rtol=1e-6)
+    c = cramer_rao_bound(p, "rep", sigma_lidar_m=0.01, **KW)
+    assert np.all(c.std > a.std)
+    # roll, pitch and z are what reprojection cannot see well (DESIGN.md)
+    assert a.std[0] > 0.2 and a.std[1] > 0.2 and a.std[5] > 0.03 and a.std[2] < 0.05
+
+
+def test_energy_adds_information_and_a_known_beam_adds_more(problem_and_fit):
+    p, fit = problem_and_fit
+    rep = cramer_rao_bound(p, "rep", **KW)
+    learnt = cramer_rao_bound(p, "energy", fit=fit, sigma_energy_db=1.5, **KW)
+    known = cramer_rao_bound(p, "energy", fit=fit, beam="known", sigma_energy_db=1.5, **KW)
+    assert np.all(learnt.std <= rep.std * (1 + 1e-9))
+    assert np.all(known.std <= learnt.std * (1 + 1e-6))
+    assert learnt.std[0] < rep.std[0] / 5 and learnt.std[1] < rep.std[1] / 5
+    assert learnt.num_energy > 30
+    np.testing.assert_allclose(learnt.ratio(learnt.std), 1.0)
+
+
+def test_the_energy_fit_is_within_a_few_bounds_of_the_truth(problem_and_fit):
+    p, fit = problem_and_fit
+    bound = cramer_rao_bound(p, "energy", fit=fit, sigma_energy_db=fit.sigmas["energy_db"],
+                             sigma_range_m=fit.sigmas["range_m"], sigma_azimuth_rad=math.radians(fit.sigmas["azimuth_deg"]))
+    from radcal.geometry import transform_to_xyz_rpy
+
+    (xyz, rpy), (xyz0, rpy0) = transform_to_xyz_rpy(fit.T_radar_lidar), transform_to_xyz_rpy(p.T_radar_lidar_true)
+    err = np.abs(np.concatenate([rpy - rpy0, xyz - xyz0]))
+    assert np.all(err < 4 * bound.std), (err, bound.std)
+
+
+def test_bad_requests_are_refused():
+    p = make_energy_problem(0, "sinc", scenes=1)
+    with pytest.raises(ValueError, match="unknown measurement model"):
+        cramer_rao_bound(p, "mlp", **KW)
+    import dataclasses
+
+    with pytest.raises(ProblemError, match="no ground truth"):
+        cramer_rao_bound(dataclasses.replace(p, T_radar_lidar_true=None), "rep", **KW)
