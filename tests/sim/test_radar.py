@@ -72,7 +72,8 @@ def test_target_energy_falls_with_elevation_as_the_pattern_says(pattern):
         r = np.linalg.norm(d)
         el = np.arcsin(d[2] / r)
         rcs = reflector_rcs_m2((T_target[:3, :3].T @ (-d / r))[None], 0.2, spec.frequency_hz, spec.rcs_floor_db)[0]
-        expected.append(spec.reference_level_db + 10 * np.log10(rcs) + two_way_gain_db(pattern, el) - 40 * np.log10(r / 10.0))
+        smear_db = 10 * np.log10(radar.azimuth_two_way(np.zeros(1))[0])  # the row's own azimuth loss
+        expected.append(spec.reference_level_db + 10 * np.log10(rcs) + two_way_gain_db(pattern, el) + smear_db - 40 * np.log10(r / 10.0))
     peaks, expected = np.array(peaks), np.array(expected)
     # within the sampling loss of the range PSF between bins (<= 0.3 dB) and of the azimuth rows
     assert np.all(expected - peaks > -0.05) and np.all(expected - peaks < 0.45), np.c_[peaks, expected]
@@ -126,3 +127,16 @@ def test_same_seed_same_scan(quick_scene):
     b = radar.scan(2.0, np.random.default_rng(5)).power
     c = radar.scan(2.0, np.random.default_rng(6)).power
     assert np.array_equal(a, b) and not np.array_equal(a, c)
+
+
+def test_ground_bounce_multipath_modulates_a_target_within_its_physical_bounds():
+    cfg = make_config("quick")
+    T_target = target_transform(np.array([12.0, 0.0, 0.6]), 0.3)
+    scene = lone_target_scene(T_target)
+    peaks = {}
+    for mp in (False, True):
+        radar = RadarSimulator(scene, _quiet(cfg, multipath=mp, ground_reflection_coeff=0.3), np.eye(4))
+        peaks[mp] = 10 * np.log10(radar.power_counts(radar.row_poses(1.0), np.random.default_rng(0)).max())
+    # four paths with amplitudes 1, rho, rho, rho^2 (times pattern ratios): at most (1 + rho)^2 in amplitude
+    assert peaks[True] != pytest.approx(peaks[False], abs=0.05)
+    assert abs(peaks[True] - peaks[False]) < 40 * np.log10(1.3) + 0.1

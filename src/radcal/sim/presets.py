@@ -58,6 +58,7 @@ class RadarModelSpec(StrictModel):
         default_factory=lambda: PatternSpec(kind="gaussian_floor", beamwidth_deg=1.8, floor_db=-32.0)
     )
     elevation_pattern: PatternSpec = Field(default_factory=lambda: PatternSpec(kind="sinc", beamwidth_deg=1.8))
+    azimuth_smear: bool = True  # the antenna turns one row step (0.9 deg) while a row is measured
     azimuth_window_deg: float = Field(15.0, gt=0)  # pattern evaluated within this of a scatterer
     reference_level_db: float = Field(48.0)  # received power (dB of output counts) of 1 m^2 at 10 m on boresight
     noise_mean_counts: float = Field(2.3, gt=0)  # mean receiver-noise power; fitted to Oxford's empty cells

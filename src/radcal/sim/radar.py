@@ -184,6 +184,18 @@ class RadarSimulator:
             "to_radar": -d_scene / np.maximum(rng_m, 1e-9)[:, None],
         }
 
+    def azimuth_two_way(self, daz_rad: FloatArray) -> FloatArray:
+        """Two-way azimuth gain of a row at daz off its boresight.
+
+        With `azimuth_smear` the antenna turns one row step while the row is measured, so the
+        gain is the pattern averaged over that step (three points at -1/3, 0, +1/3 of it).
+        """
+        spec = self.spec
+        if not spec.azimuth_smear:
+            return pattern_gain(spec.azimuth_pattern, daz_rad) ** 2
+        step = 2.0 * np.pi / spec.num_azimuths
+        return sum(pattern_gain(spec.azimuth_pattern, daz_rad + f * step) ** 2 for f in (-1 / 3, 0.0, 1 / 3)) / 3.0
+
     def point_returns(self, T_rows: FloatArray, *, targets: bool = True) -> PointReturns:
         """Every coherent return of one scan (rows posed by T_rows)."""
         spec = self.spec
@@ -209,8 +221,8 @@ class RadarSimulator:
             facing = np.einsum("ni,ni->n", c.normal[j], leg["to_radar"])
             omni = np.all(c.normal[j] == 0.0, axis=1)
             rcs = c.rcs_m2[j] * np.where(omni, 1.0, np.clip(facing, 0.0, None) ** 2)
-            g = pattern_gain(spec.azimuth_pattern, leg["daz"]) * pattern_gain(spec.elevation_pattern, leg["el"])
-            power = self.k_counts * rcs * g**2 / np.maximum(leg["range"], 0.5) ** 4
+            g2 = self.azimuth_two_way(leg["daz"]) * pattern_gain(spec.elevation_pattern, leg["el"]) ** 2
+            power = self.k_counts * rcs * g2 / np.maximum(leg["range"], 0.5) ** 4
             emit(rows, leg["range"], power, 4.0 * np.pi * leg["range"] / lam + c.phase_rad[j])
 
         if targets and len(self.scene.T_scene_target):
@@ -227,9 +239,10 @@ class RadarSimulator:
                 # Aspect of the reflector: the direction it is lit from (the real radar, or its image).
                 view = np.einsum("nji,nj->ni", T_t[k, :3, :3], l1["to_radar"] * (np.array([1, 1, -1]) if out_pt is not centres else 1))
                 rcs = reflector_rcs_m2(view, self.scene.circumradius_m, spec.frequency_hz, spec.rcs_floor_db)
-                g1 = pattern_gain(spec.azimuth_pattern, l1["daz"]) * pattern_gain(spec.elevation_pattern, l1["el"])
-                g2 = pattern_gain(spec.azimuth_pattern, l2["daz"]) * pattern_gain(spec.elevation_pattern, l2["el"])
-                power = self.k_counts * rcs * g1 * g2 / np.maximum(l1["range"] * l2["range"], 0.25) ** 2
+                # both legs share the azimuth (the ground image lies under the target)
+                g_el = pattern_gain(spec.elevation_pattern, l1["el"]) * pattern_gain(spec.elevation_pattern, l2["el"])
+                g2 = self.azimuth_two_way(l1["daz"]) * g_el
+                power = self.k_counts * rcs * g2 / np.maximum(l1["range"] * l2["range"], 0.25) ** 2
                 power = power * spec.ground_reflection_coeff ** (2 * bounces)
                 path_m = l1["range"] + l2["range"]
                 emit(rows, path_m / 2.0, power, 2.0 * np.pi * path_m / lam + np.pi * bounces)
