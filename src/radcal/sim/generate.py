@@ -230,6 +230,7 @@ def simulate_problem(
     alt_lo, alt_hi = np.radians(min(OS1_128_BEAM_ALTITUDE_DEG)), np.radians(max(OS1_128_BEAM_ALTITUDE_DEG))
     noise_db = 10.0 * np.log10(cfg.radar.noise_mean_counts)
     names = scene_names(cfg)
+    clutter_peaks = 0
     for k, name in enumerate(names):
         r_scene, r_radar, _r_lidar, _r_imu, _r_phase, r_noise = _rngs(seed, k, 6)
         scene = build_scene(cfg, name, r_scene)
@@ -269,6 +270,11 @@ def simulate_problem(
                 d_row = _refine_peak(col, 1)
                 range_m = (peak_bin + d_bin + 0.5) * res
                 az_m = float(radar.row_azimuth[peak_row] - d_row * 2.0 * np.pi / A)  # rows run clockwise
+                off_rows = abs(float(np.angle(np.exp(1j * (az_m - az_true))))) / (2.0 * np.pi / A)
+                if abs(range_m - np.linalg.norm(p)) > pspec.clutter_peak_range_m or off_rows > pspec.clutter_peak_rows:
+                    clutter_peaks += 1
+                    if pspec.clutter_peaks == "drop":
+                        continue
                 # lidar target fit noise, in the lidar frame
                 from scipy.spatial.transform import Rotation
 
@@ -310,7 +316,10 @@ def simulate_problem(
         sample_xyz_radar=np.concatenate(samples_xyz) if samples_xyz else None,
         sample_energy=np.concatenate(samples_e) if samples_e else None,
         T_radar_lidar_true=T_radar_lidar,
-        metadata={"simulator": {"preset": preset, "seed": seed, "elevation_pattern": cfg.radar.elevation_pattern.model_dump(mode="json")}},
+        metadata={"simulator": {
+            "preset": preset, "seed": seed, "elevation_pattern": cfg.radar.elevation_pattern.model_dump(mode="json"),
+            "clutter_peaks": clutter_peaks, "clutter_peaks_policy": pspec.clutter_peaks,
+        }},
     )  # fmt: skip
     if out is not None:
         from radcal.io.problem import write_problem

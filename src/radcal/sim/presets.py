@@ -140,6 +140,11 @@ class ProblemSpec(StrictModel):
     target_rotation_noise_deg: float = Field(1.0, ge=0)
     sample_radius_m: float = Field(0.6, gt=0)
     min_peak_snr_db: float = Field(10.0)  # a target weaker than this above the noise is not detected
+    # A peak farther than this from where the truth puts the target is clutter: the target sits in a
+    # null of the elevation pattern or under stronger clutter (about 6 % of the paper preset's).
+    clutter_peak_range_m: float = Field(0.15, gt=0)
+    clutter_peak_rows: float = Field(1.5, gt=0)
+    clutter_peaks: Literal["drop", "keep"] = "drop"  # keep: a problem with realistic outliers
 
 
 class SimConfig(StrictModel):
