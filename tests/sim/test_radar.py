@@ -140,3 +140,16 @@ def test_ground_bounce_multipath_modulates_a_target_within_its_physical_bounds()
     # four paths with amplitudes 1, rho, rho, rho^2 (times pattern ratios): at most (1 + rho)^2 in amplitude
     assert peaks[True] != pytest.approx(peaks[False], abs=0.05)
     assert abs(peaks[True] - peaks[False]) < 40 * np.log10(1.3) + 0.1
+
+
+def test_scans_at_one_stop_share_clutter_speckle_but_not_noise(quick_scene):
+    cfg, scene, T_lidar_radar = quick_scene
+    radar = RadarSimulator(scene, cfg.radar, T_lidar_radar, static_seed=4, include_clutter=False)
+    s, e = scene.trajectory.stops_s[0]
+    rng = np.random.default_rng(0)
+    a, b = radar.scan(s + 0.1, rng).power, radar.scan(s + 0.6, rng).power
+    near = slice(0, 40)  # transmitter leakage (static clutter) dominates the first ~1.6 m
+    far = slice(-100, None)  # receiver noise dominates at the far end of the quick range
+    corr = lambda x, y: np.corrcoef(x.ravel(), y.ravel())[0, 1]  # noqa: E731
+    assert corr(a[:, near], b[:, near]) > 0.9
+    assert abs(corr(a[:, far], b[:, far])) < 0.3

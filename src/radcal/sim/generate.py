@@ -44,6 +44,11 @@ def _rngs(seed: int, scene_index: int, n: int) -> list[np.random.Generator]:
     return [np.random.default_rng(s) for s in np.random.SeedSequence([seed, scene_index]).spawn(n)]
 
 
+def _static_seed(seed: int, scene_index: int) -> int:
+    """Seed of a scene's clutter speckle (drawn per radar pose, so a stop's scans share it)."""
+    return int(np.random.SeedSequence([seed, scene_index, 77]).generate_state(1)[0])
+
+
 def true_extrinsic(cfg: SimConfig) -> np.ndarray:
     return transform_from_xyz_rpy(cfg.mount.xyz_m, cfg.mount.rpy_deg)
 
@@ -152,7 +157,7 @@ def simulate_dataset(
     for k, (scene, radar_times, lidar_times, r_radar, r_lidar, r_imu) in enumerate(plans):
         name = scene.name
         epoch = EPOCH_US + k * SCENE_GAP_US
-        radar = RadarSimulator(scene, cfg.radar, T_lidar_radar)
+        radar = RadarSimulator(scene, cfg.radar, T_lidar_radar, static_seed=_static_seed(seed, k))
         for t in radar_times:
             writer.add_radar(name, radar.scan(t, r_radar, epoch_us=epoch))
             done += 1
@@ -234,7 +239,7 @@ def simulate_problem(
     for k, name in enumerate(names):
         r_scene, r_radar, _r_lidar, _r_imu, _r_phase, r_noise = _rngs(seed, k, 6)
         scene = build_scene(cfg, name, r_scene)
-        radar = RadarSimulator(scene, radar_spec, T_lidar_radar)
+        radar = RadarSimulator(scene, radar_spec, T_lidar_radar, static_seed=_static_seed(seed, k))
         lidar = LidarSimulator(scene, cfg.lidar.model_copy(update={"columns": 8, "beam_stride": 64}))
         A, B = radar_spec.num_azimuths, radar_spec.num_bins
         res = radar_spec.range_resolution_m

@@ -13,7 +13,8 @@ range bins by the range point-spread function of the sweep (a Hann-windowed FFT:
 scatterers get the PSF; everywhere else is noise. Distributed returns are complex Gaussian with
 a mean power map: receiver noise (`noise_mean_counts`, fitted to the empty cells of a real
 Oxford scan), transmitter leakage at short range, and constant-gamma ground clutter seen through
-the elevation pattern. The noise is filtered by the same range window (so it is correlated in
+the elevation pattern; the noise is new in every scan, the clutter speckle is fixed for a radar
+pose (seeded by it), as a static radar sees it. The noise is filtered by the same range window (so it is correlated in
 range as a real scan's is) and correlated row to row (AR(1), `noise_azimuth_correlation`).
 
 Output encoding (what a Navtech sends): power P in counts, an integer n = round(P), then
@@ -97,8 +98,11 @@ class PointReturns:
 class RadarSimulator:
     """Simulates scans of one scene. T_lidar_radar is the true mount (inverse of T_radar_lidar)."""
 
-    def __init__(self, scene: Scene, spec: RadarModelSpec, T_lidar_radar: FloatArray, *, include_clutter: bool = True) -> None:
+    def __init__(
+        self, scene: Scene, spec: RadarModelSpec, T_lidar_radar: FloatArray, *, include_clutter: bool = True, static_seed: int = 0
+    ) -> None:
         self.scene = scene
+        self.static_seed = int(static_seed)  # seeds the speckle of distributed clutter, per radar pose
         self.spec = spec
         self.T_lidar_radar = np.asarray(T_lidar_radar, dtype=float)
         self.wavelength_m = SPEED_OF_LIGHT_M_S / spec.frequency_hz
@@ -115,6 +119,7 @@ class RadarSimulator:
         self.clutter = s if include_clutter else None
         self._noise_kernel = self._make_noise_kernel()
         self._mean_cache: tuple[bytes, FloatArray] | None = None
+        self._static_field_cache: tuple[bytes, tuple[NDArray[np.float32], NDArray[np.float32]]] | None = None
         self._min_power = 1e-2 * spec.noise_mean_counts  # 20 dB under the noise: not worth the PSF
         # Effective area factors of distributed clutter: azimuth integral of the two-way pattern and
         # range integral of the squared PSF, for the expected power of a cell.
@@ -303,13 +308,30 @@ class RadarSimulator:
         return h / np.sqrt(np.sum(h**2))
 
     def mean_clutter_power(self, T_rows: FloatArray) -> FloatArray:
-        """(A, B) expected power of noise, leakage and ground clutter, in counts (cached per pose set)."""
+        """(A, B) expected power of noise, leakage and ground clutter, in counts."""
+        return self.spec.noise_mean_counts + self.static_clutter_power(T_rows)
+
+    def static_clutter_power(self, T_rows: FloatArray) -> FloatArray:
+        """(A, B) expected power of leakage and ground clutter (cached per pose set)."""
         key = np.ascontiguousarray(T_rows).tobytes()
         if self._mean_cache is not None and self._mean_cache[0] == key:
             return self._mean_cache[1]
-        mean = self._mean_clutter_power(T_rows)
+        mean = self._mean_clutter_power(T_rows) - self.spec.noise_mean_counts
         self._mean_cache = (key, mean)
         return mean
+
+    def static_clutter_field(self, T_rows: FloatArray) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+        """The complex field of leakage and ground clutter: its speckle depends on where the radar
+        is, not on when, so scans from one stop share it (a static radar sees static clutter)."""
+        import zlib
+
+        key = np.ascontiguousarray(T_rows).tobytes()
+        if self._static_field_cache is not None and self._static_field_cache[0] == key:
+            return self._static_field_cache[1]
+        rng = np.random.default_rng([self.static_seed, zlib.crc32(key)])
+        field = self.distributed_field(self.static_clutter_power(T_rows), rng)
+        self._static_field_cache = (key, field)
+        return field
 
     def _elevation_two_way_lookup(self, el_rad: FloatArray) -> FloatArray:
         """Two-way elevation gain by table (0.005 deg steps), for the big ground-clutter maps."""
@@ -348,7 +370,8 @@ class RadarSimulator:
         """
         from scipy.ndimage import convolve1d
 
-        A, B = mean_power.shape
+        mean_power = np.asarray(mean_power, dtype=np.float32)
+        A, B = self.spec.num_azimuths, self.spec.num_bins
         w = rng.standard_normal((A, 2, B), dtype=np.float32)
         w = convolve1d(w, self._noise_kernel.astype(np.float32), axis=2, mode="wrap")
         a = self.spec.noise_azimuth_correlation
@@ -361,7 +384,7 @@ class RadarSimulator:
                 w[k:] += np.float32(a**k) * w[:-k]
                 k *= 2
             w *= np.float32(np.sqrt(1.0 - a * a))
-        scale = np.sqrt(np.float32(0.5) * mean_power.astype(np.float32))
+        scale = np.sqrt(np.float32(0.5) * mean_power)
         return w[:, 0] * scale, w[:, 1] * scale
 
     # a whole scan ---------------------------------------------------------------------------------
@@ -369,7 +392,10 @@ class RadarSimulator:
     def power_counts(self, T_rows: FloatArray, rng: np.random.Generator, *, targets: bool = True) -> NDArray[np.float32]:
         """(A, B) received power in counts (before the uint8 encoding)."""
         coherent = self.accumulate(self.point_returns(T_rows, targets=targets))
-        re, im = self.distributed_field(self.mean_clutter_power(T_rows), rng)
+        re, im = self.distributed_field(np.float32(self.spec.noise_mean_counts), rng)  # receiver noise: new every scan
+        static_re, static_im = self.static_clutter_field(T_rows)
+        re += static_re
+        im += static_im
         re += coherent.real.astype(np.float32)
         im += coherent.imag.astype(np.float32)
         return re * re + im * im
