@@ -180,19 +180,18 @@ class MapConfig(StrictModel):
     icp_backend: Literal["small_gicp", "open3d"] = "small_gicp"
     min_fitness: float = Field(0.6, ge=0, le=1)  # off-ground points with a partner: right poses 0.85-0.99, wrong ones 0.55 (quick preset)
     max_rmse_m: float = Field(0.2, gt=0)  # inlier RMSE within icp_max_correspondence_m; sparse sweeps reach 0.17 when right
-    icp_voxel_m: float = Field(0.1, gt=0)  # ICP and dense map; voxel_size_m is the FPFH scale
+    icp_voxel_m: float = Field(0.2, gt=0)  # ICP and dense map (paper preset: 0.1 m gives 1 mm, 0.2 m 2 mm, at half the time)
     ground_distance_m: float = Field(0.1, gt=0)  # RANSAC ground plane of each sweep
     ground_range_m: float = Field(12.0, gt=0)  # ground kept for ICP within this (beyond: rings only)
-    map_voxel_m: float = Field(0.1, gt=0)  # voxel of the saved dense map
+    map_voxel_m: float = Field(0.1, gt=0)  # voxel of the saved dense map (of the ICP points)
     min_range_m: float = Field(1.0, ge=0)  # the rig itself
     max_range_m: float = Field(80.0, gt=0)
     icp_max_correspondence_m: float = Field(0.3, gt=0)
     icp_max_iterations: int = Field(30, ge=1)
     ransac_max_iterations: int = Field(100000, ge=1)
-    skip_global_fitness: float = Field(1.01, ge=0)  # a guess this good after ICP skips RANSAC
     max_parent_tries: int = Field(3, ge=1)  # earlier stops a stop is tried against
     loop_closure_radius_m: float = Field(20.0, gt=0)
-    max_loop_closures: int = Field(3, ge=0)  # extra pose-graph edges per stop, to its nearest earlier stops
+    max_loop_closures: int = Field(2, ge=0)  # extra pose-graph edges per stop, to its nearest earlier stops
     num_threads: int = Field(2, ge=1)
 
 
