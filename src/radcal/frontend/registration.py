@@ -181,7 +181,7 @@ def refine(
         source_cloud, _ = source.gicp(config.num_threads)
         # Coarse-to-fine correspondence distance: a wide first pass pulls in from a rough guess,
         # the tight second pass keeps outliers (other objects, ground far off) from biasing.
-        for dist in (4 * max_dist, max_dist):
+        for dist, iterations in ((4 * max_dist, 10), (max_dist, config.icp_max_iterations)):
             res = small_gicp.align(
                 target_cloud,
                 source_cloud,
@@ -190,20 +190,20 @@ def refine(
                 registration_type="GICP",
                 max_correspondence_distance=dist,
                 num_threads=config.num_threads,
-                max_iterations=config.icp_max_iterations,
+                max_iterations=iterations,
             )
             T = np.asarray(res.T_target_source)
     else:
         reg = o3d.pipelines.registration
         T = init
-        for dist in (4 * max_dist, max_dist):
+        for dist, iterations in ((4 * max_dist, 10), (max_dist, config.icp_max_iterations)):
             res = reg.registration_icp(
                 source.fine,
                 target.fine,
                 dist,
                 T,
                 reg.TransformationEstimationPointToPlane(),
-                reg.ICPConvergenceCriteria(max_iteration=config.icp_max_iterations),
+                reg.ICPConvergenceCriteria(max_iteration=iterations),
             )
             T = np.asarray(res.transformation)
     return (T, *overlap(source, target, T, max_dist))
@@ -222,16 +222,19 @@ def register_pair(
     config: MapConfig,
     guesses: Sequence[tuple[str, FloatArray]] = (),
 ) -> PairRegistration:
-    """Best of FPFH+RANSAC and the given guesses, each refined by ICP (highest fitness, then lowest RMSE)."""
-    candidates: list[PairRegistration] = []
-    for how, init in guesses:
-        T, fit, rmse = refine(source, target, init, config)
-        candidates.append(PairRegistration(source.stop_index, target.stop_index, T, fit, rmse, how))
-    # A good guess saves the RANSAC, by far the most expensive step.
-    if not any(_accept(c, config) and c.fitness >= config.skip_global_fitness for c in candidates):
-        init = global_registration(source, target, config, seed=source.stop_index * 1000 + target.stop_index)
-        T, fit, rmse = refine(source, target, init, config)
-        candidates.append(PairRegistration(source.stop_index, target.stop_index, T, fit, rmse, "fpfh"))
+    """FPFH+RANSAC then ICP; when that does not pass, the given guesses (each refined by ICP) too.
+
+    The best candidate wins by overlap (fitness, then RMSE). FPFH comes first because it is
+    cheap (0.1 s) and right on every paper-preset pair measured; the guesses are for sweeps
+    too sparse or too far apart for the features.
+    """
+    init = global_registration(source, target, config, seed=source.stop_index * 1000 + target.stop_index)
+    T, fit, rmse = refine(source, target, init, config)
+    candidates = [PairRegistration(source.stop_index, target.stop_index, T, fit, rmse, "fpfh")]
+    if not _accept(candidates[0], config):
+        for how, guess in guesses:
+            T, fit, rmse = refine(source, target, guess, config)
+            candidates.append(PairRegistration(source.stop_index, target.stop_index, T, fit, rmse, how))
     return max(candidates, key=lambda c: (round(c.fitness, 3), -c.rmse_m))
 
 
@@ -350,9 +353,10 @@ def _loop_closures(
     out = []
     order = list(poses)
     for i, s in enumerate(order):
-        for t in order[:i]:
-            if (s, t) in done or (t, s) in done:
-                continue
+        # The nearest earlier stops only: ICP on every pair would cost O(stops^2) for little gain.
+        near = sorted(order[:i], key=lambda t: np.linalg.norm(poses[s][:3, 3] - poses[t][:3, 3]))
+        near = [t for t in near if (s, t) not in done and (t, s) not in done][: config.max_loop_closures]
+        for t in near:
             if np.linalg.norm(poses[s][:3, 3] - poses[t][:3, 3]) > config.loop_closure_radius_m:
                 continue
             init = invert_transform(poses[t]) @ poses[s]
