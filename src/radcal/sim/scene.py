@@ -323,7 +323,7 @@ def _place_stops(cfg: SimConfig, targets_xyz: FloatArray, obstacles: list[tuple[
     for _ in range(20000):
         if len(stops) == s.stops:
             break
-        r = radius * np.sqrt(rng.uniform())
+        r = radius * rng.uniform()  # uniform in distance, not area: near stops as common as far ones
         a = rng.uniform(0, 2 * np.pi)
         p = np.array([r * np.cos(a), r * np.sin(a)])
         d = np.linalg.norm(targets_xyz[:, :2] - p, axis=1)
