@@ -70,9 +70,10 @@ def test_problem_matches_the_geometry_and_round_trips(tmp_path):
     c = problem.T_lidar_target[:, :3, 3] @ T[:3, :3].T + T[:3, 3]
     range_err = problem.radar_range_m - np.linalg.norm(c, axis=1)
     az_err = np.angle(np.exp(1j * (problem.radar_azimuth_rad - np.arctan2(c[:, 1], c[:, 0]))))
-    # lidar centre noise 1 cm; the radar peak's within about a bin and well under an azimuth step
-    assert np.abs(range_err).max() < 2 * 0.0438 and np.std(range_err) < 0.04
-    assert np.degrees(np.abs(az_err)).max() < 0.9
+    # lidar centre noise 1 cm; the radar peak within the clutter-peak gate (0.15 m, 1.5 rows)
+    # and, typically, within a bin and a fraction of an azimuth step
+    assert np.abs(range_err).max() < 0.15 + 0.05 and np.std(range_err) < 0.04
+    assert np.degrees(np.abs(az_err)).max() < 1.5 * 0.9 + 0.3 and np.degrees(np.std(az_err)) < 0.3
     # samples lie within the sample radius of their observation's centre
     centre = np.c_[problem.radar_range_m * np.cos(problem.radar_azimuth_rad), problem.radar_range_m * np.sin(problem.radar_azimuth_rad)]
     d = np.linalg.norm(problem.sample_xyz_radar[:, :2] - centre[problem.sample_obs_index], axis=1)
