@@ -1,0 +1,159 @@
+"""Front-end benchmark: raw dataset files -> calibration, timed per stage, checked against truth.
+
+    .venv/bin/python benchmarks/bench_frontend.py --preset paper [--dataset DIR] [--direct] [--icp-compare 10]
+
+Simulates the preset (unless --dataset names one already simulated; simulation time is not
+counted), runs `radcal.pipeline.run_pipeline` up to the calibration into a fresh run folder, and
+prints one JSON object: wall time per stage and in total, peak memory (RSS of this process, the
+pipeline runs in it), and the front-end errors of radcal.frontend.check (issue 5's checks).
+--direct also calibrates the simulator's direct problem for the same seed (same CalibConfig) and
+reports both extrinsic errors. --icp-compare N registers N consecutive stop pairs with both ICP
+backends from the same FPFH starts and reports their error against truth and their time.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import resource
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+
+def _machine() -> dict:
+    model = ""
+    try:
+        model = next(line.split(":", 1)[1].strip() for line in subprocess.run(["lscpu"], capture_output=True, text=True).stdout.splitlines() if "Model name" in line)
+    except Exception:
+        pass
+    return {"nproc": os.cpu_count(), "cpu": model, "python": platform.python_version(), "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}
+
+
+def _extrinsic_error(T, T_true) -> dict:
+    from radcal.geometry import rotation_angle_deg, transform_to_xyz_rpy
+
+    xyz, rpy = transform_to_xyz_rpy(T)
+    txyz, trpy = transform_to_xyz_rpy(T_true)
+    return {
+        "translation_m": float(np.linalg.norm(T[:3, 3] - T_true[:3, 3])),
+        "rotation_deg": rotation_angle_deg(T[:3, :3], T_true[:3, :3]),
+        "abs_rpy_deg": np.abs(rpy - trpy).round(4).tolist(),
+        "abs_xyz_m": np.abs(xyz - txyz).round(5).tolist(),
+    }
+
+
+def icp_compare(dataset, stops: dict, pairs: int) -> dict:
+    """Both ICP backends on the same consecutive stop pairs, from the same FPFH+RANSAC start."""
+    from radcal.config import MapConfig
+    from radcal.frontend.registration import global_registration, prepare_sweep, refine
+    from radcal.geometry import invert_transform, rotation_angle_deg
+
+    gt = dataset.ground_truth
+    out: dict[str, dict[str, list[float]]] = {b: {"err_m": [], "err_deg": [], "time_s": []} for b in ("small_gicp", "open3d")}
+    done = 0
+    for scene, r in stops.items():
+        cfg = MapConfig()
+        prev = None
+        for s in r.stops:
+            t = s.lidar_timestamps_us[len(s.lidar_timestamps_us) // 2]
+            sweep = prepare_sweep(s.index, dataset.load_lidar(scene, t).xyz, cfg)
+            T_true = np.asarray(gt.T_scene_lidar[scene][t])
+            if prev is not None and done < pairs:
+                truth = invert_transform(prev[1]) @ T_true
+                init = global_registration(sweep, prev[0], cfg)
+                for backend in out:
+                    c = cfg.model_copy(update={"icp_backend": backend})
+                    t0 = time.perf_counter()
+                    T, _, _ = refine(sweep, prev[0], init, c)
+                    out[backend]["time_s"].append(time.perf_counter() - t0)
+                    out[backend]["err_m"].append(float(np.linalg.norm(T[:3, 3] - truth[:3, 3])))
+                    out[backend]["err_deg"].append(rotation_angle_deg(T[:3, :3], truth[:3, :3]))
+                done += 1
+            prev = (sweep, T_true)
+        if done >= pairs:
+            break
+    return {
+        b: {"pairs": len(v["err_m"]), "median_err_m": float(np.median(v["err_m"])), "median_err_deg": float(np.median(v["err_deg"])),
+            "failures_over_5cm": int(np.sum(np.array(v["err_m"]) > 0.05)), "median_time_s": float(np.median(v["time_s"]))}
+        for b, v in out.items()
+    }  # fmt: skip
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--preset", default="paper")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--dataset", type=Path, default=None, help="an already simulated dataset (else simulated into a temp folder)")
+    ap.add_argument("--run", type=Path, default=None, help="run folder (default: a temp folder, removed)")
+    ap.add_argument("--direct", action="store_true", help="also calibrate the simulator's direct problem")
+    ap.add_argument("--icp-compare", type=int, default=0, metavar="N")
+    args = ap.parse_args()
+
+    from radcal.config import RunConfig
+    from radcal.frontend.check import check_run
+    from radcal.io.dataset import open_dataset
+    from radcal.pipeline import run_pipeline
+
+    tmp = Path(tempfile.mkdtemp(prefix="bench_frontend_"))
+    report: dict = {"benchmark": "frontend", "preset": args.preset, "seed": args.seed, "machine": _machine()}
+    try:
+        dataset_root = args.dataset
+        if dataset_root is None:
+            from radcal.sim import simulate_dataset
+
+            t0 = time.perf_counter()
+            dataset_root = simulate_dataset(tmp / "dataset", preset=args.preset, seed=args.seed)
+            report["simulate_s"] = round(time.perf_counter() - t0, 1)
+        run_dir = args.run or tmp / "run"
+        if run_dir.exists():
+            shutil.rmtree(run_dir)
+        stage_s: dict[str, float] = {}
+        marks: dict[str, float] = {}
+
+        def on_stage(stage: str, what: str) -> None:
+            if what == "start":
+                marks[stage] = time.perf_counter()
+            elif what == "done":
+                stage_s[stage] = round(time.perf_counter() - marks[stage], 2)
+
+        config = RunConfig()
+        t0 = time.perf_counter()
+        result = run_pipeline(dataset_root, run_dir, config, to_stage="calibrate", on_stage=on_stage)
+        report["total_s"] = round(time.perf_counter() - t0, 1)
+        report["stage_s"] = stage_s
+        report["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+        dataset = open_dataset(dataset_root)
+        errors = check_run(run_dir, dataset)
+        report["frontend"] = errors.summary()
+        report["frontend_notes"] = errors.notes[:20]
+        report["warnings"] = result.warnings[:30]
+        gt = dataset.ground_truth
+        if result.result is not None and gt is not None:
+            report["calibration"] = {"loss": result.result.loss, **_extrinsic_error(result.result.T_radar_lidar, gt.T_radar_lidar)}
+        if args.direct:
+            from radcal.calib.optimize import calibrate
+            from radcal.sim import simulate_problem
+
+            problem = simulate_problem(None, args.preset, args.seed)
+            res = calibrate(problem, config.calib)
+            report["direct_problem"] = {"observations": problem.num_observations, **_extrinsic_error(res.T_radar_lidar, problem.T_radar_lidar_true)}
+        if args.icp_compare:
+            from radcal.pipeline import load_stops
+
+            report["icp_compare"] = icp_compare(dataset, load_stops(run_dir / "stops"), args.icp_compare)
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
+    json.dump(report, sys.stdout, indent=1)
+    print()
+
+
+if __name__ == "__main__":
+    main()
