@@ -585,7 +585,11 @@ def _solve(theta0: np.ndarray, layout: EnergyLayout, data: EnergyData, cfg: Ener
         _, J = evaluate(x)
         return np.concatenate([J[k] for k in names])[:, free]
 
-    sol = least_squares(f_np, theta0[free], jac=j_np, loss=loss, method="trf", x_scale="jac", max_nfev=max_nfev,
+    # Fixed typical scales (x_scale="jac" divides by column norms, and a column that is nearly
+    # empty on a Monte Carlo subset then sends the trust region to infinity)
+    x_scale = np.ones(len(theta0))
+    x_scale[:3], x_scale[3:6] = 1e-3, 1e-2
+    sol = least_squares(f_np, theta0[free], jac=j_np, loss=loss, method="trf", x_scale=x_scale[free], max_nfev=max_nfev,
                         xtol=1e-10, ftol=1e-10, gtol=1e-10)
     theta = theta0.copy()
     theta[free] = sol.x
@@ -763,10 +767,15 @@ def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None) -
         theta[:6] = _theta_of(problem.T_radar_lidar_initial)
     theta = _init_beam(theta, layout, data, cfg, float(problem.elevation_beamwidth_deg))
     w = Weights(w_rep.sigma_range_m, w_rep.sigma_azimuth_rad, 2.0, energy=True, floor=cfg.beam_floor)
+    # a reflector without a usable peak (a Monte Carlo subset can drop all of its observations)
+    # has no information on its amplitude: held, or the scaled trust region steps to infinity
+    free = np.ones(layout.size, dtype=bool)
+    seen = np.bincount(peaks.group[peaks.valid], minlength=layout.num_groups) > 0
+    free[layout.slices()["amplitude"]] = seen
     nfev = 0
     out: dict = {}
     for p in range(cfg.passes):
-        theta, out = _solve(theta, layout, data, cfg, w, robust=_robust(cfg))
+        theta, out = _solve(theta, layout, data, cfg, w, free, robust=_robust(cfg))
         nfev += out["nfev"]
         res = out["residuals"]
         K = problem.num_observations
@@ -782,10 +791,10 @@ def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None) -
             ray = G >= -cfg.mainlobe_db
         w = Weights(s_r, s_a, s_e, energy=True, ray=ray, floor=cfg.beam_floor)
         if p == cfg.passes - 1 and ray is not None and ray.any():
-            theta, out = _solve(theta, layout, data, cfg, w, robust=_robust(cfg))
+            theta, out = _solve(theta, layout, data, cfg, w, free, robust=_robust(cfg))
             nfev += out["nfev"]
     # final curvature with the final weights
-    _, out = _solve(theta, layout, data, cfg, w, robust=_robust(cfg), max_nfev=1)
+    _, out = _solve(theta, layout, data, cfg, w, free, robust=_robust(cfg), max_nfev=1)
     cov = _covariance6(out["jac"], out["weights"])
     sigmas.update(range_m=w.sigma_range_m, azimuth_deg=math.degrees(w.sigma_azimuth_rad), energy_db=w.sigma_energy_db)
     with torch.no_grad():
