@@ -42,9 +42,9 @@ def main() -> None:
         t0, c0 = time.perf_counter(), time.process_time()
         simulate_dataset(out, args.preset, args.seed, force=True)
         t_dataset, c_dataset = time.perf_counter() - t0, time.process_time() - c0
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         problem = simulate_problem(None, args.preset, args.seed)
-        t_problem = time.perf_counter() - t0
+        t_problem, c_problem = time.perf_counter() - t0, time.process_time() - c0
         ds = open_dataset(out)
         gt = ds.ground_truth
         n_radar = sum(len(ds.radar_timestamps(s)) for s in ds.scenes)
@@ -58,6 +58,7 @@ def main() -> None:
             "dataset_wall_s": round(t_dataset, 1),
             "dataset_cpu_s": round(c_dataset, 1),  # all threads; with other load on the machine, wall > cpu / cores
             "problem_wall_s": round(t_problem, 1),
+            "problem_cpu_s": round(c_problem, 1),
             "goal_dataset_wall_s": 180,
             "scenes": len(ds.scenes),
             "stops": sum(len(w) for w in gt.static_windows_us.values()) if gt else None,

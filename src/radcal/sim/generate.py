@@ -221,6 +221,8 @@ def simulate_problem(
     lidar, outside its field of view, or weaker than problem.min_peak_snr_db are left out.
     Written as problem format v1 to `out` when given.
     """
+    from scipy.spatial.transform import Rotation
+
     from radcal.sim.lidar import OS1_128_BEAM_ALTITUDE_DEG, LidarSimulator
     from radcal.sim.radar import RadarSimulator, navtech_encode
 
@@ -281,8 +283,6 @@ def simulate_problem(
                     if pspec.clutter_peaks == "drop":
                         continue
                 # lidar target fit noise, in the lidar frame
-                from scipy.spatial.transform import Rotation
-
                 dR = Rotation.from_rotvec(np.radians(r_noise.normal(0.0, pspec.target_rotation_noise_deg, 3))).as_matrix()
                 T_meas = T_lt.copy()
                 T_meas[:3, :3] = T_lt[:3, :3] @ dR
