@@ -60,6 +60,7 @@ def register(app: typer.Typer) -> None:
         encoder_size: Optional[int] = typer.Option(None, "--encoder-size", help="Radar encoder counts per turn (default 5600)."),
         azimuth_direction: str = typer.Option("cw", "--azimuth-direction", help="cw (Navtech) or ccw."),
         scene_gap: Optional[float] = typer.Option(None, "--scene-gap", help="Start a new scene where radar and lidar pause longer than this (s)."),
+        dataset_config: Optional[Path] = typer.Option(None, "--dataset-config", help="YAML of dataset.yaml keys to set (targets, initial_guess, radar beamwidths, ...)."),
         list_topics: bool = typer.Option(False, "--list", help="Only list each bag's topics."),
         force: bool = typer.Option(False, "--force", help="Replace an existing dataset folder."),
     ) -> None:
@@ -84,8 +85,16 @@ def register(app: typer.Typer) -> None:
             range_resolution_m=range_resolution, range_offset_m=range_offset, encoder_size=encoder_size,
             azimuth_direction=azimuth_direction, scene_gap_s=scene_gap,
         )
+        overrides = None
+        if dataset_config is not None:
+            from radcal.config import read_yaml
+
+            overrides = read_yaml(dataset_config)
+            if not isinstance(overrides, dict):
+                raise ConfigError("expected a mapping of dataset.yaml keys", dataset_config)
+            overrides.pop("format", None)
         with _progress("reading bags") as progress:
-            summary = import_bags(bags, out, options, force=force, progress=progress)
+            summary = import_bags(bags, out, options, force=force, dataset_overrides=overrides, progress=progress)
         _print_summary(summary, f"{len(bags)} bag(s)")
 
     @app.command("import-dataset")

@@ -934,7 +934,7 @@ def import_bags(
     scene_00, scene_01, ... in the order of the bags (and of the gaps inside them).
     dataset_overrides: extra dataset.yaml keys (e.g. initial_guess, targets).
     """
-    from radcal.config import DatasetConfig, ImuSpec
+    from radcal.config import DatasetConfig, ImuSpec, validate_config
     from radcal.io.dataset import DatasetWriter
 
     options = options or BagReadOptions()
@@ -960,19 +960,22 @@ def import_bags(
                 plan.path,
             )
     has_imu = any(p.topics.imu is not None for p in plans)
-    config = DatasetConfig.model_validate(
-        {
-            "radar": {
-                "range_resolution_m": first.range_resolution_m,
-                "range_offset_m": first.range_offset_m,
-                "encoder_size": first.encoder_size,
-                "azimuth_direction": options.azimuth_direction,
-            },
-            "lidar": {"fields": fields},
-            "imu": ImuSpec().model_dump() if has_imu else None,
-            **(dataset_overrides or {}),
-        }
-    )
+    doc: dict[str, Any] = {
+        "radar": {
+            "range_resolution_m": first.range_resolution_m,
+            "range_offset_m": first.range_offset_m,
+            "encoder_size": first.encoder_size,
+            "azimuth_direction": options.azimuth_direction,
+        },
+        "lidar": {"fields": fields},
+        "imu": ImuSpec().model_dump() if has_imu else None,
+    }
+    for key, value in (dataset_overrides or {}).items():  # one level deep: radar beamwidths keep the bag's bins
+        if isinstance(value, dict) and isinstance(doc.get(key), dict):
+            doc[key] = {**doc[key], **value}
+        else:
+            doc[key] = value
+    config = validate_config(DatasetConfig, doc, "dataset settings")
     summary = ImportSummary(Path(out))
     writer = DatasetWriter(out, config, force=force)
     total = sum(p.num_frames for p in plans)

@@ -96,6 +96,18 @@ def radar_config_msg(store: Any, config: RadarConfig, t_us: int, ros2: bool) -> 
 def pointcloud2_msg(store: Any, frame: LidarFrame, ros2: bool, layout: str = "ouster", frame_id: str = "lidar") -> Any:
     """sensor_msgs/PointCloud2 of a frame in the Ouster or Velodyne driver's field layout (one row)."""
     fields, point_step = OUSTER_LAYOUT if layout == "ouster" else VELODYNE_LAYOUT
+    # Only the fields the frame has (the driver's offsets kept): a zero ring or time column would
+    # read back as data. Ouster's reflectivity and ambient go with intensity.
+    absent = set()
+    if frame.intensity is None:
+        absent |= {"intensity", "reflectivity", "ambient"}
+    if frame.ring is None:
+        absent.add("ring")
+    if frame.time_s is None:
+        absent |= {"t", "time"}
+    elif layout == "ouster" and np.min(frame.time_s, initial=0.0) < 0:
+        raise ValueError("Ouster's t field is unsigned: per-point times before the stamp need layout 'velodyne'")
+    fields = tuple(f for f in fields if f[0] not in absent)
     n = frame.num_points
     dtype = np.dtype({"names": [f[0] for f in fields], "formats": [f[1] for f in fields],
                       "offsets": [f[2] for f in fields], "itemsize": point_step})
@@ -202,6 +214,23 @@ def write_bag(
             raw = store.serialize_cdr(msg, msgtype) if ros2 else store.serialize_ros1(msg, msgtype)
             writer.write(connections[topic], int(t_us) * 1000, raw)
     return path
+
+
+def write_dataset_bags(dataset: str | Path, folder: str | Path, fmt: BagFormat = "ros1", **kwargs: Any) -> list[Path]:
+    """One bag per scene of a dataset folder (radar as Oxford Images, lidar, IMU): the inverse of
+    radcal.io.rosbag.import_bags, for checking that an import changes nothing."""
+    from radcal.io.dataset import open_dataset
+
+    ds = open_dataset(dataset)
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    bags = []
+    for scene in ds.scenes:
+        radar = [ds.load_radar(scene, int(t)) for t in ds.radar_timestamps(scene)]
+        lidar = [ds.load_lidar(scene, int(t)) for t in ds.lidar_timestamps(scene)]
+        path = folder / (f"{scene}.bag" if fmt == "ros1" else scene)
+        bags.append(write_bag(path, fmt, radar=radar, lidar=lidar, imu=ds.load_imu(scene), **kwargs))
+    return bags
 
 
 def typestore_for(fmt: BagFormat) -> Any:
