@@ -261,3 +261,31 @@ def test_a_bag_that_redefines_a_standard_type_wins() -> None:
     store, problems = build_typestore([Conn()], ros2=False)
     assert not problems
     assert list(store.types["sensor_msgs/msg/Imu"].__dataclass_fields__)[:1] == ["only_this"]
+
+
+def test_odometry_twist_is_written_beside_the_scene(tmp_path: Path, rng: np.random.Generator) -> None:
+    scans, frames, _ = make_data(rng)
+    store = typestore_for("ros1")
+    from radcal.io.rosbag_write import _header
+
+    Odometry = store.types["nav_msgs/msg/Odometry"]
+    geo = {n: store.types[f"geometry_msgs/msg/{n}"] for n in ("Point", "Quaternion", "Pose", "PoseWithCovariance",
+                                                                 "Vector3", "Twist", "TwistWithCovariance")}
+    extra = []
+    for k in range(3):
+        t = T0_US + k * 50_000
+        twist = geo["Twist"](linear=geo["Vector3"](x=0.5 * k, y=0.0, z=0.0), angular=geo["Vector3"](x=0.0, y=0.0, z=0.1))
+        msg = Odometry(
+            header=_header(store, t, "odom", False), child_frame_id="base",
+            pose=geo["PoseWithCovariance"](pose=geo["Pose"](position=geo["Point"](x=0.0, y=0.0, z=0.0),
+                                                            orientation=geo["Quaternion"](x=0.0, y=0.0, z=0.0, w=1.0)),
+                                           covariance=np.zeros(36)),
+            twist=geo["TwistWithCovariance"](twist=twist, covariance=np.zeros(36)),
+        )
+        extra.append(("/odom", "nav_msgs/msg/Odometry", t, msg))
+    bag = write_bag(tmp_path / "o.bag", "ros1", radar=scans, lidar=frames, extra=extra)
+    summary = import_bags([bag], tmp_path / "ds", BagReadOptions(range_resolution_m=0.0438))
+    assert summary.scenes["scene_00"]["odometry"] == 3
+    rows = (tmp_path / "ds" / "scene_00" / "odometry.csv").read_text().splitlines()
+    assert rows[0] == "t_us,vx,vy,vz,wx,wy,wz"
+    assert rows[3] == f"{T0_US + 100_000},1.0,0.0,0.0,0.0,0.0,0.1"
