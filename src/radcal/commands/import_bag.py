@@ -93,7 +93,7 @@ def register(app: typer.Typer) -> None:
             if not isinstance(overrides, dict):
                 raise ConfigError("expected a mapping of dataset.yaml keys", dataset_config)
             overrides.pop("format", None)
-        with _progress("reading bags") as progress:
+        with _progress("checking bags") as progress:
             summary = import_bags(bags, out, options, force=force, dataset_overrides=overrides, progress=progress)
         _print_summary(summary, f"{len(bags)} bag(s)")
 
