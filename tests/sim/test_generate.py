@@ -83,3 +83,38 @@ def test_problem_matches_the_geometry_and_round_trips(tmp_path):
     assert back.num_observations == problem.num_observations
     assert np.allclose(back.T_radar_lidar_true, T, atol=1e-6)
     assert np.allclose(back.radar_range_m, problem.radar_range_m, atol=1e-6)
+
+
+def test_targets_in_the_written_scans_are_where_the_ground_truth_puts_them(quick_dataset):
+    """End to end through the files: encoder -> azimuth convention, range of bin i, poses."""
+    from radcal.geometry import invert_transform
+
+    ds = open_dataset(quick_dataset)
+    gt = ds.ground_truth
+    res = ds.config.radar.range_resolution_m
+    checked = 0
+    for scene in ds.scenes:
+        radar_t, lidar_t = ds.radar_timestamps(scene), ds.lidar_timestamps(scene)
+        for start, end in gt.static_windows_us[scene]:
+            t_radar = int(radar_t[(radar_t >= start) & (radar_t + 250_000 <= end)][0])
+            t_lidar = int(lidar_t[(lidar_t >= start) & (lidar_t + 100_000 <= end)][0])
+            T_radar_scene = gt.T_radar_lidar @ invert_transform(gt.T_scene_lidar[scene][t_lidar])
+            scan = ds.load_radar(scene, t_radar)
+            for T in gt.T_scene_target[scene].values():
+                p = T_radar_scene[:3, :3] @ T[:3, 3] + T_radar_scene[:3, 3]
+                az = np.arctan2(p[1], p[0])
+                row = int(np.argmin(np.abs(np.angle(np.exp(1j * (scan.azimuth_rad - az))))))
+                bin_f = (np.linalg.norm(p) - scan.range_offset_m) / res - 0.5
+                bins = np.arange(int(bin_f) - 23, int(bin_f) + 24)
+                rows = (row + np.arange(-3, 4)) % scan.num_azimuths
+                win = scan.power[np.ix_(rows, np.clip(bins, 0, scan.num_bins - 1))]
+                i, j = np.unravel_index(np.argmax(win), win.shape)
+                # A reflector far out of the beam can be outshone by its own tripod mast in the
+                # main lobe just below it (physics, not a bug): check those in or near the beam.
+                elevation_deg = np.degrees(np.arcsin(p[2] / np.linalg.norm(p)))
+                if win[i, j] < 60 or abs(elevation_deg) > 4.0:
+                    continue
+                checked += 1
+                plateau = bins[win[i] == win[i, j]]
+                assert abs(plateau.mean() - bin_f) <= 1.0 and abs(i - 3) <= 1
+    assert checked >= 6

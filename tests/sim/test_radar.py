@@ -97,7 +97,9 @@ def test_strongest_return_is_where_the_true_extrinsic_puts_each_target(quick_sce
             bins = np.round(bin_f).astype(int) + np.arange(-23, 24)  # +-1 m
             win = scan.power[np.ix_(rows % A, np.clip(bins, 0, scan.num_bins - 1))]
             i, j = np.unravel_index(np.argmax(win), win.shape)
-            if win[i, j] < 60:  # 27 dB over the noise: a target the front end would use
+            # 27 dB over the noise, and in or near the beam (far out of it, the tripod mast in the
+            # main lobe below can outshine the reflector)
+            if win[i, j] < 60 or abs(np.degrees(np.arcsin(p[2] / r))) > 4.0:
                 continue
             checked += 1
             # the half-dB encoding flattens a strong peak's top: take the middle of the plateau
