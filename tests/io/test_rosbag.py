@@ -289,3 +289,24 @@ def test_odometry_twist_is_written_beside_the_scene(tmp_path: Path, rng: np.rand
     rows = (tmp_path / "ds" / "scene_00" / "odometry.csv").read_text().splitlines()
     assert rows[0] == "t_us,vx,vy,vz,wx,wy,wz"
     assert rows[3] == f"{T0_US + 100_000},1.0,0.0,0.0,0.0,0.0,0.1"
+
+
+def test_real_oxford_scan_and_pjlab_cloud_survive_a_ros2_bag(realdata: Path, tmp_path: Path) -> None:
+    from radcal.io.lidar_files import read_lidar
+    from radcal.io.radar_png import decode_radar_png
+
+    scan = decode_radar_png(realdata / "oxford_radar_1547131046353776.png", range_resolution_m=0.0438)
+    cloud = read_lidar(realdata / "pjlab_lidar.pcd")
+    frame = LidarFrame(scan.timestamp_us + 20_000, cloud.xyz.astype(np.float32).astype(np.float64),
+                       cloud.intensity.astype(np.float32).astype(np.float64), cloud.ring, None)
+    bag = write_bag(tmp_path / "real", "db3", radar=[scan], lidar=[frame], lidar_layout="velodyne")
+    import_bags([bag], tmp_path / "ds", BagReadOptions(range_resolution_m=0.0438))
+    ds = open_dataset(tmp_path / "ds")
+    got = ds.load_radar("scene_00", scan.timestamp_us)
+    np.testing.assert_array_equal(got.power, scan.power)
+    np.testing.assert_array_equal(got.timestamps_us, scan.timestamps_us)
+    np.testing.assert_array_equal(got.encoder, scan.encoder)
+    points = ds.load_lidar("scene_00", frame.timestamp_us)
+    assert points.num_points == 94_816
+    np.testing.assert_array_equal(points.xyz, frame.xyz)
+    np.testing.assert_array_equal(points.ring, frame.ring)
