@@ -262,7 +262,7 @@ class CalibConfig(StrictModel):
     """The paper's optimiser (section III-C); defaults are the paper's."""
 
     loss: str = "rep"
-    iterations: int = Field(1500, ge=1)
+    iterations: int = Field(400, ge=1)  # of the final (joint) stage; radcal.calib.optimize says why
     w_rep: float = Field(1000.0, ge=0)
     w_mlp: float = Field(1000.0, ge=0)
     w_ray: float = Field(100.0, ge=0)
@@ -273,14 +273,14 @@ class CalibConfig(StrictModel):
     lr_translation: float = Field(0.001, gt=0)
     hidden_size: int = Field(128, ge=1)
     num_layers: int = Field(4, ge=2)
-    num_frequencies: int = Field(4, ge=0)
+    num_frequencies: int = Field(1, ge=0)  # measured: radcal.calib.model says why
     estimate_range_offset: bool = False
     seed: int = 0
     # Where the paper is silent (radcal.calib.optimize explains each choice and its measurement):
     rep_warmup_iterations: int = Field(300, ge=0)  # energy configs: reprojection alone first
     network_warmup_iterations: int = Field(100, ge=0)  # then the MLP alone, extrinsic held
     lr_final_fraction: float = Field(0.01, gt=0, le=1)  # cosine decay of every learning rate
-    max_samples_per_observation: int = Field(64, ge=0)  # 0: all of them
+    max_samples_per_observation: int = Field(32, ge=0)  # 0: all of them
     sample_radius_m: float = Field(0.6, gt=0)  # positions are divided by it before the encoding
     energy_scale: float = Field(255.0, gt=0)  # energies are divided by it (Navtech raw full scale)
     weak_angle_std_deg: float = Field(0.5, gt=0)  # warn when a parameter's std exceeds these
