@@ -48,7 +48,7 @@ def test_rep_recovers_x_y_within_1cm_and_yaw_within_0_1_deg(paper_size):
 
 @pytest.mark.slow
 def test_mlp_recovers_roll_and_pitch_better_than_rep(paper_size):
-    """On seed 1, rep leaves roll/pitch 0.94 degree off (norm of both), mlp 0.33 degree: the test
+    """On seed 1, rep leaves roll/pitch 0.94 degree off (norm of both), mlp 0.12 degree: the test
     asks mlp for at most half of rep's error."""
     problem = paper_size[1]
     rep = _errors(calibrate(problem, CalibConfig(loss="rep", iterations=600)), problem)

@@ -23,6 +23,16 @@ def positional_encoding(x: torch.Tensor, num_frequencies: int) -> torch.Tensor:
 
     P(x, 2i) = sin(2^i pi x), P(x, 2i + 1) = cos(2^i pi x), i = 0 .. L-1; per coordinate the
     2L values are laid out as sin, cos of frequency 0, then of frequency 1, and so on.
+
+    Positions come divided by the sample radius (0.6 m), so x is in about [-1, 1] and frequency
+    0 spans the sample disk once. The number of frequencies (CalibConfig.num_frequencies, default
+    1) was chosen by measurement (problem_factory seeds 1 and 2, mlp, 150 joint iterations, 16
+    samples per observation): roll/pitch error (norm of both) for L = 1, 2, 4, 6, 8 was
+    0.12, 0.19, 0.33, 1.00, 3.02 deg and 0.14, 0.25, 0.60, 0.82, 0.14 deg, while the energy fit
+    improved with L (L1 4.5 -> 0.5 raw units). More frequencies let the network explain each
+    observation's energy by its own position, which is exactly the mismatch the extrinsic should
+    be moved to remove; the NeRF reason for high frequencies (sharp image detail) does not apply
+    to a smooth beam pattern.
     """
     freqs = (2.0 ** torch.arange(num_frequencies, dtype=x.dtype, device=x.device)) * math.pi
     angles = x[..., :, None] * freqs  # (..., D, L)

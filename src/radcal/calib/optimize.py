@@ -15,7 +15,10 @@ Where the paper is silent, each choice below was measured on simulated problems 
 - Energies are divided by energy_scale (255, Navtech full scale): raw energies under weight 1000
   make the regression term hundreds of times larger than the reprojection term and its noise
   then steers the translation, which the reprojection knows far better.
-- At most max_samples_per_observation samples per observation: the strongest half and an even
+- `iterations` (400) counts the final, joint stage. The literal 1500 iterations over every
+  sample took minutes (DESIGN.md); after the staged start the joint stage only refines, and the
+  cosine decay brings the steps down by 100x by its end (figures in BENCHMARKS.md).
+- At most max_samples_per_observation (32) samples per observation: the strongest half and an even
   spread of the rest. Cells far from the target hold only the noise floor; the cost of the MLP is
   linear in the samples.
 """
