@@ -11,8 +11,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "evaluate"))
 from run_factory import OFFSETS, fabricate_result, make_problem  # noqa: E402
 
 from radcal.cli import main  # noqa: E402
-from radcal.evaluate.run_folder import result_to_dict  # noqa: E402
-from radcal.io.atomic import write_text_atomic  # noqa: E402
+from radcal.io.result import write_result  # noqa: E402
 from radcal.io.problem import write_problem  # noqa: E402
 
 
@@ -23,7 +22,7 @@ def run_dir(tmp_path_factory) -> Path:
     write_problem(problem, root / "problem")
     for i, name in enumerate(("rep", "mlp")):
         res = fabricate_result(problem, name, seed=i)
-        write_text_atomic(root / name / "result.json", json.dumps(result_to_dict(res)))
+        write_result(res, root / name, exports=False)
     return root
 
 

@@ -38,7 +38,7 @@ def fabricate_result(problem: CalibrationProblem, loss: str, seed: int = 0, mc_r
     rep = metrics.reprojection(problem, T)
     iters = 50
     curve = 10.0 * np.exp(-np.arange(iters) / 10.0) + 0.5
-    runs = p + rng.normal(0.0, 1.0, (mc_runs, 6)) * np.asarray(spread)
+    runs = p + rng.normal(0.0, 1.0, (max(mc_runs, 2), 6)) * np.asarray(spread)
     std = runs.std(axis=0, ddof=1)
     poorly = tuple(n for n, s, u in zip(PARAMETER_NAMES, std, metrics.PARAMETER_UNITS)
                    if s > (0.5 if u == "deg" else 0.03))
@@ -64,10 +64,10 @@ def fabricate_result(problem: CalibrationProblem, loss: str, seed: int = 0, mc_r
         iterations=iters,
         converged=True,
         elapsed_s=1.25,
-        uncertainty=Uncertainty(std=std, ci95_low=np.percentile(runs, 2.5, axis=0),
-                                ci95_high=np.percentile(runs, 97.5, axis=0), source="monte_carlo",
-                                poorly_constrained=poorly),
-        monte_carlo=runs,
+        uncertainty=None if mc_runs < 2 else Uncertainty(
+            std=std, ci95_low=np.percentile(runs, 2.5, axis=0), ci95_high=np.percentile(runs, 97.5, axis=0),
+            source="monte_carlo", poorly_constrained=poorly),
+        monte_carlo=runs if mc_runs >= 2 else None,
         extras=extras,
     )
 

@@ -12,8 +12,8 @@ from PIL import Image
 from radcal.errors import PipelineError
 from radcal.evaluate import metrics
 from radcal.evaluate.report import SECTION_IDS, ReportInput, build_report, write_report
-from radcal.evaluate.run_folder import load_run, read_results_json, result_to_dict
-from radcal.io.atomic import write_text_atomic
+from radcal.evaluate.run_folder import load_run, read_results_json
+from radcal.io.result import write_result
 from radcal.io.problem import write_problem
 from radcal.types import PARAMETER_NAMES
 
@@ -56,7 +56,7 @@ def run_dir(tmp_path_factory, small_problem, small_results) -> Path:
     root = tmp_path_factory.mktemp("run")
     write_problem(small_problem, root / "problem")
     for name, res in small_results.items():
-        write_text_atomic(root / "calibrate" / name.replace("+", "_") / "result.json", json.dumps(result_to_dict(res)))
+        write_result(res, root / "calibrate" / name.replace("+", "_"), exports=False)
     return root
 
 
@@ -99,7 +99,7 @@ def test_table_numbers_equal_result_json(written, run_dir):
         expected = metrics.parameters_of(np.array(doc["T_radar_lidar"]))
         np.testing.assert_array_equal(rows[name], expected)
         std = dict(page.cells["table1-uncertainty"][1:])[name]
-        np.testing.assert_array_equal(std, doc["uncertainty"]["std"])
+        np.testing.assert_array_equal(std, [doc["uncertainty"]["std"][p] for p in PARAMETER_NAMES])
     np.testing.assert_array_equal(rows["initial"], metrics.parameters_of(np.array(doc["T_radar_lidar_initial"])))
     # report.json and report.csv carry the same numbers
     tables = json.loads(paths["json"].read_text())
@@ -165,7 +165,7 @@ def test_a_run_folder_without_results_is_a_clear_error(tmp_path):
 
 def test_result_json_round_trip(small_results, tmp_path):
     res = small_results["mlp"]
-    path = write_text_atomic(tmp_path / "result.json", json.dumps(result_to_dict(res)))
+    path = write_result(res, tmp_path, exports=False)
     back = read_results_json(path)["mlp"]
     np.testing.assert_array_equal(back.T_radar_lidar, res.T_radar_lidar)
     np.testing.assert_array_equal(back.monte_carlo, res.monte_carlo)

@@ -189,15 +189,9 @@ def _first_attr(obj: Any, names: tuple[str, ...]) -> Any:
 
 
 def _write_result(result, folder: Path) -> None:
-    """result.json (and the exports) through the calibration core's writer, else the report's own form."""
-    try:
-        from radcal.calib import write_result  # type: ignore[attr-defined]
-    except ImportError:
-        from radcal.evaluate.run_folder import result_to_dict
-        from radcal.io.atomic import write_text_atomic
+    """result.json and the exports (YAML, URDF, ROS tf, ...) of one configuration."""
+    from radcal.io.result import write_result
 
-        write_text_atomic(folder / "result.json", json.dumps(result_to_dict(result), indent=1))
-        return
     write_result(result, folder)
 
 
@@ -215,17 +209,17 @@ def _print_summary(console: Any, s: DemoSummary, elapsed_s: float) -> None:
 
     console.print(f"radcal demo ({s.path} path) finished in {elapsed_s:.0f} s:")
     for step in s.steps:
-        console.print(f"  - {step}", markup=False, highlight=False)
+        console.print(f"  - {step}", markup=False, highlight=False, soft_wrap=True)
     h = s.headline
     v = h["values"]
     console.print(f"T_radar_lidar ({h['config']}): roll {v['roll']:.3f} pitch {v['pitch']:.3f} yaw {v['yaw']:.3f} deg, "
-                  f"x {v['x']:.4f} y {v['y']:.4f} z {v['z']:.4f} m", markup=False)
+                  f"x {v['x']:.4f} y {v['y']:.4f} z {v['z']:.4f} m", markup=False, soft_wrap=True)
     if h["errors"]:
         e = h["errors"]
         console.print("error vs ground truth: " + ", ".join(
-            f"{p} {e[p]:+.3f} {'deg' if i < 3 else 'cm'}" for i, p in enumerate(PARAMETER_NAMES)), markup=False)
+            f"{p} {e[p]:+.3f} {'deg' if i < 3 else 'cm'}" for i, p in enumerate(PARAMETER_NAMES)), markup=False, soft_wrap=True)
     if h["reprojection"]:
-        console.print(f"median reprojection error {h['reprojection']['median_cm']:.2f} cm", markup=False)
+        console.print(f"median reprojection error {h['reprojection']['median_cm']:.2f} cm", markup=False, soft_wrap=True)
     if h["levels"]:
-        console.print("constrained: " + ", ".join(f"{p} {lvl}" for p, lvl in h["levels"].items()), markup=False)
-    console.print(f"report: {s.report['html'].resolve()}", markup=False, highlight=False)
+        console.print("constrained: " + ", ".join(f"{p} {lvl}" for p, lvl in h["levels"].items()), markup=False, soft_wrap=True)
+    console.print(f"report: {s.report['html'].resolve()}", markup=False, highlight=False, soft_wrap=True)

@@ -21,7 +21,8 @@ from typing import Any
 import numpy as np
 
 from radcal.errors import PipelineError, RadcalError
-from radcal.evaluate.report import ReportInput
+from radcal.evaluate.report import OverlayScene, ReportInput
+from radcal.io.result import result_to_dict  # noqa: F401  (the one writer; radcal.pipeline imports it from here)
 from radcal.geometry import transform_from_xyz_rpy
 from radcal.types import CalibrationProblem, CalibrationResult, Uncertainty
 
@@ -60,19 +61,25 @@ def _by_parameter(value: Any) -> np.ndarray:
     return _array(value)
 
 
+def _uncertainty(u: Mapping[str, Any] | None) -> Uncertainty | None:
+    if not u:
+        return None
+    cov = u.get("covariance")
+    return Uncertainty(
+        std=_by_parameter(u["std"]), ci95_low=_by_parameter(u["ci95_low"]),
+        ci95_high=_by_parameter(u["ci95_high"]), source=str(u.get("source", "")),
+        covariance=None if cov is None else _array(cov),
+        poorly_constrained=tuple(u.get("poorly_constrained", ())),
+    )
+
+
 def result_from_dict(d: Mapping[str, Any], path: Path) -> CalibrationResult:
-    """A CalibrationResult from the JSON of result.json (field names as in radcal.types)."""
+    """A CalibrationResult from result.json as radcal.io.result writes it (field names as in radcal.types)."""
     try:
-        u = d.get("uncertainty")
-        uncertainty = None
-        if u:
-            cov = u.get("covariance")
-            uncertainty = Uncertainty(
-                std=_by_parameter(u["std"]), ci95_low=_by_parameter(u["ci95_low"]),
-                ci95_high=_by_parameter(u["ci95_high"]), source=str(u.get("source", "")),
-                covariance=None if cov is None else _array(cov),
-                poorly_constrained=tuple(u.get("poorly_constrained", ())),
-            )
+        uncertainty = _uncertainty(d.get("uncertainty"))
+        extras = dict(d.get("extras") or {})
+        if d.get("uncertainties"):  # every estimate (curvature, Monte Carlo), as calibrate() keeps them
+            extras["uncertainties"] = {str(k): _uncertainty(v) for k, v in d["uncertainties"].items() if v}
         residuals = d.get("residuals", {})
         mc = d.get("monte_carlo")
         if isinstance(mc, Mapping):
@@ -92,7 +99,7 @@ def result_from_dict(d: Mapping[str, Any], path: Path) -> CalibrationResult:
             uncertainty=uncertainty,
             monte_carlo=None if mc is None or len(mc) == 0 else _array(mc).reshape(-1, 6),
             warnings=tuple(d.get("warnings", ())),
-            extras=dict(d.get("extras") or {}),
+            extras=extras,
         )
     except (KeyError, TypeError, ValueError) as exc:
         what = f"missing key {exc}" if isinstance(exc, KeyError) else str(exc)
@@ -113,28 +120,44 @@ def read_results_json(path: Path) -> dict[str, CalibrationResult]:
     return {res.loss: res}
 
 
-def _read_result_file(path: Path) -> dict[str, CalibrationResult]:
-    """Prefer the calibration core's own reader when it has one; fall back to read_results_json."""
-    try:
-        from radcal.calib import read_result  # type: ignore[attr-defined]
-    except ImportError:
-        return read_results_json(path)
-    loaded = read_result(path)
-    if isinstance(loaded, Mapping):
-        return dict(loaded)
-    return {loaded.loss: loaded}
-
-
 def load_results(run_dir: Path) -> tuple[dict[str, CalibrationResult], dict[str, str]]:
-    """Every result under run_dir by configuration name (a name seen twice keeps the shallower file)."""
+    """Every result under run_dir by configuration name.
+
+    A name seen twice keeps the file with Monte Carlo runs, else the shallower one (a pipeline's
+    calibrate/result.json beside a demo's fuller run of the same configuration).
+    """
     results: dict[str, CalibrationResult] = {}
     files: dict[str, str] = {}
     for path in _find(run_dir, "result.json"):
-        for name, res in _read_result_file(path).items():
-            if name not in results:
+        for name, res in read_results_json(path).items():
+            if name not in results or (results[name].monte_carlo is None and res.monte_carlo is not None):
                 results[name] = res
                 files[name] = str(path.relative_to(run_dir))
     return results, files
+
+
+def load_overlay_scene(run_dir: Path, problem: CalibrationProblem | None) -> OverlayScene | None:
+    """The lidar map of the scene with the most observations, from a pipeline's map/maps.json and <scene>.npy."""
+    maps = _find(run_dir, "maps.json")
+    if not maps or problem is None or problem.num_observations == 0:
+        return None
+    folder = maps[0].parent
+    try:
+        doc = json.loads(maps[0].read_text(encoding="utf-8"))
+        scenes, counts = np.unique(np.asarray(problem.scene), return_counts=True)
+        for scene in scenes[np.argsort(-counts, kind="stable")]:
+            d = doc.get(str(scene))
+            if d is None or not (folder / f"{scene}.npy").is_file():
+                continue
+            T = np.asarray(d["T_scene_lidar"], dtype=float).reshape(-1, 4, 4)
+            points = np.load(folder / f"{scene}.npy")
+            return OverlayScene(scene=str(scene), map_xyz=np.asarray(points, dtype=float)[:, :3],
+                                T_scene_lidar={int(i): T[k] for k, i in enumerate(d["stop_index"])})
+    except (OSError, ValueError, KeyError, TypeError) as exc:  # the overlay is a picture: draw it without the map
+        import logging
+
+        logging.getLogger(__name__).warning("%s: lidar map not usable for the overlay (%s)", maps[0], exc)
+    return None
 
 
 def _ground_truth_from_yaml(path: Path) -> np.ndarray | None:
@@ -191,31 +214,7 @@ def load_run(run_dir: str | Path, *, title: str = "radcal calibration report", p
                 if truth is not None:
                     notes.append(f"ground truth from {c}")
                     break
+    overlay = load_overlay_scene(run_dir, problem)
     return ReportInput(results=results, problem=problem, T_radar_lidar_true=truth, primary=primary,
-                       title=title, source=str(run_dir), notes=notes, result_files=files)
+                       title=title, source=str(run_dir), notes=notes, result_files=files, overlay_scene=overlay)
 
-
-def result_to_dict(result: CalibrationResult) -> dict[str, Any]:
-    """The JSON form that result_from_dict reads back equal (field names as in radcal.types)."""
-    from radcal.evaluate.report import _plain
-
-    u = result.uncertainty
-    return _plain({
-        "loss": result.loss,
-        "T_radar_lidar": result.T_radar_lidar,
-        "T_radar_lidar_initial": result.T_radar_lidar_initial,
-        "final_losses": result.final_losses,
-        "loss_curves": result.loss_curves,
-        "residual_range_m": result.residual_range_m,
-        "residual_azimuth_rad": result.residual_azimuth_rad,
-        "obs_id": result.obs_id,
-        "iterations": result.iterations,
-        "converged": result.converged,
-        "elapsed_s": result.elapsed_s,
-        "uncertainty": None if u is None else {
-            "std": u.std, "ci95_low": u.ci95_low, "ci95_high": u.ci95_high, "source": u.source,
-            "covariance": u.covariance, "poorly_constrained": list(u.poorly_constrained)},
-        "monte_carlo": result.monte_carlo,
-        "warnings": list(result.warnings),
-        "extras": result.extras,
-    })

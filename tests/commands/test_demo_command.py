@@ -1,0 +1,72 @@
+"""radcal demo's orchestration, with the simulator and optimiser stood in by small fabricated ones.
+
+The real end-to-end demo (simulate, calibrate, Monte Carlo, report) is what `make demo` runs and
+what BENCHMARKS.md times; here we check what demo itself owns: the run folder it writes, the
+report built from it, the no-overwrite rule and the summary it prints.
+"""
+
+from __future__ import annotations
+
+import json
+import sys
+import types
+from pathlib import Path
+
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "evaluate"))
+
+from run_factory import OFFSETS, fabricate_result, make_problem  # noqa: E402
+
+from radcal.cli import main  # noqa: E402
+from radcal.commands import demo  # noqa: E402
+
+
+@pytest.fixture
+def stand_ins(monkeypatch):
+    problem = make_problem(seed=1, num_observations=24)
+    calls = {}
+
+    def simulate_problem(out, preset, seed, **kw):
+        calls["simulate"] = (preset, seed)
+        return problem
+
+    def calibrate_all(prob, config):
+        calls["calibrate"] = config.iterations
+        return {n: fabricate_result(prob, n, seed=i, mc_runs=0) for i, n in enumerate(OFFSETS)}
+
+    def monte_carlo(prob, config, mc):
+        return types.SimpleNamespace(parameters=fabricate_result(prob, config.loss, mc_runs=mc.runs).monte_carlo)
+
+    fake = {("radcal.sim", "simulate_problem"): simulate_problem, ("radcal.calib", "calibrate_all"): calibrate_all,
+            ("radcal.calib", "monte_carlo"): monte_carlo}
+    real_need = demo._need
+    monkeypatch.setattr(demo, "_need", lambda module, name: fake.get((module, name)) or real_need(module, name))
+    monkeypatch.setattr(demo, "_full_path_available", lambda: False)
+    return calls
+
+
+@pytest.mark.slow
+def test_demo_writes_run_and_report_and_prints_the_headline(stand_ins, tmp_path, capsys):
+    out = tmp_path / "demo"
+    assert main(["demo", "--out", str(out), "--mc-runs", "5"]) == 0
+    text = capsys.readouterr().out
+    assert "radcal demo (problem path)" in text and "full pipeline (radcal.pipeline) is not in this build yet" in text
+    assert "error vs ground truth:" in text and f"report: {(out / 'report.html').resolve()}" in text
+    assert stand_ins["simulate"] == ("paper", 0)
+    for name in OFFSETS:
+        doc = json.loads((out / "calibrate" / name.replace("+", "_") / "result.json").read_text())
+        assert len(doc["monte_carlo"]["runs"]) == 5
+    tables = json.loads((out / "report.json").read_text())
+    assert [r["config"] for r in tables["values"]] == ["initial", *OFFSETS, "ground truth"]
+    assert (out / "problem" / "problem.yaml").exists()
+    # a second demo into the same folder needs --force
+    assert main(["demo", "--out", str(out)]) == 2
+    assert "pass --force" in capsys.readouterr().err
+    assert main(["demo", "--out", str(out), "--force", "--mc-runs", "0"]) == 0
+
+
+def test_demo_rejects_an_unknown_path(tmp_path, capsys):
+    assert main(["demo", "--out", str(tmp_path / "d"), "--path", "fast"]) == 2
+    assert "--path must be auto, full or problem, not 'fast'" in capsys.readouterr().err
+    assert not (tmp_path / "d").exists()
