@@ -241,7 +241,7 @@ def simulate_problem(
     for k, name in enumerate(names):
         r_scene, r_radar, _r_lidar, _r_imu, _r_phase, r_noise = _rngs(seed, k, 6)
         scene = build_scene(cfg, name, r_scene)
-        radar = RadarSimulator(scene, radar_spec, T_lidar_radar, static_seed=_static_seed(seed, k))
+        radar = RadarSimulator(scene, radar_spec, T_lidar_radar, static_speckle=False)  # one scan per stop
         lidar = LidarSimulator(scene, cfg.lidar.model_copy(update={"columns": 8, "beam_stride": 64}))
         A, B = radar_spec.num_azimuths, radar_spec.num_bins
         res = radar_spec.range_resolution_m

@@ -99,10 +99,19 @@ class RadarSimulator:
     """Simulates scans of one scene. T_lidar_radar is the true mount (inverse of T_radar_lidar)."""
 
     def __init__(
-        self, scene: Scene, spec: RadarModelSpec, T_lidar_radar: FloatArray, *, include_clutter: bool = True, static_seed: int = 0
+        self,
+        scene: Scene,
+        spec: RadarModelSpec,
+        T_lidar_radar: FloatArray,
+        *,
+        include_clutter: bool = True,
+        static_seed: int = 0,
+        static_speckle: bool = True,
     ) -> None:
         self.scene = scene
         self.static_seed = int(static_seed)  # seeds the speckle of distributed clutter, per radar pose
+        # False: draw clutter and noise as one field per scan (half the cost; for one scan per pose)
+        self.static_speckle = static_speckle
         self.spec = spec
         self.T_lidar_radar = np.asarray(T_lidar_radar, dtype=float)
         self.wavelength_m = SPEED_OF_LIGHT_M_S / spec.frequency_hz
@@ -273,9 +282,10 @@ class RadarSimulator:
         # Range sidelobes fall as 1/x^3 in amplitude (Hann), 1/x (rect): draw the PSF out to where
         # a sidelobe is 20 dB under the noise.
         power_law = 6.0 if spec.window == "hann" else 2.0
-        x_max = np.clip((100.0 * np.maximum(snr, 1.0)) ** (1.0 / power_law), 3.0, spec.psf_max_half_width_native)
+        x_max = np.clip((100.0 * np.maximum(snr, 1.0)) ** (1.0 / power_law), 2.0, spec.psf_max_half_width_native)
         half_bins = np.ceil(x_max / scale).astype(np.int64)
-        buckets = 2 ** np.ceil(np.log2(half_bins)).astype(np.int64)
+        buckets = 8 * np.ceil(half_bins / 8).astype(np.int64)  # a few widths, each one vectorised
+        flats, vals = [], []
         for hw in np.unique(buckets):
             sel = np.flatnonzero(buckets == hw)
             offs = np.arange(-hw, hw + 1)
@@ -283,9 +293,12 @@ class RadarSimulator:
             x = (idx - b[sel][:, None]) * scale
             val = self._psf_lookup(x) * returns.amplitude[sel][:, None]
             ok = (idx >= 0) & (idx < B)
-            flat = (returns.row[sel][:, None] * B + idx)[ok]
-            field_re += np.bincount(flat, weights=val.real[ok], minlength=A * B)
-            field_im += np.bincount(flat, weights=val.imag[ok], minlength=A * B)
+            flats.append((returns.row[sel][:, None] * B + idx)[ok])
+            vals.append(val[ok])
+        flat = np.concatenate(flats)
+        val = np.concatenate(vals)
+        field_re = np.bincount(flat, weights=val.real, minlength=A * B)
+        field_im = np.bincount(flat, weights=val.imag, minlength=A * B)
         return (field_re + 1j * field_im).reshape(A, B)
 
     _PSF_STEPS = 512  # table samples per native cell: the table's error is far under the noise
@@ -392,10 +405,13 @@ class RadarSimulator:
     def power_counts(self, T_rows: FloatArray, rng: np.random.Generator, *, targets: bool = True) -> NDArray[np.float32]:
         """(A, B) received power in counts (before the uint8 encoding)."""
         coherent = self.accumulate(self.point_returns(T_rows, targets=targets))
-        re, im = self.distributed_field(np.float32(self.spec.noise_mean_counts), rng)  # receiver noise: new every scan
-        static_re, static_im = self.static_clutter_field(T_rows)
-        re += static_re
-        im += static_im
+        if self.static_speckle:
+            re, im = self.distributed_field(np.float32(self.spec.noise_mean_counts), rng)  # receiver noise: new every scan
+            static_re, static_im = self.static_clutter_field(T_rows)
+            re += static_re
+            im += static_im
+        else:
+            re, im = self.distributed_field(self.mean_clutter_power(T_rows), rng)
         re += coherent.real.astype(np.float32)
         im += coherent.imag.astype(np.float32)
         return re * re + im * im
