@@ -211,6 +211,7 @@ class TargetDetectConfig(StrictModel):
     num_yaw_starts: int = Field(24, ge=1)
     num_icp_starts: int = Field(8, ge=1)
     max_fit_rmse_m: float = Field(0.04, gt=0)
+    mounting: Literal["catch_rain", "any"] = "catch_rain"  # catch_rain: a body diagonal vertical, only yaw free
 
 
 class RadarDetectConfig(StrictModel):
