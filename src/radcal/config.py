@@ -210,14 +210,14 @@ class TargetDetectConfig(StrictModel):
     fit_truncate_m: float = Field(0.05, gt=0)
     num_yaw_starts: int = Field(24, ge=1)
     num_icp_starts: int = Field(8, ge=1)
-    max_fit_rmse_m: float = Field(0.04, gt=0)
+    max_fit_rmse_m: float = Field(0.025, gt=0)  # true targets fit to 0.010-0.022 m, clutter that passed the gates 0.027-0.04 m
     mounting: Literal["catch_rain", "any"] = "catch_rain"  # catch_rain: a body diagonal vertical, only yaw free
 
 
 class RadarDetectConfig(StrictModel):
     method: Literal["cfar", "fixed"] = "cfar"
     fixed_threshold: float = Field(80.0, ge=0)
-    cfar_guard_bins: int = Field(4, ge=0)
+    cfar_guard_bins: int = Field(10, ge=0)  # wider than the return itself (the simulated Navtech point is 8 bins wide)
     cfar_train_bins: int = Field(16, ge=1)
     cfar_scale_db: float = Field(12.0, ge=0)
     search_window_m: float = Field(1.0, gt=0)
@@ -227,6 +227,11 @@ class RadarDetectConfig(StrictModel):
     ambiguity_db: float = Field(6.0, ge=0)  # a second return this close to the peak: rejected
     ambiguity_guard_bins: int = Field(8, ge=1)  # the main return's own lobe, excluded from that test
     ambiguity_guard_rows: int = Field(3, ge=1)
+    # Sub-bin centre (radcal.frontend.radar_detect), by measurement on the simulator (quick preset):
+    # range centroid 5 mm vs parabola 32 mm median; azimuth parabola 0.014 deg vs centroid 0.067 deg.
+    range_refine: Literal["centroid", "parabola"] = "centroid"
+    azimuth_refine: Literal["centroid", "parabola"] = "parabola"
+    centroid_drop_db: float = Field(3.0, gt=0)
 
 
 class EnergyConfig(StrictModel):
