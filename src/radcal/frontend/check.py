@@ -148,6 +148,7 @@ def check_radar(problem, stops: dict, maps: dict, targets: dict, gt: GroundTruth
         out.observations += 1
         if abs(dr) > false_range_m or abs(daz) > false_azimuth_deg:
             out.false_associations += 1
+            out.notes.append(f"{scene} stop {i} target {tid}: radar centre {dr:+.2f} m, {daz:+.2f} deg from the truth (false association)")
             continue
         out.radar_err_range_m.append(dr)
         out.radar_err_azimuth_deg.append(daz)

@@ -2,10 +2,10 @@
 
 Per stop and target, the current extrinsic guess predicts range and azimuth. In a window around
 that prediction the scan is thresholded (CA-CFAR along range, or a fixed level); the strongest
-cell above threshold is the return, and its centre is refined to sub-bin accuracy by a parabola
-through the peak and its two neighbours in range and in azimuth, on the log-power values (a
-Navtech value is 20 log10 of power, so half-dB steps). For a Gaussian-like lobe a parabola in
-log power is exact, which is why log values are fitted and not linear ones.
+cell above threshold is the return, and its centre is refined to sub-bin accuracy (RadarDetectConfig.range_refine, azimuth_refine): the power centroid of the contiguous
+cells within `centroid_drop_db` of the peak (default), or a parabola through the peak and its
+two neighbours on the log-power values (exact for a Gaussian lobe, but it sticks to the first
+cell of a flat top, which the half-dB encoding of a Navtech value makes common).
 
 A return is rejected (with the reason) when it is too weak (no cell above threshold), saturated
 (the peak is clipped, so its shape and centre are wrong), on the window's edge (the true peak
@@ -90,6 +90,26 @@ def _parabola_offset(y_m: float, y_0: float, y_p: float) -> float:
     return float(np.clip(0.5 * (y_m - y_p) / den, -0.5, 0.5))
 
 
+def _centroid_offset(values_db: FloatArray, i: int, drop_db: float, max_cells: int | None = None) -> float:
+    """Offset (in cells) of the power centroid of the contiguous cells within drop_db of the peak at i.
+
+    Half-dB encoding flattens a strong return's top over several range bins; a parabola through
+    three of them sticks to the first, the centroid of the plateau does not.
+    `max_cells` caps how far either side it looks (azimuth rows are few and wide).
+    """
+    level = float(values_db[i]) - drop_db
+    n = len(values_db)
+    reach = n if max_cells is None else max_cells
+    lo = i
+    while lo > 0 and i - lo < reach and values_db[lo - 1] >= level:
+        lo -= 1
+    hi = i
+    while hi < n - 1 and hi - i < reach and values_db[hi + 1] >= level:
+        hi += 1
+    w = 10.0 ** (np.asarray(values_db[lo : hi + 1], dtype=float) / 10.0)
+    return float(np.sum(w * np.arange(lo - i, hi - i + 1)) / np.sum(w))
+
+
 def window_rows(scan: RadarScan, azimuth_rad: float, half_width_rad: float) -> NDArray[np.int64]:
     """Rows whose azimuth lies within half_width_rad of azimuth_rad, in angular order."""
     d = wrap_angle(scan.azimuth_rad - azimuth_rad)
@@ -133,8 +153,14 @@ def detect_return(
     # Sub-bin centre: parabolas in log power through the peak's neighbours.
     bi = i + 1  # row index into block_db (one padding row)
     bj = lo - a + j
-    dr = _parabola_offset(block_db[bi, bj - 1], block_db[bi, bj], block_db[bi, bj + 1])
-    da = _parabola_offset(block_db[bi - 1, bj], block_db[bi, bj], block_db[bi + 1, bj])
+    if config.range_refine == "centroid":
+        dr = _centroid_offset(block_db[bi, :], bj, config.centroid_drop_db)
+    else:
+        dr = _parabola_offset(block_db[bi, bj - 1], block_db[bi, bj], block_db[bi, bj + 1])
+    if config.azimuth_refine == "centroid":
+        da = _centroid_offset(block_db[:, bj], bi, config.centroid_drop_db, max_cells=1)
+    else:
+        da = _parabola_offset(block_db[bi - 1, bj], block_db[bi, bj], block_db[bi + 1, bj])
     az_m, az_0, az_p = (scan.azimuth_rad[all_rows[bi + k]] for k in (-1, 0, 1))
     step = wrap_angle(az_p - az_m) / 2.0
     centre_az = float(wrap_angle(az_0 + da * step))
