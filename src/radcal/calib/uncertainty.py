@@ -62,7 +62,16 @@ def curvature_uncertainty(
         a, b = fn(t)
         return torch.cat([a / sigma_r, b / sigma_az])
 
-    J = torch.autograd.functional.jacobian(whitened, theta).numpy()  # (2N, P)
+    # central differences: 2P evaluations (autograd needs a backward pass per residual, and
+    # its vectorised forward mode took 10x longer to set up than this takes to run)
+    steps = np.array([1e-4] * 3 + [1e-5] * 3 + ([1e-5] if with_offset else []))
+    with torch.no_grad():
+        cols = []
+        for i, h in enumerate(steps):
+            e = torch.zeros_like(theta)
+            e[i] = h
+            cols.append(((whitened(theta + e) - whitened(theta - e)) / (2 * h)).numpy())
+    J = np.stack(cols, 1)  # (2N, P)
     info = J.T @ J
     eig = np.linalg.eigvalsh(info)
     if eig[0] <= eig[-1] * 1e-14:

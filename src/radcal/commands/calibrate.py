@@ -21,11 +21,18 @@ def _folder_name(loss: str) -> str:
 
 
 def load_calib_configs(path: Path | None) -> tuple[Any, Any]:
-    """(CalibConfig, MonteCarloConfig) from a YAML with `calib:` / `monte_carlo:` sections (a run.yaml)."""
-    from radcal.config import RunConfig, load_config
+    """(CalibConfig, MonteCarloConfig) from a YAML with `calib:` / `monte_carlo:` sections (a run.yaml).
 
-    run = load_config(RunConfig, path) if path is not None else RunConfig()
-    return run.calib, run.monte_carlo
+    The Monte Carlo runs only when asked for: by --monte-carlo, or by the file's own monte_carlo
+    section (RunConfig's default of 100 runs is for `radcal run`)."""
+    from radcal.config import RunConfig, read_yaml, validate_config
+
+    raw = read_yaml(path) if path is not None else {}
+    run = validate_config(RunConfig, raw, path)
+    mc = run.monte_carlo
+    if not (isinstance(raw, dict) and "monte_carlo" in raw):
+        mc = mc.model_copy(update={"runs": 0})
+    return run.calib, mc
 
 
 def attach_monte_carlo(result: Any, mcr: Any, mc: Any) -> Any:
@@ -52,9 +59,11 @@ def _table(console: Any, results: dict[str, Any], truth: Any) -> None:
 
     from radcal.geometry import transform_to_xyz_rpy
 
-    table = Table(title="T_radar_lidar (roll, pitch, yaw in deg; x, y, z in m)")
-    for col in ("loss", "roll", "pitch", "yaw", "x", "y", "z", "s", "converged"):
-        table.add_column(col, justify="left" if col == "loss" else "right")
+    from rich import box
+
+    table = Table(title="T_radar_lidar: roll, pitch, yaw in deg; x, y, z in m", box=box.SIMPLE_HEAD, pad_edge=False)
+    for col in ("", "roll", "pitch", "yaw", "x", "y", "z", "s", "conv"):
+        table.add_column(col, justify="left" if not col else "right", no_wrap=True)
     ref = None
     if truth is not None:
         xyz, rpy = transform_to_xyz_rpy(truth)
@@ -64,7 +73,8 @@ def _table(console: Any, results: dict[str, Any], truth: Any) -> None:
         p = r.parameters
         table.add_row(name, *[f"{v:.3f}" for v in p], f"{r.elapsed_s:.1f}", "yes" if r.converged else "NO")
         if r.uncertainty is not None:
-            table.add_row(f"  std ({r.uncertainty.source})", *[f"{v:.3f}" for v in r.uncertainty.std], "", "")
+            src = "MC" if r.uncertainty.source == "monte_carlo" else "curv"
+            table.add_row(f"  std {src}", *[f"{v:.3f}" for v in r.uncertainty.std], "", "")
         if ref is not None:
             table.add_row("  error", *[f"{v:+.3f}" for v in p - ref], "", "")
     console.print(table)
@@ -77,7 +87,7 @@ def register(app: typer.Typer) -> None:
         out: Path = typer.Option(..., "--out", help="Folder to write result.json and the exports into."),
         loss: Optional[str] = typer.Option(None, "--loss", help="Loss configuration: rep, mlp, mlp+ray, rep+ray (default: the config's, rep)."),
         all_losses: bool = typer.Option(False, "--all-losses", help="Run the paper's four configurations."),
-        monte_carlo_runs: int = typer.Option(0, "--monte-carlo", min=0, help="K Monte Carlo runs on random 50% subsamples (0: none)."),
+        monte_carlo_runs: Optional[int] = typer.Option(None, "--monte-carlo", min=0, help="K Monte Carlo runs on random 50% subsamples (default: none)."),
         config_file: Optional[Path] = typer.Option(None, "--config", help="YAML with calib: and monte_carlo: sections."),
         estimate_range_offset: bool = typer.Option(False, "--estimate-range-offset", help="Fit a radar range offset jointly."),
         force: bool = typer.Option(False, "--force", help="Replace what is in --out."),
@@ -99,7 +109,7 @@ def register(app: typer.Typer) -> None:
         calib, mc = load_calib_configs(config_file)
         if estimate_range_offset:
             calib = calib.model_copy(update={"estimate_range_offset": True})
-        if monte_carlo_runs:
+        if monte_carlo_runs is not None:
             mc = mc.model_copy(update={"runs": monte_carlo_runs})
         problem = read_problem(problem_dir)
         if all_losses:
