@@ -177,7 +177,7 @@ class StopsConfig(StrictModel):
 
 class MapConfig(StrictModel):
     voxel_size_m: float = Field(0.4, gt=0)  # FPFH scale: 0.2 m failed on 32-beam sweeps 10 m apart, 0.4 m did not
-    icp_backend: Literal["small_gicp", "open3d"] = "small_gicp"
+    icp_backend: Literal["small_gicp", "open3d"] = Field("small_gicp", description='Library of the ICP refinement.')
     min_fitness: float = Field(0.6, ge=0, le=1)  # off-ground points with a partner: right poses 0.85-0.99, wrong ones 0.55 (quick preset)
     max_rmse_m: float = Field(0.2, gt=0)  # inlier RMSE within icp_max_correspondence_m; sparse sweeps reach 0.17 when right
     icp_voxel_m: float = Field(0.2, gt=0)  # ICP and dense map (paper preset: 0.1 m gives 1 mm, 0.2 m 2 mm, at half the time)
@@ -185,31 +185,31 @@ class MapConfig(StrictModel):
     ground_range_m: float = Field(12.0, gt=0)  # ground kept for ICP within this (beyond: rings only)
     map_voxel_m: float = Field(0.1, gt=0)  # voxel of the saved dense map (of the ICP points)
     min_range_m: float = Field(1.0, ge=0)  # the rig itself
-    max_range_m: float = Field(80.0, gt=0)
-    icp_max_correspondence_m: float = Field(0.3, gt=0)
-    icp_max_iterations: int = Field(30, ge=1)
-    ransac_max_iterations: int = Field(100000, ge=1)
+    max_range_m: float = Field(80.0, gt=0, description='Lidar points farther than this are left out of registration.')
+    icp_max_correspondence_m: float = Field(0.3, gt=0, description='ICP: largest point-to-partner distance that counts.')
+    icp_max_iterations: int = Field(30, ge=1, description='ICP iterations per pair of stops.')
+    ransac_max_iterations: int = Field(100000, ge=1, description='RANSAC iterations of the FPFH global registration.')
     max_parent_tries: int = Field(3, ge=1)  # earlier stops a stop is tried against
-    loop_closure_radius_m: float = Field(20.0, gt=0)
+    loop_closure_radius_m: float = Field(20.0, gt=0, description='Stops closer than this are tried as extra pose-graph edges.')
     max_loop_closures: int = Field(2, ge=0)  # extra pose-graph edges per stop, to its nearest earlier stops
-    num_threads: int = Field(2, ge=1)
+    num_threads: int = Field(2, ge=1, description='Threads of the registration libraries.')
 
 
 class TargetDetectConfig(StrictModel):
-    ground_distance_m: float = Field(0.15, gt=0)
-    cluster_eps_m: float = Field(0.25, gt=0)
+    ground_distance_m: float = Field(0.15, gt=0, description='RANSAC ground plane of the map: points within this are ground.')
+    cluster_eps_m: float = Field(0.25, gt=0, description='DBSCAN neighbour distance of the off-ground clusters.')
     min_points: int = Field(30, ge=3)  # raw points on a target for a fit
     dbscan_min_points: int = Field(5, ge=1)  # on the voxelised map
     max_target_height_m: float = Field(3.0, gt=0)  # points higher than this above ground are ignored
     head_height_factor: float = Field(2.2, gt=0)  # head = top of a cluster, this many circumradii tall
     min_size_factor: float = Field(1.0, gt=0)  # head's horizontal size, in circumradii
-    max_size_factor: float = Field(3.5, gt=0)
+    max_size_factor: float = Field(3.5, gt=0, description='Largest horizontal size of a head, in circumradii.')
     max_mast_radius_m: float = Field(0.1, gt=0)  # what is under the head must be this thin
     gather_radius_factor: float = Field(2.0, gt=0)  # raw points within this many circumradii are fitted
-    model_spacing_m: float = Field(0.01, gt=0)
-    fit_truncate_m: float = Field(0.05, gt=0)
-    num_yaw_starts: int = Field(24, ge=1)
-    num_icp_starts: int = Field(8, ge=1)
+    model_spacing_m: float = Field(0.01, gt=0, description='Point spacing of the reflector model that is fitted.')
+    fit_truncate_m: float = Field(0.05, gt=0, description='Fit: point-to-model distances are truncated at this (robust).')
+    num_yaw_starts: int = Field(24, ge=1, description='Fit: yaw angles tried as starting orientations.')
+    num_icp_starts: int = Field(8, ge=1, description='Fit: best-scoring starts refined by ICP.')
     max_fit_rmse_m: float = Field(0.025, gt=0)  # true targets fit to 0.010-0.022 m, clutter that passed the gates 0.027-0.04 m
     mounting: Literal["catch_rain", "any"] = "catch_rain"  # catch_rain: a body diagonal vertical, only yaw free
 
