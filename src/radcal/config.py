@@ -215,23 +215,23 @@ class TargetDetectConfig(StrictModel):
 
 
 class RadarDetectConfig(StrictModel):
-    method: Literal["cfar", "fixed"] = "cfar"
-    fixed_threshold: float = Field(80.0, ge=0)
+    method: Literal["cfar", "fixed"] = Field("cfar", description='Detection threshold: CA-CFAR (smallest-of) or a fixed power value.')
+    fixed_threshold: float = Field(80.0, ge=0, description='Power threshold (raw scan units) when method is fixed.')
     cfar_guard_bins: int = Field(10, ge=0)  # wider than the return itself (the simulated Navtech point is 8 bins wide)
-    cfar_train_bins: int = Field(16, ge=1)
-    cfar_scale_db: float = Field(12.0, ge=0)
-    search_window_m: float = Field(1.0, gt=0)
-    search_window_deg: float = Field(4.0, gt=0)
-    sample_radius_m: float = Field(0.6, gt=0)
+    cfar_train_bins: int = Field(16, ge=1, description='CFAR training cells on each side, beyond the guard cells.')
+    cfar_scale_db: float = Field(12.0, ge=0, description='CFAR: a cell is a detection this many dB above the local noise.')
+    search_window_m: float = Field(1.0, gt=0, description="Search for a target's return within this range of where the current guess puts it.")
+    search_window_deg: float = Field(4.0, gt=0, description='Search within this azimuth of where the current guess puts it.')
+    sample_radius_m: float = Field(0.6, gt=0, description="Radar cells within this of the return's centre become samples.csv.")
     saturation_value: float = Field(255.0, gt=0)  # a peak at this value is clipped: rejected
     ambiguity_db: float = Field(6.0, ge=0)  # a second return this close to the peak: rejected
     ambiguity_guard_bins: int = Field(8, ge=1)  # the main return's own lobe, excluded from that test
-    ambiguity_guard_rows: int = Field(3, ge=1)
+    ambiguity_guard_rows: int = Field(3, ge=1, description='Azimuth rows of the main return excluded from the ambiguity test.')
     # Sub-bin centre (radcal.frontend.radar_detect), by measurement on the simulator (quick preset):
     # range centroid 5 mm vs parabola 32 mm median; azimuth parabola 0.014 deg vs centroid 0.067 deg.
-    range_refine: Literal["centroid", "parabola"] = "centroid"
-    azimuth_refine: Literal["centroid", "parabola"] = "parabola"
-    centroid_drop_db: float = Field(3.0, gt=0)
+    range_refine: Literal["centroid", "parabola"] = Field("centroid", description='Sub-bin range of the peak.')
+    azimuth_refine: Literal["centroid", "parabola"] = Field("parabola", description='Sub-row azimuth of the peak.')
+    centroid_drop_db: float = Field(3.0, gt=0, description='Centroid over the cells within this of the peak.')
 
 
 class EnergyConfig(StrictModel):
@@ -242,7 +242,7 @@ class EnergyConfig(StrictModel):
     saturation_units: float = Field(255.0, gt=0)  # a peak at or above this is clipped: left out
     range_exponent: float = Field(4.0, gt=0)  # received power ~ r^-exponent (radar equation)
     beam_half_width_deg: float = Field(8.0, gt=0)  # the learnt elevation pattern spans +- this
-    beam_knot_spacing_deg: float = Field(0.3, gt=0)
+    beam_knot_spacing_deg: float = Field(0.3, gt=0, description='Knot spacing of the learnt elevation pattern (P-spline).')
     beam_smoothness: float = Field(0.3, gt=0)  # prior std (dB) of the third differences of the knots
     rcs_order: int = Field(6, ge=0)  # Fourier order of the reflector's RCS against aspect azimuth
     rcs_prior_db: float = Field(1.5, gt=0)  # prior std of each RCS Fourier coefficient
