@@ -267,20 +267,20 @@ class EnergyConfig(StrictModel):
 class CalibConfig(StrictModel):
     """The paper's optimiser (section III-C); defaults are the paper's."""
 
-    loss: str = "rep"
+    loss: str = Field("rep", description="Loss configuration: rep, mlp, mlp+ray, rep+ray (the paper's) or energy.")
     iterations: int = Field(400, ge=1)  # of the final (joint) stage; radcal.calib.optimize says why
-    w_rep: float = Field(1000.0, ge=0)
-    w_mlp: float = Field(1000.0, ge=0)
-    w_ray: float = Field(100.0, ge=0)
-    w_range: float = Field(1.0, ge=0)
-    w_azimuth: float = Field(1.0, ge=0)
-    lr_network: float = Field(0.005, gt=0)
-    lr_rotation: float = Field(0.005, gt=0)
-    lr_translation: float = Field(0.001, gt=0)
-    hidden_size: int = Field(128, ge=1)
-    num_layers: int = Field(4, ge=2)
+    w_rep: float = Field(1000.0, ge=0, description='Weight of the reprojection loss (paper: 1000).')
+    w_mlp: float = Field(1000.0, ge=0, description='Weight of the MLP energy-regression loss (paper: 1000).')
+    w_ray: float = Field(100.0, ge=0, description='Weight of the ray-pass loss (paper: 100).')
+    w_range: float = Field(1.0, ge=0, description='Within reprojection: weight of the range residual (m).')
+    w_azimuth: float = Field(1.0, ge=0, description='Within reprojection: weight of the azimuth residual.')
+    lr_network: float = Field(0.005, gt=0, description='Adam learning rate of the MLP (paper: 0.005).')
+    lr_rotation: float = Field(0.005, gt=0, description='Adam learning rate of the axis-angle rotation (paper: 0.005).')
+    lr_translation: float = Field(0.001, gt=0, description='Adam learning rate of the translation (paper: 0.001).')
+    hidden_size: int = Field(128, ge=1, description='MLP width (paper: 128).')
+    num_layers: int = Field(4, ge=2, description='MLP depth (paper: 4).')
     num_frequencies: int = Field(1, ge=0)  # measured: radcal.calib.model says why
-    estimate_range_offset: bool = False
+    estimate_range_offset: bool = Field(False, description='Fit a radar range offset jointly with the extrinsic.')
     seed: int = 0
     # Where the paper is silent (radcal.calib.optimize explains each choice and its measurement):
     rep_warmup_iterations: int = Field(300, ge=0)  # energy configs: reprojection alone first
@@ -290,19 +290,19 @@ class CalibConfig(StrictModel):
     sample_radius_m: float = Field(0.6, gt=0)  # positions are divided by it before the encoding
     energy_scale: float = Field(255.0, gt=0)  # energies are divided by it (Navtech raw full scale)
     weak_angle_std_deg: float = Field(0.5, gt=0)  # warn when a parameter's std exceeds these
-    weak_translation_std_m: float = Field(0.05, gt=0)
+    weak_translation_std_m: float = Field(0.05, gt=0, description="Warn when a translation's std exceeds this.")
     energy: EnergyConfig = Field(default_factory=EnergyConfig)  # the `energy` configuration
 
 
 class MonteCarloConfig(StrictModel):
-    runs: int = Field(100, ge=0)
-    fraction: float = Field(0.5, gt=0, le=1)
+    runs: int = Field(100, ge=0, description='Monte Carlo runs on random subsamples (paper: 100; 0: none).')
+    fraction: float = Field(0.5, gt=0, le=1, description='Share of the observations each run keeps.')
     chunk_size: int = Field(25, ge=1)  # runs optimised together in one batch
     seed: int = 0
 
 
 class ReportConfig(StrictModel):
-    title: str = "radcal calibration report"
+    title: str = Field("radcal calibration report", description='Title of report.html.')
 
 
 class RunConfig(StrictModel):
