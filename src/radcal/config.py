@@ -102,18 +102,18 @@ def dump_config(config: BaseModel) -> str:
 class RadarSpec(StrictModel):
     """The radar as dataset.yaml and problem.yaml declare it."""
 
-    range_resolution_m: float = Field(0.0438, gt=0)
-    range_offset_m: float = 0.0
-    encoder_size: int = Field(5600, gt=0)
-    azimuth_direction: Literal["cw", "ccw"] = "cw"
-    elevation_beamwidth_deg: float = Field(1.8, gt=0, lt=90)
-    azimuth_beamwidth_deg: float = Field(1.8, gt=0, lt=90)
-    layout: Literal["oxford", "radiate"] = "oxford"
+    range_resolution_m: float = Field(0.0438, gt=0, description='Metres per range bin (Navtech CTS350-X: 0.0438; Boreas before 2021-09-21: 0.0596).')
+    range_offset_m: float = Field(0.0, description="Added to every bin's range: range of bin i = (i + 0.5) * range_resolution_m + this.")
+    encoder_size: int = Field(5600, gt=0, description='Encoder counts per turn.')
+    azimuth_direction: Literal["cw", "ccw"] = Field("cw", description='Spin seen from above: cw (Navtech) gives theta = -2 pi counter / encoder_size.')
+    elevation_beamwidth_deg: float = Field(1.8, gt=0, lt=90, description='Vertical -3 dB beamwidth of the antenna (Navtech: 1.8).')
+    azimuth_beamwidth_deg: float = Field(1.8, gt=0, lt=90, description='Horizontal -3 dB beamwidth of the antenna (Navtech: 1.8).')
+    layout: Literal["oxford", "radiate"] = Field("oxford", description='Polar PNG layout: oxford (Oxford/Boreas, metadata columns) or radiate.')
     num_azimuths: int = Field(400, gt=0)  # RADIATE layout only: no encoder metadata
 
 
 class LidarSpec(StrictModel):
-    fields: list[str] = Field(default_factory=lambda: ["x", "y", "z", "intensity"])
+    fields: list[str] = Field(default_factory=lambda: ["x", "y", "z", "intensity"], description="Columns of the float32 records of lidar .bin files (Boreas: x, y, z, intensity, ring, time).")
 
     @field_validator("fields")
     @classmethod
@@ -127,20 +127,20 @@ class LidarSpec(StrictModel):
 
 
 class ImuSpec(StrictModel):
-    file: str = "imu.csv"
+    file: str = Field("imu.csv", description='IMU file in each scene folder: t_us,wx,wy,wz,ax,ay,az (rad/s, m/s^2).')
 
 
 class TargetSpec(StrictModel):
-    type: Literal["octahedral_reflector"] = "octahedral_reflector"
-    count: int = Field(3, ge=1)
-    circumradius_m: float = Field(0.2, gt=0, lt=5)
+    type: Literal["octahedral_reflector"] = Field("octahedral_reflector", description='Target model (docs/target.md).')
+    count: int = Field(3, ge=1, description='Targets in each scene.')
+    circumradius_m: float = Field(0.2, gt=0, lt=5, description='Centre-to-tip distance of the octahedral reflector (plate edge / sqrt 2).')
 
 
 class InitialGuess(StrictModel):
     """T_radar_lidar as a translation (m) and roll, pitch, yaw (deg, R = Rz Ry Rx)."""
 
-    xyz_m: tuple[float, float, float] = (0.5, -0.25, 0.05)
-    rpy_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    xyz_m: tuple[float, float, float] = Field((0.5, -0.25, 0.05), description='Translation of T_radar_lidar: the lidar origin in the radar frame (m).')
+    rpy_deg: tuple[float, float, float] = Field((0.0, 0.0, 0.0), description='Roll, pitch, yaw of T_radar_lidar (deg, R = Rz(yaw) Ry(pitch) Rx(roll)).')
 
     def as_matrix(self):  # -> (4, 4) ndarray
         from radcal.geometry import transform_from_xyz_rpy
@@ -151,7 +151,7 @@ class InitialGuess(StrictModel):
 class DatasetConfig(StrictModel):
     """dataset.yaml of dataset format v1."""
 
-    format: Literal["radcal-dataset/1"] = "radcal-dataset/1"
+    format: Literal["radcal-dataset/1"] = Field("radcal-dataset/1", description='Format tag; must be radcal-dataset/1.')
     radar: RadarSpec = Field(default_factory=RadarSpec)
     lidar: LidarSpec = Field(default_factory=LidarSpec)
     imu: ImuSpec | None = Field(default_factory=ImuSpec)
@@ -281,7 +281,7 @@ class CalibConfig(StrictModel):
     num_layers: int = Field(4, ge=2, description='MLP depth (paper: 4).')
     num_frequencies: int = Field(1, ge=0)  # measured: radcal.calib.model says why
     estimate_range_offset: bool = Field(False, description='Fit a radar range offset jointly with the extrinsic.')
-    seed: int = 0
+    seed: int = Field(0, description='Seed of the MLP initialisation and sample draws.')
     # Where the paper is silent (radcal.calib.optimize explains each choice and its measurement):
     rep_warmup_iterations: int = Field(300, ge=0)  # energy configs: reprojection alone first
     network_warmup_iterations: int = Field(100, ge=0)  # then the MLP alone, extrinsic held
@@ -298,7 +298,7 @@ class MonteCarloConfig(StrictModel):
     runs: int = Field(100, ge=0, description='Monte Carlo runs on random subsamples (paper: 100; 0: none).')
     fraction: float = Field(0.5, gt=0, le=1, description='Share of the observations each run keeps.')
     chunk_size: int = Field(25, ge=1)  # runs optimised together in one batch
-    seed: int = 0
+    seed: int = Field(0, description='Seed of the subsample draws.')
 
 
 class ReportConfig(StrictModel):
