@@ -170,7 +170,7 @@ class StopsConfig(StrictModel):
     min_duration_s: float = Field(0.5, gt=0)  # two radar turns; the simulator's stops last 1-1.5 s
     lidar_motion_threshold_m: float = Field(0.02, gt=0)  # used when there is no IMU
     lidar_motion_threshold_deg: float = Field(0.1, gt=0, description='Rotation limit of the lidar motion check between sweeps.')
-    lidar_voxel_m: float = Field(0.1, gt=0)  # downsampling for the lidar motion check
+    lidar_voxel_m: float = Field(0.25, gt=0)  # downsampling for the lidar motion check (GICP stays at mm level)
     smoothing_s: float = Field(0.1, gt=0)  # IMU smoothing; windows are shrunk by it at each end
     verify_with_lidar: bool = True  # an IMU cannot tell rest from constant velocity
 
