@@ -31,7 +31,7 @@ def stand_ins(monkeypatch):
         calls["simulate"] = (preset, seed)
         return problem
 
-    def calibrate_all(prob, config):
+    def calibrate_all(prob, config, progress=None):
         calls["calibrate"] = config.iterations
         return {n: fabricate_result(prob, n, seed=i, mc_runs=0) for i, n in enumerate(OFFSETS)}
 

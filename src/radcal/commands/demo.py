@@ -29,7 +29,10 @@ log = logging.getLogger(__name__)
 DEMO_PRESET = "paper"
 # Full lidar resolution (OS1-128 x 2048) costs most of the time budget in ray casting and
 # registration; 1024 columns keep the targets well sampled at 25 m (0.35 deg per column).
-DEMO_SIM_OVERRIDES: dict[str, Any] = {"lidar": {"columns": 1024}}
+DEMO_SIM_OVERRIDES: dict[str, Any] = {"lidar": {"columns": 1024}, "scene": {"stops": 7}}
+# 5 scenes x 7 stops x 3 targets gives about 100 observations, the paper's 104 pairs; the preset's
+# 20 stops per scene give about 280, which costs three times the optimiser time for the demo.
+DEMO_PROBLEM_OVERRIDES: dict[str, Any] = {"scene": {"stops": 7}}
 DEMO_MC_RUNS = 20
 
 
@@ -138,28 +141,30 @@ def _demo_problem(out: Path, seed: int, mc_runs: int, say: Callable[[str], None]
     steps = []
     say("simulating a paper-like calibration problem")
     t = time.perf_counter()
-    problem = simulate_problem(None, DEMO_PRESET, seed)
+    problem = simulate_problem(None, DEMO_PRESET, seed, **DEMO_PROBLEM_OVERRIDES)
     write_problem(problem, out / "problem")
     steps.append(f"simulated the '{DEMO_PRESET}' preset's calibration problem directly (seed {seed}, "
+                 f"{DEMO_PROBLEM_OVERRIDES['scene']['stops']} stops per scene, "
                  f"{problem.num_observations} observations, no front end) in {time.perf_counter() - t:.0f} s: "
                  f"the full pipeline (radcal.pipeline) is not in this build yet")
     say("calibrating the paper's four configurations")
     t = time.perf_counter()
     config = CalibConfig()
-    results = calibrate_all(problem, config)
+    results = calibrate_all(problem, config, progress=lambda name, done, total: say(
+        f"calibrating {name}: {done}/{total}") if done % 25 == 0 else None)
     steps.append(f"calibrated {', '.join(results)} in {time.perf_counter() - t:.0f} s")
     if mc_runs > 0:
         say(f"Monte Carlo, {mc_runs} runs per configuration")
         t = time.perf_counter()
         mc = MonteCarloConfig(runs=mc_runs, fraction=0.5, seed=seed)
-        results, how = _with_monte_carlo(problem, results, config, mc)
+        results, how = _with_monte_carlo(problem, results, config, mc, say)
         steps.append(f"Monte Carlo: {how} in {time.perf_counter() - t:.0f} s")
     for name, res in results.items():
         _write_result(res, out / "calibrate" / name.replace("+", "_"))
     return steps
 
 
-def _with_monte_carlo(problem, results: dict, config, mc) -> tuple[dict, str]:
+def _with_monte_carlo(problem, results: dict, config, mc, say: Callable[[str], None]) -> tuple[dict, str]:
     """Each result with its Monte Carlo runs and their uncertainty attached (when radcal.calib has one)."""
     try:
         monte_carlo = _need("radcal.calib", "monte_carlo")
@@ -167,6 +172,7 @@ def _with_monte_carlo(problem, results: dict, config, mc) -> tuple[dict, str]:
         return results, "not run (radcal.calib.monte_carlo is not in this build yet)"
     out = {}
     for name, res in results.items():
+        say(f"Monte Carlo of {name}, {mc.runs} runs")
         mcr = monte_carlo(problem, config.model_copy(update={"loss": name}), mc)
         runs = _first_attr(mcr, ("parameters", "runs", "monte_carlo"))
         unc = _first_attr(mcr, ("uncertainty",))

@@ -30,7 +30,7 @@ import numpy as np
 
 from radcal.evaluate import metrics
 from radcal.io.atomic import write_text_atomic
-from radcal.types import LOSS_NAMES, PARAMETER_NAMES, CalibrationProblem, CalibrationResult, FloatArray
+from radcal.types import LOSS_NAMES, PARAMETER_NAMES, CalibrationProblem, CalibrationResult, FloatArray, Uncertainty
 
 SECTION_IDS = (
     "summary", "table-1", "verdict", "fig-6", "fig-7", "fig-8", "fig-9", "fig-10",
@@ -150,6 +150,14 @@ def table_one(inp: ReportInput) -> dict[str, list[dict[str, Any]]]:
         uncertainty.append({"config": n, "source": source, **_param_dict(std),
                             "ci95_low": _param_dict(lo), "ci95_high": _param_dict(hi),
                             "poorly_constrained": sorted(poorly)})
+        # the other estimates the result keeps (curvature beside Monte Carlo), so they can be compared
+        for key, other in (inp.results[n].extras.get("uncertainties") or {}).items():
+            if not isinstance(other, Uncertainty) or other.source == source:
+                continue
+            uncertainty.append({"config": f"{n} ({other.source or key})", "source": other.source or key,
+                                **_param_dict(other.std), "ci95_low": _param_dict(other.ci95_low),
+                                "ci95_high": _param_dict(other.ci95_high),
+                                "poorly_constrained": sorted(other.poorly_constrained)})
     return {"values": values, "errors": errors, "uncertainty": uncertainty}
 
 
