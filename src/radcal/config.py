@@ -247,7 +247,7 @@ class EnergyConfig(StrictModel):
     rcs_order: int = Field(6, ge=0)  # Fourier order of the reflector's RCS against aspect azimuth
     rcs_prior_db: float = Field(1.5, gt=0)  # prior std of each RCS Fourier coefficient
     robust_scale: float = Field(2.5, gt=0)  # Cauchy scale of the energy residuals, in their std
-    rep_robust_scale: float = Field(3.0, gt=0)  # Cauchy scale of range/azimuth residuals (wrong peaks)
+    rep_robust_scale: float = Field(1.5, gt=0)  # Cauchy scale of range/azimuth residuals (wrong peaks; measured)
     beam_ray: bool = True  # beam-aware ray hinge on observations the energy puts in the main lobe
     mainlobe_db: float = Field(6.0, gt=0)  # main lobe: within this of the beam's peak (two-way)
     min_mainlobe_observations: int = Field(8, ge=1)  # guard: fewer -> reprojection only
