@@ -116,19 +116,25 @@ def main() -> None:
         if run_dir.exists():
             shutil.rmtree(run_dir)
         stage_s: dict[str, float] = {}
-        marks: dict[str, float] = {}
+        stage_cpu_s: dict[str, float] = {}
+        marks: dict[str, tuple[float, float]] = {}
 
         def on_stage(stage: str, what: str) -> None:
+            # CPU seconds too: on a shared machine the wall time says more about the neighbours.
             if what == "start":
-                marks[stage] = time.perf_counter()
+                marks[stage] = (time.perf_counter(), time.process_time())
             elif what == "done":
-                stage_s[stage] = round(time.perf_counter() - marks[stage], 2)
+                stage_s[stage] = round(time.perf_counter() - marks[stage][0], 2)
+                stage_cpu_s[stage] = round(time.process_time() - marks[stage][1], 2)
 
         config = RunConfig()
         t0 = time.perf_counter()
         result = run_pipeline(dataset_root, run_dir, config, to_stage="calibrate", on_stage=on_stage)
         report["total_s"] = round(time.perf_counter() - t0, 1)
         report["stage_s"] = stage_s
+        report["stage_cpu_s"] = stage_cpu_s
+        report["cpu_s"] = round(sum(stage_cpu_s.values()), 1)
+        report["load_average_1min"] = os.getloadavg()[0]
         report["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
         dataset = open_dataset(dataset_root)
         errors = check_run(run_dir, dataset)
