@@ -47,6 +47,20 @@ main lobe, the energy does not follow the model (robust std above `max_energy_st
 fit contradicts the reprojection (chi-square of the difference under the reprojection covariance
 above `max_consistency_chi2`), or the energy adds no information (roll, pitch and z std not
 `min_information_gain` times smaller than reprojection's).
+
+Decided by measurement (benchmarks/bench_energy.py, BENCHMARKS.md "energy"):
+- the sidelobe floor and the staging are what the fit cannot do without (removing either puts
+  roll and pitch errors of 0.6-1.4 degree on some seeds); the learnt shape matters where the
+  beam is not Gaussian; the RCS model halves the energy residual where clutter is low (1.4 to
+  0.7 dB on the tests' generator) and is neutral otherwise;
+- the reprojection residuals of simulate_problem are heavy-tailed (16-31 of ~250 centres more
+  than 6 cm off): Cauchy at 1.5 std (`rep_robust_scale`) beat 3.0 and 1.0 over 20 problems;
+- the consistency guard's threshold is 200, not a 99.9% quantile: reprojection's own model
+  errors on simulated data reach a chi-square of ~50 where the energy fit is right;
+- the free beam centre (a tilted antenna) is what bounds z: its Cramer-Rao bound with a learnt
+  beam is 2-4x the known-beam one (radcal.calib.crb).
+- the Jacobian is written out in numpy (`_NumpyModel`, checked against torch autodiff in the
+  tests): torch.func.jacfwd took 0.1 s per call on these 60-parameter problems, numpy 2 ms.
 """
 
 from __future__ import annotations
