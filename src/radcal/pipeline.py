@@ -368,7 +368,7 @@ def _done(run_dir: Path, stage: str, config: RunConfig) -> bool:
 
 
 def _mark_done(run_dir: Path, stage: str, config: RunConfig, elapsed_s: float, summary: dict[str, Any]) -> None:
-    _dump_json(run_dir / stage / STAGE_FILE, {"stage": stage, "config_hash": config_hash(config, stage), "elapsed_s": round(elapsed_s, 3), **summary})
+    _dump_json(run_dir / stage / STAGE_FILE, {**summary, "stage": stage, "config_hash": config_hash(config, stage), "elapsed_s": round(elapsed_s, 3)})
 
 
 @dataclass
@@ -459,7 +459,8 @@ def run_pipeline(
         if summary is None:  # the stage's module is not in this build
             on_stage(stage, "skipped")
             break
-        _mark_done(run_dir, stage, config, time.perf_counter() - t0, summary)
+        summary["elapsed_s"] = round(time.perf_counter() - t0, 3)
+        _mark_done(run_dir, stage, config, summary["elapsed_s"], summary)
         res.summaries[stage] = summary
         res.warnings += summary.get("warnings", [])
         res.ran.append(stage)
