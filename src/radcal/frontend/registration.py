@@ -145,18 +145,19 @@ def global_registration(source: PreparedSweep, target: PreparedSweep, config: Ma
     reg = o3d.pipelines.registration
     o3d.utility.random.seed(seed)
     dist = 1.5 * config.voxel_size_m
-    result = reg.registration_ransac_based_on_feature_matching(
-        source.coarse,
-        target.coarse,
-        source.fpfh,
-        target.fpfh,
-        True,  # mutual filter
-        dist,
-        reg.TransformationEstimationPointToPoint(False),
-        3,
-        [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9), reg.CorrespondenceCheckerBasedOnDistance(dist)],
-        reg.RANSACConvergenceCriteria(config.ransac_max_iterations, 0.999),
-    )
+    with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):  # it prints to stdout
+        result = reg.registration_ransac_based_on_feature_matching(
+            source.coarse,
+            target.coarse,
+            source.fpfh,
+            target.fpfh,
+            True,  # mutual filter
+            dist,
+            reg.TransformationEstimationPointToPoint(False),
+            3,
+            [reg.CorrespondenceCheckerBasedOnEdgeLength(0.9), reg.CorrespondenceCheckerBasedOnDistance(dist)],
+            reg.RANSACConvergenceCriteria(config.ransac_max_iterations, 0.999),
+        )
     return np.asarray(result.transformation)
 
 
