@@ -713,7 +713,7 @@ def _fit_rep(problem: CalibrationProblem, data: EnergyData, cfg: EnergyConfig, l
 def _init_beam(theta: np.ndarray, layout: EnergyLayout, data: EnergyData, cfg: EnergyConfig, beamwidth_deg: float
                ) -> np.ndarray:
     """Centre and width of a Gaussian-with-floor beam that best explain the peaks at the
-    reprojection fit's elevations (grid search; amplitudes by robust medians), as the start of
+    reprojection fit's elevations (grid search; amplitudes by per-reflector means), as the start of
     the learnt pattern."""
     sl = layout.slices()
     with torch.no_grad():
@@ -726,23 +726,27 @@ def _init_beam(theta: np.ndarray, layout: EnergyLayout, data: EnergyData, cfg: E
     best = (np.inf, 0.0, beamwidth_deg)
     centres = np.arange(-1.5, 1.51, 0.1) if cfg.beam_from_data else np.array([0.0])
     widths = beamwidth_deg * (np.arange(0.5, 2.01, 0.1) if cfg.beam_from_data else np.array([1.0]))
+    n_g = layout.num_groups
+
+    def amplitudes(G: np.ndarray) -> np.ndarray:
+        # per reflector: mean of (power - gain) over its main-lobe peaks, else over all of its peaks
+        sel = v & (G > -12.0)
+        num = np.bincount(g[sel], (y - G)[sel], n_g)
+        cnt = np.bincount(g[sel], minlength=n_g)
+        num_all = np.bincount(g[v], (y - G)[v], n_g)
+        cnt_all = np.bincount(g[v], minlength=n_g)
+        return np.where(cnt > 0, num / np.maximum(cnt, 1), num_all / np.maximum(cnt_all, 1))
+
     for c in centres:
         for bw in widths:
             G = np.maximum(-_TWO_WAY_GAUSS_DB * ((el - c) / bw) ** 2, -45.0)
-            amp = np.zeros(layout.num_groups)
-            for j in range(layout.num_groups):
-                sel = v & (g == j) & (G > -12.0)
-                amp[j] = np.median((y - G)[sel]) if sel.any() else np.median((y - G)[v & (g == j)]) if (v & (g == j)).any() else 0.0
-            r = (y - G - amp[g])[v]
+            r = (y - G - amplitudes(G)[g])[v]
             cost = np.sum(np.log1p((r / 3.0) ** 2))
             if cost < best[0]:
                 best = (cost, c, bw)
     _, c, bw = best
     G = np.maximum(-_TWO_WAY_GAUSS_DB * ((el - c) / bw) ** 2, -45.0)
-    for j in range(layout.num_groups):
-        sel = v & (g == j) & (G > -12.0)
-        pool = sel if sel.any() else v & (g == j)
-        theta[sl["amplitude"]][j] = np.median((y - G)[pool]) if pool.any() else float(np.nanmax(y))
+    theta[sl["amplitude"]] = amplitudes(G)
     if layout.gaussian:
         theta[sl["gauss"]] = [c, math.log(bw)]
     else:
