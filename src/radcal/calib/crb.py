@@ -53,9 +53,9 @@ class CramerRaoBound:
 
 
 def _known_beam_knots(problem: CalibrationProblem, layout: en.EnergyLayout) -> np.ndarray:
-    truth = problem.metadata.get("true_elevation_pattern") if isinstance(problem.metadata, dict) else None
+    truth = en.true_elevation_pattern(problem)
     if not truth:
-        raise ProblemError("beam='known' needs the true elevation pattern in problem.metadata['true_elevation_pattern']")
+        raise ProblemError("beam='known' needs the true elevation pattern (a simulated problem's metadata)")
     el = np.asarray(truth["elevation_deg"], float)
     g = np.asarray(truth["gain_db"], float)
     B, _ = en._bspline_np(el, layout.knot_x0_deg, layout.knot_h_deg, layout.num_knots)
