@@ -59,3 +59,35 @@ def test_bad_stage_and_foreign_folder_are_one_line_errors(quick_dataset, tmp_pat
     (other / "x.txt").write_text("mine")
     assert main(["run", str(quick_dataset), "--out", str(other)]) == 2
     assert "no run.yaml: not a radcal run; pass --force" in capsys.readouterr().err
+
+
+def _error(T, T_true) -> tuple[float, float]:
+    from radcal.geometry import rotation_angle_deg
+
+    return rotation_angle_deg(T[:3, :3], T_true[:3, :3]), float(np.linalg.norm(T[:3, 3] - T_true[:3, 3]))
+
+
+@pytest.mark.slow
+def test_end_to_end_accuracy_within_1p5x_of_the_direct_problem(quick_dataset, frontend_run):
+    """The whole chain against the calibration core on the simulator's own problem (same seed).
+
+    With 15-18 observations the reprojection-only fit leaves roll, pitch and z loose (curvature std
+    0.6-0.9 deg and 7 cm), so single errors swing with the noise; the comparison is on one scalar,
+    rotation error in degrees plus translation error in units of 5 cm (a degree of rotation moves
+    a target at 3 m by about 5 cm).
+    """
+    from radcal.calib.optimize import calibrate
+    from radcal.config import CalibConfig, RunConfig
+    from radcal.io.problem import read_problem
+    from radcal.pipeline import stage_calibrate
+    from radcal.sim import simulate_problem
+
+    config = RunConfig()
+    run_problem = read_problem(frontend_run / "problem")
+    ours = stage_calibrate(run_problem, config)
+    direct_problem = simulate_problem(None, "quick", 0)
+    direct = calibrate(direct_problem, CalibConfig())
+    rot_ours, t_ours = _error(ours.T_radar_lidar, direct_problem.T_radar_lidar_true)
+    rot_direct, t_direct = _error(direct.T_radar_lidar, direct_problem.T_radar_lidar_true)
+    print(f"run: {rot_ours:.3f} deg {t_ours:.4f} m; direct: {rot_direct:.3f} deg {t_direct:.4f} m")
+    assert rot_ours + t_ours / 0.05 <= 1.5 * (rot_direct + t_direct / 0.05)
