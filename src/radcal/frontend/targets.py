@@ -244,7 +244,7 @@ def fit_target_hung(
     # Coarse: every yaw (5 deg steps) and centre offsets around the centroid-matched placement
     # (the sides the lidar saw pull the data's centroid off the model's by up to ~10 cm).
     yaws = np.arange(config.num_yaw_starts * 3) * 2 * np.pi / (config.num_yaw_starts * 3)
-    g = np.arange(-2, 3) * 0.05
+    g = np.arange(-1, 2) * 0.06
     offsets = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
     sub = pts[np.random.default_rng(0).choice(len(pts), min(len(pts), 150), replace=False)]
     starts = []
@@ -258,15 +258,17 @@ def fit_target_hung(
         starts.append((float(cost[k]), y, t[k]))
     starts.sort(key=lambda x: x[0])
     best: tuple[float, float, FloatArray] | None = None
+    # ICP on at most 600 points: a paper-preset target has up to 4000, and the fit is no better for them.
+    fit_pts = pts[np.random.default_rng(1).choice(len(pts), min(len(pts), 600), replace=False)]
     for _, yaw0, t0 in starts[: config.num_icp_starts]:
         x = np.r_[yaw0, t0]
         for cap in (3 * trunc, 3 * trunc, trunc, trunc, trunc):  # ICP: correspondences, then a robust solve
-            local = (pts - x[1:]) @ rot(x[0])
+            local = (fit_pts - x[1:]) @ rot(x[0])
             d, idx = tree.query(local)
             keep = d < cap
             if keep.sum() < 6:
                 break
-            m, n, q = model_xyz[idx[keep]], model_normals[idx[keep]], pts[keep]
+            m, n, q = model_xyz[idx[keep]], model_normals[idx[keep]], fit_pts[keep]
 
             def residual(v, m=m, n=n, q=q):
                 return np.einsum("ij,ij->i", (q - v[1:]) @ rot(v[0]) - m, n)
