@@ -493,7 +493,8 @@ def _run_stage(stage: str, dataset, run_dir: Path, art: dict, config: RunConfig,
     if stage == "stops":
         art[stage] = r = stage_stops(dataset, config, progress)
         save_stops(folder, r)
-        warnings = [w for x in r.values() for w in (*x.warnings, *x.rejected)]
+        # Windows without a whole scan are routine (a recording keeps only the data around its stops).
+        warnings = [w for x in r.values() for w in (*x.warnings, *(j for j in x.rejected if "moved" in j))]
         return {"stops": {s: len(x.stops) for s, x in r.items()}, "method": {s: x.method for s, x in r.items()}, "warnings": warnings}
     if stage == "map":
         art[stage] = m = stage_map(dataset, art["stops"], config, progress)

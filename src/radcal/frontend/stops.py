@@ -219,7 +219,7 @@ def find_stops(
                 continue
         stops.append(Stop(scene, len(stops), start, end, radar, lidar))
     for r in rejected:
-        log.warning(r)
+        (log.warning if "moved" in r else log.info)(r)
     if not stops:
         warnings.append(f"{scene}: no stop found ({len(windows)} static windows by {method})")
     return StopsResult(scene, tuple(stops), method, tuple(windows), tuple(warnings), tuple(rejected))
