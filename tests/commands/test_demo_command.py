@@ -51,7 +51,7 @@ def test_demo_writes_run_and_report_and_prints_the_headline(stand_ins, tmp_path,
     out = tmp_path / "demo"
     assert main(["demo", "--out", str(out), "--mc-runs", "5"]) == 0
     text = capsys.readouterr().out
-    assert "radcal demo (problem path)" in text and "full pipeline (radcal.pipeline) is not in this build yet" in text
+    assert "radcal demo (problem path)" in text and "without the front end" in text
     assert "error vs ground truth:" in text and f"report: {(out / 'report.html').resolve()}" in text
     assert stand_ins["simulate"] == ("paper", 0)
     for name in OFFSETS:

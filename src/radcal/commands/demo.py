@@ -5,8 +5,10 @@ It runs the newest end-to-end path that works (and says which):
 1. full: `radcal.sim.simulate_dataset` (paper preset, reduced lidar resolution so it fits the
    time budget), then `radcal.pipeline.run_pipeline` (stops, maps, targets, radar, calibrate,
    evaluate) on it;
-2. problem: `radcal.sim.simulate_problem` (the simulator's direct problem, no front end), then
-   `radcal.calib.calibrate_all` for the paper's four configurations and a small Monte Carlo.
+2. problem: `radcal.sim.simulate_problem` (the simulator's direct problem, no front end);
+
+then, either way, `radcal.calib.calibrate_all` for the paper's four configurations and a small
+Monte Carlo on the problem. `--path auto` picks DEMO_AUTO_PATH.
 
 Either way it writes DIR/report.html (and report.csv, report.json) and prints the headline numbers.
 Budget: at most 5 minutes on 2 cores.
@@ -34,6 +36,10 @@ DEMO_SIM_OVERRIDES: dict[str, Any] = {"lidar": {"columns": 1024}, "scene": {"sto
 # 20 stops per scene give about 280, which costs three times the optimiser time for the demo.
 DEMO_PROBLEM_OVERRIDES: dict[str, Any] = {"scene": {"stops": 7}}
 DEMO_MC_RUNS = 20
+# What `--path auto` (and `make demo`) runs. The full pipeline works on the quick preset, but its
+# time on the paper preset within the demo's 5-minute budget is not measured yet (the shared
+# machine ran at load 12-18 all session); set "full" once BENCHMARKS.md shows it fits.
+DEMO_AUTO_PATH = "problem"
 
 
 def register(app: typer.Typer) -> None:
@@ -98,7 +104,7 @@ def run_demo(out: Path, *, force: bool = False, seed: int = 0, mc_runs: int = DE
     out = Path(out)
     chosen = path
     if path == "auto":
-        chosen = "full" if _full_path_available() else "problem"
+        chosen = "full" if DEMO_AUTO_PATH == "full" and _full_path_available() else "problem"
     if chosen == "full" and not _full_path_available():
         raise MissingDependencyError("--path full needs radcal.sim.simulate_dataset and radcal.pipeline.run_pipeline, "
                                      "which this build does not have yet; use --path problem")
@@ -128,15 +134,16 @@ def _demo_full(out: Path, seed: int, mc_runs: int, say: Callable[[str], None]) -
     t = time.perf_counter()
     run_pipeline(dataset, out / "run", config)
     steps.append(f"ran the full pipeline on it in {time.perf_counter() - t:.0f} s: {out / 'run'}")
+    from radcal.io.problem import read_problem
+
+    steps += _calibrate_configs(read_problem(out / "run" / "problem"), out / "run" / "configs", seed, mc_runs, say)
     return steps
 
 
 def _demo_problem(out: Path, seed: int, mc_runs: int, say: Callable[[str], None]) -> list[str]:
-    from radcal.config import CalibConfig, MonteCarloConfig
     from radcal.io.problem import write_problem
 
     simulate_problem = _need("radcal.sim", "simulate_problem")
-    calibrate_all = _need("radcal.calib", "calibrate_all")
 
     steps = []
     say("simulating a paper-like calibration problem")
@@ -145,8 +152,18 @@ def _demo_problem(out: Path, seed: int, mc_runs: int, say: Callable[[str], None]
     write_problem(problem, out / "problem")
     steps.append(f"simulated the '{DEMO_PRESET}' preset's calibration problem directly (seed {seed}, "
                  f"{DEMO_PROBLEM_OVERRIDES['scene']['stops']} stops per scene, "
-                 f"{problem.num_observations} observations, no front end) in {time.perf_counter() - t:.0f} s: "
-                 f"the full pipeline (radcal.pipeline) is not in this build yet")
+                 f"{problem.num_observations} observations) in {time.perf_counter() - t:.0f} s, without the "
+                 f"front end (stops, maps, target fits, radar detection: `radcal demo --path full`)")
+    steps += _calibrate_configs(problem, out / "calibrate", seed, mc_runs, say)
+    return steps
+
+
+def _calibrate_configs(problem, folder: Path, seed: int, mc_runs: int, say: Callable[[str], None]) -> list[str]:
+    """The paper's four configurations and their Monte Carlo on `problem`, one result.json each under folder."""
+    from radcal.config import CalibConfig, MonteCarloConfig
+
+    calibrate_all = _need("radcal.calib", "calibrate_all")
+    steps = []
     say("calibrating the paper's four configurations")
     t = time.perf_counter()
     config = CalibConfig()
@@ -160,7 +177,7 @@ def _demo_problem(out: Path, seed: int, mc_runs: int, say: Callable[[str], None]
         results, how = _with_monte_carlo(problem, results, config, mc, say)
         steps.append(f"Monte Carlo: {how} in {time.perf_counter() - t:.0f} s")
     for name, res in results.items():
-        _write_result(res, out / "calibrate" / name.replace("+", "_"))
+        _write_result(res, folder / name.replace("+", "_"))
     return steps
 
 
