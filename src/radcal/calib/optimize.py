@@ -5,16 +5,22 @@ Where the paper is silent, each choice below was measured on simulated problems 
 (tests/calib/problem_factory.py; figures in BENCHMARKS.md) and is a CalibConfig field:
 
 - Learning rates decay along a cosine to lr_final_fraction of their start. With constant rates
-  (0.005 rad for the rotation) Adam on an L1 loss keeps hopping by about the learning rate, which
-  is 0.29 degree: more than the yaw aim. Decayed, the last steps are 100x smaller.
+  (0.005 rad for the rotation) Adam on an L1 loss never settles: on problem_factory seeds 1 and 2
+  (rep, 400 iterations) the extrinsic still moved more than 0.01 deg / 1 mm over the last 10%
+  (converged False), yaw error 0.054 / 0.038 deg; decayed, it settles, yaw error 0.053 / 0.021.
 - Energy configurations are staged: the extrinsic is first fitted by their other terms alone
   (rep_warmup_iterations), then the network alone with the extrinsic held
   (network_warmup_iterations), then everything jointly (iterations). Joint from the initial
   guess, the network learns the energy field of the wrong extrinsic and holds it there
   (DESIGN.md), and every iteration of the joint stage costs an MLP pass over every sample.
-- Energies are divided by energy_scale (255, Navtech full scale): raw energies under weight 1000
-  make the regression term hundreds of times larger than the reprojection term and its noise
-  then steers the translation, which the reprojection knows far better.
+  Measured (problem_factory seed 1, mlp, 16 samples per observation): joint from the initial
+  guess for 550 iterations left roll/pitch -0.30 / -1.63 deg off; staged (300 + 100 + 150),
+  0.09 / 0.08 deg.
+- Energies are divided by energy_scale (255, Navtech full scale), so that under the paper's
+  equal weights the regression term is of the reprojection term's size rather than 255 times
+  larger. Measured on one seed (problem_factory 1) it is a trade, not a clear win: raw energies
+  gave roll/pitch 0.08 / 0.00 deg but x/y 0.48 / 0.63 cm; divided, 0.09 / 0.08 deg and
+  0.08 / 0.44 cm. Kept for the translation, which the reprojection knows best.
 - `iterations` (400) counts the final, joint stage. The literal 1500 iterations over every
   sample took minutes (DESIGN.md); after the staged start the joint stage only refines, and the
   cosine decay brings the steps down by 100x by its end (figures in BENCHMARKS.md).
