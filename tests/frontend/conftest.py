@@ -46,10 +46,10 @@ def scene_points() -> np.ndarray:
 def make_frame(scene_points) -> Callable[..., LidarFrame]:
     """make_frame(T_scene_lidar, seed, noise_m, max_range_m) -> LidarFrame seen from that pose."""
 
-    def make(T_scene_lidar, seed: int = 0, noise_m: float = 0.005, max_range_m: float = 30.0, t_us: int = 0):
+    def make(T_scene_lidar, seed: int = 0, noise_m: float = 0.005, max_range_m: float = 30.0, t_us: int = 0, fraction: float = 0.8):
         rng = np.random.default_rng(seed)
         pts = transform_points(invert_transform(T_scene_lidar), scene_points)
-        keep = (np.linalg.norm(pts, axis=1) < max_range_m) & (rng.random(len(pts)) < 0.8)
+        keep = (np.linalg.norm(pts, axis=1) < max_range_m) & (rng.random(len(pts)) < fraction)
         pts = pts[keep] + rng.normal(0, noise_m, (int(keep.sum()), 3))
         return LidarFrame(timestamp_us=t_us, xyz=pts)
 

@@ -36,7 +36,7 @@ def test_scene_map_poses_and_dropped_stop(make_frame, pose):
     junk = rng.uniform(-30, 30, (3000, 3))  # a sweep of noise: must be dropped, and say why
 
     def sweep(i):
-        return junk if i == 2 else make_frame(poses[i], seed=i).xyz
+        return junk if i == 2 else make_frame(poses[i], seed=i, fraction=0.4).xyz
 
     m = build_scene_map("yard", [0, 1, 2, 3, 4], sweep, MapConfig())
     assert m.stop_index == (0, 1, 3, 4)
