@@ -47,3 +47,21 @@ def test_runnable_blocks_exit_zero(doc: Path, tmp_path: Path) -> None:
         assert proc.returncode == 0, (
             f"{doc.name} runnable block {i + 1} exited {proc.returncode}:\n{block}\n"
             f"--- stdout\n{proc.stdout[-3000:]}\n--- stderr\n{proc.stderr[-3000:]}")
+
+
+PYTHON_BLOCK = re.compile(r"^```python[ \t]*\n(.*?)^```[ \t]*$", re.S | re.M)
+
+
+@pytest.mark.slow
+def test_python_api_example_runs(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """The five-line API example of docs/running.md, on the quick problem it reads ("qp")."""
+    from radcal.sim import simulate_problem
+
+    blocks = PYTHON_BLOCK.findall((ROOT / "docs" / "running.md").read_text(encoding="utf-8"))
+    assert blocks and len(blocks[0].strip().splitlines()) <= 5
+    monkeypatch.chdir(tmp_path)
+    simulate_problem(tmp_path / "qp", "quick", 0)
+    namespace: dict = {}
+    exec(compile(blocks[0], "docs/running.md", "exec"), namespace)  # noqa: S102 - our own docs
+    T = namespace["result"].T_radar_lidar
+    assert abs(T[0, 3] - 0.5) < 0.05 and abs(T[1, 3] + 0.25) < 0.05  # x, y of the quick truth
