@@ -37,9 +37,11 @@ SECTION_IDS = (
     "loss-curves", "overlay", "residuals", "provenance",
 )  # fmt: skip
 
-PRIMARY_PREFERENCE = ("mlp+ray", "mlp", "rep+ray", "rep")
-"""Which configuration the verdict and residual table speak of when none is named: the paper's full
-method first. A result whose extras say ``{"recommended": True}`` comes before all of these."""
+PRIMARY_PREFERENCE = ("energy", "mlp+ray", "mlp", "rep+ray", "rep")
+"""Which configuration the verdict and residual table speak of when none is named. `energy` (the
+calibration core's structured beam model) first: on the simulator's paper problem (seed 0, 275
+observations) it was 0.01-0.06 deg and 0.4 cm off the truth where mlp+ray was 0.4-1.7 deg and 6 cm.
+Then the paper's full method. A result whose extras say ``{"recommended": True}`` comes first."""
 
 # A parameter whose 1-sigma exceeds the "poor" limit is called poorly constrained; below "good"
 # well constrained. The limits are what matters for fusing radar with lidar at 20-50 m: 0.1 deg
@@ -298,7 +300,7 @@ def _data_advice(inp: ReportInput, res: CalibrationResult, levels: Mapping[str, 
             f"The target centres span {spread:.2f} deg of elevation against a {prob.elevation_beamwidth_deg:.1f} deg beam, "
             f"and {near} of {len(rng)} observations are closer than 8 m. Collect targets at several heights that step "
             f"through the beam (about ±{half_beam:.1f} deg, i.e. ±{np.tan(np.radians(half_beam)) * 5 * 100:.0f} cm at 5 m), "
-            "at close range (3-8 m), all around the robot, and use a configuration that reads the energy (mlp, mlp+ray)."
+            "at close range (3-8 m), all around the robot, and use a configuration that reads the energy (energy, mlp, mlp+ray)."
         )
         if not prob.has_samples:
             advice.append("This problem has no energy samples (samples.csv): without them only reprojection and "
@@ -313,9 +315,11 @@ def _data_advice(inp: ReportInput, res: CalibrationResult, levels: Mapping[str, 
         advice.append(f"Only {len(rng)} observations: the paper used 104; more stops shrink every uncertainty "
                       "roughly as 1/sqrt(n).")
     if check.count_outside_beam:
-        advice.append(f"{check.count_outside_beam} lidar target centres lie outside even the beam-aware elevation bound "
-                      "after calibration: the radar could not have seen them there. Check those observations in the "
-                      "residual table (wrong association, sidelobe detection) or the pitch/roll estimate.")
+        advice.append(f"{check.count_outside_beam} of {len(rng)} lidar target centres lie outside even the beam-aware "
+                      "elevation bound after calibration: the main beam cannot reach them there, so the radar saw them "
+                      "through its elevation sidelobes (close, strong reflectors), or the association or the pitch/roll "
+                      "estimate is wrong. The paper's ray-pass loss pulls every one of them towards the radar plane; "
+                      "targets placed within the main beam (heights near the radar's at long range) avoid that.")
     return advice
 
 
