@@ -35,7 +35,7 @@ DEMO_SIM_OVERRIDES: dict[str, Any] = {"lidar": {"columns": 1024}, "scene": {"sto
 # 5 scenes x 7 stops x 3 targets gives about 100 observations, the paper's 104 pairs; the preset's
 # 20 stops per scene give about 280, which costs three times the optimiser time for the demo.
 DEMO_PROBLEM_OVERRIDES: dict[str, Any] = {"scene": {"stops": 7}}
-DEMO_MC_RUNS = 10  # mlp and mlp+ray cost about 18 CPU s per 100-observation run (BENCHMARKS.md)
+DEMO_MC_RUNS = 10  # an mlp Monte Carlo run costs about 18 CPU s on the 275-observation paper problem (BENCHMARKS.md)
 # What `--path auto` (and `make demo`) runs. The full pipeline works on the quick preset, but its
 # time on the paper preset within the demo's 5-minute budget is not measured yet (the shared
 # machine ran at load 12-18 all session); set "full" once BENCHMARKS.md shows it fits.
