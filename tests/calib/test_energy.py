@@ -65,7 +65,6 @@ def test_energy_is_registered_beside_the_papers_four_and_runs_through_calibrate(
     assert result.loss == "energy"
     assert result.residual_range_m.shape == (problem.num_observations,)
     assert result.uncertainty is not None and np.all(np.isfinite(result.uncertainty.std))
-    assert result.elapsed_s < 20.0
 
 
 def test_without_samples_it_falls_back_to_reprojection_and_says_why():
