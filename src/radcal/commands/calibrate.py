@@ -85,7 +85,7 @@ def register(app: typer.Typer) -> None:
     def calibrate_cmd(
         problem_dir: Path = typer.Argument(..., metavar="PROBLEM", help="Problem folder (format v1: problem.yaml, observations.csv, samples.csv)."),
         out: Path = typer.Option(..., "--out", help="Folder to write result.json and the exports into."),
-        loss: Optional[str] = typer.Option(None, "--loss", help="Loss configuration: rep, mlp, mlp+ray, rep+ray (default: the config's, rep)."),
+        loss: Optional[str] = typer.Option(None, "--loss", help="Loss configuration: the paper's rep, mlp, mlp+ray, rep+ray, or radcal's energy (default: the config's)."),
         all_losses: bool = typer.Option(False, "--all-losses", help="Run the paper's four configurations."),
         monte_carlo_runs: Optional[int] = typer.Option(None, "--monte-carlo", min=0, help="K Monte Carlo runs on random 50% subsamples (default: none)."),
         config_file: Optional[Path] = typer.Option(None, "--config", help="YAML with calib: and monte_carlo: sections."),
