@@ -74,6 +74,13 @@ def render_accuracy(r: dict) -> str:
     out = [f"Source: {r['source']}, preset `{r['preset']}`, {r['seeds']} seeds per variant. "
            "Cells: median / worst absolute error over the seeds. Methods that failed on a seed are counted "
            "on the seeds where they ran (n)."]  # fmt: skip
+    all_methods = ("initial", "rep", "mlp", "mlp+ray", "rep+ray", "energy", "baseline-2d", "baseline-persic")
+    missing = [m for m in all_methods if m not in r["methods"]]
+    if missing:
+        out.append(f"Not run here: {', '.join(f'`{m}`' for m in missing)} (see the command).")
+    lim = [m for m in ("mlp", "mlp+ray") if m in r["methods"]]
+    if lim and set(r.get("mlp_variants", r["summary"])) < set(r["summary"]):
+        out.append(f"{' and '.join(f'`{m}`' for m in lim)} ran on {', '.join(r.get('mlp_variants')) or 'no variant'} only.")
     for variant, v in r["summary"].items():
         out.append(f"\n**{variant}**: {v['description']} (median {v['observations_median']:.0f} observations)\n")
         rows = []
@@ -194,11 +201,14 @@ BENCHES = (
            "initial,rep,mlp,mlp+ray,rep+ray,baseline-2d,baseline-persic", "--set", "iterations=40",
            "--set", "rep_warmup_iterations=20", "--set", "network_warmup_iterations=10"), render_accuracy),
     Bench("accuracy_variants", "Accuracy on harder variants of the paper preset", "bench_accuracy.py",
+          # The MLP configurations cost ~75 s CPU per paper-size problem, three times all the others together:
+          # on every variant they alone would take ~20 of make bench's 30 minutes on 2 cores, so they run on
+          # the variant that tests them most (a poor initial guess: DESIGN.md's pinned-rotation failure).
           ("--seeds", "5", "--variants", "half_stops,radar_noise_x2,guess_5deg_30cm,flat_targets,beam_1deg,beam_3deg",
-           "--crb-variants", ""),
+           "--crb-variants", "", "--mlp-variants", "guess_5deg_30cm"),
           ("--preset", "quick", "--seeds", "1", "--variants", "half_stops", "--methods", "initial,rep,rep+ray,baseline-2d",
            "--crb-variants", "", "--set", "iterations=40"), render_accuracy),
-    Bench("stages", "Speed and memory per stage", "bench_stages.py", ("--mc", "rep:100,mlp:25"),
+    Bench("stages", "Speed and memory per stage", "bench_stages.py", ("--mc", "rep:100,mlp:10"),
           ("--preset", "quick", "--configs", "rep,mlp", "--mc", "rep:8", "--set", "iterations=40",
            "--set", "rep_warmup_iterations=20", "--set", "network_warmup_iterations=10"), render_stages, uses_dataset=True),
     Bench("registration", "Registration back ends", "bench_registration.py", ("--pairs", "12"),
@@ -322,7 +332,7 @@ def main() -> int:
     try:
         for bench in chosen:
             extra: list[str] = []
-            if bench.uses_dataset:
+            if bench.uses_dataset and "--dataset" not in overrides.get(bench.name, []):
                 extra += ["--dataset", str(tmp / "dataset")]
             if bench.name.startswith("accuracy") and args.jobs:
                 extra += ["--jobs", str(args.jobs)]
