@@ -7,6 +7,7 @@ report built from it, the no-overwrite rule and the summary it prints.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import sys
 import types
@@ -35,10 +36,17 @@ def stand_ins(monkeypatch):
         calls["calibrate"] = config.iterations
         return {n: fabricate_result(prob, n, seed=i, mc_runs=0) for i, n in enumerate(OFFSETS)}
 
+    def calibrate(prob, config):
+        calls.setdefault("calibrate_one", []).append(config.loss)
+        return dataclasses.replace(fabricate_result(prob, "mlp+ray", seed=9, mc_runs=0), loss=config.loss)
+
     def monte_carlo(prob, config, mc):
-        return types.SimpleNamespace(parameters=fabricate_result(prob, config.loss, mc_runs=mc.runs).monte_carlo)
+        calls.setdefault("monte_carlo", []).append(config.loss)
+        like = "mlp+ray" if config.loss == "energy" else config.loss
+        return types.SimpleNamespace(parameters=fabricate_result(prob, like, mc_runs=mc.runs).monte_carlo)
 
     fake = {("radcal.sim", "simulate_problem"): simulate_problem, ("radcal.calib", "calibrate_all"): calibrate_all,
+            ("radcal.calib", "calibrate"): calibrate,
             ("radcal.calib", "monte_carlo"): monte_carlo}
     real_need = demo._need
     monkeypatch.setattr(demo, "_need", lambda module, name: fake.get((module, name)) or real_need(module, name))
@@ -54,11 +62,16 @@ def test_demo_writes_run_and_report_and_prints_the_headline(stand_ins, tmp_path,
     assert "radcal demo (problem path)" in text and "without the front end" in text
     assert "error vs ground truth:" in text and f"report: {(out / 'report.html').resolve()}" in text
     assert stand_ins["simulate"] == ("paper", 0)
-    for name in OFFSETS:
+    assert stand_ins["calibrate_one"] == ["energy"]
+    # the MLP configurations are calibrated once; the cheap ones get the Monte Carlo
+    assert sorted(stand_ins["monte_carlo"]) == ["energy", "rep", "rep+ray"]
+    for name in [*OFFSETS, "energy"]:
         doc = json.loads((out / "calibrate" / name.replace("+", "_") / "result.json").read_text())
-        assert len(doc["monte_carlo"]["runs"]) == 5
+        runs = (doc.get("monte_carlo") or {}).get("runs") or []
+        assert len(runs) == (0 if name in demo.DEMO_NO_MC else 5), name
     tables = json.loads((out / "report.json").read_text())
-    assert [r["config"] for r in tables["values"]] == ["initial", *OFFSETS, "ground truth"]
+    assert sorted(r["config"] for r in tables["values"]) == sorted(["initial", *OFFSETS, "energy", "ground truth"])
+    assert tables["primary"] == "energy"
     assert (out / "problem" / "problem.yaml").exists()
     # a second demo into the same folder needs --force
     assert main(["demo", "--out", str(out)]) == 2

@@ -7,8 +7,8 @@ It runs the newest end-to-end path that works (and says which):
    evaluate) on it;
 2. problem: `radcal.sim.simulate_problem` (the simulator's direct problem, no front end);
 
-then, either way, `radcal.calib.calibrate_all` for the paper's four configurations and a small
-Monte Carlo on the problem. `--path auto` picks DEMO_AUTO_PATH.
+then, either way, `radcal.calib.calibrate_all` for the paper's four configurations, radcal's
+`energy` configuration, and a small Monte Carlo of the cheap ones on the problem. `--path auto` picks DEMO_AUTO_PATH.
 
 Either way it writes DIR/report.html (and report.csv, report.json) and prints the headline numbers.
 Budget: at most 5 minutes on 2 cores.
@@ -35,6 +35,9 @@ DEMO_SIM_OVERRIDES: dict[str, Any] = {"lidar": {"columns": 1024}, "scene": {"sto
 # 5 scenes x 7 stops x 3 targets gives about 100 observations, the paper's 104 pairs; the preset's
 # 20 stops per scene give about 280, which costs three times the optimiser time for the demo.
 DEMO_PROBLEM_OVERRIDES: dict[str, Any] = {"scene": {"stops": 7}}
+# The paper's MLP configurations cost ~100x the others per run, so the demo's Monte Carlo (the
+# boxplots and the intervals) covers rep, rep+ray and energy; the MLP ones are calibrated once.
+DEMO_NO_MC = frozenset({"mlp", "mlp+ray"})
 DEMO_MC_RUNS = 10  # an mlp Monte Carlo run costs about 18 CPU s on the 275-observation paper problem (BENCHMARKS.md)
 # What `--path auto` (and `make demo`) runs. The full pipeline works on the quick preset, but its
 # time on the paper preset within the demo's 5-minute budget is not measured yet (the shared
@@ -170,12 +173,20 @@ def _calibrate_configs(problem, folder: Path, seed: int, mc_runs: int, say: Call
     results = calibrate_all(problem, config, progress=lambda name, done, total: say(
         f"calibrating {name}: {done}/{total}") if done % 25 == 0 else None)
     steps.append(f"calibrated {', '.join(results)} in {time.perf_counter() - t:.0f} s")
+    say("calibrating radcal's energy configuration")
+    t = time.perf_counter()
+    results["energy"] = _need("radcal.calib", "calibrate")(problem, config.model_copy(update={"loss": "energy"}))
+    steps.append(f"calibrated energy (radcal's structured beam and reflector model) in {time.perf_counter() - t:.0f} s")
     if mc_runs > 0:
         say(f"Monte Carlo, {mc_runs} runs per configuration")
         t = time.perf_counter()
         mc = MonteCarloConfig(runs=mc_runs, fraction=0.5, seed=seed)
-        results, how = _with_monte_carlo(problem, results, config, mc, say)
-        steps.append(f"Monte Carlo: {how} in {time.perf_counter() - t:.0f} s")
+        cheap = {n: r for n, r in results.items() if n not in DEMO_NO_MC}
+        with_mc, how = _with_monte_carlo(problem, cheap, config, mc, say)
+        results.update(with_mc)
+        steps.append(f"Monte Carlo of {', '.join(cheap)}: {how} in {time.perf_counter() - t:.0f} s "
+                     f"(none for {', '.join(sorted(DEMO_NO_MC))}: an MLP run costs ~100x an energy run; "
+                     "`radcal calibrate PROBLEM --loss mlp --monte-carlo 100` runs it)")
     for name, res in results.items():
         _write_result(res, folder / name.replace("+", "_"))
     return steps
