@@ -58,6 +58,23 @@ def test_mlp_recovers_roll_and_pitch_better_than_rep(paper_size):
     assert np.all(np.abs(mlp[3:5]) < 0.01)
 
 
+def test_mlp_result_carries_its_energy_regression_for_the_report():
+    """Figs. 9 and 10 of the report: the MLP's predictions beside the measured energy, per sample."""
+    problem = make_problem(3, num_observations=30)
+    config = CalibConfig(loss="mlp", iterations=150, max_samples_per_observation=16)
+    extras = calibrate(problem, config).extras
+    examples = extras["regression_examples"]
+    assert 1 <= len(examples) <= 4
+    for ex in examples:
+        assert len(ex["measured"]) == len(ex["predicted"]) == len(ex["distance_m"]) > 0
+        assert int(ex["obs_id"]) in set(problem.obs_id.tolist())
+    assert len(extras["regression_error"]["with_pe"]) == 30 * 16  # every sample the fit used
+    measured = np.concatenate([ex["measured"] for ex in examples])
+    predicted = np.concatenate([ex["predicted"] for ex in examples])
+    # the network learnt the energy: its error is well below that of predicting the mean energy
+    assert np.median(np.abs(predicted - measured)) < 0.5 * np.median(np.abs(measured - measured.mean()))
+
+
 def test_all_four_configurations_run_and_return_finite_results():
     problem = make_problem(4, num_observations=24)
     config = CalibConfig(iterations=40, rep_warmup_iterations=20, network_warmup_iterations=10,

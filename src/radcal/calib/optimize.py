@@ -47,6 +47,7 @@ from radcal.calib.losses import (
     TERMS_NEEDING_NETWORK,
     LossInputs,
     LossState,
+    mlp_features,
     needs_samples,
     reprojection_residuals,
 )
@@ -156,6 +157,7 @@ class BatchFit:
     converged: np.ndarray  # (B,) bool
     elapsed_s: float
     num_samples: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # (B,)
+    regression: dict | None = None  # run 0's MLP fit of the energy (the report's Figs. 9 and 10)
 
 
 def stage_plan(loss: str, config: CalibConfig) -> list[tuple[str, tuple[str, ...], int]]:
@@ -268,6 +270,7 @@ def optimise_batch(
         final = {t: LOSS_TERMS[t](state, inputs) for t in LOSS_CONFIGS[loss]}
         final_total = sum(weights[t] * final[t] for t in LOSS_CONFIGS[loss])
         dr, daz = reprojection_residuals(state, inputs)
+        regression = _regression_summary(state, inputs, problem, config) if mlp is not None else None
     nan = np.where(obs_masks, 1.0, np.nan)
     final_np = {k: v.numpy().astype(np.float64) for k, v in final.items()}
     final_np["total"] = final_total.numpy().astype(np.float64)
@@ -284,7 +287,31 @@ def optimise_batch(
         elapsed_s=time.perf_counter() - t0,
         num_samples=(inputs.sample_mask.sum(1).numpy().astype(np.int64) if inputs.sample_mask is not None
                      else np.zeros(B, dtype=np.int64)),
+        regression=regression,
     )
+
+
+def _regression_summary(
+    state: LossState, inputs: LossInputs, problem: CalibrationProblem, config: CalibConfig, max_examples: int = 4
+) -> dict:
+    """Run 0's predicted and measured energy (raw units): the examples of the observations with the most
+    samples, and the prediction error of every sample, so that a user can see what the MLP learnt."""
+    assert state.mlp is not None and inputs.sample_mask is not None and inputs.sample_energy is not None
+    assert inputs.sample_obs is not None and inputs.sample_xyz_radar is not None
+    keep = inputs.sample_mask[0].numpy() > 0
+    predicted = state.mlp(mlp_features(state, inputs))[0].numpy()[keep] * config.energy_scale
+    measured = inputs.sample_energy[0].numpy()[keep] * config.energy_scale
+    obs = inputs.sample_obs[0].numpy()[keep]
+    centre = np.stack([problem.radar_range_m * np.cos(problem.radar_azimuth_rad),
+                       problem.radar_range_m * np.sin(problem.radar_azimuth_rad)], 1)
+    distance = np.linalg.norm(inputs.sample_xyz_radar[0].numpy()[keep][:, :2] - centre[obs], axis=1)
+    counts = np.bincount(obs, minlength=problem.num_observations)
+    examples = [
+        {"obs_id": int(problem.obs_id[k]), "distance_m": distance[obs == k].tolist(),
+         "measured": measured[obs == k].tolist(), "predicted": predicted[obs == k].tolist()}
+        for k in np.argsort(-counts, kind="stable")[:max_examples] if counts[k] > 0
+    ]
+    return {"examples": examples, "error_with_pe": (predicted - measured).tolist()}
 
 
 def _extrinsic_vector(extrinsic: BatchedExtrinsic) -> np.ndarray:
@@ -327,6 +354,9 @@ def calibrate(
         "uncertainties": {"curvature": uncertainty},
         "config": config.model_dump(mode="json"),
     }
+    if fit.regression is not None:
+        extras["regression_examples"] = fit.regression["examples"]
+        extras["regression_error"] = {"with_pe": fit.regression["error_with_pe"]}
     return CalibrationResult(
         loss=fit.loss,
         T_radar_lidar=T,
