@@ -9,7 +9,7 @@ from problem_factory import make_problem
 from radcal.calib import LOSS_CONFIGS, calibrate, calibrate_all
 from radcal.calib.optimize import check_loss, select_samples
 from radcal.config import CalibConfig, MonteCarloConfig
-from radcal.errors import ProblemError
+from radcal.errors import ConfigError, ProblemError
 from radcal.evaluate.montecarlo import monte_carlo, monte_carlo_sequential
 from radcal.geometry import transform_to_xyz_rpy
 from radcal.types import LOSS_NAMES
@@ -133,16 +133,22 @@ def test_sample_selection_does_not_depend_on_the_other_observations():
 def test_range_offset_is_estimated_and_kept_out_of_the_translation():
     problem = make_problem(7, num_observations=60, with_samples=False)
     shifted = type(problem)(**{**problem.__dict__, "radar_range_m": problem.radar_range_m - 0.31})
-    plain = _errors(calibrate(shifted, CalibConfig(iterations=800)), shifted)
-    joint_result = calibrate(shifted, CalibConfig(iterations=800, estimate_range_offset=True))
+    plain = _errors(calibrate(shifted, CalibConfig(loss="rep", iterations=800)), shifted)
+    joint_result = calibrate(shifted, CalibConfig(loss="rep", iterations=800, estimate_range_offset=True))
     joint = _errors(joint_result, shifted)
     assert np.abs(plain[3:5]).max() > 0.05  # unmodelled, the offset leaks into x and y
     assert abs(joint_result.extras["range_offset_m"] + 0.31) < 0.01
     assert np.abs(joint[3:5]).max() < 0.01
 
 
+def test_range_offset_with_a_configuration_that_cannot_fit_it_is_refused():
+    problem = make_problem(7, num_observations=12, with_samples=False)
+    with pytest.raises(ConfigError, match="estimate_range_offset is not supported by the energy configuration"):
+        calibrate(problem, CalibConfig(loss="energy", estimate_range_offset=True))
+
+
 def test_curvature_warns_about_barely_constrained_parameters(paper_size):
-    r = calibrate(paper_size[0], CalibConfig(iterations=300))
+    r = calibrate(paper_size[0], CalibConfig(loss="rep", iterations=300))
     u = r.uncertainty
     assert u.std[2] < u.std[0] and u.std[2] < u.std[1]  # yaw far better known than roll and pitch
     assert u.std[3] < u.std[5]  # x far better known than z

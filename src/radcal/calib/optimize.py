@@ -330,6 +330,10 @@ def calibrate(
     if config.loss in FURTHER_CONFIGS:  # a configuration with its own solver (losses.FURTHER_CONFIGS)
         import importlib
 
+        if config.estimate_range_offset:  # refuse rather than silently ignore it
+            raise ConfigError(f"estimate_range_offset is not supported by the {config.loss} configuration yet; "
+                              "use --loss rep (or mlp, mlp+ray, rep+ray) with --estimate-range-offset")
+
         module, function = FURTHER_CONFIGS[config.loss].split(":")
         return getattr(importlib.import_module(module), function)(problem, config, progress)
     fit = optimise_batch(problem, config, np.ones((1, problem.num_observations), dtype=bool), [config.seed],
