@@ -28,8 +28,6 @@ import argparse
 import json
 import math
 import os
-import platform
-import subprocess
 import sys
 import time
 from collections.abc import Callable
@@ -39,6 +37,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from _common import machine_info
 
 AXES = ("roll_deg", "pitch_deg", "yaw_deg", "x_cm", "y_cm", "z_cm")
 SCALE = np.array([1.0, 1.0, 1.0, 100.0, 100.0, 100.0])  # degrees, metres -> cm
@@ -64,16 +64,6 @@ def default_methods() -> list[str]:
     from radcal.types import LOSS_NAMES
 
     return ["initial", *LOSS_NAMES, *(["energy"] if "energy" in FURTHER_CONFIGS else []), *BASELINES]
-
-
-def _machine() -> dict:
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=False).stdout
-        cpu = next((ln.split(":", 1)[1].strip() for ln in out.splitlines() if ln.startswith("Model name")), "")
-    except OSError:
-        cpu = platform.processor()
-    return {"nproc": os.cpu_count(), "cpu": cpu, "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
-            "load_avg_start": round(os.getloadavg()[0], 1)}
 
 
 def _params(T: np.ndarray) -> np.ndarray:
@@ -291,7 +281,7 @@ def main() -> None:
                 print(json.dumps({"done": f"{t[1]} seed {t[2]}", "elapsed_s": round(time.perf_counter() - t0)}), file=sys.stderr, flush=True)
     rows.sort(key=lambda r: (variants.index(r["variant"]), r["seed"]))
     summary = summarise(rows, methods, variants)
-    machine = _machine()
+    machine = machine_info()
     machine.update(load_avg_end=round(os.getloadavg()[0], 1), jobs=args.jobs, torch_threads_per_job=1)
     report = {"benchmark": "accuracy", "preset": args.preset, "source": "radcal.sim.simulate_problem (direct problem)",
               "seeds": args.seeds, "methods": methods,

@@ -16,26 +16,16 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import shutil
-import subprocess
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
+from _common import machine_info
+
 BACKENDS = ("fpfh_ransac", "open3d_point_to_plane", "small_gicp_gicp")
-
-
-def _machine() -> dict:
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=False).stdout
-        cpu = next((ln.split(":", 1)[1].strip() for ln in out.splitlines() if ln.startswith("Model name")), "")
-    except OSError:
-        cpu = platform.processor()
-    return {"nproc": os.cpu_count(), "cpu": cpu, "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
-            "load_avg_start": round(os.getloadavg()[0], 1)}
 
 
 def compare(dataset_root: Path, pairs: int) -> dict:
@@ -114,7 +104,7 @@ def main() -> None:
     ap.add_argument("--pairs", type=int, default=12)
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="radcal-bench-reg-"))
-    report: dict = {"benchmark": "registration", "machine": _machine()}
+    report: dict = {"benchmark": "registration", "machine": machine_info()}
     try:
         root = args.dataset
         if root is None or not (root / "dataset.yaml").is_file():

@@ -20,7 +20,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import resource
 import shutil
 import subprocess
@@ -29,15 +28,7 @@ import tempfile
 import time
 from pathlib import Path
 
-
-def _machine() -> dict:
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=False).stdout
-        cpu = next((ln.split(":", 1)[1].strip() for ln in out.splitlines() if ln.startswith("Model name")), "")
-    except OSError:
-        cpu = platform.processor()
-    return {"nproc": os.cpu_count(), "cpu": cpu, "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
-            "load_avg_start": round(os.getloadavg()[0], 1)}
+from _common import machine_info
 
 
 def _rss_now_mb() -> float:
@@ -171,7 +162,7 @@ def main() -> None:
 
     configs = args.configs.split(",") if args.configs else [*LOSS_NAMES, *FURTHER_CONFIGS]
     tmp = Path(tempfile.mkdtemp(prefix="radcal-bench-stages-"))
-    report: dict = {"benchmark": "stages", "preset": args.preset, "seed": args.seed, "machine": _machine(),
+    report: dict = {"benchmark": "stages", "preset": args.preset, "seed": args.seed, "machine": machine_info(),
                     "calib_overrides": args.sets, "stages": {}}  # fmt: skip
     t_all = time.perf_counter()
     try:

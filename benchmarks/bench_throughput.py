@@ -23,21 +23,11 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
-import subprocess
 import time
 
 import numpy as np
 
-
-def _machine() -> dict:
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=False).stdout
-        cpu = next((ln.split(":", 1)[1].strip() for ln in out.splitlines() if ln.startswith("Model name")), "")
-    except OSError:
-        cpu = platform.processor()
-    return {"nproc": os.cpu_count(), "cpu": cpu, "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
-            "load_avg_start": round(os.getloadavg()[0], 1)}
+from _common import machine_info
 
 
 def _loop_models(batched, torch):
@@ -121,7 +111,7 @@ def main() -> None:
     common = dict(num_frequencies=cfg.num_frequencies, hidden=cfg.hidden_size, layers=cfg.num_layers)
     out = {
         "benchmark": "throughput",
-        "machine": {**_machine(), "torch_threads": torch.get_num_threads(), "torch": torch.__version__},
+        "machine": {**machine_info(), "torch_threads": torch.get_num_threads(), "torch": torch.__version__},
         "model": {"input_features": 12 * cfg.num_frequencies, **common},
         "monte_carlo_chunk": measure(runs, args.samples, args.reps, **common),
         "single_run": measure(1, args.samples, args.reps, **common),

@@ -1,0 +1,19 @@
+"""What every benchmark records about the machine it ran on (scripts run as `python benchmarks/X.py`)."""
+
+from __future__ import annotations
+
+import os
+import platform
+import subprocess
+import time
+
+
+def machine_info() -> dict:
+    """nproc, CPU model (lscpu "Model name"), UTC date and the 1-minute load average at the start."""
+    try:
+        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=False).stdout
+        cpu = next((ln.split(":", 1)[1].strip() for ln in out.splitlines() if ln.startswith("Model name")), "")
+    except OSError:
+        cpu = platform.processor()
+    return {"nproc": os.cpu_count(), "cpu": cpu, "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
+            "load_avg_start": round(os.getloadavg()[0], 1)}
