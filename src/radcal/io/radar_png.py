@@ -119,6 +119,16 @@ def _read_grey_png(source: PathOrBytes) -> NDArray[np.uint8]:
     return pixels
 
 
+def oxford_row_metadata(pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(timestamps_us int64, encoder int64, valid bool), each (A,), from the 11 metadata columns of
+    Oxford-layout rows (A, 11 + B) uint8: int64 LE time, uint16 LE encoder counter, valid flag."""
+    rows = pixels.shape[0]
+    meta = np.ascontiguousarray(pixels[:, :METADATA_COLUMNS])
+    timestamps_us = meta[:, 0:8].copy().view("<i8").reshape(rows).astype(np.int64)
+    encoder = meta[:, 8:10].copy().view("<u2").reshape(rows).astype(np.int64)
+    return timestamps_us, encoder, meta[:, 10] != 0
+
+
 def decode_radar_png(
     source: PathOrBytes,
     *,
@@ -134,7 +144,7 @@ def decode_radar_png(
     """
     name = _source_name(source)
     pixels = _read_grey_png(source)
-    num_rows, num_cols = pixels.shape
+    num_cols = pixels.shape[1]
     if num_cols <= METADATA_COLUMNS:
         raise SensorFileError(
             f"PNG is {num_cols} columns wide; an Oxford/Boreas radar PNG has {METADATA_COLUMNS} metadata"
@@ -142,10 +152,7 @@ def decode_radar_png(
             " (a RADIATE scan? use layout radiate)",
             name,
         )
-    meta = np.ascontiguousarray(pixels[:, :METADATA_COLUMNS])
-    timestamps_us = meta[:, 0:8].copy().view("<i8").reshape(num_rows).astype(np.int64)
-    encoder = meta[:, 8:10].copy().view("<u2").reshape(num_rows).astype(np.int64)
-    valid = meta[:, 10] != 0
+    timestamps_us, encoder, valid = oxford_row_metadata(pixels)
     backwards = np.flatnonzero(np.diff(timestamps_us) < 0)
     if backwards.size:
         k = int(backwards[0]) + 1

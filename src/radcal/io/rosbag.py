@@ -34,7 +34,7 @@ from numpy.typing import NDArray
 
 from radcal.errors import MissingDependencyError, RadcalError, SensorFileError
 from radcal.io.lidar_files import ABSOLUTE_TIME_THRESHOLD_S
-from radcal.io.radar_png import METADATA_COLUMNS, make_radar_scan
+from radcal.io.radar_png import METADATA_COLUMNS, make_radar_scan, oxford_row_metadata
 from radcal.types import ImuData, LidarFrame, RadarScan
 
 log = logging.getLogger(__name__)
@@ -424,10 +424,7 @@ def radar_scan_from_image(
             f"{source}: radar image is {cols} columns wide; the Oxford layout has {METADATA_COLUMNS}"
             " metadata columns (timestamp, encoder, valid) and then the power bins"
         )
-    meta = np.ascontiguousarray(pixels[:, :METADATA_COLUMNS])
-    timestamps_us = meta[:, 0:8].copy().view("<i8").reshape(rows).astype(np.int64)
-    encoder = meta[:, 8:10].copy().view("<u2").reshape(rows).astype(np.int64)
-    valid = meta[:, 10] != 0
+    timestamps_us, encoder, valid = oxford_row_metadata(pixels)
     if not np.any(timestamps_us):
         timestamps_us = np.full(rows, stamp_to_us(image.header.stamp), dtype=np.int64)
     _check_radar_rows(timestamps_us, encoder, encoder_size, source)
