@@ -154,7 +154,7 @@ def _crb(problem, config, preset: str) -> dict:
         fit = en.fit_energy(problem, config.model_copy(update={"loss": "energy"}))
         s = fit.sigmas
         kw = dict(sigma_range_m=s["range_m"], sigma_azimuth_rad=math.radians(s["azimuth_deg"]),
-                  sigma_lidar_m=make_config(preset).problem.target_position_noise_m)  # fmt: skip
+                  sigma_lidar_m=make_config(preset).problem.target_position_noise_m, sigmas_include_lidar=True)  # fmt: skip
         out = {"sigmas": {k: float(v) for k, v in s.items()}, "rep": cramer_rao_bound(problem, "rep", **kw).std.tolist()}
         if fit.theta is not None:
             out["energy"] = cramer_rao_bound(problem, "energy", fit=fit, sigma_energy_db=s.get("energy_db", 1.5), **kw).std.tolist()

@@ -34,6 +34,21 @@ def test_the_rep_bound_scales_with_the_noise_and_grows_with_lidar_nuisance(probl
     assert a.std[0] > 0.2 and a.std[1] > 0.2 and a.std[5] > 0.03 and a.std[2] < 0.05
 
 
+def test_fitted_sigmas_lose_the_lidar_share_they_hold(problem_and_fit):
+    p, fit = problem_and_fit
+    # the range is a unit-gradient function of the centre, so its lidar share is exactly sigma_lidar^2
+    plain = cramer_rao_bound(p, "energy", fit=fit, sigma_lidar_m=0.01, sigma_energy_db=1.5, **KW)
+    radar_only = cramer_rao_bound(p, "energy", fit=fit, sigma_lidar_m=0.01, sigma_energy_db=1.5,
+                                  sigmas_include_lidar=True, **KW)
+    assert radar_only.sigmas["range_m"] == pytest.approx(math.sqrt(0.015**2 - 0.01**2), rel=1e-6)
+    assert radar_only.sigmas["azimuth_deg"] < 0.08 and radar_only.sigmas["energy_db"] < 1.5
+    assert plain.sigmas["range_m"] == 0.015
+    assert np.all(radar_only.std < plain.std)
+    # floored: a fit sigma below the lidar share is not driven to zero
+    floor = cramer_rao_bound(p, "rep", sigma_lidar_m=0.05, sigmas_include_lidar=True, **KW)
+    assert floor.sigmas["range_m"] == pytest.approx(0.2 * 0.015)
+
+
 def test_energy_adds_information_and_a_known_beam_adds_more(problem_and_fit):
     p, fit = problem_and_fit
     rep = cramer_rao_bound(p, "rep", **KW)

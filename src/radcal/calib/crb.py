@@ -75,11 +75,19 @@ def cramer_rao_bound(
     T_radar_lidar: np.ndarray | None = None,
     fit: en.EnergyFit | None = None,
     config: CalibConfig | None = None,
+    sigmas_include_lidar: bool = False,
 ) -> CramerRaoBound:
     """The bound for `model` ("rep" or "energy") at T_radar_lidar (default: the truth).
 
     For "energy", `fit` (an en.fit_energy result on this problem) supplies the nuisance values
-    (amplitudes, RCS, and the learnt beam); without one, a fit is made."""
+    (amplitudes, RCS, and the learnt beam); without one, a fit is made.
+
+    sigmas_include_lidar: the radar sigmas were estimated from a fit's residuals (EnergyFit.sigmas),
+    which hold the lidar centres' noise too. With the centres as nuisance (sigma_lidar_m > 0) that
+    noise would then count twice and inflate the bound (measured on the paper preset: the energy
+    fit's RMSE came out at 0.3 of such a bound in roll, which no unbiased estimator can reach), so
+    each measurement type's variance is reduced by the mean lidar variance it propagates,
+    sigma_lidar^2 |d measurement / d centre|^2, floored at (0.2 sigma)^2."""
     if model not in ("rep", "energy"):
         raise ValueError(f"unknown measurement model {model!r} (rep, energy)")
     if beam not in ("learnt", "known"):
@@ -145,8 +153,11 @@ def cramer_rao_bound(
 
     phi0 = torch.cat([base[:6]] + ([p0.reshape(-1)] if with_positions else []) + [base[free_idx]])
     J = torch.autograd.functional.jacobian(mean, phi0, vectorize=True).numpy()
-    info = J.T @ J
     n_pre = 6 + (3 * K if with_positions else 0)
+    sigmas = {"range_m": sigma_range_m, "azimuth_rad": sigma_azimuth_rad, "energy_db": sigma_energy_db}
+    if with_positions and sigmas_include_lidar:
+        J, sigmas = _without_lidar_share(J, K, use_energy, sigmas, sigma_lidar_m)
+    info = J.T @ J
     if use_energy:
         # prior information of the nuisance: what the estimator assumes too (module doc)
         P = len(phi0)
@@ -174,8 +185,30 @@ def cramer_rao_bound(
         beam=beam if use_energy else "none",
         std=np.sqrt(np.clip(np.diag(cov), 0.0, None)),
         covariance=cov,
-        sigmas={"range_m": sigma_range_m, "azimuth_deg": math.degrees(sigma_azimuth_rad), "lidar_m": sigma_lidar_m,
-                "energy_db": sigma_energy_db if use_energy else float("nan")},
+        sigmas={"range_m": sigmas["range_m"], "azimuth_deg": math.degrees(sigmas["azimuth_rad"]),
+                "lidar_m": sigma_lidar_m, "energy_db": sigmas["energy_db"] if use_energy else float("nan")},
         num_observations=K,
         num_energy=int(len(data.valid)) if use_energy else 0,
     )
+
+
+def _without_lidar_share(
+    J: np.ndarray, K: int, use_energy: bool, sigmas: dict[str, float], sigma_lidar_m: float
+) -> tuple[np.ndarray, dict[str, float]]:
+    """J's radar rows rescaled to radar-only sigmas (cramer_rao_bound's sigmas_include_lidar).
+
+    J's rows are [lidar centres (3K), range (K), azimuth (K), energy (rest)], each divided by its
+    sigma; its columns [6 extrinsic, 3K centres, ...]."""
+    J = J.copy()
+    blocks = {"range_m": slice(3 * K, 4 * K), "azimuth_rad": slice(4 * K, 5 * K)}
+    if use_energy:
+        blocks["energy_db"] = slice(5 * K, J.shape[0])
+    out = dict(sigmas)
+    for name, rows in blocks.items():
+        sigma = sigmas[name]
+        d_centre = J[rows, 6 : 6 + 3 * K] * sigma  # unscaled d measurement / d centre
+        lidar_var = float(np.mean(np.sum(d_centre**2, axis=1))) * sigma_lidar_m**2
+        new = math.sqrt(max(sigma**2 - lidar_var, (0.2 * sigma) ** 2))
+        J[rows] *= sigma / new
+        out[name] = new
+    return J, out
