@@ -7,7 +7,7 @@ import pytest
 from problem_factory import make_problem
 
 from radcal.calib import LOSS_CONFIGS, calibrate, calibrate_all
-from radcal.calib.optimize import check_loss, select_samples
+from radcal.calib.optimize import WITHOUT_PE_ITERATIONS, check_loss, select_samples
 from radcal.config import CalibConfig, MonteCarloConfig
 from radcal.errors import ConfigError, ProblemError
 from radcal.evaluate.montecarlo import monte_carlo, monte_carlo_sequential
@@ -69,6 +69,12 @@ def test_mlp_result_carries_its_energy_regression_for_the_report():
         assert len(ex["measured"]) == len(ex["predicted"]) == len(ex["distance_m"]) > 0
         assert int(ex["obs_id"]) in set(problem.obs_id.tolist())
     assert len(extras["regression_error"]["with_pe"]) == 30 * 16  # every sample the fit used
+    # Fig. 10: the same samples regressed by a network without positional encoding
+    with_pe = np.asarray(extras["regression_error"]["with_pe"])
+    without_pe = np.asarray(extras["regression_error"]["without_pe"])
+    assert without_pe.shape == with_pe.shape and np.all(np.isfinite(without_pe)) and np.all(np.isfinite(with_pe))
+    assert extras["regression_iterations"] == {"with_pe": 100 + 150, "without_pe": WITHOUT_PE_ITERATIONS}
+    assert np.std(without_pe) > 0  # a fitted network, not a constant
     measured = np.concatenate([ex["measured"] for ex in examples])
     predicted = np.concatenate([ex["predicted"] for ex in examples])
     # the network learnt the energy: its error is well below that of predicting the mean energy

@@ -77,7 +77,7 @@ def test_every_section_is_present_in_order(written):
 
 def test_every_figure_is_a_non_empty_png(written):
     report, _, page = written
-    assert len(page.images) == 7
+    assert len(page.images) == 8
     for img in page.images:
         import base64
 
@@ -152,7 +152,7 @@ def test_figures_without_data_say_not_available(small_problem, small_results):
     bare = replace(small_results["rep"], monte_carlo=None, uncertainty=None, extras={}, loss_curves={})
     report = build_report(ReportInput(results={"rep": bare}, problem=small_problem))
     assert "carries no uncertainty" in " ".join(report.tables["verdict"]["lines"])
-    for key in ("fig-8", "fig-9", "fig-10", "loss-curves"):
+    for key in ("fig-8", "fig-9", "fig-10", "elevation-pattern", "loss-curves"):
         assert len(report.figures[key]) > 1000
 
 

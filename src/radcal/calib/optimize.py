@@ -50,6 +50,7 @@ from radcal.calib.losses import (
     mlp_features,
     needs_samples,
     reprojection_residuals,
+    samples_in_target_frame,
 )
 from radcal.calib.model import BatchedExtrinsic, BatchedMLP, mlp_input_features
 from radcal.config import CalibConfig
@@ -207,11 +208,14 @@ def optimise_batch(
     seeds: Sequence[int],
     loss: str | None = None,
     progress: Progress | None = None,
+    regression_without_pe: bool = False,
 ) -> BatchFit:
     """Fit B runs at once: run b uses the observations where obs_masks[b] is True and seed seeds[b].
 
     Every run starts from problem.T_radar_lidar_initial. Losses are per-run means summed over the
     runs, so each run's gradient, and with Adam each run's path, is that of the run alone.
+    With regression_without_pe (calibrate() sets it; the Monte Carlo does not), an MLP result's
+    regression also holds run 0's error without positional encoding (the report's Fig. 10).
     """
     loss = loss or config.loss
     check_loss(problem, loss)
@@ -271,6 +275,8 @@ def optimise_batch(
         final_total = sum(weights[t] * final[t] for t in LOSS_CONFIGS[loss])
         dr, daz = reprojection_residuals(state, inputs)
         regression = _regression_summary(state, inputs, problem, config) if mlp is not None else None
+    if regression is not None and regression_without_pe:
+        regression["error_without_pe"] = regression_error_without_encoding(state, inputs, config, int(seeds[0]))
     nan = np.where(obs_masks, 1.0, np.nan)
     final_np = {k: v.numpy().astype(np.float64) for k, v in final.items()}
     final_np["total"] = final_total.numpy().astype(np.float64)
@@ -314,6 +320,47 @@ def _regression_summary(
     return {"examples": examples, "error_with_pe": (predicted - measured).tolist()}
 
 
+WITHOUT_PE_ITERATIONS = 100
+"""Adam iterations of the Fig. 10 comparison network (no positional encoding), set by cost. Measured
+(problem_factory seed 1, mlp defaults, 105 observations, 3360 samples, one thread, shared machine):
+the calibration took 30.7 s, of which these 100 iterations 4.4 s (14%); 400 would cost 13 s (45%).
+Median |error| without encoding after 25/50/100/200/400/800 iterations: 6.5/6.7/7.8/4.1/3.0/1.8
+raw units, against 1.9 for the calibration's encoded network (500 network iterations). With the
+same budget from scratch, the encoded network (L = 1) reached 4.4 at 100 and 2.1 at 400: the
+encoding fits faster, but given 800 iterations the raw input catches up. So the figure compares
+a 100-iteration raw network with the calibration's network, and says so in its legend."""
+
+
+def regression_error_without_encoding(state: LossState, inputs: LossInputs, config: CalibConfig, seed: int,
+                                      iterations: int = WITHOUT_PE_ITERATIONS) -> list[float]:
+    """Run 0's regression error (predicted minus measured, raw energy units, per selected sample) of a
+    second MLP of the same size fitted without positional encoding (the paper's Fig. 10).
+
+    Its input is the raw target-frame position (divided by sample_radius_m, as the encoding's input
+    is) and direction of each sample, with the extrinsic held at the final estimate, so the two
+    networks see the same samples at the same place and differ only in the encoding. Network only,
+    Adam at lr_network with the same cosine decay; the features are computed once.
+    """
+    assert inputs.sample_mask is not None and inputs.sample_energy is not None
+    with torch.no_grad():
+        x_t, d_t = samples_in_target_frame(state, inputs)
+        features = torch.cat([x_t[:1] / inputs.sample_radius_m, d_t[:1]], -1).float()  # (1, S, 6)
+    energy, mask = inputs.sample_energy[:1], inputs.sample_mask[:1]
+    mlp = BatchedMLP(features.shape[-1], config.hidden_size, config.num_layers, [seed])
+    opt = torch.optim.Adam(mlp.parameters(), lr=config.lr_network)
+    for i in range(iterations):
+        opt.zero_grad(set_to_none=True)
+        loss = ((mlp(features) - energy).abs() * mask).sum() / mask.sum().clamp_min(1.0)
+        loss.backward()
+        opt.step()
+        for g in opt.param_groups:
+            g["lr"] = config.lr_network * _cosine(i + 1, iterations, config.lr_final_fraction)
+    with torch.no_grad():
+        keep = mask[0] > 0
+        error = (mlp(features)[0] - energy[0])[keep] * config.energy_scale
+    return error.numpy().astype(np.float64).tolist()
+
+
 def _extrinsic_vector(extrinsic: BatchedExtrinsic) -> np.ndarray:
     """(B, 6) rotation vector and translation, detached."""
     return torch.cat([extrinsic.rotation, extrinsic.translation], 1).detach().numpy().copy()
@@ -337,7 +384,7 @@ def calibrate(
         module, function = FURTHER_CONFIGS[config.loss].split(":")
         return getattr(importlib.import_module(module), function)(problem, config, progress)
     fit = optimise_batch(problem, config, np.ones((1, problem.num_observations), dtype=bool), [config.seed],
-                         progress=progress)
+                         progress=progress, regression_without_pe=True)
     T = fit.T_radar_lidar[0]
     uncertainty = curvature_uncertainty(problem, T, config, range_offset_m=float(fit.range_offset_m[0]))
     warnings = []
@@ -361,6 +408,10 @@ def calibrate(
     if fit.regression is not None:
         extras["regression_examples"] = fit.regression["examples"]
         extras["regression_error"] = {"with_pe": fit.regression["error_with_pe"]}
+        if "error_without_pe" in fit.regression:
+            extras["regression_error"]["without_pe"] = fit.regression["error_without_pe"]
+            network_iterations = sum(n for w, _, n in stage_plan(fit.loss, config) if w != "extrinsic")
+            extras["regression_iterations"] = {"with_pe": network_iterations, "without_pe": WITHOUT_PE_ITERATIONS}
     return CalibrationResult(
         loss=fit.loss,
         T_radar_lidar=T,

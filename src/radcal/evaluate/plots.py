@@ -12,7 +12,8 @@ What the MLP figures read from `CalibrationResult.extras` (written by the calibr
   (energies of the samples around one target; optional ``"elevation_deg": [M]`` or
   ``"distance_m": [M]`` for the abscissa, else the samples are drawn in order of measured energy);
 - ``extras["regression_error"]``: ``{"with_pe": [N], "without_pe": [N]}`` (prediction minus
-  measurement per sample, for a network with and without positional encoding).
+  measurement per sample, for a network with and without positional encoding), and
+  ``extras["regression_iterations"]``: ``{"with_pe": int, "without_pe": int}`` (their training budgets).
 """
 
 from __future__ import annotations
@@ -206,24 +207,68 @@ def plot_regression_examples(ax: Axes, examples: Sequence[Mapping[str, Any]] | N
     return ax
 
 
-def plot_regression_error_histograms(ax: Axes, errors: Mapping[str, ArrayLike] | None, bins: int = 40) -> Axes:
-    """Histograms of regression error with and without positional encoding (Fig. 10)."""
+def plot_regression_error_histograms(ax: Axes, errors: Mapping[str, ArrayLike] | None, bins: int = 40,
+                                     iterations: Mapping[str, int] | None = None) -> Axes:
+    """Overlaid histograms of the absolute regression error with and without positional encoding,
+    each with its median as a dashed line (Fig. 10). `iterations` (the result's
+    extras["regression_iterations"]) names each network's training budget in the legend."""
     title = "MLP regression error with / without positional encoding"
     if not errors:
         return not_available(ax, title, "not available for this run\n(the result carries no regression errors)")
     labels = {"with_pe": "with positional encoding", "without_pe": "without positional encoding"}
-    series = {k: np.asarray(v, dtype=float) for k, v in errors.items() if len(np.asarray(v))}
+    colours = {"with_pe": "#2ca02c", "without_pe": "#d62728"}
+    series = {k: np.abs(np.asarray(v, dtype=float)) for k, v in errors.items() if len(np.asarray(v))}
+    series = {k: v[np.isfinite(v)] for k, v in series.items() if np.isfinite(v).any()}
     if not series:
         return not_available(ax, title)
-    hi = max(float(np.percentile(np.abs(v), 99)) for v in series.values())
-    edges = np.linspace(-hi, hi, bins + 1)
-    for k, v in series.items():
-        ax.hist(np.clip(v, -hi, hi), bins=edges, histtype="step", lw=1.8,
-                label=f"{labels.get(k, k)} (MAE {np.mean(np.abs(v)):.2f})")
-    ax.set_xlabel("predicted minus measured energy")
+    hi = max(max(float(np.percentile(v, 99)) for v in series.values()), 1e-6)
+    edges = np.linspace(0.0, hi, bins + 1)
+    for i, (k, v) in enumerate(series.items()):
+        colour = colours.get(k, _EXTRA_COLOURS[i % len(_EXTRA_COLOURS)])
+        budget = f", {iterations[k]} it." if iterations and k in iterations else ""
+        median = float(np.median(v))
+        ax.hist(np.clip(v, 0.0, hi), bins=edges, histtype="stepfilled", alpha=0.25, color=colour)
+        ax.hist(np.clip(v, 0.0, hi), bins=edges, histtype="step", lw=1.8, color=colour,
+                label=f"{labels.get(k, k)}{budget}: median {median:.2f}")
+        ax.axvline(median, color=colour, ls="--", lw=1.4)
+    ax.set_xlabel("|predicted minus measured energy| (raw units; dashed: medians)")
     ax.set_ylabel("samples")
     ax.set_title(title, fontsize=10)
     ax.legend(fontsize=8)
+    return ax
+
+
+# --- the energy configuration's beam ---------------------------------------------------------
+
+
+def plot_elevation_pattern(ax: Axes, pattern: Mapping[str, Any] | None, title: str = "") -> Axes:
+    """The radar's two-way elevation pattern learnt by the `energy` configuration (dB, peak 0), the
+    simulator's true one dashed where the result carries it (extras["elevation_pattern"]:
+    elevation_deg, gain_db, optional true_gain_db, observation_elevation_deg / observation_gain_db),
+    and each observation's peak energy, corrected for range and amplitude, as grey dots."""
+    title = title or "Radar elevation pattern: learnt vs true"
+    if not pattern or not len(pattern.get("elevation_deg", [])) or not len(pattern.get("gain_db", [])):
+        return not_available(ax, title, "not available for this run\n(no energy configuration, or its fit fell back)")
+    el = np.asarray(pattern["elevation_deg"], dtype=float)
+    learnt = np.asarray(pattern["gain_db"], dtype=float)
+    lo = float(np.nanmin(learnt))
+    obs_el = np.asarray(pattern.get("observation_elevation_deg") or [], dtype=float)
+    obs_db = np.asarray(pattern.get("observation_gain_db") or [], dtype=float)
+    if obs_el.size and obs_el.shape == obs_db.shape:
+        ax.scatter(obs_el, obs_db, s=7, c="#9a9a9a", alpha=0.6, linewidths=0, label="observations (peak energy)")
+    true = pattern.get("true_gain_db")
+    if true is not None and len(true) == el.size:
+        true = np.asarray(true, dtype=float)
+        lo = min(lo, float(np.nanmin(true)))
+        ax.plot(el, true, "k--", lw=1.5, label="true (simulator)")
+    ax.plot(el, learnt, color=colour_of("energy"), lw=2.0, label="learnt (energy)")
+    ax.set_xlim(float(el.min()), float(el.max()))
+    ax.set_ylim(max(lo, -60.0) - 3.0, 4.0)
+    ax.axhline(-6.0, color="#bbbbbb", lw=0.8, ls=":")
+    ax.set_xlabel("elevation in the radar frame (deg)")
+    ax.set_ylabel("two-way gain (dB, peak 0; dotted: -6 dB)")
+    ax.set_title(title, fontsize=10)
+    ax.legend(fontsize=8, loc="upper left")
     return ax
 
 

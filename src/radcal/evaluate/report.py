@@ -7,7 +7,8 @@ gathers a ReportInput from a run folder (every result.json under it, its problem
 Sections (their HTML ids are SECTION_IDS): summary, Table I (initial guess, every
 configuration, ground truth and per-axis errors when known, uncertainty per parameter), the
 verdict, Fig. 6 reprojection-error histograms, Fig. 7 elevation against range with both bounds,
-Fig. 8 Monte Carlo boxplots, Fig. 9 and 10 (MLP regression, from the result's extras), loss
+Fig. 8 Monte Carlo boxplots, Fig. 9 and 10 (MLP regression, from the result's extras), the radar
+elevation pattern the `energy` configuration learnt (against the simulator's true one), loss
 curves, the radar-over-lidar overlay, and the per-observation residual ranking.
 """
 
@@ -34,7 +35,7 @@ from radcal.types import LOSS_NAMES, PARAMETER_NAMES, CalibrationProblem, Calibr
 
 SECTION_IDS = (
     "summary", "table-1", "verdict", "fig-6", "fig-7", "fig-8", "fig-9", "fig-10",
-    "loss-curves", "overlay", "residuals", "provenance",
+    "elevation-pattern", "loss-curves", "overlay", "residuals", "provenance",
 )  # fmt: skip
 
 PRIMARY_PREFERENCE = ("energy", "mlp+ray", "mlp", "rep+ray", "rep")
@@ -377,8 +378,19 @@ def _figures(inp: ReportInput, primary: str) -> dict[str, bytes]:
     err_name = next((n for n in (primary, "mlp+ray", "mlp", *names)
                      if n in inp.results and inp.results[n].extras.get("regression_error")), None)
     fig, ax = plots.new_figure(1, 1, 7.5, 4.0)
-    plots.plot_regression_error_histograms(ax[0, 0], inp.results[err_name].extras["regression_error"] if err_name else None)
+    plots.plot_regression_error_histograms(ax[0, 0], inp.results[err_name].extras["regression_error"] if err_name else None,
+                                           iterations=inp.results[err_name].extras.get("regression_iterations") if err_name else None)
+    if err_name:
+        ax[0, 0].set_title(ax[0, 0].get_title() + f" [{err_name}]", fontsize=10)
     figs["fig-10"] = plots.figure_png(fig)
+
+    # the energy configuration's learnt elevation pattern (the true one where the problem is simulated)
+    pat_name = next((n for n in (primary, "energy", *names)
+                     if n in inp.results and inp.results[n].extras.get("elevation_pattern")), None)
+    fig, ax = plots.new_figure(1, 1, 7.5, 4.0)
+    plots.plot_elevation_pattern(ax[0, 0], inp.results[pat_name].extras["elevation_pattern"] if pat_name else None,
+                                 title=f"Radar elevation pattern: learnt vs true [{pat_name}]" if pat_name else "")
+    figs["elevation-pattern"] = plots.figure_png(fig)
 
     # loss curves
     ncols = 2
@@ -648,7 +660,18 @@ def _html(inp: ReportInput, primary: str, t: Mapping[str, Any], figs: Mapping[st
     parts.append(_section("fig-9", "Fig. 9: MLP regression of radar energy around the targets",
                           _img(figs, "fig-9", "Fig. 9 MLP regression examples")))
     parts.append(_section("fig-10", "Fig. 10: regression error with and without positional encoding",
-                          _img(figs, "fig-10", "Fig. 10 regression error histograms")))
+                          "<p>Per energy sample the regression used, |predicted − measured| energy of the calibration's "
+                          "MLP (the paper's positional encoding) and of a second MLP of the same size fitted to the same "
+                          "samples on raw target-frame positions and directions, the extrinsic held at the estimate; "
+                          "dashed lines their medians, the legend each network's iterations.</p>"
+                          + _img(figs, "fig-10", "Fig. 10 regression error histograms")))
+    parts.append(_section("elevation-pattern", "Radar elevation pattern: learnt vs true",
+                          "<p>The two-way elevation pattern of the radar (dB, peak 0) that the <code>energy</code> "
+                          "configuration fitted beside the extrinsic; dashed, the simulator's true pattern when the "
+                          "problem is simulated; grey dots, each observation's peak energy corrected for range and "
+                          "amplitude, placed at its elevation under the estimate. Good: the learnt curve follows the dots "
+                          "and (simulated) the true curve in the main lobe.</p>"
+                          + _img(figs, "elevation-pattern", "radar elevation pattern, learnt and true")))
     parts.append(_section("loss-curves", "Loss curves", _img(figs, "loss-curves", "loss curves")))
     parts.append(_section("overlay", "Radar over lidar: initial guess against the calibration",
                           "<p>Radar cells around every target (colour: energy) and the radar's target centres (red rings) "
