@@ -192,7 +192,7 @@ class MapConfig(StrictModel):
     max_parent_tries: int = Field(3, ge=1)  # earlier stops a stop is tried against
     loop_closure_radius_m: float = Field(20.0, gt=0, description='Stops closer than this are tried as extra pose-graph edges.')
     max_loop_closures: int = Field(2, ge=0)  # extra pose-graph edges per stop, to its nearest earlier stops
-    num_threads: int = Field(2, ge=1, description='Threads of the registration libraries.')
+    num_threads: int = Field(1, ge=1, description='Threads of Open3D and small_gicp in the map and targets stages; more than 1 is not bit-reproducible run to run.')
 
 
 class TargetDetectConfig(StrictModel):
@@ -262,6 +262,8 @@ class EnergyConfig(StrictModel):
     rep_first: bool = True  # staging: reprojection alone first, then the joint fit
     beam_from_data: bool = True  # initialise the beam's centre and width from the data
     guard: bool = True  # fall back to reprojection where the energy is uninformative
+    reject_outliers_std: float = Field(6.0, ge=0)  # refit without observations whose range/azimuth residual exceeds this many robust std (0: off; radcal.calib.outliers)
+    max_rejected_fraction: float = Field(0.3, gt=0, le=1)  # more than this over the threshold: reject none, warn
 
 
 class CalibConfig(StrictModel):
@@ -287,8 +289,9 @@ class CalibConfig(StrictModel):
     # Where the paper is silent (radcal.calib.optimize explains each choice and its measurement):
     rep_warmup_iterations: int = Field(300, ge=0)  # energy configs: reprojection alone first
     network_warmup_iterations: int = Field(100, ge=0)  # then the MLP alone, extrinsic held
+    joint_iterations: int = Field(200, ge=1)  # MLP configs' final joint stage: min(iterations, this)
     lr_final_fraction: float = Field(0.01, gt=0, le=1)  # cosine decay of every learning rate
-    max_samples_per_observation: int = Field(32, ge=0)  # 0: all of them
+    max_samples_per_observation: int = Field(16, ge=0)  # 0: all of them
     sample_radius_m: float = Field(0.6, gt=0)  # positions are divided by it before the encoding
     energy_scale: float = Field(255.0, gt=0)  # energies are divided by it (Navtech raw full scale)
     weak_angle_std_deg: float = Field(0.5, gt=0)  # warn when a parameter's std exceeds these
@@ -300,6 +303,7 @@ class MonteCarloConfig(StrictModel):
     runs: int = Field(100, ge=0, description='Monte Carlo runs on random subsamples (paper: 100; 0: none).')
     fraction: float = Field(0.5, gt=0, le=1, description='Share of the observations each run keeps.')
     chunk_size: int = Field(25, ge=1)  # runs optimised together in one batch
+    max_samples_per_observation: int | None = Field(8, ge=0)  # MLP runs; None: the calibration's own
     seed: int = Field(0, description='Seed of the subsample draws.')
 
 

@@ -898,23 +898,39 @@ def elevation_pattern(fit: EnergyFit, problem: CalibrationProblem, cfg: EnergyCo
     return out
 
 
+def _rep_residuals(problem: CalibrationProblem, fit: EnergyFit) -> tuple[np.ndarray, np.ndarray]:
+    """(K,) range (m) and azimuth (rad) residuals, measured minus predicted, of every observation."""
+    T = fit.T_radar_lidar
+    p = problem.T_lidar_target[:, :3, 3] @ T[:3, :3].T + T[:3, 3]  # as `geometry`: slant range
+    dr = problem.radar_range_m - np.linalg.norm(p, axis=1)
+    return dr, np.angle(np.exp(1j * (problem.radar_azimuth_rad - np.arctan2(p[:, 1], p[:, 0]))))
+
+
 def calibrate_energy(problem: CalibrationProblem, config: CalibConfig | None = None,
                      progress: Callable[[int, int], None] | None = None) -> CalibrationResult:
     """Calibrate with the `energy` configuration; returns a CalibrationResult (loss "energy").
 
     extras: "elevation_pattern" ({elevation_deg, gain_db, true_gain_db where known,
     observation_elevation_deg, observation_gain_db}), "energy" (noise levels, beam centre,
-    guard figures, which fit was returned), "T_radar_lidar_rep" (the reprojection stage's result).
+    guard figures, which fit was returned), "T_radar_lidar_rep" (the reprojection stage's result),
+    "rejected_observations" ([{obs_id, scene, stop, target, robust_z, reason}] left out of the refit).
     """
     config = config or CalibConfig(loss=CONFIG_NAME)
     t0 = time.perf_counter()
     fit = fit_energy(problem, config)
+    dr, daz = _rep_residuals(problem, fit)
+    # outliers (wrong associations, ghosts, moved targets): the robust fit found them, a refit
+    # without them removes the pull the Cauchy tail still leaves (radcal.calib.outliers)
+    from radcal.calib.outliers import reprojection_outliers
+
+    rejection = reprojection_outliers(problem, dr, daz, fit.sigmas["range_m"], math.radians(fit.sigmas["azimuth_deg"]),
+                                      config.energy.reject_outliers_std, config.energy.max_rejected_fraction)
+    fit_problem = problem
+    if len(rejection.rows):
+        fit_problem = problem.subset(np.setdiff1d(np.arange(problem.num_observations), rejection.rows))
+        fit = fit_energy(fit_problem, config)
+        dr, daz = _rep_residuals(problem, fit)  # every observation's, the rejected ones included
     T = fit.T_radar_lidar
-    with torch.no_grad():
-        data = fit.data or _make_data(problem, extract_peaks(problem, config.energy), T)
-        rng, az, _ = geometry(torch.as_tensor(_theta_of(T)), data)
-    dr = problem.radar_range_m - rng.numpy()
-    daz = np.angle(np.exp(1j * (problem.radar_azimuth_rad - az.numpy())))
     cov = fit.covariance
     std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     est = np.concatenate([transform_to_xyz_rpy(T)[1], T[:3, 3]])
@@ -925,6 +941,13 @@ def calibrate_energy(problem: CalibrationProblem, config: CalibConfig | None = N
     warnings = []
     if fit.reason is not None:
         warnings.append(f"energy: fell back to reprojection only: {fit.reason}")
+    if rejection.warning:
+        warnings.append(f"energy: {rejection.warning}")
+    if rejection.observations:
+        ids = ", ".join(str(o["obs_id"]) for o in rejection.observations[:20])
+        ids += ", ..." if len(rejection.observations) > 20 else ""
+        warnings.append(f"energy: rejected {len(rejection.observations)} outlier observations and refitted without "
+                        f"them (obs_id {ids}; the report lists why)")
     warnings += [f"{n} is barely constrained by the data (curvature std {s:.3g} {'deg' if i < 3 else 'm'})"
                  for i, (n, s) in enumerate(zip(PARAMETER_NAMES, std)) if n in unc.poorly_constrained]
     info = dict(fit.info)
@@ -934,7 +957,8 @@ def calibrate_energy(problem: CalibrationProblem, config: CalibConfig | None = N
             info["beam_centre_deg"] = float(beam_centre_deg(torch.as_tensor(fit.theta), fit.layout))
             info["floor_db"] = float(fit.theta[fit.layout.slices()["floor"]][0])
     extras = {
-        "elevation_pattern": elevation_pattern(fit, problem, config.energy),
+        "elevation_pattern": elevation_pattern(fit, fit_problem, config.energy),
+        "rejected_observations": rejection.observations,
         "energy": info,
         "T_radar_lidar_rep": fit.T_rep.tolist(),
         "uncertainties": {"curvature": unc},

@@ -203,6 +203,7 @@ def residual_table(inp: ReportInput, name: str, limit: int = WORST_ROWS) -> list
     z = (err - np.median(err)) / mad if mad > 0 else np.zeros_like(err)
     check = metrics.elevation_check(inp.problem, res.T_radar_lidar)
     order = np.argsort(-err, kind="stable")[:limit]
+    rejected = {int(r["obs_id"]) for r in rejected_table(inp, name)}
     out = []
     for j in order:
         k = int(rows[j])
@@ -220,8 +221,18 @@ def residual_table(inp: ReportInput, name: str, limit: int = WORST_ROWS) -> list
             "elevation_deg": float(check.elevation_deg[k]),
             "outside_beam_bound": bool(check.outside_beam[k]),
             "robust_z": float(z[j]),
+            "rejected": int(res.obs_id[j]) in rejected,
         })
     return out
+
+
+def rejected_table(inp: ReportInput, name: str) -> list[dict[str, Any]]:
+    """The observations configuration `name` left out as outliers (its extras["rejected_observations"],
+    radcal.calib.outliers), each with the reason."""
+    rows = inp.results[name].extras.get("rejected_observations") or []
+    return [{"obs_id": int(r["obs_id"]), "scene": str(r.get("scene", "")), "stop": int(r.get("stop", -1)),
+             "target": int(r.get("target", -1)), "robust_z": float(r.get("robust_z", float("nan"))),
+             "reason": str(r.get("reason", ""))} for r in rows]
 
 
 # --- verdict ----------------------------------------------------------------------------------
@@ -589,6 +600,7 @@ def build_report(inp: ReportInput) -> Report:
     tables.update(table_one(inp))
     tables["reprojection"] = reprojection_table(inp)
     tables["residuals"] = residual_table(inp, primary)
+    tables["rejected"] = rejected_table(inp, primary)
     tables["verdict"] = verdict(inp, primary)
     tables["runs"] = {n: {"iterations": int(r.iterations), "converged": bool(r.converged),
                           "elapsed_s": float(r.elapsed_s), "final_losses": dict(r.final_losses),
@@ -682,13 +694,20 @@ def _html(inp: ReportInput, primary: str, t: Mapping[str, Any], figs: Mapping[st
                 ("target", "target", 0), ("range_m", "range (m)", 2), ("azimuth_deg", "azimuth (deg)", 2),
                 ("range_residual_cm", "range res. (cm)", 2), ("azimuth_residual_deg", "azimuth res. (deg)", 3),
                 ("error_cm", "error (cm)", 2), ("elevation_deg", "elevation (deg)", 2),
-                ("outside_beam_bound", "outside beam", -1), ("robust_z", "robust z", 1)]
+                ("outside_beam_bound", "outside beam", -1), ("robust_z", "robust z", 1), ("rejected", "rejected", -1)]
     if t["residuals"]:
         rb = (f"<p>The {len(t['residuals'])} observations with the largest reprojection error under "
               f"<b>{html.escape(primary)}</b>; a robust z above 3.5 marks an observation worth checking.</p>"
               + _generic_table("residual-table", t["residuals"], res_cols))
     else:
         rb = '<p class="muted">not available for this run (no observations).</p>'
+    if t.get("rejected"):
+        rej_cols = [("obs_id", "obs", 0), ("scene", "scene", -1), ("stop", "stop", 0), ("target", "target", 0),
+                    ("robust_z", "robust z", 1), ("reason", "why rejected", -1)]
+        rb += (f'<h3>Rejected observations</h3><p class="warn">{len(t["rejected"])} observations were left out of '
+               f"<b>{html.escape(primary)}</b>'s fit as outliers (the fit was repeated without them); check them "
+               "for a wrong association, a multipath ghost or a target that moved.</p>"
+               + _generic_table("rejected-table", t["rejected"], rej_cols))
     parts.append(_section("residuals", "Worst observations", rb))
     prov = "<ul>" + "".join(
         f"<li><b>{html.escape(n)}</b>: {r['iterations']} iterations, converged {r['converged']}, "
