@@ -217,7 +217,18 @@ def stage_map(dataset, stops: dict, config: RunConfig, progress: Progress = _noo
 
 
 def stage_targets(dataset, stops: dict, maps: dict, config: RunConfig, progress: Progress = _noop) -> dict:
-    """Reflectors of every scene (radcal.frontend.targets), fitted on all static sweeps of its stops."""
+    """Reflectors of every scene (radcal.frontend.targets), fitted on all static sweeps of its stops.
+
+    Open3D (ground RANSAC, DBSCAN, the fit's ICP) runs on config.map.num_threads threads, like the
+    map: one (the default) makes the targets the same run after run (radcal.frontend.registration).
+    """
+    from radcal.frontend.registration import open3d_threads
+
+    with open3d_threads(config.map.num_threads):
+        return _find_all_targets(dataset, maps, stops, config, progress)
+
+
+def _find_all_targets(dataset, maps: dict, stops: dict, config: RunConfig, progress: Progress) -> dict:
     from radcal.frontend.targets import find_targets
     from radcal.geometry import transform_points
 
@@ -455,6 +466,7 @@ def run_pipeline(
         on_stage(stage, "start")
         t0 = time.perf_counter()
         (folder / STAGE_FILE).unlink(missing_ok=True)
+        _remove_temporaries(folder)
         summary = _run_stage(stage, dataset, run_dir, art, config, progress, write_problem)
         if summary is None:  # the stage's module is not in this build
             on_stage(stage, "skipped")
@@ -468,6 +480,14 @@ def run_pipeline(
     res.result = art.get("calibrate")
     res.report = art.get("evaluate")
     return res
+
+
+def _remove_temporaries(folder: Path) -> None:
+    """Temporary files of radcal.io.atomic that a killed run left in a stage folder (never renamed
+    into place, so never an artefact): removed before the stage runs again."""
+    if folder.is_dir():
+        for tmp in folder.glob(".*.tmp"):
+            tmp.unlink(missing_ok=True)
 
 
 def _load_stage(stage: str, run_dir: Path, read_problem) -> Any:

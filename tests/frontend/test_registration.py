@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from radcal.config import MapConfig
-from radcal.frontend.registration import build_scene_map, prepare_sweep, register_pair
+from radcal.frontend.registration import build_scene_map, open3d_threads, prepare_sweep, register_pair
 from radcal.geometry import invert_transform, rotation_angle_deg
 
 
@@ -47,3 +47,32 @@ def test_scene_map_poses_and_dropped_stop(make_frame, pose):
         assert rotation_angle_deg(T[:3, :3], poses[s][:3, :3]) < 0.1
     assert np.all(m.fitness > 0.8)
     assert m.points.dtype == np.float32 and len(m.points) > 1000
+
+
+def test_open3d_threads_sets_the_limit_and_restores_it():
+    import open3d as o3d
+
+    if not hasattr(o3d.utility, "set_max_threads"):
+        pytest.skip("Open3D < 0.20 has no thread limit")
+    before = o3d.utility.get_max_threads()
+    with open3d_threads(1):
+        assert o3d.utility.get_max_threads() == 1
+    assert o3d.utility.get_max_threads() == before
+
+
+def test_scene_map_is_bit_identical_run_to_run(make_frame, pose):
+    """The default config (one thread): seeded RANSAC and sequential sums give the same map each time.
+
+    With MapConfig(num_threads=2) this fails (tried 2026-12-13: T_scene_lidar differs), which is
+    why the default is 1 (radcal.frontend.registration's docstring).
+    """
+    poses = _poses(pose, 3, seed=2)
+
+    def sweep(i):
+        return make_frame(poses[i], seed=i, fraction=0.2).xyz
+
+    a, b = (build_scene_map("yard", [0, 1, 2], sweep, MapConfig()) for _ in range(2))
+    assert a.stop_index == b.stop_index == (0, 1, 2)
+    for name in ("T_scene_lidar", "fitness", "rmse_m", "points"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    assert [e.how for e in a.edges] == [e.how for e in b.edges]

@@ -6,12 +6,22 @@ finer copy, then an Open3D pose graph over every pair of stops that overlap. The
 the frame of the first registered stop's lidar. Robot odometry is not given, so between
 consecutive stops the global (FPFH) answer competes, after ICP, with two cheap guesses that are
 right whenever the robot moved little: no motion, and the previous stop-to-stop motion.
+
+Reproducibility: with MapConfig.num_threads = 1 (the default) the same sweeps give the same map
+bit for bit, run after run. With more threads they do not, even seeded: Open3D's RANSAC (FPFH
+matching and segment_plane) splits its iterations over TBB threads and stops early on whichever
+thread converges first, and Open3D's and small_gicp's parallel sums (ICP, fitness, information
+matrices) add in an order the scheduler decides; measured on the quick preset, two runs then
+differ by up to 6e-6 in the stop poses, which the target fit downstream turns into 2-4 mm.
+One thread costs nothing on the shared 2-core machine (quick preset map stage: 1.9 s on one
+thread vs 3.0 s on two under load 3; paper-size pairs: 0.9-1.2 s vs 1.5-2.2 s for four).
 """
 
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,6 +42,27 @@ def _o3d():
     except ImportError:  # pragma: no cover - open3d is a core dependency
         raise MissingDependencyError("scene maps need open3d: pip install open3d-cpu (Linux x86_64) or open3d") from None
     return o3d
+
+
+@contextmanager
+def open3d_threads(num_threads: int) -> Iterator[None]:
+    """Limit Open3D to `num_threads` CPU threads while inside (process-wide; restored after).
+
+    Open3D >= 0.20 runs on TBB, which ignores OMP_NUM_THREADS; set_max_threads is its limit.
+    Older Open3D (OpenMP) has no such call: there OMP_NUM_THREADS=1 at start-up does the same.
+    """
+    utility = _o3d().utility
+    if not hasattr(utility, "set_max_threads"):
+        if num_threads == 1:
+            log.info("this Open3D has no set_max_threads: set OMP_NUM_THREADS=1 for bit-reproducible maps")
+        yield
+        return
+    previous = utility.get_max_threads()
+    utility.set_max_threads(num_threads)
+    try:
+        yield
+    finally:
+        utility.set_max_threads(previous)
 
 
 @dataclass
@@ -292,8 +323,20 @@ def build_scene_map(
     """Register the sweeps of one scene's stops into one map (see the module docstring).
 
     `load_sweep(stop_index)` returns that stop's lidar points (N, 3) in its lidar frame; sweeps are
-    loaded one at a time and only their downsampled copies are kept.
+    loaded one at a time and only their downsampled copies are kept. Open3D runs on
+    config.num_threads threads (one, the default, makes the map reproducible: module docstring).
     """
+    with open3d_threads(config.num_threads):
+        return _build_scene_map(scene, stop_indices, load_sweep, config, progress)
+
+
+def _build_scene_map(
+    scene: str,
+    stop_indices: Sequence[int],
+    load_sweep: Callable[[int], FloatArray],
+    config: MapConfig,
+    progress: Callable[[str], None] | None,
+) -> SceneMap:
     sweeps: dict[int, PreparedSweep] = {}
     for s in stop_indices:
         sweeps[s] = prepare_sweep(s, load_sweep(s), config)
