@@ -328,7 +328,9 @@ Median |error| without encoding after 25/50/100/200/400/800 iterations: 6.5/6.7/
 raw units, against 1.9 for the calibration's encoded network (500 network iterations). With the
 same budget from scratch, the encoded network (L = 1) reached 4.4 at 100 and 2.1 at 400: the
 encoding fits faster, but given 800 iterations the raw input catches up. So the figure compares
-a 100-iteration raw network with the calibration's network, and says so in its legend."""
+a 100-iteration raw network with the calibration's network, and says so in its legend. On the
+`radcal demo` problem (99 observations, 1584 samples, 300 network iterations) the 100 cost 1.1-1.9 s
+of a 9 s mlp run (12-21% under load; 60 would cost 0.75 s but leave the median at 10.8, not 7.7)."""
 
 
 def regression_error_without_encoding(state: LossState, inputs: LossInputs, config: CalibConfig, seed: int,
