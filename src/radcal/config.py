@@ -291,7 +291,7 @@ class CalibConfig(StrictModel):
     network_warmup_iterations: int = Field(100, ge=0)  # then the MLP alone, extrinsic held
     joint_iterations: int = Field(200, ge=1)  # MLP configs' final joint stage: min(iterations, this)
     lr_final_fraction: float = Field(0.01, gt=0, le=1)  # cosine decay of every learning rate
-    max_samples_per_observation: int = Field(16, ge=0)  # 0: all of them
+    max_samples_per_observation: int = Field(8, ge=0)  # 0: all of them
     sample_radius_m: float = Field(0.6, gt=0)  # positions are divided by it before the encoding
     energy_scale: float = Field(255.0, gt=0)  # energies are divided by it (Navtech raw full scale)
     weak_angle_std_deg: float = Field(0.5, gt=0)  # warn when a parameter's std exceeds these
@@ -303,7 +303,6 @@ class MonteCarloConfig(StrictModel):
     runs: int = Field(100, ge=0, description='Monte Carlo runs on random subsamples (paper: 100; 0: none).')
     fraction: float = Field(0.5, gt=0, le=1, description='Share of the observations each run keeps.')
     chunk_size: int = Field(25, ge=1)  # runs optimised together in one batch
-    max_samples_per_observation: int | None = Field(8, ge=0)  # MLP runs; None: the calibration's own
     seed: int = Field(0, description='Seed of the subsample draws.')
 
 

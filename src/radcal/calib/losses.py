@@ -47,6 +47,9 @@ class LossState:
 
     extrinsic: BatchedExtrinsic
     mlp: BatchedMLP | None = None
+    # The MLP's input while the extrinsic is held (the network-only stage): computed once, since
+    # recomputing the sample geometry costs ~10% of an MLP pass for nothing.
+    frozen_features: torch.Tensor | None = None
 
 
 def wrap_angle(a: torch.Tensor) -> torch.Tensor:
@@ -139,7 +142,8 @@ def mlp_features(state: LossState, inputs: LossInputs) -> torch.Tensor:
 def mlp_loss(state: LossState, inputs: LossInputs) -> torch.Tensor:
     """L1 between the MLP's predicted energy and the measured energy (the paper's Eq. 5), per run."""
     assert state.mlp is not None and inputs.sample_energy is not None and inputs.sample_mask is not None
-    pred = state.mlp(mlp_features(state, inputs))
+    features = state.frozen_features if state.frozen_features is not None else mlp_features(state, inputs)
+    pred = state.mlp(features)
     err = (pred - inputs.sample_energy).abs()
     return _masked_mean(err, inputs.sample_mask).double()
 

@@ -21,12 +21,21 @@ Where the paper is silent, each choice below was measured on simulated problems 
   larger. Measured on one seed (problem_factory 1) it is a trade, not a clear win: raw energies
   gave roll/pitch 0.08 / 0.00 deg but x/y 0.48 / 0.63 cm; divided, 0.09 / 0.08 deg and
   0.08 / 0.44 cm. Kept for the translation, which the reprojection knows best.
-- `iterations` (400) counts the final, joint stage. The literal 1500 iterations over every
-  sample took minutes (DESIGN.md); after the staged start the joint stage only refines, and the
-  cosine decay brings the steps down by 100x by its end (figures in BENCHMARKS.md).
-- At most max_samples_per_observation (32) samples per observation: the strongest half and an even
-  spread of the rest. Cells far from the target hold only the noise floor; the cost of the MLP is
-  linear in the samples.
+- `iterations` (400) counts the final stage; in the MLP configurations that joint stage runs
+  min(iterations, joint_iterations = 200). The literal 1500 iterations over every sample took
+  minutes (DESIGN.md); after the staged start the joint stage only refines, and the cosine decay
+  brings the steps down by 100x by its end. Measured (`paper` preset seeds 0-2, `mlp`, 16 samples
+  per observation; roll / pitch deg, z cm, each seed): joint 400 gave 0.09/0.25/3.2,
+  0.05/0.29/1.2, 0.13/0.34/0.7; joint 200 (network warm-up 50) 0.10/0.26/3.3, 0.04/0.24/0.0,
+  0.11/0.26/0.7, in half the MLP passes. Reprojection alone needs its 400: at 200 it stopped
+  short on seed 1 (roll 1.4 deg against 0.65, not converged).
+- At most max_samples_per_observation (8) samples per observation: the strongest half and an
+  even spread of the rest. Cells far from the target hold only the noise floor; the cost of the
+  MLP is linear in the samples. Measured (`paper` preset seeds 0-2, `mlp`; roll / pitch deg,
+  z cm, each seed): 32 samples (joint 400) gave 0.08/0.25/3.0, 0.08/0.36/1.5, 0.18/0.30/1.1;
+  16 (joint 200) 0.12/0.22/3.3, 0.06/0.31/0.1, 0.14/0.34/0.6; 8 (joint 200) 0.13/0.17/3.1,
+  0.06/0.29/0.1, 0.13/0.24/0.6: no worse at a quarter of the work, which is what lets a
+  100-run Monte Carlo of `mlp` fit in minutes.
 """
 
 from __future__ import annotations
@@ -173,7 +182,7 @@ def stage_plan(loss: str, config: CalibConfig) -> list[tuple[str, tuple[str, ...
         plan.append(("extrinsic", geometric, config.rep_warmup_iterations))
     if config.network_warmup_iterations:
         plan.append(("network", net_terms, config.network_warmup_iterations))
-    plan.append(("all", terms, config.iterations))
+    plan.append(("all", terms, min(config.iterations, config.joint_iterations)))
     return plan
 
 
@@ -249,6 +258,9 @@ def optimise_batch(
         if what in ("network", "all") and mlp is not None:
             groups.append({"params": list(mlp.parameters()), "lr": config.lr_network})
         opt = torch.optim.Adam(groups)
+        if what == "network" and mlp is not None:
+            with torch.no_grad():
+                state.frozen_features = mlp_features(state, inputs)
         base_lrs = [g["lr"] for g in groups]
         snapshot = None
         for i in range(n_iter):
@@ -266,6 +278,7 @@ def optimise_batch(
             done += 1
             if progress is not None:
                 progress(done, total_iters)
+        state.frozen_features = None
         if what != "network" and snapshot is not None:
             step = _extrinsic_vector(extrinsic) - snapshot
             converged = (np.degrees(np.abs(step[:, :3])).max(1) < 0.01) & (np.abs(step[:, 3:]).max(1) < 1e-3)
