@@ -171,3 +171,12 @@ def test_result_json_round_trip(small_results, tmp_path):
     np.testing.assert_array_equal(back.monte_carlo, res.monte_carlo)
     np.testing.assert_array_equal(back.uncertainty.std, res.uncertainty.std)
     assert back.extras["regression_error"].keys() == res.extras["regression_error"].keys()
+
+
+def test_a_nan_final_loss_reads_back_as_nan(small_results, tmp_path):
+    """energy's fallback has no energy noise (NaN, written as null): the report must still read it."""
+    from dataclasses import replace
+
+    res = replace(small_results["rep"], final_losses={"rep": 0.5, "energy_std_db": float("nan")})
+    back = read_results_json(write_result(res, tmp_path, exports=False))["rep"]
+    assert back.final_losses["rep"] == 0.5 and np.isnan(back.final_losses["energy_std_db"])

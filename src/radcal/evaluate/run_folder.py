@@ -88,7 +88,8 @@ def result_from_dict(d: Mapping[str, Any], path: Path) -> CalibrationResult:
             loss=str(d["loss"]),
             T_radar_lidar=_matrix(d["T_radar_lidar"], "T_radar_lidar", path),
             T_radar_lidar_initial=_matrix(d["T_radar_lidar_initial"], "T_radar_lidar_initial", path),
-            final_losses={str(k): float(v) for k, v in (d.get("final_losses") or {}).items()},
+            # NaN is written as null (a fallback's missing energy noise, say), and read back as NaN
+            final_losses={str(k): float("nan") if v is None else float(v) for k, v in (d.get("final_losses") or {}).items()},
             loss_curves={str(k): _array(v) for k, v in (d.get("loss_curves") or {}).items()},
             residual_range_m=_array(d.get("residual_range_m", residuals.get("range_m"))),
             residual_azimuth_rad=_array(d.get("residual_azimuth_rad", residuals.get("azimuth_rad"))),
