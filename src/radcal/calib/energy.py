@@ -898,6 +898,57 @@ def elevation_pattern(fit: EnergyFit, problem: CalibrationProblem, cfg: EnergyCo
     return out
 
 
+DISAGREE_STD = 3.5
+MIN_OBSERVATIONS = 10
+"""Fewer observations leave 2K - 6 residual degrees of freedom, too few for noise levels estimated
+from the residuals (4 observations: every std came out 2-30x too small on the paper preset)."""
+
+
+def _honest_covariance(fit: EnergyFit, num_observations: int, config: CalibConfig
+                       ) -> tuple[np.ndarray, np.ndarray, dict[str, str]]:
+    """The energy fit's covariance, with roll, pitch and z widened to reprojection's where
+    reprojection alone leaves them unconstrained (std over calib.weak_*): there the energy's
+    information rests on the learnt beam alone and no independent measurement checks it. Measured
+    on the paper preset with every target at one height: energy claimed pitch 0.11 deg and z
+    0.5 cm and was 3.1 deg and 5 cm off; reprojection's 0.52 deg and 5.2 cm flag them.
+    Returns (cov, std, {parameter: why it was widened}, parameters to flag whatever their std)."""
+    cov = np.array(fit.covariance, dtype=float)
+    std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    notes: dict[str, str] = {}
+    if not fit.used_energy:
+        return cov, std, notes, ()
+    std_rep = np.sqrt(np.clip(np.diag(fit.covariance_rep), 0.0, None))
+    limits = np.array([config.weak_angle_std_deg] * 3 + [config.weak_translation_std_m] * 3)
+    scale = np.ones(6)
+    for i in (0, 1, 5):
+        if not np.isfinite(std_rep[i]) or (std_rep[i] > limits[i] and std_rep[i] > std[i]):
+            scale[i] = std_rep[i] / max(std[i], 1e-12) if np.isfinite(std_rep[i]) else np.inf
+            unit = "deg" if i < 3 else "m"
+            notes[PARAMETER_NAMES[i]] = (f"; reprojection alone leaves it at that, and the energy model's own "
+                                         f"{std[i]:.3g} {unit} rests on the learnt beam alone: the targets' geometry "
+                                         "(one height, one range, or few) does not constrain it")
+    # The energy disagreeing with reprojection on one of these axes by more than DISAGREE_STD of
+    # reprojection's std: one of them is wrong, and nothing says which (measured, paper preset:
+    # normal scenes reach 2.8; every target at one height, pitch 4.4 with energy 3.1 deg off).
+    xyz_e, rpy_e = transform_to_xyz_rpy(fit.T_radar_lidar)
+    xyz_r, rpy_r = transform_to_xyz_rpy(fit.T_rep)
+    diff = np.abs(np.concatenate([rpy_e - rpy_r, xyz_e - xyz_r]))
+    forced = []
+    for i in (0, 1, 5):
+        if PARAMETER_NAMES[i] not in notes and np.isfinite(std_rep[i]) and diff[i] > DISAGREE_STD * std_rep[i]:
+            unit = "deg" if i < 3 else "m"
+            scale[i] = max(diff[i], std_rep[i]) / max(std[i], 1e-12)
+            forced.append(PARAMETER_NAMES[i])
+            notes[PARAMETER_NAMES[i]] = (f"; the energy fit and reprojection alone disagree on it by {diff[i]:.3g} {unit}, "
+                                         f"{diff[i] / std_rep[i]:.1f} times reprojection's std: the targets' geometry "
+                                         "(one height, one range, or few) does not constrain it")
+    if notes:
+        with np.errstate(invalid="ignore"):
+            cov = cov * scale[:, None] * scale[None, :]
+        std = std * scale
+    return cov, std, notes, tuple(forced)
+
+
 def _rep_residuals(problem: CalibrationProblem, fit: EnergyFit) -> tuple[np.ndarray, np.ndarray]:
     """(K,) range (m) and azimuth (rad) residuals, measured minus predicted, of every observation."""
     T = fit.T_radar_lidar
@@ -931,13 +982,15 @@ def calibrate_energy(problem: CalibrationProblem, config: CalibConfig | None = N
         fit = fit_energy(fit_problem, config)
         dr, daz = _rep_residuals(problem, fit)  # every observation's, the rejected ones included
     T = fit.T_radar_lidar
-    cov = fit.covariance
-    std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    cov, std, weak_notes, disagree = _honest_covariance(fit, fit_problem.num_observations, config)
     est = np.concatenate([transform_to_xyz_rpy(T)[1], T[:3, 3]])
     from radcal.calib.uncertainty import weak_parameters
 
+    poorly = [n for n in PARAMETER_NAMES if n in weak_parameters(std, config) or n in disagree]
+    if fit_problem.num_observations < MIN_OBSERVATIONS:
+        poorly = PARAMETER_NAMES
     unc = Uncertainty(std=std, ci95_low=est - _Z95 * std, ci95_high=est + _Z95 * std, source="curvature",
-                      covariance=cov, poorly_constrained=weak_parameters(std, config))
+                      covariance=cov, poorly_constrained=tuple(poorly))
     warnings = []
     if fit.reason is not None:
         warnings.append(f"energy: fell back to reprojection only: {fit.reason}")
@@ -948,7 +1001,11 @@ def calibrate_energy(problem: CalibrationProblem, config: CalibConfig | None = N
         ids += ", ..." if len(rejection.observations) > 20 else ""
         warnings.append(f"energy: rejected {len(rejection.observations)} outlier observations and refitted without "
                         f"them (obs_id {ids}; the report lists why)")
-    warnings += [f"{n} is barely constrained by the data (curvature std {s:.3g} {'deg' if i < 3 else 'm'})"
+    if fit_problem.num_observations < MIN_OBSERVATIONS:
+        warnings.append(f"only {fit_problem.num_observations} observations (need {MIN_OBSERVATIONS}): too few to estimate "
+                        "the noise and check the fit, so no parameter is constrained; collect more stops")
+    warnings += [f"{n} is barely constrained by the data (curvature std {s:.3g} {'deg' if i < 3 else 'm'}"
+                 f"{weak_notes.get(n, '')})"
                  for i, (n, s) in enumerate(zip(PARAMETER_NAMES, std)) if n in unc.poorly_constrained]
     info = dict(fit.info)
     info.update(used_energy=fit.used_energy, fallback_reason=fit.reason, noise=fit.sigmas, nfev=fit.nfev)

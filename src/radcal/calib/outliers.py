@@ -3,9 +3,11 @@ standard deviations off are left out and the problem is fitted again without the
 
 A robust loss (Cauchy) already keeps a wrong association, a multipath ghost or a target that
 moved from pulling much, but not from pulling at all: on the paper preset with 10% of the
-observations paired with the wrong target, z moved 1.0 cm (2.7x its clean error) under the
+observations paired with the wrong target, z was 1.4 cm off (3.7x its clean error) under the
 Cauchy loss alone and came back within the clean error once they were rejected and the problem
-refitted (tests/calib/test_outliers.py; the figures are in that test's docstring).
+refitted (tests/calib/test_outliers.py; the figures are in that test's docstring). Rejection cannot
+give back what the rejected observations carried: on seed 2 the clean problem without its 26
+corrupted observations is itself 3.6 cm off in z (clean 0.3 cm).
 
 The threshold (`EnergyConfig.reject_outliers_std`, 6) was decided by measurement on the paper
 preset, seeds 0 and 1: at 4 and at 6 robust std every corrupted observation (wrong association,
