@@ -333,17 +333,17 @@ def _regression_summary(
     return {"examples": examples, "error_with_pe": (predicted - measured).tolist()}
 
 
-WITHOUT_PE_ITERATIONS = 100
-"""Adam iterations of the Fig. 10 comparison network (no positional encoding), set by cost. Measured
-(problem_factory seed 1, mlp defaults, 105 observations, 3360 samples, one thread, shared machine):
-the calibration took 30.7 s, of which these 100 iterations 4.4 s (14%); 400 would cost 13 s (45%).
-Median |error| without encoding after 25/50/100/200/400/800 iterations: 6.5/6.7/7.8/4.1/3.0/1.8
-raw units, against 1.9 for the calibration's encoded network (500 network iterations). With the
-same budget from scratch, the encoded network (L = 1) reached 4.4 at 100 and 2.1 at 400: the
-encoding fits faster, but given 800 iterations the raw input catches up. So the figure compares
-a 100-iteration raw network with the calibration's network, and says so in its legend. On the
-`radcal demo` problem (99 observations, 1584 samples, 300 network iterations) the 100 cost 1.1-1.9 s
-of a 9 s mlp run (12-21% under load; 60 would cost 0.75 s but leave the median at 10.8, not 7.7)."""
+WITHOUT_PE_ITERATIONS = 60
+"""Adam iterations of the Fig. 10 comparison network (no positional encoding), set by cost: at most
+~10-15% of an mlp run. Measured on the `radcal demo` problem (99 observations, 792 samples at 8 per
+observation, one thread, CPU time): the mlp calibration 3.8 s; this fit 0.39 s at 60 iterations
+(10%), 0.65 s at 100 (17%), 5.0 s at 800. Median |error| without the encoding after 60 / 100 / 800
+iterations: 8.1 / 5.4 / 0.05 raw units, against 0.05 for the calibration's encoded network (300
+network iterations). Earlier, on problem_factory seed 1 (3360 samples), an encoded network fitted
+from scratch the same way reached 4.4 at 100 iterations and 2.1 at 400 where the raw one reached
+7.8 and 3.0. So with the default single frequency the encoding makes the fit faster, not better:
+given as many iterations the raw network fits as well. The figure compares this 60-iteration raw
+network with the calibration's network, and its legend gives both budgets."""
 
 
 def regression_error_without_encoding(state: LossState, inputs: LossInputs, config: CalibConfig, seed: int,

@@ -675,7 +675,10 @@ def _html(inp: ReportInput, primary: str, t: Mapping[str, Any], figs: Mapping[st
                           "<p>Per energy sample the regression used, |predicted − measured| energy of the calibration's "
                           "MLP (the paper's positional encoding) and of a second MLP of the same size fitted to the same "
                           "samples on raw target-frame positions and directions, the extrinsic held at the estimate; "
-                          "dashed lines their medians, the legend each network's iterations.</p>"
+                          "dashed lines their medians, the legend each network's iterations. With the default single "
+                          "frequency a raw network given as many iterations fits as well (measured: "
+                          "radcal.calib.optimize.WITHOUT_PE_ITERATIONS), so the gap shows how much faster the "
+                          "encoding fits.</p>"
                           + _img(figs, "fig-10", "Fig. 10 regression error histograms")))
     parts.append(_section("elevation-pattern", "Radar elevation pattern: learnt vs true",
                           "<p>The two-way elevation pattern of the radar (dB, peak 0) that the <code>energy</code> "
