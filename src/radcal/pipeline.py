@@ -191,6 +191,10 @@ def stage_stops(dataset, config: RunConfig, progress: Progress = _noop) -> dict:
             dataset.lidar_timestamps(scene), lambda t, scene=scene: dataset.load_lidar(scene, t), config.stops,
         )  # fmt: skip
     if not any(r.stops for r in out.values()):
+        if all(r.method == "lidar" for r in out.values()):  # no scene has an IMU: the lidar was the only motion information
+            raise PipelineError("no static stop found in any scene: there is no IMU (imu.csv) and the lidar never stayed "
+                                "still between sweeps (stops.lidar_motion_threshold_m, _deg); record an IMU or stop for longer",
+                                dataset.root)
         raise PipelineError("no static stop found in any scene (check the IMU or the stops thresholds)", dataset.root)
     return out
 
@@ -315,6 +319,23 @@ def stage_radar(dataset, stops: dict, maps: dict, targets: dict, config: RunConf
         metadata={"source": "radcal run", "dataset": str(dataset.root)},
     )
     return RadarStageResult(problem, rows)
+
+
+def unseen_targets(detections: list[dict[str, Any]]) -> list[str]:
+    """A warning for every target the lidar found that the radar never sees (no usable return at
+    any stop): its observations are missing, and the reason of its first rejection says where to look."""
+    seen: dict[tuple[str, int], list[dict[str, Any]]] = {}
+    for row in detections:
+        seen.setdefault((row["scene"], int(row["target"])), []).append(row)
+    out = []
+    for (scene, target), rows in seen.items():
+        if any("obs_id" in r for r in rows):
+            continue
+        why = next((r["rejected"][0] for r in rows if r.get("rejected")), "no return near the predicted position")
+        out.append(f"radar: {scene} target {target} is never seen by the radar (no usable return at any of its "
+                   f"{len(rows)} stops; first: {why}); check that it is inside the radar's range and elevation beam, "
+                   "not hidden from the radar, and the initial guess")
+    return out
 
 
 def _scan_of(scans: list, ret) -> Any:
@@ -532,11 +553,18 @@ def _run_stage(stage: str, dataset, run_dir: Path, art: dict, config: RunConfig,
     if stage == "radar":
         art[stage] = r = stage_radar(dataset, art["stops"], art["map"], art["targets"], config, progress)
         write_problem(r.problem, run_dir / "problem", force=True)
+        # Calibrate the problem as written, not the one in memory: the files carry T_lidar_target
+        # as a quaternion and the initial guess as xyz/rpy, which read back a few ulps off, and a
+        # resumed run (--from calibrate) or `radcal calibrate RUN/problem` starts from the files.
+        # Measured on the quick preset: 4e-11 m between the two calibrations otherwise.
+        from radcal.io.problem import read_problem
+
+        r.problem = read_problem(run_dir / "problem")
         _dump_json(folder / "detections.json", r.detections)
         n = len(r.detections)
         return {"observations": r.problem.num_observations, "candidates": n, "samples": int(len(r.problem.sample_energy)),
-                "warnings": [f"radar: {n - r.problem.num_observations} of {n} target sightings without a usable return"]
-                if r.problem.num_observations < n else []}  # fmt: skip
+                "warnings": ([f"radar: {n - r.problem.num_observations} of {n} target sightings without a usable return"]
+                             if r.problem.num_observations < n else []) + unseen_targets(r.detections)}  # fmt: skip
     if stage == "calibrate":
         try:
             import radcal.calib.optimize  # noqa: F401

@@ -6,23 +6,27 @@ Measured (paper preset seed 0, 3 scenes x 12 stops; |error| and reported 1-sigma
 - one height (every reflector 1.0 m up): pitch 3.09 deg off; before this check energy claimed
   0.11 deg; now 2.2 deg and flagged (energy and reprojection disagree by 4.6 rep std). z (5.0 cm
   off, claims 0.48 cm) and roll (0.43 deg off, claims 0.04) are NOT flagged: not met.
-- one range (9-12 m): roll flagged (reprojection alone: 0.51 deg; energy's 0.05 deg rests on the beam alone).
+  (`rep` flags pitch and z there: 0.52 deg, 5.2 cm.)
+- one range (9-12 m): `rep` flags roll and z (0.52 deg, 5.6 cm); `energy` constrains them and is
+  honest about it (roll 0.047 deg off at 1-sigma 0.052, z 1.3 cm at 2.9 cm): nothing to flag, and
+  the test asserts every error within 3 of its reported std instead.
 - few (1 scene, 2 targets, 3 stops: 4 observations): every parameter flagged.
 - normal scenes (same size): nothing flagged.
 """
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from radcal.calib import calibrate
 from radcal.config import CalibConfig
+from radcal.evaluate import metrics
 from radcal.sim import simulate_problem
 
 SMALL = {"scenes": 3, "stops": 12}
 CASES = {
     "one_height": ({"target_height_m": [1.0, 1.0], **SMALL}, {"pitch"}),
-    "one_range": ({"target_range_m": [9.0, 12.0], "target_spread_m": 2.0, **SMALL}, {"roll"}),
     "few": ({"scenes": 1, "targets": 2, "stops": 3}, {"roll", "pitch", "yaw", "x", "y", "z"}),
 }
 
@@ -41,6 +45,15 @@ def test_the_result_names_the_unconstrained_parameters(case):
         assert any(w.startswith("only 4 observations (need 10): too few") for w in result.warnings)
     else:
         assert any("does not constrain it" in w for w in result.warnings)
+
+
+@pytest.mark.slow
+def test_one_range_energy_std_covers_its_errors():
+    problem = simulate_problem(None, "paper", 0, scene={"target_range_m": [9.0, 12.0], "target_spread_m": 2.0, **SMALL})
+    result = calibrate(problem, CalibConfig())
+    err = np.abs(metrics.parameter_errors(result.T_radar_lidar, problem.T_radar_lidar_true).per_axis)
+    std = np.asarray(result.uncertainty.std) * np.array([1, 1, 1, 100, 100, 100])
+    assert np.all(err <= 3.0 * std), f"errors {err.round(3)} against 1-sigma {std.round(3)}"
 
 
 @pytest.mark.slow

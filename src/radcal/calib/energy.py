@@ -905,12 +905,14 @@ from the residuals (4 observations: every std came out 2-30x too small on the pa
 
 
 def _honest_covariance(fit: EnergyFit, num_observations: int, config: CalibConfig
-                       ) -> tuple[np.ndarray, np.ndarray, dict[str, str]]:
-    """The energy fit's covariance, with roll, pitch and z widened to reprojection's where
-    reprojection alone leaves them unconstrained (std over calib.weak_*): there the energy's
-    information rests on the learnt beam alone and no independent measurement checks it. Measured
-    on the paper preset with every target at one height: energy claimed pitch 0.11 deg and z
-    0.5 cm and was 3.1 deg and 5 cm off; reprojection's 0.52 deg and 5.2 cm flag them.
+                       ) -> tuple[np.ndarray, np.ndarray, dict[str, str], tuple[str, ...]]:
+    """The energy fit's covariance, with roll, pitch or z widened (and flagged) where the energy fit
+    and reprojection alone disagree on it by more than DISAGREE_STD of reprojection's std: one of
+    them is wrong and nothing says which. Measured on the paper preset (3 scenes x 12 stops):
+    normal scenes reach 2.8 (7 fits); every target at one height, pitch 4.4, where energy claimed
+    0.11 deg and was 3.1 deg off. Widening wherever reprojection alone is weak was tried and
+    dropped: that is where the energy is worth having (tests' generator, 60 observations:
+    reprojection 1.3 deg, energy 0.04 deg and 0.03-0.05 deg off).
     Returns (cov, std, {parameter: why it was widened}, parameters to flag whatever their std)."""
     cov = np.array(fit.covariance, dtype=float)
     std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
@@ -918,35 +920,21 @@ def _honest_covariance(fit: EnergyFit, num_observations: int, config: CalibConfi
     if not fit.used_energy:
         return cov, std, notes, ()
     std_rep = np.sqrt(np.clip(np.diag(fit.covariance_rep), 0.0, None))
-    limits = np.array([config.weak_angle_std_deg] * 3 + [config.weak_translation_std_m] * 3)
-    scale = np.ones(6)
-    for i in (0, 1, 5):
-        if not np.isfinite(std_rep[i]) or (std_rep[i] > limits[i] and std_rep[i] > std[i]):
-            scale[i] = std_rep[i] / max(std[i], 1e-12) if np.isfinite(std_rep[i]) else np.inf
-            unit = "deg" if i < 3 else "m"
-            notes[PARAMETER_NAMES[i]] = (f"; reprojection alone leaves it at that, and the energy model's own "
-                                         f"{std[i]:.3g} {unit} rests on the learnt beam alone: the targets' geometry "
-                                         "(one height, one range, or few) does not constrain it")
-    # The energy disagreeing with reprojection on one of these axes by more than DISAGREE_STD of
-    # reprojection's std: one of them is wrong, and nothing says which (measured, paper preset:
-    # normal scenes reach 2.8; every target at one height, pitch 4.4 with energy 3.1 deg off).
     xyz_e, rpy_e = transform_to_xyz_rpy(fit.T_radar_lidar)
     xyz_r, rpy_r = transform_to_xyz_rpy(fit.T_rep)
     diff = np.abs(np.concatenate([rpy_e - rpy_r, xyz_e - xyz_r]))
-    forced = []
+    scale = np.ones(6)
     for i in (0, 1, 5):
-        if PARAMETER_NAMES[i] not in notes and np.isfinite(std_rep[i]) and diff[i] > DISAGREE_STD * std_rep[i]:
+        if np.isfinite(std_rep[i]) and diff[i] > DISAGREE_STD * std_rep[i]:
             unit = "deg" if i < 3 else "m"
             scale[i] = max(diff[i], std_rep[i]) / max(std[i], 1e-12)
-            forced.append(PARAMETER_NAMES[i])
             notes[PARAMETER_NAMES[i]] = (f"; the energy fit and reprojection alone disagree on it by {diff[i]:.3g} {unit}, "
                                          f"{diff[i] / std_rep[i]:.1f} times reprojection's std: the targets' geometry "
                                          "(one height, one range, or few) does not constrain it")
     if notes:
-        with np.errstate(invalid="ignore"):
-            cov = cov * scale[:, None] * scale[None, :]
+        cov = cov * scale[:, None] * scale[None, :]
         std = std * scale
-    return cov, std, notes, tuple(forced)
+    return cov, std, notes, tuple(notes)
 
 
 def _rep_residuals(problem: CalibrationProblem, fit: EnergyFit) -> tuple[np.ndarray, np.ndarray]:
@@ -1001,6 +989,11 @@ def calibrate_energy(problem: CalibrationProblem, config: CalibConfig | None = N
         ids += ", ..." if len(rejection.observations) > 20 else ""
         warnings.append(f"energy: rejected {len(rejection.observations)} outlier observations and refitted without "
                         f"them (obs_id {ids}; the report lists why)")
+    from radcal.calib.checks import initial_guess_warning
+
+    far = initial_guess_warning(problem.T_radar_lidar_initial, T)
+    if far:
+        warnings.append(far)
     if fit_problem.num_observations < MIN_OBSERVATIONS:
         warnings.append(f"only {fit_problem.num_observations} observations (need {MIN_OBSERVATIONS}): too few to estimate "
                         "the noise and check the fit, so no parameter is constrained; collect more stops")
