@@ -64,3 +64,19 @@ def test_a_run_killed_in_a_stage_resumes_to_the_same_result(quick_dataset, tmp_p
     assert not [p for p in run.rglob("*") if p.name.endswith(".tmp")], "temporary files left behind"
     for path in run.rglob("*.json"):
         json.loads(path.read_text())  # every artefact whole
+
+
+@pytest.mark.slow
+def test_fewer_targets_found_than_declared_is_a_warning_naming_the_scene(quick_dataset, tmp_path):
+    import re
+    import shutil
+
+    dataset = tmp_path / "four"
+    shutil.copytree(quick_dataset, dataset)
+    yml = dataset / "dataset.yaml"
+    yml.write_text(yml.read_text().replace("count: 3", "count: 4"))  # the scenes hold 3
+    out = subprocess.run([sys.executable, "-m", "radcal.cli", "run", str(dataset), "--out", str(tmp_path / "run"),
+                          "--to", "targets"], env=_env(), capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    found = re.findall(r"warning: (scene_0[01]): found (\d) of 4 targets \(\d+ candidates passed the shape gates\)", out.stdout)
+    assert [s for s, _ in found] == ["scene_00", "scene_01"] and all(int(n) <= 3 for _, n in found)
