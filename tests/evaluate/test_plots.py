@@ -87,3 +87,16 @@ def test_the_report_holds_the_elevation_pattern_and_fig_10(energy_run):
     # without an energy result the section says so rather than drawing an empty axes
     bare = build_report(ReportInput(results={"mlp": mlp}, problem=problem))
     assert _section_png(bare.html, "elevation-pattern").std() > 5
+
+
+def test_fig_9_names_its_abscissa():
+    examples = [{"obs_id": k, "distance_m": [0.1, 0.3, 0.5], "measured": [90.0, 40.0, 5.0], "predicted": [88.0, 42.0, 6.0]}
+                for k in range(2)]
+    fig, ax = plots.new_figure()
+    plots.plot_regression_examples(ax[0, 0], examples)
+    assert ax[0, 0].get_xlabel() == "distance from the radar's target centre (m), one group per target"
+    plots.figure_png(fig)
+    fig, ax = plots.new_figure()
+    plots.plot_regression_examples(ax[0, 0], [{k: v for k, v in e.items() if k != "distance_m"} for e in examples])
+    assert ax[0, 0].get_xlabel() == "samples around each target (ordered)"
+    plots.figure_png(fig)

@@ -13,7 +13,7 @@ def register(app: typer.Typer) -> None:
     def report(
         run: Path = typer.Argument(..., help="Run folder (radcal run / calibrate / demo output) holding result.json files."),
         out: Optional[Path] = typer.Option(None, "--out", "-o", help="HTML file to write (default RUN/report.html)."),
-        config: Optional[str] = typer.Option(None, "--config", help="Configuration the verdict speaks of (default: mlp+ray, else the best there is)."),
+        config: Optional[str] = typer.Option(None, "--config", help="Configuration the verdict speaks of (default: energy, else mlp+ray, mlp, rep+ray, rep)."),
         force: bool = typer.Option(False, "--force", help="Overwrite an existing report."),
     ) -> None:
         """Write one self-contained HTML report of a calibration run, with report.csv and report.json beside it."""

@@ -184,12 +184,14 @@ def plot_regression_examples(ax: Axes, examples: Sequence[Mapping[str, Any]] | N
     if not examples:
         return not_available(ax, title, "not available for this run\n(no MLP configuration, or no examples in its result)")
     offset = 0.0
+    keys = set()
     for k, ex in enumerate(list(examples)[:max_examples]):
         measured = np.asarray(ex.get("measured", []), dtype=float)
         predicted = np.asarray(ex.get("predicted", []), dtype=float)
         if measured.size == 0 or measured.shape != predicted.shape:
             continue
         abscissa_key = next((key for key in ("elevation_deg", "distance_m") if key in ex), None)
+        keys.add(abscissa_key)
         if abscissa_key is not None:
             x = np.asarray(ex[abscissa_key], dtype=float)
         else:
@@ -200,7 +202,9 @@ def plot_regression_examples(ax: Axes, examples: Sequence[Mapping[str, Any]] | N
         ax.scatter(xs, measured[order], s=6, color=colour, alpha=0.5)
         ax.plot(xs, predicted[order], color=colour, lw=1.5, label=f"obs {ex.get('obs_id', k)}")
         offset = float(xs.max()) + (xs.max() - xs.min()) * 0.15 + 1.0
-    ax.set_xlabel("samples around each target (ordered)")
+    what = {"distance_m": "distance from the radar's target centre (m)", "elevation_deg": "elevation (deg)"}
+    ax.set_xlabel(f"{what[keys.pop()]}, one group per target" if len(keys) == 1 and None not in keys
+                  else "samples around each target (ordered)")
     ax.set_ylabel("energy")
     ax.set_title(title + "\n(dots measured, lines predicted)", fontsize=10)
     ax.legend(fontsize=7)
