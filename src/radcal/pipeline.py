@@ -61,7 +61,10 @@ def _noop(stage: str, text: str) -> None:
 
 
 def _mat(T: Any) -> list[list[float]]:
-    return np.asarray(T, dtype=float).round(12).tolist()
+    # Unrounded: JSON floats read back exactly, so a resumed run's later stages see the same bits
+    # as the run that wrote them (rounded to 12 decimals, the radar stage's predictions moved by
+    # 1e-13 and the calibration after them by more).
+    return np.asarray(T, dtype=float).tolist()
 
 
 def _dump_json(path: Path, doc: Any) -> None:

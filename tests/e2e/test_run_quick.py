@@ -91,3 +91,25 @@ def test_end_to_end_accuracy_within_1p5x_of_the_direct_problem(quick_dataset, fr
     rot_direct, t_direct = _error(direct.T_radar_lidar, direct_problem.T_radar_lidar_true)
     print(f"run: {rot_ours:.3f} deg {t_ours:.4f} m; direct: {rot_direct:.3f} deg {t_direct:.4f} m")
     assert rot_ours + t_ours / 0.05 <= 1.5 * (rot_direct + t_direct / 0.05)
+
+
+@pytest.mark.slow
+def test_two_runs_give_the_same_bytes_and_a_resumed_calibration_the_same_extrinsic(quick_dataset, frontend_run, tmp_path):
+    """`radcal run` is bit-reproducible (MapConfig.num_threads = 1, radcal.frontend.registration):
+    a second run of the same dataset writes the same artefacts, and its calibration is the same
+    whether computed in the run or resumed from the problem files (`--from calibrate`).
+
+    A short `rep` calibration stands in for the default `energy` one (45 s under load): what is
+    checked is that both start from the same bits, which does not depend on the loss.
+    """
+    from radcal.config import CalibConfig, RunConfig
+    from radcal.pipeline import run_pipeline
+
+    config = RunConfig(calib=CalibConfig(loss="rep", iterations=30, rep_warmup_iterations=0))
+    second = tmp_path / "second"
+    full = run_pipeline(quick_dataset, second, config, to_stage="calibrate").result
+    for rel in ("stops/stops.json", "map/maps.json", "map/scene_00.npy", "map/scene_01.npy", "targets/targets.json",
+                "radar/detections.json", "problem/observations.csv", "problem/samples.csv", "problem/problem.yaml"):
+        assert (second / rel).read_bytes() == (frontend_run / rel).read_bytes(), rel
+    resumed = run_pipeline(quick_dataset, second, config, from_stage="calibrate", to_stage="calibrate").result
+    np.testing.assert_array_equal(resumed.T_radar_lidar, full.T_radar_lidar)

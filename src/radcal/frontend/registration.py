@@ -386,7 +386,10 @@ def _build_scene_map(
         infos = [_information(sweeps[e.source], sweeps[e.target], e.T_target_source, config) for e in edges]
         poses = optimise_pose_graph(poses, edges, infos, config)
     order = list(poses)
-    T = np.stack([poses[s] for s in order]) if order else np.zeros((0, 4, 4))
+    # C order, as load_maps gives it back: Open3D's poses are Fortran-ordered, and numpy's matmul
+    # on the two layouts rounds differently, so a resumed run's targets and radar stages would
+    # differ from a full run's in the last bits.
+    T = np.ascontiguousarray(np.stack([poses[s] for s in order])) if order else np.zeros((0, 4, 4))
     fitness, rmse = _final_quality(sweeps, poses, edges, config)
     points = _dense_map(sweeps, poses, config)
     return SceneMap(scene, tuple(order), T, fitness, rmse, points, tuple(dropped), tuple(edges), config.icp_backend)
