@@ -208,7 +208,7 @@ BENCHES = (
            "--crb-variants", "", "--mlp-variants", "guess_5deg_30cm"),
           ("--preset", "quick", "--seeds", "1", "--variants", "half_stops", "--methods", "initial,rep,rep+ray,baseline-2d",
            "--crb-variants", "", "--set", "iterations=40"), render_accuracy),
-    Bench("stages", "Speed and memory per stage", "bench_stages.py", ("--mc", "rep:100,mlp:10"),
+    Bench("stages", "Speed and memory per stage", "bench_stages.py", ("--mc", "rep:100,mlp:100,energy:100"),
           ("--preset", "quick", "--configs", "rep,mlp", "--mc", "rep:8", "--set", "iterations=40",
            "--set", "rep_warmup_iterations=20", "--set", "network_warmup_iterations=10"), render_stages, uses_dataset=True),
     Bench("registration", "Registration back ends", "bench_registration.py", ("--pairs", "12"),
