@@ -3,10 +3,10 @@ The default `energy` result must name the parameters the data do not constrain (
 uncertainty) rather than print confident numbers.
 
 Measured (paper preset seed 0, 3 scenes x 12 stops; |error| and reported 1-sigma):
-- one height (every reflector 1.0 m up): pitch 3.09 deg off; before this check energy claimed
-  0.11 deg; now 2.2 deg and flagged (energy and reprojection disagree by 4.6 rep std). z (5.0 cm
-  off, claims 0.48 cm) and roll (0.43 deg off, claims 0.04) are NOT flagged: not met.
-  (`rep` flags pitch and z there: 0.52 deg, 5.2 cm.)
+- one height (every reflector 1.0 m up): energy was 3.09 deg off in pitch, 0.43 deg in roll and
+  5.0 cm in z while claiming 0.11 deg, 0.04 deg and 0.48 cm. Energy and reprojection alone disagree
+  on pitch by 4.6 rep std, so roll, pitch and z are now widened (0.83 deg, 2.2 deg, 7.4 cm) and
+  flagged. (`rep` itself flags pitch and z there: 0.52 deg, 5.2 cm.)
 - one range (9-12 m): `rep` flags roll and z (0.52 deg, 5.6 cm); `energy` constrains them and is
   honest about it (roll 0.047 deg off at 1-sigma 0.052, z 1.3 cm at 2.9 cm): nothing to flag, and
   the test asserts every error within 3 of its reported std instead.
@@ -26,7 +26,7 @@ from radcal.sim import simulate_problem
 
 SMALL = {"scenes": 3, "stops": 12}
 CASES = {
-    "one_height": ({"target_height_m": [1.0, 1.0], **SMALL}, {"pitch"}),
+    "one_height": ({"target_height_m": [1.0, 1.0], **SMALL}, {"roll", "pitch", "z"}),
     "few": ({"scenes": 1, "targets": 2, "stops": 3}, {"roll", "pitch", "yaw", "x", "y", "z"}),
 }
 
@@ -44,7 +44,7 @@ def test_the_result_names_the_unconstrained_parameters(case):
     if case == "few":
         assert any(w.startswith("only 4 observations (need 10): too few") for w in result.warnings)
     else:
-        assert any("does not constrain it" in w for w in result.warnings)
+        assert any(w.startswith("pitch is barely constrained") and "disagree on it by" in w for w in result.warnings)
 
 
 @pytest.mark.slow

@@ -906,9 +906,10 @@ from the residuals (4 observations: every std came out 2-30x too small on the pa
 
 def _honest_covariance(fit: EnergyFit, num_observations: int, config: CalibConfig
                        ) -> tuple[np.ndarray, np.ndarray, dict[str, str], tuple[str, ...]]:
-    """The energy fit's covariance, with roll, pitch or z widened (and flagged) where the energy fit
-    and reprojection alone disagree on it by more than DISAGREE_STD of reprojection's std: one of
-    them is wrong and nothing says which. Measured on the paper preset (3 scenes x 12 stops):
+    """The energy fit's covariance, with roll, pitch or z flagged where the energy fit and
+    reprojection alone disagree on it by more than DISAGREE_STD of reprojection's std (one of them
+    is wrong and nothing says which), and then all three widened to at least reprojection's std and
+    the difference (the fit is coupled: wrong in one, suspect in all). Measured on the paper preset (3 scenes x 12 stops):
     normal scenes reach 2.8 (7 fits); every target at one height, pitch 4.4, where energy claimed
     0.11 deg and was 3.1 deg off. Widening wherever reprojection alone is weak was tried and
     dropped: that is where the energy is worth having (tests' generator, 60 observations:
@@ -924,17 +925,24 @@ def _honest_covariance(fit: EnergyFit, num_observations: int, config: CalibConfi
     xyz_r, rpy_r = transform_to_xyz_rpy(fit.T_rep)
     diff = np.abs(np.concatenate([rpy_e - rpy_r, xyz_e - xyz_r]))
     scale = np.ones(6)
+    disagree = [i for i in (0, 1, 5) if np.isfinite(std_rep[i]) and diff[i] > DISAGREE_STD * std_rep[i]]
+    if disagree:  # a coupled fit that is wrong in one of them is suspect in all three
+        for i in (0, 1, 5):
+            scale[i] = max(std[i], std_rep[i], diff[i]) / max(std[i], 1e-12)
+    for i in disagree:
+        unit = "deg" if i < 3 else "m"
+        notes[PARAMETER_NAMES[i]] = (f"; the energy fit and reprojection alone disagree on it by {diff[i]:.3g} {unit}, "
+                                     f"{diff[i] / std_rep[i]:.1f} times reprojection's std: the targets' geometry "
+                                     "(one height, one range, or few) does not constrain it")
     for i in (0, 1, 5):
-        if np.isfinite(std_rep[i]) and diff[i] > DISAGREE_STD * std_rep[i]:
-            unit = "deg" if i < 3 else "m"
-            scale[i] = max(diff[i], std_rep[i]) / max(std[i], 1e-12)
-            notes[PARAMETER_NAMES[i]] = (f"; the energy fit and reprojection alone disagree on it by {diff[i]:.3g} {unit}, "
-                                         f"{diff[i] / std_rep[i]:.1f} times reprojection's std: the targets' geometry "
-                                         "(one height, one range, or few) does not constrain it")
+        if disagree and i not in disagree:
+            notes[PARAMETER_NAMES[i]] = (f"; widened to reprojection's std and the difference of the two fits: they "
+                                         f"disagree on {', '.join(PARAMETER_NAMES[j] for j in disagree)}, so the coupled "
+                                         "energy fit is not trusted here either")
     if notes:
         cov = cov * scale[:, None] * scale[None, :]
         std = std * scale
-    return cov, std, notes, tuple(notes)
+    return cov, std, notes, tuple(PARAMETER_NAMES[i] for i in disagree)
 
 
 def _rep_residuals(problem: CalibrationProblem, fit: EnergyFit) -> tuple[np.ndarray, np.ndarray]:
