@@ -216,3 +216,30 @@ def test_a_scene_folder_without_lidar_or_radar(tmp_path, capsys):
     (root / "scene_01" / "radar").rmdir()
     err = _inspect_error(capsys, root)
     assert "scene 'scene_01' has no radar/ folder" in err
+
+
+def test_a_stop_whose_frames_do_not_register_is_dropped_with_a_warning(tmp_path, capsys):
+    """A warning and a correct continuation: two IMU stops whose lidar sweeps are unrelated noise;
+    the second cannot register to the first, so it is left out and said so (the run goes on)."""
+    rng = np.random.default_rng(0)
+    writer = DatasetWriter(tmp_path / "ds", DatasetConfig())
+    for t0 in (1_100_000, 1_350_000, 2_200_000, 2_450_000):
+        writer.add_radar("scene_00", make_radar_scan(t0 + np.arange(8) * 100, np.arange(8) * 700,
+                                                     rng.integers(0, 255, (8, 20)), range_resolution_m=0.0438))
+    for t0 in range(1_000_000, 2_800_000, 100_000):
+        writer.add_lidar("scene_00", LidarFrame(t0, rng.normal(size=(2000, 3)) * 10, rng.random(2000)))
+    t = 800_000 + np.arange(2200) * 1000
+    moving = (t > 1_600_000) & (t < 2_000_000)  # one drive between two rests
+    gyro = np.zeros((len(t), 3))
+    gyro[moving, 2] = 0.5
+    acc = np.zeros((len(t), 3))
+    acc[:, 2] = 9.81
+    acc[moving, 0] = 1.0
+    writer.write_imu("scene_00", ImuData(t, gyro, acc))
+    root = writer.close()
+    cfg = tmp_path / "run.yaml"
+    cfg.write_text("stops:\n  verify_with_lidar: false\n")  # random sweeps never look still
+    assert main(["run", str(root), "--out", str(tmp_path / "run"), "--to", "map", "--config", str(cfg)]) == 0
+    out = " ".join(capsys.readouterr().out.split())
+    assert "warning: scene_00 stop 1: dropped, it does not register to any earlier stop (best fitness" in out
+    assert "map: scene_00 1 registered" in out
