@@ -93,8 +93,10 @@ def _config(sets: list[str]):
 
 def _init_worker() -> None:
     import torch
+    from threadpoolctl import threadpool_limits
 
     torch.set_num_threads(1)
+    threadpool_limits(limits=1)  # one thread of everything per worker: the workers fill the cores
 
 
 def run_task(preset: str, variant: str, seed: int, methods: list[str], sets: list[str], crb: bool) -> dict:

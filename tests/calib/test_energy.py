@@ -73,6 +73,10 @@ def test_without_samples_it_falls_back_to_reprojection_and_says_why():
     assert result.warnings[0] == "energy: fell back to reprojection only: the problem has no radar samples (samples.csv)"
     assert result.extras["energy"]["used_energy"] is False
     assert np.allclose(result.T_radar_lidar, np.array(result.extras["T_radar_lidar_rep"]))
+    # reprojection alone cannot be trusted on roll, pitch and z, whatever its curvature says
+    assert {"roll", "pitch", "z"} <= set(result.uncertainty.poorly_constrained)
+    assert any(w.startswith("pitch is barely constrained") and w.endswith(en.FALLBACK_NOTE + ")")
+               for w in result.warnings)
 
 
 @pytest.mark.slow

@@ -48,6 +48,18 @@ def test_the_result_names_the_unconstrained_parameters(case):
 
 
 @pytest.mark.slow
+def test_one_height_where_the_energy_falls_back_still_flags_roll_pitch_and_z():
+    # seed 1: the guard finds the energy uninformative; reprojection alone was 27 cm off in z at a
+    # curvature std of 4.5 cm, which the threshold alone did not flag
+    problem = simulate_problem(None, "paper", 1, scene=CASES["one_height"][0])
+    result = calibrate(problem, CalibConfig())
+    if result.extras["energy"]["used_energy"]:
+        pytest.fail("seed 1 was chosen because the energy falls back on it; pick another seed")
+    assert {"roll", "pitch", "z"} <= set(result.uncertainty.poorly_constrained)
+    assert any(w.startswith("energy: fell back to reprojection only: ") for w in result.warnings)
+
+
+@pytest.mark.slow
 def test_one_range_energy_std_covers_its_errors():
     problem = simulate_problem(None, "paper", 0, scene={"target_range_m": [9.0, 12.0], "target_spread_m": 2.0, **SMALL})
     result = calibrate(problem, CalibConfig())

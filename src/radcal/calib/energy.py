@@ -898,6 +898,13 @@ def elevation_pattern(fit: EnergyFit, problem: CalibrationProblem, cfg: EnergyCo
     return out
 
 
+FALLBACK_NOTE = ("; the energy was not usable, so it rests on reprojection alone, which sees roll, pitch and z "
+                 "only through the slant range of the targets' small elevations: a second-order effect whose "
+                 "curvature overstates what it knows")
+"""Why a fallback flags roll, pitch and z whatever their curvature std: measured, reprojection's pitch
+error on the paper preset (5 seeds) is up to 6 times its curvature std (1.5 deg against 0.25), and with
+every target at one height (issue 9, seed 1) its z was 27 cm off at a curvature std of 4.5 cm."""
+
 DISAGREE_STD = 3.5
 MIN_OBSERVATIONS = 10
 """Fewer observations leave 2K - 6 residual degrees of freedom, too few for noise levels estimated
@@ -957,6 +964,21 @@ def calibrate_energy(problem: CalibrationProblem, config: CalibConfig | None = N
                      progress: Callable[[int, int], None] | None = None) -> CalibrationResult:
     """Calibrate with the `energy` configuration; returns a CalibrationResult (loss "energy").
 
+    The solver runs with one BLAS thread: its least-squares steps are SVDs of small Jacobians,
+    where OpenBLAS's threads cost more than they give. Measured (paper preset, every target at
+    one height, seed 0): 2.1 s on one thread against 3.3 s on two; two such calibrations side by
+    side, 2.1 s each against 11.7 s (and up to 165 s inside `make bench`'s two workers).
+    """
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _calibrate_energy(problem, config, progress)
+
+
+def _calibrate_energy(problem: CalibrationProblem, config: CalibConfig | None,
+                      progress: Callable[[int, int], None] | None) -> CalibrationResult:
+    """calibrate_energy's work (see there for extras).
+
     extras: "elevation_pattern" ({elevation_deg, gain_db, true_gain_db where known,
     observation_elevation_deg, observation_gain_db}), "energy" (noise levels, beam centre,
     guard figures, which fit was returned), "T_radar_lidar_rep" (the reprojection stage's result),
@@ -983,6 +1005,10 @@ def calibrate_energy(problem: CalibrationProblem, config: CalibConfig | None = N
     from radcal.calib.uncertainty import weak_parameters
 
     poorly = [n for n in PARAMETER_NAMES if n in weak_parameters(std, config) or n in disagree]
+    if not fit.used_energy:  # reprojection alone: its curvature overstates roll, pitch and z
+        for name in ("roll", "pitch", "z"):
+            weak_notes[name] = FALLBACK_NOTE
+        poorly = [n for n in PARAMETER_NAMES if n in poorly or n in ("roll", "pitch", "z")]
     if fit_problem.num_observations < MIN_OBSERVATIONS:
         poorly = PARAMETER_NAMES
     unc = Uncertainty(std=std, ci95_low=est - _Z95 * std, ci95_high=est + _Z95 * std, source="curvature",
