@@ -201,11 +201,9 @@ BENCHES = (
            "initial,rep,mlp,mlp+ray,rep+ray,baseline-2d,baseline-persic", "--set", "iterations=40",
            "--set", "rep_warmup_iterations=20", "--set", "network_warmup_iterations=10"), render_accuracy),
     Bench("accuracy_variants", "Accuracy on harder variants of the paper preset", "bench_accuracy.py",
-          # The MLP configurations cost ~75 s CPU per paper-size problem, three times all the others together:
-          # on every variant they alone would take ~20 of make bench's 30 minutes on 2 cores, so they run on
-          # the variant that tests them most (a poor initial guess: DESIGN.md's pinned-rotation failure).
+          # every method on every variant: the MLP configurations cost ~7 s a problem since the 8-sample defaults
           ("--seeds", "5", "--variants", "half_stops,radar_noise_x2,guess_5deg_30cm,flat_targets,beam_1deg,beam_3deg",
-           "--crb-variants", "", "--mlp-variants", "guess_5deg_30cm"),
+           "--crb-variants", ""),
           ("--preset", "quick", "--seeds", "1", "--variants", "half_stops", "--methods", "initial,rep,rep+ray,baseline-2d",
            "--crb-variants", "", "--set", "iterations=40"), render_accuracy),
     Bench("stages", "Speed and memory per stage", "bench_stages.py", ("--mc", "rep:100,mlp:100,energy:100"),
