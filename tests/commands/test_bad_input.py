@@ -202,6 +202,17 @@ def test_pcd_with_an_unknown_field_type(tmp_path, capsys):
     assert "PCD field 'intensity' has unknown type F of size 3" in _inspect_error(capsys, path)
 
 
+def test_dataset_yaml_without_a_required_key(tmp_path, capsys):
+    import yaml
+
+    root = _tiny_dataset(tmp_path / "ds", np.random.default_rng(0), imu=False)
+    doc = yaml.safe_load((root / "dataset.yaml").read_text())
+    del doc["radar"]["range_resolution_m"]
+    (root / "dataset.yaml").write_text(yaml.safe_dump(doc))
+    assert (f"{root / 'dataset.yaml'}: missing required key 'radar.range_resolution_m' (metres per range bin of "
+            "your radar; no default is safe)") in _inspect_error(capsys, root)
+
+
 def test_a_scene_folder_without_lidar_or_radar(tmp_path, capsys):
     rng = np.random.default_rng(0)
     import yaml

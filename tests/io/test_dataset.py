@@ -150,6 +150,21 @@ def test_misspelt_key_in_dataset_yaml(tmp_path, rng):
     assert str(root / "dataset.yaml") in str(info.value)
 
 
+@pytest.mark.parametrize("section,key", [("radar", "range_resolution_m"), ("targets", "circumradius_m"),
+                                         ("initial_guess", "xyz_m"), ("initial_guess", "rpy_deg")])
+def test_a_required_key_missing_from_dataset_yaml(tmp_path, rng, section, key):
+    import yaml
+
+    root, *_ = _write(tmp_path, rng)
+    doc = yaml.safe_load((root / "dataset.yaml").read_text())
+    del doc[section][key]
+    (root / "dataset.yaml").write_text(yaml.safe_dump(doc))
+    with pytest.raises(ConfigError) as info:
+        open_dataset(root)
+    assert str(info.value).startswith(f"{root / 'dataset.yaml'}: missing required key '{section}.{key}' (")
+    assert str(info.value).endswith("; no default is safe)")
+
+
 def test_scene_without_lidar_folder(tmp_path, rng):
     root, *_ = _write(tmp_path, rng)
     for p in (root / "scene_01" / "lidar").iterdir():

@@ -297,11 +297,30 @@ class Dataset:
         return (self.root / GROUND_TRUTH_YAML).is_file()
 
 
+REQUIRED_KEYS: dict[tuple[str, str], str] = {
+    ("radar", "range_resolution_m"): "metres per range bin of your radar",
+    ("targets", "circumradius_m"): "centre-to-tip distance of your reflector, docs/target.md",
+    ("initial_guess", "xyz_m"): "T_radar_lidar's translation from a tape measure or CAD",
+    ("initial_guess", "rpy_deg"): "T_radar_lidar's roll, pitch, yaw from a tape measure or CAD",
+}
+"""dataset.yaml keys without a safe default: the models give them values (the simulator's and a
+Navtech CTS350-X's) for code that builds a config, but a user's dataset that left one out would be
+calibrated silently wrong (a wrong bin size scales every range)."""
+
+
+def _check_required_keys(raw: object, path: Path) -> None:
+    doc = raw if isinstance(raw, dict) else {}
+    for (section, key), what in REQUIRED_KEYS.items():
+        block = doc.get(section)
+        if not isinstance(block, dict) or key not in block:
+            raise ConfigError(f"missing required key '{section}.{key}' ({what}; no default is safe)", path)
+
+
 def open_dataset(root: str | Path) -> Dataset:
     """Open a dataset folder of format v1: reads dataset.yaml and checks the scene folders only.
 
     Raises DatasetError (missing folder or dataset.yaml, a scene without radar/ or lidar/) or
-    ConfigError (a misspelt or invalid key in dataset.yaml), naming the file.
+    ConfigError (a misspelt or invalid key in dataset.yaml, or a missing required one), naming the file.
     """
     root = Path(root)
     if not root.exists():
@@ -311,7 +330,9 @@ def open_dataset(root: str | Path) -> Dataset:
     config_path = root / DATASET_YAML
     if not config_path.is_file():
         raise DatasetError(f"no {DATASET_YAML} here: not a radcal dataset folder (format radcal-dataset/1)", root)
-    config = load_config(DatasetConfig, config_path)
+    raw = read_yaml(config_path)
+    config = validate_config(DatasetConfig, raw, config_path)
+    _check_required_keys(raw, config_path)
     if config.scenes is not None:
         scenes = tuple(config.scenes)
         for scene in scenes:
