@@ -898,10 +898,9 @@ def elevation_pattern(fit: EnergyFit, problem: CalibrationProblem, cfg: EnergyCo
     return out
 
 
-FALLBACK_NOTE = ("; the energy was not usable, so it rests on reprojection alone, which sees roll, pitch and z "
-                 "only through the slant range of the targets' small elevations: a second-order effect whose "
-                 "curvature overstates what it knows")
-"""Why a fallback flags roll, pitch and z whatever their curvature std: measured, reprojection's pitch
+FALLBACK_NOTE = "; reprojection alone, whose curvature overstates roll, pitch and z"
+"""Why a fallback flags roll, pitch and z whatever their curvature std: reprojection sees them only
+through the slant range of the targets' small elevations, a second-order effect. Measured, its pitch
 error on the paper preset (5 seeds) is up to 6 times its curvature std (1.5 deg against 0.25), and with
 every target at one height (issue 9, seed 1) its z was 27 cm off at a curvature std of 4.5 cm."""
 
