@@ -64,7 +64,7 @@ def test_demo_writes_run_and_report_and_prints_the_headline(stand_ins, tmp_path,
     assert stand_ins["simulate"] == ("paper", 0)
     assert stand_ins["calibrate_one"] == ["energy"]
     # the MLP configurations are calibrated once; the cheap ones get the Monte Carlo
-    assert sorted(stand_ins["monte_carlo"]) == ["energy", "rep", "rep+ray"]
+    assert sorted(stand_ins["monte_carlo"]) == ["energy", "mlp", "mlp+ray", "rep", "rep+ray"]
     for name in [*OFFSETS, "energy"]:
         doc = json.loads((out / "calibrate" / name.replace("+", "_") / "result.json").read_text())
         runs = (doc.get("monte_carlo") or {}).get("runs") or []

@@ -35,10 +35,11 @@ DEMO_SIM_OVERRIDES: dict[str, Any] = {"lidar": {"columns": 1024}, "scene": {"sto
 # 5 scenes x 7 stops x 3 targets gives about 100 observations, the paper's 104 pairs; the preset's
 # 20 stops per scene give about 280, which costs three times the optimiser time for the demo.
 DEMO_PROBLEM_OVERRIDES: dict[str, Any] = {"scene": {"stops": 7}}
-# The paper's MLP configurations cost ~100x the others per run, so the demo's Monte Carlo (the
-# boxplots and the intervals) covers rep, rep+ray and energy; the MLP ones are calibrated once.
-DEMO_NO_MC = frozenset({"mlp", "mlp+ray"})
-DEMO_MC_RUNS = 10  # an mlp Monte Carlo run costs about 18 CPU s on the 275-observation paper problem (BENCHMARKS.md)
+# Configurations the demo's Monte Carlo leaves out. None since the MLP's 8-sample defaults: a
+# 100-run Monte Carlo of mlp takes 155 s on the 276-observation paper problem (BENCHMARKS.md), so
+# the demo's 10 runs of each on ~100 observations add seconds, and Fig. 8 shows all five.
+DEMO_NO_MC: frozenset[str] = frozenset()
+DEMO_MC_RUNS = 10
 # What `--path auto` (and `make demo`) runs: the full pipeline. Measured on an idle 2-core machine
 # (2026-12-13): 107 s in all (simulate 29 s, pipeline 36 s, the five configurations 25 s, the
 # Monte Carlo 11 s), within the 5-minute budget.
@@ -184,9 +185,8 @@ def _calibrate_configs(problem, folder: Path, seed: int, mc_runs: int, say: Call
         cheap = {n: r for n, r in results.items() if n not in DEMO_NO_MC}
         with_mc, how = _with_monte_carlo(problem, cheap, config, mc, say)
         results.update(with_mc)
-        steps.append(f"Monte Carlo of {', '.join(cheap)}: {how} in {time.perf_counter() - t:.0f} s "
-                     f"(none for {', '.join(sorted(DEMO_NO_MC))}: an MLP run costs ~100x an energy run; "
-                     "`radcal calibrate PROBLEM --loss mlp --monte-carlo 100` runs it)")
+        left_out = f" (none for {', '.join(sorted(DEMO_NO_MC))})" if DEMO_NO_MC else ""
+        steps.append(f"Monte Carlo of {', '.join(cheap)}: {how} in {time.perf_counter() - t:.0f} s{left_out}")
     for name, res in results.items():
         _write_result(res, folder / name.replace("+", "_"))
     return steps
