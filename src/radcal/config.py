@@ -253,7 +253,7 @@ class EnergyConfig(StrictModel):
     min_mainlobe_observations: int = Field(8, ge=1)  # guard: fewer -> reprojection only
     max_energy_std_db: float = Field(6.0, gt=0)  # guard: a worse fit -> reprojection only
     max_consistency_chi2: float = Field(200.0, gt=0)  # guard: a gross contradiction of rep (its own model errors reach ~50)
-    min_information_gain: float = Field(1.5, ge=1)  # guard: roll/pitch/z std must shrink this much
+    min_information_gain: float = Field(1.2, ge=1)  # guard: roll/pitch/z std must shrink this much (radcal.calib.energy)
     passes: int = Field(2, ge=1)  # refits with the noise levels re-estimated from the residuals
     # parts that can be switched off, for the ablation (each True/as set is the measured best)
     beam_shape: Literal["spline", "gaussian"] = "spline"  # learnt shape, or a Gaussian of learnt width

@@ -46,7 +46,13 @@ with the reason in the warnings, when the problem has no samples, too few observ
 main lobe, the energy does not follow the model (robust std above `max_energy_std_db`), the energy
 fit contradicts the reprojection (chi-square of the difference under the reprojection covariance
 above `max_consistency_chi2`), or the energy adds no information (roll, pitch and z std not
-`min_information_gain` times smaller than reprojection's).
+`min_information_gain` times smaller than reprojection's). That threshold is 1.2, not more:
+reprojection's curvature std is itself optimistic (its 95% intervals cover 0.73 of the time on
+the paper preset), so a modest ratio already means real information. Measured: on `make demo`'s
+99 observations the gain was 1.44; at the former 1.5 the result fell back to reprojection, 0.21 /
+0.29 deg off in roll / pitch and 0.95 cm in z, while the energy fit was 0.05 / 0.01 deg and
+0.19 cm; on the 35 benchmark problems (paper and six variants, 5 seeds) 1.2 and 1.5 decide the
+same everywhere.
 
 Decided by measurement (benchmarks/bench_energy.py, BENCHMARKS.md "energy"):
 - the sidelobe floor and the staging are what the fit cannot do without (removing either puts
