@@ -63,12 +63,12 @@ def test_demo_writes_run_and_report_and_prints_the_headline(stand_ins, tmp_path,
     assert "error vs ground truth:" in text and f"report: {(out / 'report.html').resolve()}" in text
     assert stand_ins["simulate"] == ("paper", 0)
     assert stand_ins["calibrate_one"] == ["energy"]
-    # the MLP configurations are calibrated once; the cheap ones get the Monte Carlo
+    # every configuration gets the Monte Carlo
     assert sorted(stand_ins["monte_carlo"]) == ["energy", "mlp", "mlp+ray", "rep", "rep+ray"]
     for name in [*OFFSETS, "energy"]:
         doc = json.loads((out / "calibrate" / name.replace("+", "_") / "result.json").read_text())
         runs = (doc.get("monte_carlo") or {}).get("runs") or []
-        assert len(runs) == (0 if name in demo.DEMO_NO_MC else 5), name
+        assert len(runs) == 5, name
     tables = json.loads((out / "report.json").read_text())
     assert sorted(r["config"] for r in tables["values"]) == sorted(["initial", *OFFSETS, "energy", "ground truth"])
     assert tables["primary"] == "energy"

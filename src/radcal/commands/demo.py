@@ -8,7 +8,7 @@ It runs the newest end-to-end path that works (and says which):
 2. problem: `radcal.sim.simulate_problem` (the simulator's direct problem, no front end);
 
 then, either way, `radcal.calib.calibrate_all` for the paper's four configurations, radcal's
-`energy` configuration, and a small Monte Carlo of the cheap ones on the problem. `--path auto` picks DEMO_AUTO_PATH.
+`energy` configuration, and a small Monte Carlo of each on the problem. `--path auto` picks DEMO_AUTO_PATH.
 
 Either way it writes DIR/report.html (and report.csv, report.json) and prints the headline numbers.
 Budget: at most 5 minutes on 2 cores.
@@ -35,10 +35,9 @@ DEMO_SIM_OVERRIDES: dict[str, Any] = {"lidar": {"columns": 1024}, "scene": {"sto
 # 5 scenes x 7 stops x 3 targets gives about 100 observations, the paper's 104 pairs; the preset's
 # 20 stops per scene give about 280, which costs three times the optimiser time for the demo.
 DEMO_PROBLEM_OVERRIDES: dict[str, Any] = {"scene": {"stops": 7}}
-# Configurations the demo's Monte Carlo leaves out. None since the MLP's 8-sample defaults: a
-# 100-run Monte Carlo of mlp takes 155 s on the 276-observation paper problem (BENCHMARKS.md), so
-# the demo's 10 runs of each on ~100 observations add seconds, and Fig. 8 shows all five.
-DEMO_NO_MC: frozenset[str] = frozenset()
+# The Monte Carlo covers every configuration since the MLP's 8-sample defaults: a 100-run Monte
+# Carlo of mlp takes 155 s on the 276-observation paper problem (BENCHMARKS.md), so the demo's 10
+# runs of each on ~100 observations add seconds, and Fig. 8 shows all five.
 DEMO_MC_RUNS = 10
 # What `--path auto` (and `make demo`) runs: the full pipeline. Measured on an idle 2-core machine
 # (2026-12-13): 107 s in all (simulate 29 s, pipeline 36 s, the five configurations 25 s, the
@@ -182,11 +181,9 @@ def _calibrate_configs(problem, folder: Path, seed: int, mc_runs: int, say: Call
         say(f"Monte Carlo, {mc_runs} runs per configuration")
         t = time.perf_counter()
         mc = MonteCarloConfig(runs=mc_runs, fraction=0.5, seed=seed)
-        cheap = {n: r for n, r in results.items() if n not in DEMO_NO_MC}
-        with_mc, how = _with_monte_carlo(problem, cheap, config, mc, say)
+        with_mc, how = _with_monte_carlo(problem, results, config, mc, say)
+        steps.append(f"Monte Carlo of {', '.join(results)}: {how} in {time.perf_counter() - t:.0f} s")
         results.update(with_mc)
-        left_out = f" (none for {', '.join(sorted(DEMO_NO_MC))})" if DEMO_NO_MC else ""
-        steps.append(f"Monte Carlo of {', '.join(cheap)}: {how} in {time.perf_counter() - t:.0f} s{left_out}")
     for name, res in results.items():
         _write_result(res, folder / name.replace("+", "_"))
     return steps
