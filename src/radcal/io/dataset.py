@@ -27,7 +27,7 @@ import yaml
 from numpy.typing import NDArray
 from pydantic import Field
 
-from radcal.config import DatasetConfig, StrictModel, dump_config, load_config, read_yaml, validate_config
+from radcal.config import DatasetConfig, StrictModel, dump_config, read_yaml, validate_config
 from radcal.errors import ConfigError, DatasetError, SensorFileError
 from radcal.io.atomic import prepare_output_dir, write_bytes_atomic, write_text_atomic
 from radcal.io.lidar_files import LIDAR_SUFFIXES, read_lidar, write_lidar_bin
