@@ -14,12 +14,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
-import subprocess
 import time
 from pathlib import Path
 
 import numpy as np
+
+from _common import machine_info
 
 from radcal.calib import calibrate
 from radcal.calib.baselines import persic_two_step, planar_fit
@@ -27,16 +27,6 @@ from radcal.config import CalibConfig, MonteCarloConfig
 from radcal.evaluate.montecarlo import monte_carlo
 from radcal.geometry import transform_to_xyz_rpy
 from radcal.types import LOSS_NAMES, PARAMETER_NAMES
-
-
-def _machine() -> dict:
-    try:
-        model = subprocess.run(["lscpu"], capture_output=True, text=True).stdout
-        model = next((ln.split(":", 1)[1].strip() for ln in model.splitlines() if ln.startswith("Model name")), "")
-    except OSError:
-        model = platform.processor()
-    return {"nproc": os.cpu_count(), "cpu": model, "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
-            "torch_threads": __import__("torch").get_num_threads(), "load_avg_start": os.getloadavg()}
 
 
 def _truth(problem) -> np.ndarray:
@@ -81,7 +71,7 @@ def main() -> None:
 
     config = _set(CalibConfig(), args.sets)
     losses = args.losses.split(",")
-    report = {"benchmark": "calibrate", "machine": _machine(), "config": config.model_dump(), "seeds": {}}
+    report = {"benchmark": "calibrate", "machine": {**machine_info(), "torch_threads": __import__("torch").get_num_threads()}, "config": config.model_dump(), "seeds": {}}
     problems = {}
     for seed in range(args.first_seed, args.first_seed + args.seeds):
         problem = simulate_problem(None, "paper", seed)
@@ -121,7 +111,7 @@ def main() -> None:
             report["monte_carlo"][name] = {"runs": runs, "wall_s": round(wall, 1), "cpu_s": round(cpu, 1),
                                            "std": dict(zip(PARAMETER_NAMES, np.round(mcr.uncertainty.std, 4).tolist()))}
             print(json.dumps({"monte_carlo": name, **report["monte_carlo"][name]}), flush=True)
-    report["machine"]["load_avg_end"] = os.getloadavg()
+    report["machine"]["load_avg_end"] = round(os.getloadavg()[0], 1)
     text = json.dumps(report, indent=1)
     if args.out:
         Path(args.out).write_text(text + "\n")

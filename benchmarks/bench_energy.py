@@ -19,14 +19,13 @@ import json
 import math
 import os
 import pickle
-import platform
-import subprocess
 import sys
 import time
-from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
+
+from _common import machine_info
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests" / "calib"))
@@ -53,16 +52,6 @@ ABLATION = {  # the energy configuration with one part removed
 }
 SCALE = np.array([1, 1, 1, 100, 100, 100.0])  # degrees, cm
 AXES = ("roll_deg", "pitch_deg", "yaw_deg", "x_cm", "y_cm", "z_cm")
-
-
-def _machine() -> dict:
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=False).stdout
-        cpu = next((ln.split(":", 1)[1].strip() for ln in out.splitlines() if ln.startswith("Model name")), "")
-    except OSError:
-        cpu = platform.processor()
-    return {"nproc": os.cpu_count(), "cpu": cpu, "torch_threads": int(os.environ.get("OMP_NUM_THREADS", "0") or 0),
-            "date": datetime.now(timezone.utc).strftime("%Y-%m-%d %H:%M UTC")}
 
 
 def _problem(source: str, beam: str, seed: int, cache: Path | None):
@@ -172,7 +161,7 @@ def main() -> None:
                 entry["crb_" + model] = dict(zip(AXES, bound.round(4).tolist()))
                 entry["rmse_over_crb"] = dict(zip(AXES, (np.sqrt((E**2).mean(0)) / bound).round(2).tolist()))
             summary[beam][name] = entry
-    out = {"benchmark": "bench_energy", "source": args.source, "seeds": args.seeds, "machine": _machine(),
+    out = {"benchmark": "bench_energy", "source": args.source, "seeds": args.seeds, "machine": {**machine_info(), "torch_threads": int(os.environ.get("OMP_NUM_THREADS", "0") or 0)},
            "summary": summary, "runs": rows}
     text = json.dumps(out, indent=1)
     print(text)

@@ -19,7 +19,6 @@ import os
 import platform
 import resource
 import shutil
-import subprocess
 import sys
 import tempfile
 import time
@@ -27,14 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-
-def _machine() -> dict:
-    model = ""
-    try:
-        model = next(line.split(":", 1)[1].strip() for line in subprocess.run(["lscpu"], capture_output=True, text=True).stdout.splitlines() if "Model name" in line)
-    except Exception:
-        pass
-    return {"nproc": os.cpu_count(), "cpu": model, "python": platform.python_version(), "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime())}
+from _common import machine_info
 
 
 def _extrinsic_error(T, T_true) -> dict:
@@ -103,7 +95,7 @@ def main() -> None:
     from radcal.pipeline import run_pipeline
 
     tmp = Path(tempfile.mkdtemp(prefix="bench_frontend_"))
-    report: dict = {"benchmark": "frontend", "preset": args.preset, "seed": args.seed, "machine": _machine()}
+    report: dict = {"benchmark": "frontend", "preset": args.preset, "seed": args.seed, "machine": {**machine_info(), "python": platform.python_version()}}
     try:
         dataset_root = args.dataset
         if dataset_root is None:

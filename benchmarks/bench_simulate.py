@@ -10,20 +10,12 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
 import shutil
-import subprocess
 import tempfile
 import time
 from pathlib import Path
 
-
-def _cpu_model() -> str:
-    try:
-        out = subprocess.run(["lscpu"], capture_output=True, text=True, check=False).stdout
-        return next((line.split(":", 1)[1].strip() for line in out.splitlines() if line.startswith("Model name")), platform.processor())
-    except OSError:
-        return platform.processor()
+from _common import machine_info
 
 
 def main() -> None:
@@ -68,7 +60,7 @@ def main() -> None:
             "dataset_mb": round(size / 1e6, 1),
             "problem_observations": problem.num_observations,
             "problem_samples": 0 if problem.sample_energy is None else len(problem.sample_energy),
-            "machine": {"nproc": os.cpu_count(), "cpu": _cpu_model(), "date": time.strftime("%Y-%m-%d"),
+            "machine": {"nproc": os.cpu_count(), "cpu": machine_info()["cpu"], "date": time.strftime("%Y-%m-%d"),
                         "load_average_1min_after": round(os.getloadavg()[0], 1)},
         }
         print(json.dumps(result, indent=2))

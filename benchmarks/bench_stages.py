@@ -31,25 +31,26 @@ from pathlib import Path
 from _common import machine_info
 
 
-def _rss_now_mb() -> float:
+def _status_mb(key: str) -> float | None:
+    """A memory line of /proc/self/status (e.g. VmRSS, VmHWM) in MB; None where there is none."""
     try:
         for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
+            if line.startswith(f"{key}:"):
                 return round(int(line.split()[1]) / 1024, 1)
     except OSError:
         pass
-    return float("nan")
+    return None
+
+
+def _rss_now_mb() -> float:
+    mb = _status_mb("VmRSS")
+    return float("nan") if mb is None else mb
 
 
 def _peak_rss_mb() -> float:
     """This process's peak RSS: VmHWM (ru_maxrss would carry the parent's peak across exec)."""
-    try:
-        for line in Path("/proc/self/status").read_text().splitlines():
-            if line.startswith("VmHWM:"):
-                return round(int(line.split()[1]) / 1024, 1)
-    except OSError:
-        pass
-    return round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+    mb = _status_mb("VmHWM")
+    return round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1) if mb is None else mb
 
 
 def _calib_config(sets: list[str], loss: str | None = None):
