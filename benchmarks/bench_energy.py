@@ -49,6 +49,9 @@ ABLATION = {  # the energy configuration with one part removed
     "-beam from data (nominal)": {"beam_from_data": False},
     "-beam ray hinge": {"beam_ray": False},
     "-guard": {"guard": False},
+    "-sidelobes (0.3 dB everywhere)": {"beam_smoothness": 0.3},
+    "-stiff main lobe (3 dB everywhere)": {"beam_stiff_halfwidths": 0.0},
+    "-stiff first pass": {"stiff_first_pass": False},
 }
 SCALE = np.array([1, 1, 1, 100, 100, 100.0])  # degrees, cm
 AXES = ("roll_deg", "pitch_deg", "yaw_deg", "x_cm", "y_cm", "z_cm")

@@ -243,7 +243,9 @@ class EnergyConfig(StrictModel):
     range_exponent: float = Field(4.0, gt=0)  # received power ~ r^-exponent (radar equation)
     beam_half_width_deg: float = Field(8.0, gt=0)  # the learnt elevation pattern spans +- this
     beam_knot_spacing_deg: float = Field(0.3, gt=0, description='Knot spacing of the learnt elevation pattern (P-spline).')
-    beam_smoothness: float = Field(0.3, gt=0)  # prior std (dB) of the third differences of the knots
+    beam_smoothness: float = Field(3.0, gt=0)  # prior std (dB) of the knots' third differences outside the main lobe (sidelobes, nulls)
+    beam_mainlobe_smoothness: float = Field(0.3, gt=0)  # the same over the main lobe, and everywhere in the first joint pass
+    beam_stiff_halfwidths: float = Field(3.0, ge=0)  # the main lobe for that prior: |el| within this many half-beams
     rcs_order: int = Field(6, ge=0)  # Fourier order of the reflector's RCS against aspect azimuth
     rcs_prior_db: float = Field(1.5, gt=0)  # prior std of each RCS Fourier coefficient
     robust_scale: float = Field(2.5, gt=0)  # Cauchy scale of the energy residuals, in their std
@@ -260,6 +262,7 @@ class EnergyConfig(StrictModel):
     beam_floor: bool = True  # the sidelobe floor of the elevation pattern
     robust: bool = True  # Cauchy on the energy residuals (False: least squares)
     rep_first: bool = True  # staging: reprojection alone first, then the joint fit
+    stiff_first_pass: bool = True  # the first joint pass holds the whole pattern at beam_mainlobe_smoothness
     beam_from_data: bool = True  # initialise the beam's centre and width from the data
     guard: bool = True  # fall back to reprojection where the energy is uninformative
     reject_outliers_std: float = Field(6.0, ge=0)  # refit without observations whose range/azimuth residual exceeds this many robust std (0: off; radcal.calib.outliers)

@@ -11,7 +11,8 @@ el_k = asin(p_k,z / R_k)) its peak power in dB is modelled as
 - G: the radar's two-way elevation pattern in dB, learnt: a cubic B-spline M(el) on knots
   `beam_knot_spacing_deg` apart (a P-spline: its third differences have a Gaussian prior, so a
   parabola in dB, i.e. a Gaussian beam, costs nothing and everything else is allowed as the data
-  asks), combined with a learnt sidelobe floor F: G = 10 log10(10^(M/10) + 10^(F/10)), anchored
+  asks; stiff over the main lobe, loose outside it where sidelobes and nulls are, and no sidelobe
+  above -6 dB), combined with a learnt sidelobe floor F: G = 10 log10(10^(M/10) + 10^(F/10)), anchored
   so that its peak is 0 dB (the amplitudes carry the level). Its centre is free: a beam tilted
   off the radar's mechanical plane is a constant elevation offset, which a rotation (sinusoidal
   in azimuth) and a height (1/R) cannot mimic, so it does not leak into the extrinsic;
@@ -63,6 +64,19 @@ Decided by measurement (benchmarks/bench_energy.py, BENCHMARKS.md "energy"):
   than 6 cm off): Cauchy at 1.5 std (`rep_robust_scale`) beat 3.0 and 1.0 over 20 problems;
 - the consistency guard's threshold is 200, not a 99.9% quantile: reprojection's own model
   errors on simulated data reach a chi-square of ~50 where the energy fit is right;
+- the learnt pattern must bend outside the main lobe and start where its gradient lives: with
+  the third differences' prior at 0.3 dB everywhere and the knots started at -80 dB (under the
+  floor), a sinc beam's -26 dB sidelobes were fitted as floor (energy residual std 4.2 dB, z
+  median 0.68 cm, worst 1.44 cm on the paper preset, 5 seeds). Loose (3 dB) everywhere, from
+  -40 dB: 1.4 dB and 0.30 cm, but on weak geometry (every target at one range) the free main
+  lobe skewed to absorb a 6 cm z error that its curvature put at 1.1 cm, and one height went
+  2 deg wrong in pitch unflagged. So the main lobe (|el| within `beam_stiff_halfwidths` = 3
+  half-beams) stays at 0.3 dB, the first joint pass is stiff everywhere (a pattern free to bend
+  at once bends to the reprojection stage's pitch error), and sidelobes are capped at -6 dB (a
+  bump far out otherwise took the peak's place). Measured, 20 problems (4 beams x 5 seeds): z
+  median 0.18-0.39 cm on every beam (sinc 0.18, worst 0.59), roll/pitch/yaw/x/y as before; on
+  the tests' generator (12 problems) as before except asymmetric pitch (worst 0.16 against 0.10);
+  the weak-geometry cases are flagged or honest again (tests/calib/test_weak_geometry.py);
 - the free beam centre (a tilted antenna) is what bounds z: its Cramer-Rao bound with a learnt
   beam is 2-4x the known-beam one (radcal.calib.crb).
 - the Jacobian is written out in numpy (`_NumpyModel`, checked against torch autodiff in the
@@ -93,6 +107,13 @@ _LN10_10 = math.log(10.0) / 10.0
 _Z95 = 1.959963984540054
 _FOUR_LN2 = 4.0 * math.log(2.0)
 _TWO_WAY_GAUSS_DB = 20.0 * math.log10(math.e) * _FOUR_LN2  # two-way Gaussian: -this (el/bw)^2 dB
+_FLOOR_INIT_DB = -45.0  # the learnt floor's start
+_SIDELOBE_CAP_DB = -6.0  # two-way: a uniform aperture's first sidelobe is -26.5 dB
+# The learnt pattern's knots start no lower than this: a knot far under the floor has no gradient
+# (the floor hides it) and stays there, so sidelobes above the floor were never learnt. Measured
+# (paper preset, sinc beam, 5 seeds): knots started at -80 dB fitted the -26 dB sidelobes as floor,
+# energy residual std 4.2 dB, z median 0.68 cm; from -40 dB: 1.4 dB and 0.30 cm (-50 dB: 0.28 cm).
+_KNOT_INIT_MIN_DB = _FLOOR_INIT_DB + 5.0
 
 
 # --- the data: each observation's peak power ----------------------------------------------------
@@ -234,6 +255,22 @@ class EnergyLayout:
         return sum(self.sizes.values())
 
 
+def knot_smoothness_db(layout: EnergyLayout, cfg: EnergyConfig, half_beam_deg: float, smoothness_db: float
+                       ) -> np.ndarray:
+    """(num_knots - 3,) prior std (dB) of each third difference of the knots: `smoothness_db`
+    outside the main lobe (sidelobes and nulls need the spline to bend there), the stiffer
+    `beam_mainlobe_smoothness` over it (|el| within `beam_stiff_halfwidths` half-beams)."""
+    centres = layout.knot_x0_deg + layout.knot_h_deg * (np.arange(layout.num_knots - 3) + 0.5)
+    inner = np.abs(centres) <= cfg.beam_stiff_halfwidths * half_beam_deg
+    return np.where(inner, min(cfg.beam_mainlobe_smoothness, smoothness_db), smoothness_db)
+
+
+def _outer_grid(grid_deg: np.ndarray, half_beam_deg: float) -> np.ndarray:
+    """Beyond three half-beams no sidelobe may rise above _SIDELOBE_CAP_DB: where the pattern is
+    free to bend, a bump far out otherwise takes the peak's place and the anchor."""
+    return np.abs(grid_deg) > 3.0 * half_beam_deg
+
+
 def beam_gain_db(theta: torch.Tensor, layout: EnergyLayout, el_deg: torch.Tensor, floor: bool = True) -> torch.Tensor:
     """G(el) in dB (two-way, peak about 0) at elevations el_deg, with and without its floor."""
     sl = layout.slices()
@@ -322,12 +359,15 @@ def residuals(theta: torch.Tensor, layout: EnergyLayout, data: EnergyData, cfg: 
     if not layout.gaussian:
         c = theta[sl["knots"]]
         d3 = c[3:] - 3 * c[2:-1] + 3 * c[1:-2] - c[:-3]
-        prior.append(d3 / cfg.beam_smoothness)
+        prior.append(d3 / torch.as_tensor(knot_smoothness_db(layout, cfg, data.half_beam_deg, cfg.beam_smoothness),
+                                          dtype=theta.dtype))
         # the anchor: the pattern's peak is 0 dB (the amplitudes carry the level)
         grid = torch.linspace(layout.knot_x0_deg, layout.knot_x0_deg + layout.knot_h_deg * (layout.num_knots - 3), 241,
                               dtype=theta.dtype)
         main = beam_gain_db(theta, layout, grid, floor=False)
         prior.append((torch.logsumexp(main * 5.0, 0) / 5.0)[None] / 0.01)
+        outer = torch.as_tensor(_outer_grid(grid.numpy(), data.half_beam_deg))
+        prior.append(torch.relu(main[outer] - _SIDELOBE_CAP_DB) / 0.1)
     if layout.rcs_order:
         prior.append(theta[sl["rcs"]] / cfg.rcs_prior_db)
     prior.append((theta[sl["floor"]] + 45.0) / 15.0)  # a weak prior: floors are -30 to -60 dB two-way
@@ -428,6 +468,8 @@ class _NumpyModel:
             for i in range(n - 3):
                 D[i, i : i + 4] = [-1, 3, -3, 1]
             self.D3 = D
+            self.d3_sigma = knot_smoothness_db(layout, cfg, self.half_beam, cfg.beam_smoothness)
+            self.outer = _outer_grid(self.grid, self.half_beam)
         m = np.arange(1, layout.rcs_order + 1)
         self.rcs_features = np.concatenate([np.cos(self.aspect[:, None] * m), np.sin(self.aspect[:, None] * m)], 1)
 
@@ -537,9 +579,9 @@ class _NumpyModel:
         pr, pj = [], []
         if not L.gaussian:
             c_k = theta[sl["knots"]]
-            pr.append(self.D3 @ c_k / cfg.beam_smoothness)
+            pr.append(self.D3 @ c_k / self.d3_sigma)
             J = np.zeros((self.D3.shape[0], P))
-            J[:, sl["knots"]] = self.D3 / cfg.beam_smoothness
+            J[:, sl["knots"]] = self.D3 / self.d3_sigma[:, None]
             pj.append(J)
             M = self.B_grid @ c_k
             m0 = M.max()
@@ -547,6 +589,11 @@ class _NumpyModel:
             pr.append(np.array([(m0 + np.log(sm.sum()) / 5) / 0.01]))
             J = np.zeros((1, P))
             J[0, sl["knots"]] = (sm / sm.sum()) @ self.B_grid / 0.01
+            pj.append(J)
+            over = M[self.outer] - _SIDELOBE_CAP_DB
+            pr.append(np.maximum(over, 0.0) / 0.1)
+            J = np.zeros((int(self.outer.sum()), P))
+            J[:, sl["knots"]] = (over > 0)[:, None] * self.B_grid[self.outer] / 0.1
             pj.append(J)
         if L.rcs_order:
             pr.append(theta[sl["rcs"]] / cfg.rcs_prior_db)
@@ -757,8 +804,8 @@ def _init_beam(theta: np.ndarray, layout: EnergyLayout, data: EnergyData, cfg: E
         theta[sl["gauss"]] = [c, math.log(bw)]
     else:
         knots = layout.knot_x0_deg + layout.knot_h_deg * (np.arange(layout.num_knots) - 1)
-        theta[sl["knots"]] = np.maximum(-_TWO_WAY_GAUSS_DB * ((knots - c) / bw) ** 2, -80.0)
-    theta[sl["floor"]] = -45.0
+        theta[sl["knots"]] = np.maximum(-_TWO_WAY_GAUSS_DB * ((knots - c) / bw) ** 2, _KNOT_INIT_MIN_DB)
+    theta[sl["floor"]] = _FLOOR_INIT_DB
     return theta
 
 
@@ -798,8 +845,12 @@ def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None) -
     free[layout.slices()["amplitude"]] = seen
     nfev = 0
     out: dict = {}
+    # the first pass holds the pattern stiff (nearly a Gaussian in dB): a pattern free to bend at
+    # once bends to fit the reprojection stage's roll/pitch error instead of correcting it
+    stiff = cfg.model_copy(update={"beam_smoothness": min(cfg.beam_mainlobe_smoothness, cfg.beam_smoothness)})
     for p in range(cfg.passes):
-        theta, out = _solve(theta, layout, data, cfg, w, free, robust=_robust(cfg))
+        first = stiff if p == 0 and cfg.stiff_first_pass else cfg
+        theta, out = _solve(theta, layout, data, first, w, free, robust=_robust(cfg))
         nfev += out["nfev"]
         res = out["residuals"]
         K = problem.num_observations
