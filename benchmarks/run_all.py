@@ -134,8 +134,10 @@ def render_accuracy(r: dict) -> str:
     if "issue11_energy_median" in aims:
         per = aims["issue11_energy_median"]["per_variant"]
         out.append("Issue 11 aim for `energy` (median roll/pitch 0.1 deg, yaw 0.02 deg, x/y 0.3 cm, z 0.5 cm; no axis worse "
-                   "than `rep` on any seed): " + "; ".join(f"{v}: {'met' if e['met'] else 'not met'}, {e['axes_worse_than_rep']} "
-                                                           "seed-axes worse than rep" for v, e in per.items()) + ".")  # fmt: skip
+                   "than `rep` on any seed): " + "; ".join(
+                       f"{v}: medians {'met' if e['met'] else 'not met'}, no seed worse "
+                       + ("met" if e["axes_worse_than_rep"] == 0 else f"not met ({e['axes_worse_than_rep']} seed-axes worse than rep)")
+                       for v, e in per.items()) + ".")  # fmt: skip
     m = r["machine"]
     out.append(f"\n{r['wall_s']:.0f} s wall in {m['jobs']} processes of 1 torch thread each.")
     return "\n".join(out)

@@ -168,7 +168,7 @@ def cramer_rao_bound(
         if beam == "learnt":
             knots = [pos[i] for i in range(sl["knots"].start, sl["knots"].stop)]
             model_np = en._NumpyModel(layout, data, cfg)
-            Dk = model_np.D3 / cfg.beam_smoothness
+            Dk = model_np.D3 / model_np.d3_sigma[:, None]  # stiff over the main lobe, as the fit
             prior[np.ix_(knots, knots)] += Dk.T @ Dk
             # the anchor (peak at 0 dB) removes the amplitude / pattern-level degeneracy
             M = model_np.B_grid @ theta_n[sl["knots"]]
