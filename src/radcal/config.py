@@ -273,7 +273,7 @@ class CalibConfig(StrictModel):
     """The paper's optimiser (section III-C); defaults are the paper's."""
 
     # energy is the default because BENCHMARKS.md (bench_accuracy, paper preset, 5 seeds) measured it
-    # 10-100x closer than every paper configuration in roll, pitch and z and on par in x, y, yaw.
+    # 9-150x closer than every paper configuration in roll and pitch, 3-30x in z, and on par in x, y, yaw.
     loss: str = Field("energy", description="Loss configuration: energy (radcal's, the default) or the paper's rep, mlp, mlp+ray, rep+ray.")
     iterations: int = Field(400, ge=1)  # of the final (joint) stage; radcal.calib.optimize says why
     w_rep: float = Field(1000.0, ge=0, description='Weight of the reprojection loss (paper: 1000).')

@@ -109,10 +109,15 @@ def load_stops(folder: Path) -> dict:
     return out
 
 
+def _save_npy(tmp: Path, array: np.ndarray) -> None:
+    with open(tmp, "wb") as f:  # closed (flushed) before write_with_atomic moves it into place
+        np.save(f, array)
+
+
 def save_maps(folder: Path, maps: dict) -> None:
     doc = {}
     for scene, m in maps.items():
-        write_with_atomic(folder / f"{scene}.npy", lambda tmp, m=m: np.save(open(tmp, "wb"), m.points))
+        write_with_atomic(folder / f"{scene}.npy", lambda tmp, m=m: _save_npy(tmp, m.points))
         doc[scene] = {
             "stop_index": list(m.stop_index),
             "T_scene_lidar": [_mat(T) for T in m.T_scene_lidar],
