@@ -56,10 +56,12 @@ the paper preset), so a modest ratio already means real information. Measured: o
 same everywhere.
 
 Decided by measurement (benchmarks/bench_energy.py, BENCHMARKS.md "energy"):
-- the sidelobe floor and the staging are what the fit cannot do without (removing either puts
-  roll and pitch errors of 0.6-1.4 degree on some seeds); the learnt shape matters where the
-  beam is not Gaussian; the RCS model halves the energy residual where clutter is low (1.4 to
-  0.7 dB on the tests' generator) and is neutral otherwise;
+- on the tests' generator (~100 observations) staging and the floor are what the fit cannot do
+  without (without staging pitch is 2.8 deg off on one seed, without the floor z 10 cm); on the
+  paper preset (~250) the learnt shape (z worst 1.5 cm as a Gaussian), the sidelobes (3.3 cm)
+  and robustness matter most; the RCS model halves the energy residual where clutter is low
+  (1.4 to 0.7 dB on the tests' generator) and takes z from 0.50 to 0.35 cm median on the paper
+  preset (BENCHMARKS.md, ablation);
 - the reprojection residuals of simulate_problem are heavy-tailed (16-31 of ~250 centres more
   than 6 cm off): Cauchy at 1.5 std (`rep_robust_scale`) beat 3.0 and 1.0 over 20 problems;
 - the consistency guard's threshold is 200, not a 99.9% quantile: reprojection's own model

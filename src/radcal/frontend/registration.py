@@ -383,8 +383,8 @@ def _build_scene_map(
         edges.append(best)
         if progress:
             progress(f"{scene}: registered stop {s} ({best.how}, fitness {best.fitness:.2f})")
-    for line in dropped:
-        log.warning(line)
+    for line in dropped:  # info, not warning: they travel in the map result, and the CLI prints them once
+        log.info(line)
     edges += _loop_closures(sweeps, poses, {(e.source, e.target) for e in edges}, config)
     if len(poses) > 2 and len(edges) >= len(poses):
         infos = [_information(sweeps[e.source], sweeps[e.target], e.T_target_source, config) for e in edges]

@@ -218,8 +218,8 @@ def find_stops(
                 )
                 continue
         stops.append(Stop(scene, len(stops), start, end, radar, lidar))
-    for r in rejected:
-        (log.warning if "moved" in r else log.info)(r)
+    for r in rejected:  # info: they travel in the result ("moved" ones as warnings), and the CLI prints them once
+        log.info(r)
     if not stops:
         warnings.append(f"{scene}: no stop found ({len(windows)} static windows by {method})")
     return StopsResult(scene, tuple(stops), method, tuple(windows), tuple(warnings), tuple(rejected))

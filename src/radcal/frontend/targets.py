@@ -334,6 +334,6 @@ def find_targets(
     # Stable ids: order by position (x, then y) so the id does not depend on fit order.
     fits.sort(key=lambda f: (round(float(f[1][0, 3]), 1), float(f[1][1, 3])))
     targets = tuple(TargetPose(scene, i, T, rmse, n) for i, (rmse, T, n) in enumerate(fits))
-    for w in warnings:
-        log.warning(w)
+    for w in warnings:  # info, not warning: they travel in the result, and the CLI prints them once
+        log.info(w)
     return SceneTargets(scene, targets, expected, len(cands), tuple(warnings))
