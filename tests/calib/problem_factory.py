@@ -15,6 +15,8 @@ tested on its own. Physics, kept simple but with the features that matter to the
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from radcal.geometry import invert_transform, make_transform, transform_from_xyz_rpy
@@ -148,3 +150,13 @@ def make_problem(
         metadata={"generator": "tests/calib/problem_factory.py", "seed": seed},
         **kw,
     )
+
+
+def edit_csv_cell(path: Path, line: int, column: str, value: str) -> None:
+    """Set one cell of a written problem's CSV file (line 1 is the header), for bad-input tests."""
+    lines = path.read_text().splitlines()
+    header = lines[0].split(",")
+    fields = lines[line - 1].split(",")
+    fields[header.index(column)] = value
+    lines[line - 1] = ",".join(fields)
+    path.write_text("\n".join(lines) + "\n")

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "calib"))
-from problem_factory import make_problem  # noqa: E402
+from problem_factory import edit_csv_cell, make_problem  # noqa: E402
 
 from radcal.cli import main
 from radcal.config import DatasetConfig
@@ -27,15 +27,6 @@ def _one_error_line(capsys) -> str:
     assert err.startswith("radcal: error: ") and err.count("\n") == 1, err
     assert "Traceback" not in err
     return err.strip()
-
-
-def _edit_csv(path: Path, line: int, column: str, value: str) -> None:
-    lines = path.read_text().splitlines()
-    header = lines[0].split(",")
-    fields = lines[line - 1].split(",")
-    fields[header.index(column)] = value
-    lines[line - 1] = ",".join(fields)
-    path.write_text("\n".join(lines) + "\n")
 
 
 @pytest.fixture
@@ -61,14 +52,14 @@ def test_problem_with_an_unknown_column(problem_dir, tmp_path, capsys):
 def test_problem_with_a_duplicate_id(problem_dir, tmp_path, capsys):
     path = problem_dir / "observations.csv"
     first = path.read_text().splitlines()[1].split(",")[0]
-    _edit_csv(path, 3, "obs_id", first)
+    edit_csv_cell(path, 3, "obs_id", first)
     assert _calibrate(problem_dir, tmp_path / "out") == 2
     assert _one_error_line(capsys) == f"radcal: error: {path}: line 3: duplicate obs_id {first} (first on line 2)"
 
 
 def test_problem_with_a_quaternion_that_is_not_unit(problem_dir, tmp_path, capsys):
     path = problem_dir / "observations.csv"
-    _edit_csv(path, 4, "lidar_qw", "3.0")
+    edit_csv_cell(path, 4, "lidar_qw", "3.0")
     assert _calibrate(problem_dir, tmp_path / "out") == 2
     err = _one_error_line(capsys)
     assert err.startswith(f"radcal: error: {path}: line 4: lidar quaternion (qx,qy,qz,qw) = [")

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "calib"))
-from problem_factory import make_problem  # noqa: E402
+from problem_factory import edit_csv_cell, make_problem  # noqa: E402
 
 from radcal.errors import OutputExistsError, ProblemError
 from radcal.io.problem import read_problem, write_problem
@@ -54,16 +54,6 @@ def test_write_refuses_to_overwrite_without_force(tmp_path, problem):
     write_problem(problem, tmp_path / "p", force=True)
 
 
-def _edit(folder: Path, name: str, line: int, column: str, value: str) -> None:
-    path = folder / name
-    lines = path.read_text().splitlines()
-    header = lines[0].split(",")
-    fields = lines[line - 1].split(",")
-    fields[header.index(column)] = value
-    lines[line - 1] = ",".join(fields)
-    path.write_text("\n".join(lines) + "\n")
-
-
 @pytest.mark.parametrize(
     ("name", "line", "column", "value", "message"),
     [
@@ -77,7 +67,7 @@ def _edit(folder: Path, name: str, line: int, column: str, value: str) -> None:
 )
 def test_bad_rows_name_the_file_and_the_line(tmp_path, problem, name, line, column, value, message):
     write_problem(problem, tmp_path / "p")
-    _edit(tmp_path / "p", name, line, column, value)
+    edit_csv_cell(tmp_path / "p" / name, line, column, value)
     with pytest.raises(ProblemError) as info:
         read_problem(tmp_path / "p")
     assert message in str(info.value)

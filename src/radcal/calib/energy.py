@@ -111,6 +111,7 @@ _FOUR_LN2 = 4.0 * math.log(2.0)
 _TWO_WAY_GAUSS_DB = 20.0 * math.log10(math.e) * _FOUR_LN2  # two-way Gaussian: -this (el/bw)^2 dB
 _FLOOR_INIT_DB = -45.0  # the learnt floor's start
 _SIDELOBE_CAP_DB = -6.0  # two-way: a uniform aperture's first sidelobe is -26.5 dB
+_SIDELOBE_CAP_HALFWIDTHS = 3.0  # where the cap holds, independent of beam_stiff_halfwidths (the ablation turns that off)
 # The learnt pattern's knots start no lower than this: a knot far under the floor has no gradient
 # (the floor hides it) and stays there, so sidelobes above the floor were never learnt. Measured
 # (paper preset, sinc beam, 5 seeds): knots started at -80 dB fitted the -26 dB sidelobes as floor,
@@ -257,20 +258,19 @@ class EnergyLayout:
         return sum(self.sizes.values())
 
 
-def knot_smoothness_db(layout: EnergyLayout, cfg: EnergyConfig, half_beam_deg: float, smoothness_db: float
-                       ) -> np.ndarray:
-    """(num_knots - 3,) prior std (dB) of each third difference of the knots: `smoothness_db`
+def knot_smoothness_db(layout: EnergyLayout, cfg: EnergyConfig, half_beam_deg: float) -> np.ndarray:
+    """(num_knots - 3,) prior std (dB) of each third difference of the knots: `beam_smoothness`
     outside the main lobe (sidelobes and nulls need the spline to bend there), the stiffer
     `beam_mainlobe_smoothness` over it (|el| within `beam_stiff_halfwidths` half-beams)."""
     centres = layout.knot_x0_deg + layout.knot_h_deg * (np.arange(layout.num_knots - 3) + 0.5)
     inner = np.abs(centres) <= cfg.beam_stiff_halfwidths * half_beam_deg
-    return np.where(inner, min(cfg.beam_mainlobe_smoothness, smoothness_db), smoothness_db)
+    return np.where(inner, min(cfg.beam_mainlobe_smoothness, cfg.beam_smoothness), cfg.beam_smoothness)
 
 
 def _outer_grid(grid_deg: np.ndarray, half_beam_deg: float) -> np.ndarray:
-    """Beyond three half-beams no sidelobe may rise above _SIDELOBE_CAP_DB: where the pattern is
-    free to bend, a bump far out otherwise takes the peak's place and the anchor."""
-    return np.abs(grid_deg) > 3.0 * half_beam_deg
+    """Beyond _SIDELOBE_CAP_HALFWIDTHS half-beams no sidelobe may rise above _SIDELOBE_CAP_DB: where
+    the pattern is free to bend, a bump far out otherwise takes the peak's place and the anchor."""
+    return np.abs(grid_deg) > _SIDELOBE_CAP_HALFWIDTHS * half_beam_deg
 
 
 def beam_gain_db(theta: torch.Tensor, layout: EnergyLayout, el_deg: torch.Tensor, floor: bool = True) -> torch.Tensor:
@@ -361,7 +361,7 @@ def residuals(theta: torch.Tensor, layout: EnergyLayout, data: EnergyData, cfg: 
     if not layout.gaussian:
         c = theta[sl["knots"]]
         d3 = c[3:] - 3 * c[2:-1] + 3 * c[1:-2] - c[:-3]
-        prior.append(d3 / torch.as_tensor(knot_smoothness_db(layout, cfg, data.half_beam_deg, cfg.beam_smoothness),
+        prior.append(d3 / torch.as_tensor(knot_smoothness_db(layout, cfg, data.half_beam_deg),
                                           dtype=theta.dtype))
         # the anchor: the pattern's peak is 0 dB (the amplitudes carry the level)
         grid = torch.linspace(layout.knot_x0_deg, layout.knot_x0_deg + layout.knot_h_deg * (layout.num_knots - 3), 241,
@@ -470,7 +470,7 @@ class _NumpyModel:
             for i in range(n - 3):
                 D[i, i : i + 4] = [-1, 3, -3, 1]
             self.D3 = D
-            self.d3_sigma = knot_smoothness_db(layout, cfg, self.half_beam, cfg.beam_smoothness)
+            self.d3_sigma = knot_smoothness_db(layout, cfg, self.half_beam)
             self.outer = _outer_grid(self.grid, self.half_beam)
         m = np.arange(1, layout.rcs_order + 1)
         self.rcs_features = np.concatenate([np.cos(self.aspect[:, None] * m), np.sin(self.aspect[:, None] * m)], 1)
@@ -969,8 +969,7 @@ MIN_OBSERVATIONS = 10
 from the residuals (4 observations: every std came out 2-30x too small on the paper preset)."""
 
 
-def _honest_covariance(fit: EnergyFit, num_observations: int, config: CalibConfig
-                       ) -> tuple[np.ndarray, np.ndarray, dict[str, str], tuple[str, ...]]:
+def _honest_covariance(fit: EnergyFit) -> tuple[np.ndarray, np.ndarray, dict[str, str], tuple[str, ...]]:
     """The energy fit's covariance, with roll, pitch or z flagged where the energy fit and
     reprojection alone disagree on it by more than DISAGREE_STD of reprojection's std (one of them
     is wrong and nothing says which), and then all three widened to at least reprojection's std and
@@ -1058,7 +1057,8 @@ def _calibrate_energy(problem: CalibrationProblem, config: CalibConfig | None,
         fit = fit_energy(fit_problem, config)
         dr, daz = _rep_residuals(problem, fit)  # every observation's, the rejected ones included
     T = fit.T_radar_lidar
-    cov, std, weak_notes, disagree = _honest_covariance(fit, fit_problem.num_observations, config)
+    cov, std, weak_notes, disagree = _honest_covariance(fit)
+    too_few = fit_problem.num_observations < MIN_OBSERVATIONS
     est = np.concatenate([transform_to_xyz_rpy(T)[1], T[:3, 3]])
     from radcal.calib.uncertainty import weak_parameters
 
@@ -1067,7 +1067,7 @@ def _calibrate_energy(problem: CalibrationProblem, config: CalibConfig | None,
         for name in ("roll", "pitch", "z"):
             weak_notes[name] = FALLBACK_NOTE
         poorly = [n for n in PARAMETER_NAMES if n in poorly or n in ("roll", "pitch", "z")]
-    if fit_problem.num_observations < MIN_OBSERVATIONS:
+    if too_few:
         poorly = PARAMETER_NAMES
     unc = Uncertainty(std=std, ci95_low=est - _Z95 * std, ci95_high=est + _Z95 * std, source="curvature",
                       covariance=cov, poorly_constrained=tuple(poorly))
@@ -1086,7 +1086,7 @@ def _calibrate_energy(problem: CalibrationProblem, config: CalibConfig | None,
     far = initial_guess_warning(problem.T_radar_lidar_initial, T)
     if far:
         warnings.append(far)
-    if fit_problem.num_observations < MIN_OBSERVATIONS:
+    if too_few:
         warnings.append(f"only {fit_problem.num_observations} observations (need {MIN_OBSERVATIONS}): too few to estimate "
                         "the noise and check the fit, so no parameter is constrained; collect more stops")
     warnings += [f"{n} is barely constrained by the data (curvature std {s:.3g} {'deg' if i < 3 else 'm'}"
