@@ -1,13 +1,14 @@
 """Frozen dataclasses that cross stage boundaries.
 
 Arrays are numpy; shapes are given in the field comments (N points, A azimuths, B range bins,
-K observations, M samples). Frames and units follow DESIGN.md: metres, radians, seconds in memory,
-integer microseconds for timestamps.
+K observations, M samples). Frames and units follow docs/formats.md: metres, radians, seconds in
+memory, integer microseconds for timestamps.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -27,7 +28,7 @@ PARAMETER_NAMES = ("roll", "pitch", "yaw", "x", "y", "z")
 class RadarScan:
     """One Navtech turn in polar form.
 
-    Azimuth of row a follows DESIGN.md: -2*pi*encoder/encoder_size for a clockwise radar (cw),
+    Azimuth of row a follows docs/formats.md: -2*pi*encoder/encoder_size for a clockwise radar (cw),
     +2*pi*encoder/encoder_size for ccw, wrapped to (-pi, pi]. Range of bin i is
     (i + 0.5) * range_resolution_m + range_offset_m.
     """
@@ -120,6 +121,62 @@ class TargetPose:
     T_scene_target: FloatArray  # (4, 4)
     fit_rmse_m: float = float("nan")
     num_points: int = 0
+
+
+Window = tuple[int, int]  # (start_us, end_us)
+
+
+@dataclass(frozen=True)
+class StopsResult:
+    """Stops of one scene, how their windows were found, and what was set aside and why."""
+
+    scene: str
+    stops: tuple[Stop, ...]
+    method: str  # "imu", "imu+lidar" or "lidar"
+    windows_us: tuple[Window, ...]  # every static window found (before the sensor checks)
+    warnings: tuple[str, ...] = ()
+    rejected: tuple[str, ...] = field(default_factory=tuple)
+
+
+@dataclass(frozen=True)
+class PairRegistration:
+    """T_target_source of one stop pair after ICP, with its overlap quality."""
+
+    source: int
+    target: int
+    T_target_source: FloatArray  # (4, 4)
+    fitness: float  # fraction of source points with a target point within the ICP distance
+    rmse_m: float
+    how: str  # "fpfh", "identity", "previous" or "pose" (the guess that won)
+
+
+@dataclass(frozen=True)
+class SceneMap:
+    """Result of the map stage for one scene."""
+
+    scene: str
+    stop_index: tuple[int, ...]  # registered stops, in order
+    T_scene_lidar: FloatArray  # (S, 4, 4), row s for stop_index[s]
+    fitness: FloatArray  # (S,) best overlap with another stop after the pose graph
+    rmse_m: FloatArray  # (S,)
+    points: NDArray[np.float32]  # (N, 3) dense map in the scene frame, voxel-downsampled
+    dropped: tuple[str, ...] = ()  # one line per stop that did not register: which and why
+    edges: tuple[PairRegistration, ...] = ()
+    icp_backend: str = "small_gicp"
+
+    def pose_of(self, stop_index: int) -> FloatArray:
+        return self.T_scene_lidar[self.stop_index.index(stop_index)]
+
+
+@dataclass(frozen=True)
+class SceneTargets:
+    """Result of the targets stage for one scene: the fitted reflectors and how many were expected."""
+
+    scene: str
+    targets: tuple[TargetPose, ...]
+    expected: int
+    candidates: int
+    warnings: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -248,3 +305,98 @@ class GroundTruth:
     T_scene_lidar: dict[str, dict[int, FloatArray]]  # scene -> lidar frame t_us -> (4, 4) at t_us
     static_windows_us: dict[str, list[tuple[int, int]]]  # scene -> [(start_us, end_us)] of true stops
     T_lidar_imu: FloatArray | None = None  # (4, 4) where the IMU sits on the rig
+
+
+# --- what the pipeline's stages return (radcal.pipeline) ------------------------------------------
+
+
+@dataclass
+class RadarStageResult:
+    """The radar stage's artefacts: the calibration problem and one detections.json row per stop and target."""
+
+    problem: CalibrationProblem
+    detections: list[dict[str, Any]] = field(default_factory=list)
+
+
+class StageSummary:
+    """What a stage reports in its stage.json: its fields in order, then elapsed_s (seconds, 3 decimals)."""
+
+    elapsed_s: float
+
+    def to_json(self) -> dict[str, Any]:
+        from dataclasses import fields
+
+        return {f.name: getattr(self, f.name) for f in fields(self)}  # type: ignore[arg-type]
+
+    @classmethod
+    def from_json(cls, doc: dict[str, Any]) -> StageSummary:
+        """From stage.json (its stage and config_hash keys belong to the run folder, not the summary)."""
+        from dataclasses import fields
+
+        return cls(**{f.name: doc[f.name] for f in fields(cls) if f.name in doc})  # type: ignore[arg-type]
+
+    @property
+    def stage_warnings(self) -> list[str]:
+        return list(getattr(self, "warnings", ()))
+
+
+@dataclass
+class StopsSummary(StageSummary):
+    stops: dict[str, int]  # scene -> stops found
+    method: dict[str, str]  # scene -> "imu", "imu+lidar" or "lidar"
+    warnings: list[str]
+    elapsed_s: float = float("nan")
+
+
+@dataclass
+class MapSummary(StageSummary):
+    registered: dict[str, int]  # scene -> stops registered into its map
+    median_fitness: dict[str, float]
+    warnings: list[str]
+    elapsed_s: float = float("nan")
+
+
+@dataclass
+class TargetsSummary(StageSummary):
+    found: dict[str, int]  # scene -> targets fitted
+    expected: int  # targets per scene (dataset.yaml)
+    warnings: list[str]
+    elapsed_s: float = float("nan")
+
+
+@dataclass
+class RadarSummary(StageSummary):
+    observations: int
+    candidates: int  # target sightings (stop x target)
+    samples: int  # energy samples
+    warnings: list[str]
+    elapsed_s: float = float("nan")
+
+
+@dataclass
+class CalibrateSummary(StageSummary):
+    loss: str
+    xyz_m: list[float]
+    rpy_deg: list[float]
+    warnings: list[str]
+    elapsed_s: float = float("nan")
+
+
+@dataclass
+class EvaluateSummary(StageSummary):
+    report: str  # path of report.html
+    elapsed_s: float = float("nan")
+
+
+@dataclass
+class PipelineResult:
+    """What run_pipeline did: the stages it ran and loaded, their summaries, every warning of the
+    stages it ran, the calibration (when it reached that stage) and the report's path."""
+
+    run_dir: Path
+    ran: list[str]  # stages computed in this call
+    loaded: list[str]  # stages loaded from the run folder
+    summaries: dict[str, StageSummary]
+    warnings: list[str]
+    result: CalibrationResult | None = None
+    report: Path | None = None

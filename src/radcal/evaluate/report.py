@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import base64
 import csv
-import dataclasses
 import datetime as _dt
 import html
 import io
@@ -31,6 +30,7 @@ import numpy as np
 
 from radcal.evaluate import metrics
 from radcal.io.atomic import write_text_atomic
+from radcal.io.jsonio import plain
 from radcal.types import LOSS_NAMES, PARAMETER_NAMES, CalibrationProblem, CalibrationResult, FloatArray, Uncertainty
 
 SECTION_IDS = (
@@ -86,7 +86,7 @@ class Report:
 
     @property
     def json_text(self) -> str:
-        return json.dumps(_plain(self.tables), indent=2, allow_nan=True)
+        return json.dumps(plain(self.tables), indent=2, allow_nan=True)
 
 
 # --- tables -----------------------------------------------------------------------------------
@@ -737,25 +737,6 @@ def _csv(t: Mapping[str, Any]) -> str:
         w.writerow(["ci95_low", r["config"], *[repr(r["ci95_low"][p]) for p in PARAMETER_NAMES], "deg,deg,deg,m,m,m"])
         w.writerow(["ci95_high", r["config"], *[repr(r["ci95_high"][p]) for p in PARAMETER_NAMES], "deg,deg,deg,m,m,m"])
     return buf.getvalue()
-
-
-def _plain(v: Any) -> Any:
-    """JSON-safe builtins: numpy to lists and scalars, dataclasses to dicts, non-finite floats to null."""
-    if dataclasses.is_dataclass(v) and not isinstance(v, type):
-        return {f.name: _plain(getattr(v, f.name)) for f in dataclasses.fields(v)}
-    if isinstance(v, Path):
-        return str(v)
-    if isinstance(v, dict):
-        return {str(k): _plain(x) for k, x in v.items()}
-    if isinstance(v, (list, tuple)):
-        return [_plain(x) for x in v]
-    if isinstance(v, np.ndarray):
-        return _plain(v.tolist())
-    if isinstance(v, np.generic):
-        return v.item()
-    if isinstance(v, float) and not math.isfinite(v):
-        return None
-    return v
 
 
 def write_report(report: Report, html_path: str | Path) -> dict[str, Path]:

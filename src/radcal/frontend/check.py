@@ -158,19 +158,19 @@ def check_run(run_dir, dataset) -> FrontendErrors:
     """Every front-end check on a run folder of `radcal run` over a simulated dataset."""
     from pathlib import Path
 
-    from radcal import pipeline
+    from radcal.io import run_artefacts as art
     from radcal.io.problem import read_problem
 
     run_dir = Path(run_dir)
     gt = dataset.ground_truth
     out = FrontendErrors()
-    stops = pipeline.load_stops(run_dir / "stops")
+    stops = art.load_stops(run_dir / "stops")
     check_stops(stops, gt, out)
-    if not (run_dir / "map" / pipeline.STAGE_FILE).is_file():
+    if not art.stage_done(run_dir / "map"):
         return out
-    maps = pipeline.load_maps(run_dir / "map")
-    targets = pipeline.load_targets(run_dir / "targets") if (run_dir / "targets" / pipeline.STAGE_FILE).is_file() else None
+    maps = art.load_maps(run_dir / "map")
+    targets = art.load_targets(run_dir / "targets") if art.stage_done(run_dir / "targets") else None
     G_of = check_maps_and_targets(stops, maps, targets, gt, out)
-    if targets is not None and (run_dir / "radar" / pipeline.STAGE_FILE).is_file():
+    if targets is not None and art.stage_done(run_dir / "radar"):
         check_radar(read_problem(run_dir / "problem"), stops, maps, targets, gt, G_of, out)
     return out

@@ -34,6 +34,7 @@ from numpy.typing import NDArray
 from radcal.config import MapConfig
 from radcal.errors import MissingDependencyError
 from radcal.geometry import invert_transform, transform_points
+from radcal.types import PairRegistration, SceneMap  # noqa: F401  (defined in radcal.types since issue 21)
 
 log = logging.getLogger(__name__)
 
@@ -90,36 +91,6 @@ class PreparedSweep:
             small_gicp.estimate_covariances(cloud, tree, num_neighbors=20, num_threads=num_threads)
             self._gicp = (cloud, tree)
         return self._gicp
-
-
-@dataclass(frozen=True)
-class PairRegistration:
-    """T_target_source of one stop pair after ICP, with its overlap quality."""
-
-    source: int
-    target: int
-    T_target_source: FloatArray  # (4, 4)
-    fitness: float  # fraction of source points with a target point within the ICP distance
-    rmse_m: float
-    how: str  # "fpfh", "identity", "previous" or "pose" (the guess that won)
-
-
-@dataclass(frozen=True)
-class SceneMap:
-    """Result of the map stage for one scene."""
-
-    scene: str
-    stop_index: tuple[int, ...]  # registered stops, in order
-    T_scene_lidar: FloatArray  # (S, 4, 4), row s for stop_index[s]
-    fitness: FloatArray  # (S,) best overlap with another stop after the pose graph
-    rmse_m: FloatArray  # (S,)
-    points: NDArray[np.float32]  # (N, 3) dense map in the scene frame, voxel-downsampled
-    dropped: tuple[str, ...] = ()  # one line per stop that did not register: which and why
-    edges: tuple[PairRegistration, ...] = ()
-    icp_backend: str = "small_gicp"
-
-    def pose_of(self, stop_index: int) -> FloatArray:
-        return self.T_scene_lidar[self.stop_index.index(stop_index)]
 
 
 def crop_range(xyz: FloatArray, min_range_m: float, max_range_m: float) -> FloatArray:

@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
@@ -20,24 +19,9 @@ from scipy.ndimage import uniform_filter1d
 
 from radcal.config import StopsConfig
 from radcal.geometry import rotation_angle_deg
-from radcal.types import ImuData, LidarFrame, Stop
+from radcal.types import ImuData, LidarFrame, Stop, StopsResult, Window  # noqa: F401  (StopsResult, Window: in radcal.types since issue 21)
 
 log = logging.getLogger(__name__)
-
-Window = tuple[int, int]  # (start_us, end_us)
-
-
-@dataclass(frozen=True)
-class StopsResult:
-    """Stops of one scene, how their windows were found, and what was set aside and why."""
-
-    scene: str
-    stops: tuple[Stop, ...]
-    method: str  # "imu", "imu+lidar" or "lidar"
-    windows_us: tuple[Window, ...]  # every static window found (before the sensor checks)
-    warnings: tuple[str, ...] = ()
-    rejected: tuple[str, ...] = field(default_factory=tuple)
-
 
 def _runs(mask: NDArray[np.bool_]) -> list[tuple[int, int]]:
     """(first, last) index of every run of True in mask."""

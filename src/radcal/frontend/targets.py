@@ -25,7 +25,7 @@ from scipy.spatial.transform import Rotation
 
 from radcal.config import TargetDetectConfig
 from radcal.geometry import invert_transform, make_transform, transform_points
-from radcal.types import TargetPose
+from radcal.types import SceneTargets, TargetPose
 
 log = logging.getLogger(__name__)
 
@@ -40,15 +40,6 @@ class TargetCandidate:
     bottom_height_m: float  # height above the ground plane of the head's lowest point
     extent: FloatArray  # (3,) axis-aligned size of the head
     num_points: int
-
-
-@dataclass(frozen=True)
-class SceneTargets:
-    scene: str
-    targets: tuple[TargetPose, ...]
-    expected: int
-    candidates: int
-    warnings: tuple[str, ...] = ()
 
 
 def target_model_points(circumradius_m: float, spacing_m: float = 0.01) -> tuple[FloatArray, FloatArray]:

@@ -35,6 +35,7 @@ from radcal.geometry import (
     transform_to_xyz_rpy,
 )
 from radcal.io.atomic import prepare_output_dir, write_text_atomic
+from radcal.io.jsonio import plain
 from radcal.types import CalibrationProblem
 
 PROBLEM_FORMAT = "radcal-problem/1"
@@ -108,21 +109,8 @@ def problem_yaml_text(problem: CalibrationProblem) -> str:
         gxyz, grpy = _xyz_rpy(problem.T_radar_lidar_true)
         doc["ground_truth"] = {"xyz_m": gxyz, "rpy_deg": grpy}
     if problem.metadata:
-        doc["metadata"] = _plain(problem.metadata)
+        doc["metadata"] = plain(problem.metadata, nonfinite_as_none=False)  # YAML holds .nan
     return yaml.safe_dump(doc, sort_keys=False, default_flow_style=None)
-
-
-def _plain(value: Any) -> Any:
-    """Metadata as YAML-safe builtins (numpy scalars and arrays become floats and lists)."""
-    if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _plain(value.tolist())
-    if isinstance(value, np.generic):
-        return value.item()
-    return value
 
 
 def observations_csv_text(problem: CalibrationProblem) -> str:

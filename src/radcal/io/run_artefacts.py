@@ -1,0 +1,153 @@
+"""The run folder's stage artefacts (docs/formats.md, "Run folder"): written and read back here only.
+
+    RUN/stops/stops.json          per scene: static windows, stops (radar and lidar timestamps)
+    RUN/map/maps.json, <scene>.npy  T_scene_lidar, fitness, RMSE per stop; dense map points
+    RUN/targets/targets.json      T_scene_target per scene and target
+    RUN/radar/detections.json     per stop and target: detection or the reason for none
+    RUN/<stage>/stage.json        the stage's summary, config hash and elapsed time (written last)
+
+Matrices are written unrounded: JSON floats read back exactly, so a resumed run's later stages see
+the same bits as the run that wrote them (rounded to 12 decimals, the radar stage's predictions
+moved by 1e-13 and the calibration after them by more).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from radcal.io.atomic import write_with_atomic
+from radcal.io.jsonio import dump_json, load_json
+from radcal.types import SceneMap, SceneTargets, Stop, StopsResult, TargetPose
+
+STAGE_FILE = "stage.json"
+RUN_YAML = "run.yaml"
+STOPS_JSON = "stops.json"
+MAPS_JSON = "maps.json"
+TARGETS_JSON = "targets.json"
+DETECTIONS_JSON = "detections.json"
+
+Detection = dict[str, Any]  # one row of detections.json (see radcal.pipeline's radar stage)
+
+
+def _mat(T: Any) -> list[list[float]]:
+    return np.asarray(T, dtype=float).tolist()
+
+
+def save_stops(folder: Path, stops: dict[str, StopsResult]) -> None:
+    doc = {
+        scene: {
+            "method": r.method,
+            "windows_us": [list(w) for w in r.windows_us],
+            "stops": [asdict(s) for s in r.stops],
+            "warnings": list(r.warnings),
+            "rejected": list(r.rejected),
+        }
+        for scene, r in stops.items()
+    }
+    dump_json(folder / STOPS_JSON, doc)
+
+
+def load_stops(folder: Path) -> dict[str, StopsResult]:
+    doc = load_json(folder / STOPS_JSON)
+    out = {}
+    for scene, d in doc.items():
+        stops = tuple(
+            Stop(s["scene"], s["index"], s["start_us"], s["end_us"], tuple(s["radar_timestamps_us"]), tuple(s["lidar_timestamps_us"]))
+            for s in d["stops"]
+        )
+        out[scene] = StopsResult(scene, stops, d["method"], tuple(tuple(w) for w in d["windows_us"]), tuple(d["warnings"]), tuple(d["rejected"]))
+    return out
+
+
+def _save_npy(tmp: Path, array: np.ndarray) -> None:
+    with open(tmp, "wb") as f:  # closed (flushed) before write_with_atomic moves it into place
+        np.save(f, array)
+
+
+def save_maps(folder: Path, maps: dict[str, SceneMap]) -> None:
+    doc = {}
+    for scene, m in maps.items():
+        write_with_atomic(folder / f"{scene}.npy", lambda tmp, m=m: _save_npy(tmp, m.points))
+        doc[scene] = {
+            "stop_index": list(m.stop_index),
+            "T_scene_lidar": [_mat(T) for T in m.T_scene_lidar],
+            "fitness": [float(x) for x in m.fitness],
+            "rmse_m": [float(x) for x in m.rmse_m],
+            "dropped": list(m.dropped),
+            "icp_backend": m.icp_backend,
+            "edges": [
+                {"source": e.source, "target": e.target, "fitness": e.fitness, "rmse_m": e.rmse_m, "how": e.how}
+                for e in m.edges
+            ],
+        }
+    dump_json(folder / MAPS_JSON, doc)
+
+
+def _scene_map(folder: Path, scene: str, d: dict[str, Any]) -> SceneMap:
+    points = np.load(folder / f"{scene}.npy")
+    T = np.asarray(d["T_scene_lidar"], dtype=float).reshape(-1, 4, 4)
+    return SceneMap(scene, tuple(d["stop_index"]), T, np.asarray(d["fitness"]), np.asarray(d["rmse_m"]),
+                    points, tuple(d["dropped"]), (), d.get("icp_backend", ""))  # fmt: skip
+
+
+def load_maps(folder: Path, scenes: list[str] | None = None) -> dict[str, SceneMap]:
+    """The maps of maps.json (edges are not read back: only the report of the run that made them
+    uses them); `scenes` limits them to those scenes (a missing one is left out)."""
+    doc = load_json(folder / MAPS_JSON)
+    names = list(doc) if scenes is None else [s for s in scenes if s in doc]
+    return {scene: _scene_map(folder, scene, doc[scene]) for scene in names}
+
+
+def save_targets(folder: Path, targets: dict[str, SceneTargets]) -> None:
+    doc = {
+        scene: {
+            "expected": st.expected,
+            "candidates": st.candidates,
+            "warnings": list(st.warnings),
+            "targets": [
+                {"target_id": t.target_id, "T_scene_target": _mat(t.T_scene_target), "fit_rmse_m": t.fit_rmse_m, "num_points": t.num_points}
+                for t in st.targets
+            ],
+        }
+        for scene, st in targets.items()
+    }
+    dump_json(folder / TARGETS_JSON, doc)
+
+
+def load_targets(folder: Path) -> dict[str, SceneTargets]:
+    doc = load_json(folder / TARGETS_JSON)
+    return {
+        scene: SceneTargets(
+            scene,
+            tuple(TargetPose(scene, t["target_id"], np.asarray(t["T_scene_target"]), t["fit_rmse_m"], t["num_points"]) for t in d["targets"]),
+            d["expected"],
+            d["candidates"],
+            tuple(d["warnings"]),
+        )
+        for scene, d in doc.items()
+    }
+
+
+def save_detections(folder: Path, detections: list[Detection]) -> None:
+    dump_json(folder / DETECTIONS_JSON, detections)
+
+
+def load_detections(folder: Path) -> list[Detection]:
+    return load_json(folder / DETECTIONS_JSON)
+
+
+def stage_done(folder: Path) -> bool:
+    """Whether a stage folder holds its stage.json (the stage finished; its config may have changed since)."""
+    return (folder / STAGE_FILE).is_file()
+
+
+def write_stage_file(folder: Path, doc: dict[str, Any]) -> None:
+    dump_json(folder / STAGE_FILE, doc)
+
+
+def read_stage_file(folder: Path) -> dict[str, Any]:
+    return load_json(folder / STAGE_FILE)
