@@ -7,28 +7,33 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Any, Optional
+from typing import TYPE_CHECKING, Any, Optional
 
 import typer
+
+if TYPE_CHECKING:
+    from radcal.types import StageSummary
 
 FRONTEND_STAGES = ("stops", "map", "targets", "radar")
 
 
-def _summary_line(stage: str, s: dict[str, Any]) -> str:
-    if stage == "stops":
-        return "stops: " + ", ".join(f"{k} {v} ({s['method'][k]})" for k, v in s["stops"].items())
-    if stage == "map":
-        return "map: " + ", ".join(f"{k} {v} registered (fitness {s['median_fitness'][k]:.2f})" for k, v in s["registered"].items())
-    if stage == "targets":
-        return "targets: " + ", ".join(f"{k} {v}/{s['expected']}" for k, v in s["found"].items())
-    if stage == "radar":
-        return f"radar: {s['observations']} observations of {s['candidates']} target sightings, {s['samples']} samples"
-    if stage == "calibrate":
-        xyz = ", ".join(f"{v:.4f}" for v in s["xyz_m"])
-        rpy = ", ".join(f"{v:.3f}" for v in s["rpy_deg"])
-        return f"calibrate ({s['loss']}): T_radar_lidar xyz [{xyz}] m, rpy [{rpy}] deg"
-    if stage == "evaluate":
-        return f"report: {s['report']}"
+def _summary_line(stage: str, s: StageSummary) -> str:
+    from radcal import types as t
+
+    if isinstance(s, t.StopsSummary):
+        return "stops: " + ", ".join(f"{k} {v} ({s.method[k]})" for k, v in s.stops.items())
+    if isinstance(s, t.MapSummary):
+        return "map: " + ", ".join(f"{k} {v} registered (fitness {s.median_fitness[k]:.2f})" for k, v in s.registered.items())
+    if isinstance(s, t.TargetsSummary):
+        return "targets: " + ", ".join(f"{k} {v}/{s.expected}" for k, v in s.found.items())
+    if isinstance(s, t.RadarSummary):
+        return f"radar: {s.observations} observations of {s.candidates} target sightings, {s.samples} samples"
+    if isinstance(s, t.CalibrateSummary):
+        xyz = ", ".join(f"{v:.4f}" for v in s.xyz_m)
+        rpy = ", ".join(f"{v:.3f}" for v in s.rpy_deg)
+        return f"calibrate ({s.loss}): T_radar_lidar xyz [{xyz}] m, rpy [{rpy}] deg"
+    if isinstance(s, t.EvaluateSummary):
+        return f"report: {s.report}"
     return stage
 
 
@@ -50,8 +55,6 @@ def run_command(dataset: Path, out: Path, from_stage: Optional[str], to_stage: O
                 tasks[stage] = bar.add_task(f"{stage}", total=None)
             elif what == "loaded":
                 bar.add_task(f"{stage}: cached", total=1, completed=1)
-            elif what == "skipped":
-                bar.add_task(f"{stage}: not in this build, stopped here", total=1, completed=1)
             elif what == "done" and stage in tasks:
                 bar.update(tasks[stage], total=1, completed=1, description=f"{stage}: done")
 
@@ -62,7 +65,7 @@ def run_command(dataset: Path, out: Path, from_stage: Optional[str], to_stage: O
         result = run_pipeline(dataset, out, config, from_stage=from_stage, to_stage=to_stage, force=force,
                               progress=progress, on_stage=on_stage)  # fmt: skip
     for stage, summary in result.summaries.items():
-        tag = "cached" if stage in result.loaded else f"{summary.get('elapsed_s', 0):.1f} s" if "elapsed_s" in summary else "ran"
+        tag = "cached" if stage in result.loaded else f"{summary.elapsed_s:.1f} s"
         console.print(f"  {_summary_line(stage, summary)}  [{tag}]", markup=False, highlight=False)
     for w in result.warnings:
         console.print(f"  warning: {w}", markup=False, highlight=False)
