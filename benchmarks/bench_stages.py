@@ -96,7 +96,7 @@ def child(job: dict) -> dict:
         out = {"wall_s": marks["wall"], "cpu_s": marks["cpu"], "rss_start_mb": marks["rss0"]}
         if marks["what"] == "skipped":
             out["error"] = "skipped: the stage's module is not in this build"
-        summary = res.summaries.get(job["stage"], {})
+        summary = res.summaries[job["stage"]].to_json() if job["stage"] in res.summaries else {}  # typed since issue 21
         out["summary"] = {k: v for k, v in summary.items() if k != "warnings"}
         out["warnings"] = len(summary.get("warnings", []))
         return out
