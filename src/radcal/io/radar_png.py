@@ -8,13 +8,14 @@ range bin. Nothing in the file says the range resolution or the encoder size: th
 
 RADIATE layout: range rows x azimuth columns (576 x 400 for the CTS350-X), power only.
 
-Azimuths follow DESIGN.md: theta = -2 pi counter / encoder_size for a radar that spins clockwise
+Azimuths follow docs/formats.md: theta = -2 pi counter / encoder_size for a radar that spins clockwise
 seen from above (`cw`, Navtech), +2 pi counter / encoder_size for `ccw`, wrapped to (-pi, pi].
 """
 
 from __future__ import annotations
 
 import io
+from collections.abc import Callable
 from pathlib import Path
 from typing import Literal
 
@@ -129,6 +130,69 @@ def oxford_row_metadata(pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.
     return timestamps_us, encoder, meta[:, 10] != 0
 
 
+PNG_HINTS = (" (a RADIATE scan? use layout radiate)", "wrong radar.encoder_size")
+
+
+def check_oxford_rows(timestamps_us: np.ndarray, encoder: np.ndarray, encoder_size: int, fail: Callable[[str], Exception],
+                      hints: tuple[str, str] = PNG_HINTS) -> None:  # fmt: skip
+    """The per-row checks of an Oxford-layout scan: timestamps never go backwards nor below 0, every
+    encoder counter is below encoder_size. `fail(message)` makes the error; hints = (layout, encoder)."""
+    layout_hint, encoder_hint = hints
+    backwards = np.flatnonzero(np.diff(timestamps_us) < 0)
+    if backwards.size:
+        k = int(backwards[0]) + 1
+        raise fail(
+            f"azimuth timestamps go backwards at row {k} ({timestamps_us[k - 1]} then {timestamps_us[k]} us);"
+            f" not an Oxford/Boreas polar scan{layout_hint} or a damaged one"
+        )
+    if timestamps_us[0] < 0:
+        raise fail(f"negative azimuth timestamp {timestamps_us[0]} us in row 0")
+    out_of_range = np.flatnonzero(encoder >= encoder_size)
+    if out_of_range.size:
+        k = int(out_of_range[0])
+        raise fail(
+            f"encoder counter {encoder[k]} in row {k} is not below the encoder size {encoder_size}"
+            f" ({encoder_hint}, or not an Oxford/Boreas polar scan)"
+        )
+
+
+def decode_oxford_pixels(
+    pixels: np.ndarray,
+    fail: Callable[[str], Exception],
+    *,
+    range_resolution_m: float,
+    range_offset_m: float = 0.0,
+    encoder_size: int = 5600,
+    azimuth_direction: str = "cw",
+    what: str = "PNG",
+    hints: tuple[str, str] = PNG_HINTS,
+    timestamp_if_empty_us: Callable[[], int] | None = None,
+) -> RadarScan:
+    """The one decoder of Oxford-layout rows (a PNG's or a bag's sensor_msgs/Image): A rows of
+    METADATA_COLUMNS metadata bytes then the power bins -> RadarScan. `fail(message)` makes the
+    error (naming the file or message); timestamp_if_empty_us stands in for rows whose timestamps are all 0."""
+    num_cols = pixels.shape[1]
+    if num_cols <= METADATA_COLUMNS:
+        raise fail(
+            f"{what} is {num_cols} columns wide; an Oxford/Boreas radar {what} has {METADATA_COLUMNS} metadata"
+            f" columns (timestamp, encoder, valid flag) and then at least one power bin{hints[0]}"
+        )
+    timestamps_us, encoder, valid = oxford_row_metadata(pixels)
+    if timestamp_if_empty_us is not None and not np.any(timestamps_us):
+        timestamps_us = np.full(pixels.shape[0], timestamp_if_empty_us(), dtype=np.int64)
+    check_oxford_rows(timestamps_us, encoder, encoder_size, fail, hints)
+    return make_radar_scan(
+        timestamps_us,
+        encoder,
+        pixels[:, METADATA_COLUMNS:].astype(np.float32),
+        range_resolution_m=range_resolution_m,
+        range_offset_m=range_offset_m,
+        encoder_size=encoder_size,
+        azimuth_direction=azimuth_direction,
+        valid=valid,
+    )
+
+
 def decode_radar_png(
     source: PathOrBytes,
     *,
@@ -143,44 +207,11 @@ def decode_radar_png(
     columns, its timestamps go backwards, or an encoder counter is not below `encoder_size`.
     """
     name = _source_name(source)
-    pixels = _read_grey_png(source)
-    num_cols = pixels.shape[1]
-    if num_cols <= METADATA_COLUMNS:
-        raise SensorFileError(
-            f"PNG is {num_cols} columns wide; an Oxford/Boreas radar PNG has {METADATA_COLUMNS} metadata"
-            " columns (timestamp, encoder, valid flag) and then at least one power bin"
-            " (a RADIATE scan? use layout radiate)",
-            name,
-        )
-    timestamps_us, encoder, valid = oxford_row_metadata(pixels)
-    backwards = np.flatnonzero(np.diff(timestamps_us) < 0)
-    if backwards.size:
-        k = int(backwards[0]) + 1
-        raise SensorFileError(
-            f"azimuth timestamps go backwards at row {k} ({timestamps_us[k - 1]} then {timestamps_us[k]} us);"
-            " not an Oxford/Boreas polar scan (a RADIATE scan? use layout radiate) or a damaged one",
-            name,
-        )
-    if timestamps_us[0] < 0:
-        raise SensorFileError(f"negative azimuth timestamp {timestamps_us[0]} us in row 0", name)
-    out_of_range = np.flatnonzero(encoder >= encoder_size)
-    if out_of_range.size:
-        k = int(out_of_range[0])
-        raise SensorFileError(
-            f"encoder counter {encoder[k]} in row {k} is not below the encoder size {encoder_size}"
-            " (wrong radar.encoder_size, or not an Oxford/Boreas polar scan)",
-            name,
-        )
-    return make_radar_scan(
-        timestamps_us,
-        encoder,
-        pixels[:, METADATA_COLUMNS:].astype(np.float32),
-        range_resolution_m=range_resolution_m,
-        range_offset_m=range_offset_m,
-        encoder_size=encoder_size,
+    return decode_oxford_pixels(
+        _read_grey_png(source), lambda message: SensorFileError(message, name),
+        range_resolution_m=range_resolution_m, range_offset_m=range_offset_m, encoder_size=encoder_size,
         azimuth_direction=azimuth_direction,
-        valid=valid,
-    )
+    )  # fmt: skip
 
 
 def read_radar_png(path: str | Path, **kwargs: object) -> RadarScan:

@@ -24,7 +24,7 @@ Time stamps are the messages' header stamps (the sensors' clocks), not the recor
 from __future__ import annotations
 
 import logging
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -34,10 +34,13 @@ from numpy.typing import NDArray
 
 from radcal.errors import MissingDependencyError, RadcalError, SensorFileError
 from radcal.io.lidar_files import ABSOLUTE_TIME_THRESHOLD_S
-from radcal.io.radar_png import METADATA_COLUMNS, make_radar_scan, oxford_row_metadata
+from radcal.io.radar_png import check_oxford_rows, decode_oxford_pixels, make_radar_scan
 from radcal.types import ImuData, LidarFrame, RadarScan
 
 log = logging.getLogger(__name__)
+
+# Hints for bag radar rows that fail the Oxford checks (radcal.io.radar_png.check_oxford_rows).
+BAG_HINTS = (" (a radar image in another layout?)", "give --encoder-size")
 
 IMAGE = "sensor_msgs/msg/Image"
 POINTCLOUD2 = "sensor_msgs/msg/PointCloud2"
@@ -417,27 +420,15 @@ def radar_scan_from_image(
     When every metadata timestamp is 0 (a driver that leaves them empty), the header stamp is
     used for all azimuths.
     """
-    pixels = _image_pixels(image, source)
-    rows, cols = pixels.shape
-    if cols <= METADATA_COLUMNS:
-        raise SensorFileError(
-            f"{source}: radar image is {cols} columns wide; the Oxford layout has {METADATA_COLUMNS}"
-            " metadata columns (timestamp, encoder, valid) and then the power bins"
-        )
-    timestamps_us, encoder, valid = oxford_row_metadata(pixels)
-    if not np.any(timestamps_us):
-        timestamps_us = np.full(rows, stamp_to_us(image.header.stamp), dtype=np.int64)
-    _check_radar_rows(timestamps_us, encoder, encoder_size, source)
-    return make_radar_scan(
-        timestamps_us,
-        encoder,
-        pixels[:, METADATA_COLUMNS:].astype(np.float32),
-        range_resolution_m=range_resolution_m,
-        range_offset_m=range_offset_m,
-        encoder_size=encoder_size,
-        azimuth_direction=azimuth_direction,
-        valid=valid,
-    )
+    return decode_oxford_pixels(
+        _image_pixels(image, source), _failing(source), range_resolution_m=range_resolution_m,
+        range_offset_m=range_offset_m, encoder_size=encoder_size, azimuth_direction=azimuth_direction,
+        what="radar image", hints=BAG_HINTS, timestamp_if_empty_us=lambda: stamp_to_us(image.header.stamp),
+    )  # fmt: skip
+
+
+def _failing(source: str) -> Callable[[str], SensorFileError]:
+    return lambda message: SensorFileError(f"{source}: {message}")
 
 
 def _azimuth_times_us(stamps: NDArray[np.uint64], header_us: int) -> NDArray[np.int64]:
@@ -471,7 +462,7 @@ def radar_scan_from_bscan(
         )
     header_us = stamp_to_us(msg.b_scan_img.header.stamp)
     timestamps_us = _azimuth_times_us(stamps, header_us) if np.any(stamps) else np.full(rows, header_us, np.int64)
-    _check_radar_rows(timestamps_us, encoder, encoder_size, source)
+    check_oxford_rows(timestamps_us, encoder, encoder_size, _failing(source), BAG_HINTS)
     return make_radar_scan(
         timestamps_us,
         encoder,
@@ -481,16 +472,6 @@ def radar_scan_from_bscan(
         encoder_size=encoder_size,
         azimuth_direction=azimuth_direction,
     )
-
-
-def _check_radar_rows(timestamps_us: NDArray[np.int64], encoder: NDArray[np.int64], encoder_size: int, source: str) -> None:
-    if timestamps_us[0] < 0 or np.any(np.diff(timestamps_us) < 0):
-        raise SensorFileError(f"{source}: azimuth timestamps are negative or go backwards (not an Oxford-layout radar image?)")
-    if encoder.max(initial=0) >= encoder_size:
-        raise SensorFileError(
-            f"{source}: encoder counter {int(encoder.max())} is not below the encoder size {encoder_size}"
-            " (give --encoder-size, or this is not a radar image)"
-        )
 
 
 def _config_value(msg: Any, name: str, kind: str) -> float | None:
