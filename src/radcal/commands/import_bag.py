@@ -1,6 +1,6 @@
 """`radcal import-bag BAG [BAG ...] --out DATASET` and `radcal import-dataset KIND PATH --out DATASET`.
 
-Both write dataset format v1 (DESIGN.md) through radcal.io.dataset.DatasetWriter, with a rich
+Both write dataset format v1 (docs/formats.md) through radcal.io.dataset.DatasetWriter, with a rich
 progress bar, and print what each scene holds. `--list` shows a bag's topics without importing.
 """
 

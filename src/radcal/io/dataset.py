@@ -1,4 +1,4 @@
-"""Dataset format v1 (DESIGN.md): write a dataset folder, and open one lazily.
+"""Dataset format v1 (docs/formats.md): write a dataset folder, and open one lazily.
 
 ```
 DATASET/

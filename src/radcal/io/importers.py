@@ -1,11 +1,11 @@
-"""Public dataset folders and Ouster captures -> dataset format v1 (DESIGN.md).
+"""Public dataset folders and Ouster captures -> dataset format v1 (docs/formats.md).
 
 - Boreas sequence (boreas-YYYY-MM-DD-HH-MM/): radar/<t_us>.png (Oxford layout; 0.0596 m bins
   before BOREAS_RESOLUTION_CHANGE_S, 0.04381 m after, as pyboreas decodes them), lidar/<t_us>.bin
   (x, y, z, intensity, ring, time: float32, time in s after the file name's stamp), and
   calib/T_radar_lidar.txt, given for Boreas's z-down radar frame (x forward, y right, z down)
-  and converted here to radcal's z-up one (DESIGN.md). Range of bin i is (i + 0.5) * resolution,
-  as pyboreas's polar-to-Cartesian code has it: range offset 0 in DESIGN.md's formula.
+  and converted here to radcal's z-up one (docs/formats.md). Range of bin i is (i + 0.5) * resolution,
+  as pyboreas's polar-to-Cartesian code has it: range offset 0 in the formula of docs/formats.md.
 - Oxford Radar RobotCar sequence: radar/<t_us>.png (0.0438 m), velodyne_left/<t_us>.bin (float32
   stored as 4 x N: all x, then all y, z, reflectance); extrinsics/*.txt (x y z roll pitch yaw of
   each sensor in the vehicle's z-down frame) give T_radar_lidar when present.
