@@ -17,14 +17,14 @@ import numpy as np
 
 from radcal.errors import MissingDependencyError, OutputExistsError
 from radcal.io.radar_png import radar_scan_to_pixels
-from radcal.io.rosbag import (
+from radcal.io.rosbag_decode import RadarConfig
+from radcal.io.rosbag_read import (
     IMAGE,
     IMU,
     NAVTECH_MSG_DEFINITIONS,
     POINTCLOUD2,
     RADAR_BSCAN,
     RADAR_CONFIG,
-    RadarConfig,
     _rosbags,
 )
 from radcal.types import ImuData, LidarFrame, RadarScan
