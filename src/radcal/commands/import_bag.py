@@ -46,7 +46,7 @@ def _print_summary(summary: Any, what: str) -> None:
         console.print(f"  {note}", highlight=False, soft_wrap=True)
 
 
-def register(app: typer.Typer) -> None:
+def register(app: typer.Typer) -> None:  # long only by its typer option declarations (one per CLI option)
     @app.command("import-bag")
     def import_bag(
         bags: List[Path] = typer.Argument(..., help="ROS 1 .bag, ROS 2 .db3/.mcap or ROS 2 bag folder; one scene each."),

@@ -31,7 +31,7 @@ import logging
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -73,6 +73,9 @@ from radcal.io.rosbag_topics import (  # noqa: F401  (re-exported: radcal.io.ros
     select_topics,
 )
 from radcal.types import ImuData, LidarFrame, RadarScan
+
+if TYPE_CHECKING:
+    from radcal.config import DatasetConfig
 
 log = logging.getLogger(__name__)
 
@@ -262,36 +265,11 @@ def _first_lidar_frame(reader: BagReader, plan: BagPlan) -> LidarFrame:
     raise SensorFileError(f"lidar topic {plan.topics.lidar.topic} holds no message", reader.path)
 
 
-def import_bags(
-    bags: Sequence[str | Path],
-    out: str | Path,
-    options: BagReadOptions | None = None,
-    *,
-    force: bool = False,
-    dataset_overrides: dict[str, Any] | None = None,
-    progress: ProgressFn | None = None,
-) -> ImportSummary:
-    """Import ROS bags into a dataset folder (format v1): one scene per bag, or more with scene_gap_s.
-
-    Every bag is checked (topics, radar geometry, lidar fields) before anything is written, so a
-    bag that cannot be imported fails fast with one SensorFileError naming it. Scenes are named
-    scene_00, scene_01, ... in the order of the bags (and of the gaps inside them).
-    dataset_overrides: extra dataset.yaml keys (e.g. initial_guess, targets).
-    """
+def _dataset_config(plans: list[BagPlan], fields: list[str] | None, options: BagReadOptions,
+                    dataset_overrides: dict[str, Any] | None) -> DatasetConfig:  # fmt: skip
+    """dataset.yaml of the import: the bags' common radar geometry and lidar fields, then the overrides."""
     from radcal.config import DatasetConfig, ImuSpec, validate_config
-    from radcal.io.dataset import DatasetWriter
 
-    options = options or BagReadOptions()
-    if not bags:
-        raise SensorFileError("no bag given")
-    plans: list[BagPlan] = []
-    fields: list[str] | None = None
-    for bag in bags:
-        with BagReader(bag) as reader:
-            plan = plan_bag(reader, options)
-            frame_fields = _lidar_fields(_first_lidar_frame(reader, plan))
-        fields = frame_fields if fields is None else [f for f in fields if f in frame_fields]
-        plans.append(plan)
     first = plans[0]
     for plan in plans[1:]:
         if (plan.range_resolution_m, plan.range_offset_m, plan.encoder_size) != (
@@ -319,7 +297,39 @@ def import_bags(
             doc[key] = {**doc[key], **value}
         else:
             doc[key] = value
-    config = validate_config(DatasetConfig, doc, "dataset settings")
+    return validate_config(DatasetConfig, doc, "dataset settings")
+
+
+def import_bags(
+    bags: Sequence[str | Path],
+    out: str | Path,
+    options: BagReadOptions | None = None,
+    *,
+    force: bool = False,
+    dataset_overrides: dict[str, Any] | None = None,
+    progress: ProgressFn | None = None,
+) -> ImportSummary:
+    """Import ROS bags into a dataset folder (format v1): one scene per bag, or more with scene_gap_s.
+
+    Every bag is checked (topics, radar geometry, lidar fields) before anything is written, so a
+    bag that cannot be imported fails fast with one SensorFileError naming it. Scenes are named
+    scene_00, scene_01, ... in the order of the bags (and of the gaps inside them).
+    dataset_overrides: extra dataset.yaml keys (e.g. initial_guess, targets).
+    """
+    from radcal.io.dataset import DatasetWriter
+
+    options = options or BagReadOptions()
+    if not bags:
+        raise SensorFileError("no bag given")
+    plans: list[BagPlan] = []
+    fields: list[str] | None = None
+    for bag in bags:
+        with BagReader(bag) as reader:
+            plan = plan_bag(reader, options)
+            frame_fields = _lidar_fields(_first_lidar_frame(reader, plan))
+        fields = frame_fields if fields is None else [f for f in fields if f in frame_fields]
+        plans.append(plan)
+    config = _dataset_config(plans, fields, options, dataset_overrides)
     summary = ImportSummary(Path(out))
     writer = DatasetWriter(out, config, force=force)
     total = sum(p.num_frames for p in plans)
