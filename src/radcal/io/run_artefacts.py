@@ -5,6 +5,7 @@
     RUN/targets/targets.json      T_scene_target per scene and target
     RUN/radar/detections.json     per stop and target: detection or the reason for none
     RUN/<stage>/stage.json        the stage's summary, config hash and elapsed time (written last)
+    RUN/run.yaml                  the dataset and the RunConfig of the run
 
 Matrices are written unrounded: JSON floats read back exactly, so a resumed run's later stages see
 the same bits as the run that wrote them (rounded to 12 decimals, the radar stage's predictions
@@ -13,13 +14,14 @@ moved by 1e-13 and the calibration after them by more).
 
 from __future__ import annotations
 
+import json
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from radcal.io.atomic import write_with_atomic
+from radcal.io.atomic import write_text_atomic, write_with_atomic
 from radcal.io.jsonio import dump_json, load_json
 from radcal.types import SceneMap, SceneTargets, Stop, StopsResult, TargetPose
 
@@ -151,3 +153,31 @@ def write_stage_file(folder: Path, doc: dict[str, Any]) -> None:
 
 def read_stage_file(folder: Path) -> dict[str, Any]:
     return load_json(folder / STAGE_FILE)
+
+
+def stage_config_hash(folder: Path) -> str | None:
+    """The config_hash a finished stage recorded in its stage.json; None when missing or unreadable
+    (the stage then runs again)."""
+    path = folder / STAGE_FILE
+    if not path.is_file():
+        return None
+    try:
+        return json.loads(path.read_text()).get("config_hash")
+    except (OSError, json.JSONDecodeError):
+        return None
+
+
+def write_run_yaml(run_dir: Path, dataset_root: Path, config_doc: dict[str, Any]) -> None:
+    """RUN/run.yaml: the dataset's absolute path and the RunConfig used (as JSON-mode builtins)."""
+    import yaml
+
+    doc = {"dataset": str(dataset_root.resolve()), "config": json.loads(json.dumps(config_doc))}
+    write_text_atomic(run_dir / RUN_YAML, yaml.safe_dump(doc, sort_keys=False))
+
+
+def run_dataset(run_dir: Path) -> str | None:
+    """The dataset a run folder's run.yaml names (None when it names none)."""
+    from radcal.config import read_yaml
+
+    earlier = read_yaml(run_dir / RUN_YAML) or {}
+    return earlier.get("dataset")

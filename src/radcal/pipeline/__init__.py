@@ -10,7 +10,6 @@ reports what is going on. The run folder's layout is in docs/formats.md.
 
 from __future__ import annotations
 
-import json
 import shutil
 import time
 from collections.abc import Callable
@@ -18,8 +17,6 @@ from pathlib import Path
 
 from radcal.config import RunConfig, read_yaml, validate_config
 from radcal.errors import OutputExistsError, PipelineError
-from radcal.io.atomic import write_text_atomic
-from radcal.io.jsonio import load_json
 from radcal.io.run_artefacts import (  # noqa: F401  (load_*: the run folder's readers, also from here)
     RUN_YAML,
     STAGE_FILE,
@@ -27,6 +24,9 @@ from radcal.io.run_artefacts import (  # noqa: F401  (load_*: the run folder's r
     load_stops,
     load_targets,
     read_stage_file,
+    run_dataset,
+    stage_config_hash,
+    write_run_yaml,
     write_stage_file,
 )
 from radcal.pipeline.stages import (  # noqa: F401  (the stages' computations, also from here)
@@ -98,13 +98,7 @@ def _check_stage_names(from_stage: str | None, to_stage: str | None) -> None:
 
 def _is_current(ctx: StageContext, stage: Stage) -> bool:
     """Whether the stage finished in the run folder with the config sections it depends on unchanged."""
-    path = ctx.folder(stage.name) / STAGE_FILE
-    if not path.is_file():
-        return False
-    try:
-        return json.loads(path.read_text()).get("config_hash") == config_hash(ctx.config, stage.name)
-    except (OSError, json.JSONDecodeError):
-        return False
+    return stage_config_hash(ctx.folder(stage.name)) == config_hash(ctx.config, stage.name)
 
 
 def _load_stage(ctx: StageContext, stage: Stage, res: PipelineResult) -> None:
@@ -141,23 +135,15 @@ def _remove_temporaries(folder: Path) -> None:
 
 def prepare_run_dir(run_dir: Path, dataset_root: Path, config: RunConfig, force: bool) -> None:
     """A new run folder, or the same dataset's earlier run (resumed); any other folder is refused."""
-    import yaml
-
-    run_yaml = run_dir / RUN_YAML
     if run_dir.exists() and any(run_dir.iterdir()):
         if force:
             shutil.rmtree(run_dir)
-        elif not run_yaml.is_file():
+        elif not (run_dir / RUN_YAML).is_file():
             raise OutputExistsError("folder holds files but no run.yaml: not a radcal run; pass --force to replace it", run_dir)
-        else:
-            earlier = read_yaml(run_yaml) or {}
-            if Path(str(earlier.get("dataset", ""))).resolve() != dataset_root.resolve():
-                raise OutputExistsError(
-                    f"this run folder belongs to dataset {earlier.get('dataset')}; pass --force to replace it", run_dir
-                )
+        elif Path(str(run_dataset(run_dir) or "")).resolve() != dataset_root.resolve():
+            raise OutputExistsError(f"this run folder belongs to dataset {run_dataset(run_dir)}; pass --force to replace it", run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    doc = {"dataset": str(dataset_root.resolve()), "config": json.loads(json.dumps(config.model_dump(mode="json")))}
-    write_text_atomic(run_yaml, yaml.safe_dump(doc, sort_keys=False))
+    write_run_yaml(run_dir, dataset_root, config.model_dump(mode="json"))
 
 
 def load_run_config(path: str | Path) -> RunConfig:
