@@ -54,7 +54,7 @@ def test_imported_bags_give_a_byte_identical_dataset_and_the_same_calibration(tm
     radcal.frontend.registration) and both inputs are the same bytes, so any difference at all
     means something nondeterministic or path-dependent entered the pipeline.
     """
-    from radcal.evaluate.run_folder import read_results_json
+    from radcal.io.result import read_results_json
     from radcal.io.rosbag_write import write_dataset_bags
     from radcal.sim import simulate_dataset
 

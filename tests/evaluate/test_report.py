@@ -12,7 +12,8 @@ from PIL import Image
 from radcal.errors import PipelineError
 from radcal.evaluate import metrics
 from radcal.evaluate.report import SECTION_IDS, ReportInput, build_report, write_report
-from radcal.evaluate.run_folder import load_run, read_results_json
+from radcal.evaluate.run_folder import load_run
+from radcal.io.result import read_results_json
 from radcal.io.result import write_result
 from radcal.io.problem import write_problem
 from radcal.types import PARAMETER_NAMES
