@@ -25,7 +25,8 @@ from scipy.spatial.transform import Rotation
 
 from radcal.config import TargetDetectConfig
 from radcal.geometry import invert_transform, make_transform, transform_points
-from radcal.types import SceneTargets, TargetPose
+from radcal.types import TargetPose
+from radcal.types import SceneTargets  # defined in radcal.types since issue 21 (io reads it back)
 
 log = logging.getLogger(__name__)
 
