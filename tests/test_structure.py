@@ -14,18 +14,25 @@ SRC = Path(__file__).resolve().parents[1] / "src"
 LOWER = ("io", "calib", "frontend", "sim")
 UPPER = ("commands", "pipeline", "evaluate")
 
-# Imports that break the rule today and the branch of issue 21 that removes each. Delete a line
-# when its branch lands: the test then keeps it out.
+# Imports that break the rule today, as (importer, imported) module prefixes, and what removes each.
+# Delete a line when its branch lands: test_every_allowed_exception_still_exists then says so.
 ALLOWED: dict[tuple[str, str], str] = {
-    ("radcal.calib", "radcal.evaluate.montecarlo"): "s21-calib: the Monte Carlo moves to calib/montecarlo.py",
-    ("radcal.calib.energy", "radcal.sim.presets"): "s21-calib: no production module imports sim",
-    ("radcal.calib.energy", "radcal.sim.radar"): "s21-calib: no production module imports sim",
-    ("radcal.frontend.targets", "radcal.sim.targets"): "s21-geom: the reflector geometry gets a module of its own",
+    ("radcal.calib", "radcal.evaluate.montecarlo"): "branch s21-calib: the Monte Carlo moves to calib/montecarlo.py",
+    ("radcal.frontend.targets", "radcal.sim.targets"): "branch s21-geom: the reflector geometry gets radcal/reflector.py",
+    # The energy loss's beam-pattern fit reads the simulator's presets and radar model; no branch of
+    # this round removes it (s21-calib moves it to calib/energy/pattern.py, still importing sim).
+    ("radcal.calib.energy", "radcal.sim."): "open: issue 21, 'no production module imports sim'",
 }
 
 
-def module_name(path: Path) -> str:
-    parts = list(path.relative_to(SRC).with_suffix("").parts)
+def _allowed(violation: tuple[str, str], rule: tuple[str, str]) -> bool:
+    """rule = (importer, imported): a module or a package (all below it); an imported ending in '.' is a prefix."""
+    (m, d), (pm, pd) = violation, rule
+    return (m == pm or m.startswith(pm + ".")) and (d == pd or (pd.endswith(".") and d.startswith(pd)))
+
+
+def module_name(path: Path, src: Path = SRC) -> str:
+    parts = list(path.relative_to(src).with_suffix("").parts)
     if parts[-1] == "__init__":
         parts.pop()
     return ".".join(parts)
@@ -44,9 +51,9 @@ def _resolve(module: str, is_package: bool, node: ast.ImportFrom) -> str:
     return ".".join(base + ([node.module] if node.module else []))
 
 
-def imports_of(path: Path, known: set[str]) -> set[str]:
+def imports_of(path: Path, known: set[str], src: Path = SRC) -> set[str]:
     """The radcal modules `path` imports (for `from pkg import name`, pkg.name when that is a module)."""
-    module, is_package = module_name(path), path.name == "__init__.py"
+    module, is_package = module_name(path, src), path.name == "__init__.py"
     out: set[str] = set()
 
     def visit(node: ast.AST) -> None:
@@ -67,14 +74,15 @@ def imports_of(path: Path, known: set[str]) -> set[str]:
     return {m for m in out if m.split(".")[0] == "radcal"}
 
 
-def import_graph() -> dict[str, set[str]]:
-    files = sorted((SRC / "radcal").rglob("*.py"))
-    known = {module_name(f) for f in files}
+def import_graph(src: Path = SRC) -> dict[str, set[str]]:
+    files = sorted((src / "radcal").rglob("*.py"))
+    known = {module_name(f, src) for f in files}
     graph = {}
     for f in files:
         # `import radcal.a.b` runs radcal.a too, but a package's __init__ importing its own
         # modules is no circle with them; keep the edge to the module named.
-        graph[module_name(f)] = {m for m in imports_of(f, known) if m in known and m != module_name(f)}
+        name = module_name(f, src)
+        graph[name] = {m for m in imports_of(f, known, src) if m in known and m != name}
     return graph
 
 
@@ -136,11 +144,25 @@ def test_the_cycle_finder_finds_a_planted_circle():
     assert find_cycles({"a": {"b"}, "b": set()}) == []
 
 
-def test_from_imports_and_lazy_imports_resolve_to_modules():
-    graph = import_graph()
-    assert {"radcal.io.jsonio", "radcal.types"} <= graph["radcal.io.result"]  # top-level `from radcal.x import y`
-    assert "radcal.evaluate.montecarlo" in graph["radcal.calib"]  # a lazy import inside a function
-    assert "radcal.pipeline.stages" in graph["radcal.pipeline.table"]  # `from radcal.pipeline import stages`
+def test_imports_resolve_to_modules_lazy_relative_and_type_checking_ones_too(tmp_path: Path) -> None:
+    pkg = tmp_path / "radcal"
+    (pkg / "io").mkdir(parents=True)
+    (pkg / "__init__.py").write_text("")
+    (pkg / "types.py").write_text("")
+    (pkg / "evaluate.py").write_text("")
+    (pkg / "io" / "__init__.py").write_text("")
+    (pkg / "io" / "a.py").write_text(
+        "from typing import TYPE_CHECKING\n"
+        "from radcal import types\n"
+        "from . import b\n"
+        "if TYPE_CHECKING:\n    import radcal.commands\n"
+        "def f():\n    from radcal.evaluate import thing\n"
+    )
+    (pkg / "io" / "b.py").write_text("import radcal.io.a\n")
+    graph = import_graph(tmp_path)
+    assert graph["radcal.io.a"] == {"radcal.types", "radcal.io.b", "radcal.evaluate"}
+    assert find_cycles(graph) == [["radcal.io.a", "radcal.io.b"]]
+    assert layer_violations(graph) == [("radcal.io.a", "radcal.evaluate")]
 
 
 def test_no_import_circle():
@@ -149,7 +171,7 @@ def test_no_import_circle():
 
 def test_lower_layers_import_nothing_above_them():
     found = layer_violations(import_graph())
-    unexpected = [v for v in found if v not in ALLOWED]
+    unexpected = [v for v in found if not any(_allowed(v, rule) for rule in ALLOWED)]
     assert unexpected == [], unexpected
 
 
@@ -162,5 +184,6 @@ def test_io_imports_nothing_but_errors_config_geometry_types_and_io():
 
 def test_every_allowed_exception_still_exists():
     """A stale line in ALLOWED would let the import come back unseen: delete it when its branch lands."""
-    found = set(layer_violations(import_graph()))
-    assert [k for k in ALLOWED if k not in found] == []
+    found = layer_violations(import_graph())
+    stale = [rule for rule in ALLOWED if not any(_allowed(v, rule) for v in found)]
+    assert stale == [], f"these imports are gone: delete their lines from ALLOWED: {stale}"
