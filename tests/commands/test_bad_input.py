@@ -245,3 +245,147 @@ def test_a_stop_whose_frames_do_not_register_is_dropped_with_a_warning(tmp_path,
     out = " ".join(capsys.readouterr().out.split())
     assert "warning: scene_00 stop 1: dropped, it does not register to any earlier stop (best fitness" in out
     assert "map: scene_00 1 registered" in out
+
+
+# --- implausible inputs (issue 19): one line, exit 2, no input file changed, nothing written ---
+
+
+def _hashes(folder: Path) -> dict[str, str]:
+    import hashlib
+
+    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def _edit_yaml(path: Path, section: str | None, key: str, value) -> None:
+    import yaml
+
+    doc = yaml.safe_load(path.read_text())
+    block = doc if section is None else doc[section]
+    if value is _DELETE:
+        del block[key]
+    else:
+        block[key] = value
+    path.write_text(yaml.safe_dump(doc, sort_keys=False))
+
+
+_DELETE = object()
+
+
+def _refused(argv: list[str], inputs: Path, out: Path, capsys) -> str:
+    """Run the CLI on a bad input: exit 2, one line, the input unchanged, no output folder."""
+    before = _hashes(inputs)
+    assert main(argv) == 2
+    line = _one_error_line(capsys)
+    assert _hashes(inputs) == before
+    assert not out.exists()
+    return line
+
+
+@pytest.mark.parametrize("section, key, value, problem", [
+    ("initial_guess", "rpy_deg", [float("nan"), 4.0, -0.2], "'initial_guess.rpy_deg[0]' is nan: every number must be finite"),
+    ("initial_guess", "xyz_m", [0.5, float("inf"), 0.0], "'initial_guess.xyz_m[1]' is inf: every number must be finite"),
+    ("radar", "range_resolution_m", float("inf"), "'radar.range_resolution_m' is inf: every number must be finite"),
+    ("radar", "range_resolution_m", 0.0, "'radar.range_resolution_m': Input should be greater than 0"),
+    ("targets", "circumradius_m", -0.2, "'targets.circumradius_m': Input should be greater than 0"),
+    ("targets", "circumradius_m", float("nan"), "'targets.circumradius_m' is nan: every number must be finite"),
+    ("radar", "elevation_beamwidth_deg", 0.0, "'radar.elevation_beamwidth_deg': Input should be greater than 0"),
+    ("radar", "azimuth_beamwidth_deg", float("-inf"), "'radar.azimuth_beamwidth_deg' is -inf: every number must be finite"),
+    (None, "format", _DELETE, "missing required key 'format' (the first line must be format: radcal-problem/1)"),
+])
+def test_implausible_problem_yaml(problem_dir, tmp_path, capsys, section, key, value, problem):
+    path = problem_dir / "problem.yaml"
+    _edit_yaml(path, section, key, value)
+    line = _refused(["calibrate", str(problem_dir), "--out", str(tmp_path / "out"), "--loss", "rep"],
+                    problem_dir, tmp_path / "out", capsys)
+    assert line == f"radcal: error: {path}: {problem}"
+
+
+@pytest.mark.parametrize("column, value, problem", [
+    ("radar_range_m", "1e9", "radar_range_m 1e+09 is beyond 2870.48 m, the most a radar of range_resolution_m 0.0438 "
+                             "reaches in 65536 bins (problem.yaml declares no maximum range)"),
+    ("radar_range_m", "-3.0", "radar_range_m must be positive, got -3.0"),
+    ("radar_azimuth_rad", "45.0", "radar_azimuth_rad 45 is outside one turn [-2 pi, 2 pi]: azimuths are radians, not degrees"),
+    ("radar_azimuth_rad", "inf", "column radar_azimuth_rad is inf (NaN or infinite)"),
+    ("lidar_x", "nan", "column lidar_x is nan (NaN or infinite)"),
+])
+def test_implausible_observation(problem_dir, tmp_path, capsys, column, value, problem):
+    path = problem_dir / "observations.csv"
+    edit_csv_cell(path, 6, column, value)
+    line = _refused(["calibrate", str(problem_dir), "--out", str(tmp_path / "out"), "--loss", "rep"],
+                    problem_dir, tmp_path / "out", capsys)
+    assert line == f"radcal: error: {path}: line 6: {problem}"
+
+
+def test_a_nan_sample(tmp_path, capsys):
+    write_problem(make_problem(3, num_observations=12), tmp_path / "p")
+    edit_csv_cell(tmp_path / "p" / "samples.csv", 4, "x", "nan")
+    line = _refused(["calibrate", str(tmp_path / "p"), "--out", str(tmp_path / "out")], tmp_path / "p", tmp_path / "out", capsys)
+    assert line == f"radcal: error: {tmp_path / 'p' / 'samples.csv'}: line 4: column x is nan (NaN or infinite)"
+
+
+def test_azimuths_in_degrees_are_refused_at_the_first_row_outside_one_turn(tmp_path, capsys):
+    p = make_problem(0, num_observations=30, with_samples=False)
+    write_problem(type(p)(**{**p.__dict__, "radar_azimuth_rad": np.degrees(p.radar_azimuth_rad)}), tmp_path / "p")
+    first = int(np.flatnonzero(np.abs(np.degrees(p.radar_azimuth_rad)) > 2 * np.pi)[0]) + 2
+    line = _refused(["calibrate", str(tmp_path / "p"), "--out", str(tmp_path / "out"), "--loss", "rep"],
+                    tmp_path / "p", tmp_path / "out", capsys)
+    assert line.startswith(f"radcal: error: {tmp_path / 'p' / 'observations.csv'}: line {first}: radar_azimuth_rad ")
+    assert line.endswith("is outside one turn [-2 pi, 2 pi]: azimuths are radians, not degrees")
+
+
+def test_azimuths_in_zero_to_two_pi_warn_and_calibrate_as_in_minus_pi_to_pi(tmp_path, capsys, caplog):
+    """A warning and a correct continuation: [0, 2 pi) is a convention the losses wrap, so the result
+    is the [-pi, pi] problem's to 1e-6; the user still hears that they might be degrees."""
+    import json
+
+    p = make_problem(0, num_observations=30, with_samples=False)
+    write_problem(p, tmp_path / "a")
+    write_problem(type(p)(**{**p.__dict__, "radar_azimuth_rad": np.mod(p.radar_azimuth_rad, 2 * np.pi)}), tmp_path / "b")
+    for name in ("a", "b"):
+        assert main(["calibrate", str(tmp_path / name), "--out", str(tmp_path / f"out_{name}"), "--loss", "rep"]) == 0
+    warned = [r.getMessage() for r in caplog.records if r.levelname == "WARNING" and "outside [-pi, pi]" in r.getMessage()]
+    assert warned == [f"{tmp_path / 'b' / 'observations.csv'}: radar_azimuth_rad reaches "
+                      f"{np.max(np.mod(p.radar_azimuth_rad, 2 * np.pi)):.3f}, outside [-pi, pi] but within one turn: "
+                      "fine if the azimuths are in [0, 2 pi), wrong if they are degrees (radcal reads radians)"]
+    a, b = (json.loads((tmp_path / f"out_{n}" / "result.json").read_text()) for n in ("a", "b"))
+    assert a["parameters"].keys() == b["parameters"].keys()
+    np.testing.assert_allclose(list(a["parameters"].values()), list(b["parameters"].values()), atol=1e-6)
+
+
+def test_azimuths_the_initial_guess_does_not_predict_warn(tmp_path, caplog):
+    """Yaw of the guess 40 deg off: the measured azimuths are a median 40 deg from the predicted ones."""
+    p = make_problem(0, num_observations=30, with_samples=False)
+    off = p.T_radar_lidar_initial @ transform_from_xyz_rpy([0, 0, 0], [0, 0, 40])
+    write_problem(type(p)(**{**p.__dict__, "T_radar_lidar_initial": off}), tmp_path / "p")
+    from radcal.io.problem import read_problem
+
+    read_problem(tmp_path / "p")
+    warned = [r.getMessage() for r in caplog.records if "median" in r.getMessage()]
+    assert len(warned) == 1 and warned[0].startswith(f"{tmp_path / 'p' / 'observations.csv'}: the measured azimuths are a median ")
+    assert 35 < float(warned[0].split("a median ")[1].split(" deg")[0]) < 42  # 40 deg of guess yaw less the true 1.05
+    assert warned[0].endswith("deg from where the initial guess puts the lidar's targets (more than 20 deg): check "
+                              "initial_guess (yaw, the direction T_radar_lidar) and that radar_azimuth_rad is radians, "
+                              "counter-clockwise seen from above")
+    caplog.clear()
+    write_problem(p, tmp_path / "good")
+    read_problem(tmp_path / "good")
+    assert not [r for r in caplog.records if r.levelname == "WARNING"]
+
+
+@pytest.mark.parametrize("section, key, value, problem", [
+    ("initial_guess", "rpy_deg", [float("nan"), 4.0, -0.2], "'initial_guess.rpy_deg[0]' is nan: every number must be finite"),
+    ("initial_guess", "xyz_m", [0.5, -0.25, float("inf")], "'initial_guess.xyz_m[2]' is inf: every number must be finite"),
+    ("radar", "range_offset_m", float("nan"), "'radar.range_offset_m' is nan: every number must be finite"),
+    ("radar", "range_resolution_m", float("inf"), "'radar.range_resolution_m' is inf: every number must be finite"),
+    ("radar", "range_resolution_m", -0.04, "'radar.range_resolution_m': Input should be greater than 0"),
+    ("radar", "elevation_beamwidth_deg", float("nan"), "'radar.elevation_beamwidth_deg' is nan: every number must be finite"),
+    ("targets", "circumradius_m", 0.0, "'targets.circumradius_m': Input should be greater than 0"),
+    ("targets", "count", 0, "'targets.count': Input should be greater than or equal to 1"),
+    (None, "format", _DELETE, "missing required key 'format' (the first line must be format: radcal-dataset/1)"),
+])
+def test_implausible_dataset_yaml(tmp_path, capsys, section, key, value, problem):
+    root = _tiny_dataset(tmp_path / "ds", np.random.default_rng(0), imu=True)
+    _edit_yaml(root / "dataset.yaml", section, key, value)
+    line = _refused(["run", str(root), "--out", str(tmp_path / "run"), "--to", "stops"], root, tmp_path / "run", capsys)
+    assert line == f"radcal: error: {root / 'dataset.yaml'}: {problem}"

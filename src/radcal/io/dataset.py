@@ -310,10 +310,22 @@ calibrated silently wrong (a wrong bin size scales every range)."""
 
 def _check_required_keys(raw: object, path: Path) -> None:
     doc = raw if isinstance(raw, dict) else {}
+    if "format" not in doc:
+        raise ConfigError("missing required key 'format' (the first line must be format: radcal-dataset/1)", path)
     for (section, key), what in REQUIRED_KEYS.items():
         block = doc.get(section)
         if not isinstance(block, dict) or key not in block:
             raise ConfigError(f"missing required key '{section}.{key}' ({what}; no default is safe)", path)
+
+
+def check_finite_config(doc: Any, path: str | Path | None) -> None:
+    """A NaN or infinite number anywhere in dataset.yaml's keys is a ConfigError naming its key
+    (pydantic lets NaN through every unbounded float: a NaN initial guess would fail 6 s later, misleadingly)."""
+    from radcal.io.problem import non_finite_key
+
+    bad = non_finite_key(doc)
+    if bad is not None:
+        raise ConfigError(f"'{bad[0]}' is {bad[1]}: every number must be finite", path)
 
 
 def open_dataset(root: str | Path) -> Dataset:
@@ -331,8 +343,10 @@ def open_dataset(root: str | Path) -> Dataset:
     if not config_path.is_file():
         raise DatasetError(f"no {DATASET_YAML} here: not a radcal dataset folder (format radcal-dataset/1)", root)
     raw = read_yaml(config_path)
+    check_finite_config(raw, config_path)  # before the bounds: pydantic's words for a NaN mislead
     config = validate_config(DatasetConfig, raw, config_path)
     _check_required_keys(raw, config_path)
+    check_finite_config(config.model_dump(), config_path)
     if config.scenes is not None:
         scenes = tuple(config.scenes)
         for scene in scenes:

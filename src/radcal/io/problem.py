@@ -12,12 +12,16 @@ PROBLEM/
 ```
 
 Validation is strict: an unknown or missing column, a duplicate obs_id, a NaN, a non-unit
-quaternion or a sample of an unknown obs_id is a ProblemError naming the file and the line.
+quaternion, a radar range beyond what the declared radar can measure, an azimuth outside one turn
+or a sample of an unknown obs_id is a ProblemError naming the file and the line; a missing format
+tag or a NaN or infinite number in problem.yaml is one naming the key. Azimuths that look like
+another convention, or that the initial guess does not predict, are logged as warnings.
 """
 
 from __future__ import annotations
 
 import csv
+import logging
 import math
 from pathlib import Path
 from typing import Any
@@ -37,6 +41,8 @@ from radcal.geometry import (
 from radcal.io.atomic import prepare_output_dir, write_text_atomic
 from radcal.types import CalibrationProblem
 
+log = logging.getLogger(__name__)
+
 PROBLEM_FORMAT = "radcal-problem/1"
 PROBLEM_YAML = "problem.yaml"
 OBSERVATIONS_CSV = "observations.csv"
@@ -49,6 +55,10 @@ OBSERVATION_COLUMNS = (
 )  # fmt: skip
 SAMPLE_COLUMNS = ("obs_id", "x", "y", "z", "energy")
 _QUATERNION_TOL = 1e-3
+MAX_RANGE_BINS = 65536
+"""problem.yaml declares no maximum range: a radar measures at most this many bins of its declared
+range_resolution_m (Navtech CTS350-X: 3768, Boreas 3360, RADIATE 576: this bound is generous)."""
+AZIMUTH_MISMATCH_WARN_DEG = 20.0
 
 
 class ProblemTargets(StrictModel):
@@ -238,20 +248,73 @@ def _quaternion_matrix(q: np.ndarray, line: int, path: Path) -> np.ndarray:
     return Rotation.from_quat(q / norm).as_matrix()
 
 
+def non_finite_key(value: Any, key: str = "") -> tuple[str, float] | None:
+    """(dotted key, value) of the first NaN or infinite number in a nested mapping/list, else None."""
+    if isinstance(value, dict):
+        items: Any = ((f"{key}.{k}" if key else str(k), v) for k, v in value.items())
+    elif isinstance(value, (list, tuple)):
+        items = ((f"{key}[{i}]", v) for i, v in enumerate(value))
+    elif isinstance(value, float) and not math.isfinite(value):
+        return key, value
+    else:
+        return None
+    for sub_key, sub in items:
+        found = non_finite_key(sub, sub_key)
+        if found is not None:
+            return found
+    return None
+
+
 def _read_yaml_doc(path: Path) -> ProblemYaml:
     try:
         doc = read_yaml(path)
     except ConfigError as exc:
         raise ProblemError(exc.reason, path) from None
+    if isinstance(doc, dict) and "format" not in doc:
+        raise ProblemError(f"missing required key 'format' (the first line must be format: {PROBLEM_FORMAT})", path)
     if isinstance(doc, dict) and doc.get("format") != PROBLEM_FORMAT:
         raise ProblemError(f"format is {doc.get('format')!r}, expected {PROBLEM_FORMAT!r}", path)
+    # before the bounds (pydantic says a NaN circumradius "should be less than 5") and after (a "nan" string)
+    _check_finite({k: v for k, v in doc.items() if k != "metadata"} if isinstance(doc, dict) else None, path)
     try:
-        return validate_config(ProblemYaml, doc, path)
+        problem_yaml = validate_config(ProblemYaml, doc, path)
     except ConfigError as exc:
         raise ProblemError(exc.reason, path) from None
+    _check_finite(problem_yaml.model_dump(exclude={"metadata"}), path)
+    return problem_yaml
 
 
-def _read_observations(path: Path) -> dict[str, Any]:
+def _check_finite(doc: Any, path: Path) -> None:
+    bad = non_finite_key(doc)
+    if bad is not None:
+        raise ProblemError(f"'{bad[0]}' is {bad[1]}: every number must be finite", path)
+
+
+def max_range_m(radar: ProblemRadar) -> float:
+    """The farthest range a radar of the declared bin size can report (MAX_RANGE_BINS bins)."""
+    return radar.range_resolution_m * MAX_RANGE_BINS
+
+
+def _check_radar_measurement(range_m: float, azimuth_rad: float, line: int, path: Path, radar: ProblemRadar) -> None:
+    """A range within (0, the radar's reach] and an azimuth within one turn, or a ProblemError."""
+    if range_m <= 0:
+        raise ProblemError(f"line {line}: radar_range_m must be positive, got {range_m!r}", path)
+    reach = max_range_m(radar)
+    if range_m > reach:
+        raise ProblemError(
+            f"line {line}: radar_range_m {range_m:g} is beyond {reach:g} m, the most a radar of range_resolution_m "
+            f"{radar.range_resolution_m:g} reaches in {MAX_RANGE_BINS} bins ({PROBLEM_YAML} declares no maximum range)",
+            path,
+        )
+    if abs(azimuth_rad) > 2 * math.pi:
+        raise ProblemError(
+            f"line {line}: radar_azimuth_rad {azimuth_rad:g} is outside one turn [-2 pi, 2 pi]: azimuths are radians, "
+            "not degrees",
+            path,
+        )
+
+
+def _read_observations(path: Path, radar: ProblemRadar) -> dict[str, Any]:
     rows = _read_csv(path, OBSERVATION_COLUMNS)
     if not rows:
         raise ProblemError("no observations (the file holds only its header)", path)
@@ -266,8 +329,7 @@ def _read_observations(path: Path) -> dict[str, Any]:
             raise ProblemError(f"line {line}: column scene is empty", path)
         vals = [_to_float(f[i], OBSERVATION_COLUMNS[i], line, path) for i in range(4, 13)]
         R = _quaternion_matrix(np.array(vals[3:7]), line, path)
-        if vals[7] <= 0:
-            raise ProblemError(f"line {line}: radar_range_m must be positive, got {f[11]}", path)
+        _check_radar_measurement(vals[7], vals[8], line, path, radar)
         obs_id.append(oid)
         scene.append(f[1])
         stop.append(_to_int(f[2], "stop", line, path))
@@ -308,13 +370,15 @@ def read_problem(folder: str | Path) -> CalibrationProblem:
     if not folder.is_dir():
         raise ProblemError("problem folder not found (expected problem.yaml and observations.csv in it)", folder)
     doc = _read_yaml_doc(folder / PROBLEM_YAML)
-    obs = _read_observations(folder / OBSERVATIONS_CSV)
+    obs = _read_observations(folder / OBSERVATIONS_CSV, doc.radar)
     samples: dict[str, Any] = {}
     if (folder / SAMPLES_CSV).exists():
         samples = _read_samples(folder / SAMPLES_CSV, obs["obs_id"])
     truth = None
     if doc.ground_truth is not None:
         truth = transform_from_xyz_rpy(doc.ground_truth.xyz_m, doc.ground_truth.rpy_deg)
+    for warning in azimuth_warnings(obs, doc.initial_guess.as_matrix()):
+        log.warning("%s: %s", folder / OBSERVATIONS_CSV, warning)
     return CalibrationProblem(
         **obs,
         T_radar_lidar_initial=doc.initial_guess.as_matrix(),
@@ -326,3 +390,29 @@ def read_problem(folder: str | Path) -> CalibrationProblem:
         metadata=dict(doc.metadata),
         **samples,
     )
+
+
+def azimuth_warnings(obs: dict[str, Any], T_radar_lidar_initial: np.ndarray) -> list[str]:
+    """Warnings about azimuths that read as radians but may not be: outside [-pi, pi] (degrees, or a
+    [0, 2 pi) convention, which is fine), or a median AZIMUTH_MISMATCH_WARN_DEG away from where the
+    initial guess puts the targets seen by the lidar."""
+    from radcal.geometry import transform_points, wrap_angle
+
+    az = obs["radar_azimuth_rad"]
+    warnings = []
+    peak = float(np.max(np.abs(az)))
+    if peak > math.pi:
+        warnings.append(
+            f"radar_azimuth_rad reaches {peak:.3f}, outside [-pi, pi] but within one turn: fine if the azimuths are "
+            "in [0, 2 pi), wrong if they are degrees (radcal reads radians)"
+        )
+    p_radar = transform_points(T_radar_lidar_initial, obs["T_lidar_target"][:, :3, 3])
+    predicted = np.arctan2(p_radar[:, 1], p_radar[:, 0])
+    off_deg = float(np.degrees(np.median(np.abs(wrap_angle(az - predicted)))))
+    if off_deg > AZIMUTH_MISMATCH_WARN_DEG:
+        warnings.append(
+            f"the measured azimuths are a median {off_deg:.1f} deg from where the initial guess puts the lidar's "
+            f"targets (more than {AZIMUTH_MISMATCH_WARN_DEG:g} deg): check initial_guess (yaw, the direction "
+            "T_radar_lidar) and that radar_azimuth_rad is radians, counter-clockwise seen from above"
+        )
+    return warnings
