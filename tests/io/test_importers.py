@@ -24,6 +24,7 @@ from radcal.io.importers import (
 )
 from radcal.io.radar_png import encode_radar_png, make_radar_scan
 
+SIZE = {"targets": {"circumradius_m": 0.2}}  # the importers invent no target size
 RADIATE_RADAR_S = "1574859771.744660"
 RADIATE_LIDAR_S = "1574859771.788660"  # 44 ms later, as the pair in shared/realdata
 
@@ -41,7 +42,7 @@ def radiate_sequence(realdata: Path, folder: Path) -> Path:
 
 def test_radiate_imports_with_its_calibration_and_lidar_lands_on_radar(realdata: Path, tmp_path: Path) -> None:
     seq = radiate_sequence(realdata, tmp_path / "fog_6_0")
-    summary = import_radiate(seq, tmp_path / "ds", calib=realdata / "radiate_default-calib.yaml")
+    summary = import_radiate(seq, tmp_path / "ds", calib=realdata / "radiate_default-calib.yaml", dataset_keys=SIZE)
     assert summary.scenes["scene_00"]["radar"] == 1 and summary.scenes["scene_00"]["lidar"] == 1
     ds = open_dataset(tmp_path / "ds")
     assert ds.config.radar.range_resolution_m == pytest.approx(0.173611)
@@ -105,7 +106,7 @@ def test_boreas_z_down_frame_and_resolution_change(tmp_path: Path) -> None:
     (seq / "radar" / f"{t}.png").write_bytes(encode_radar_png(scan))
     points = np.c_[target_lidar, [[7.0, 3.0, 0.01]]].astype(np.float32)
     points.tofile(seq / "lidar" / f"{t + 50_000}.bin")
-    import_boreas(seq, tmp_path / "ds")
+    import_boreas(seq, tmp_path / "ds", dataset_keys=SIZE)
     ds = open_dataset(tmp_path / "ds")
     assert ds.config.radar.range_resolution_m == BOREAS_RESOLUTION_AFTER_M
     assert ds.config.lidar.fields == ["x", "y", "z", "intensity", "ring", "time"]
@@ -132,7 +133,7 @@ def test_oxford_velodyne_4xN_and_extrinsics(tmp_path: Path, rng: np.random.Gener
     xyzi.T.copy().tofile(seq / "velodyne_left" / f"{t + 10}.bin")  # stored as 4 x N
     (seq / "extrinsics" / "radar.txt").write_text("-0.71813 0.12 -0.54479 0 0.05 0\n")
     (seq / "extrinsics" / "velodyne_left.txt").write_text("-0.60072 -0.34077 -0.26837 -0.0053948 -0.041998 -3.1337\n")
-    import_oxford(seq, tmp_path / "ds")
+    import_oxford(seq, tmp_path / "ds", dataset_keys=SIZE)
     ds = open_dataset(tmp_path / "ds")
     frame = ds.load_lidar("scene_00", t + 10)
     np.testing.assert_array_equal(frame.xyz, xyzi[:, :3].astype(np.float64))
@@ -154,3 +155,45 @@ def test_unknown_kind_and_missing_folder(tmp_path: Path) -> None:
 
     with pytest.raises(ConfigError, match="lidar_calib T and R must have 3 values each"):
         read_radiate_calib(tmp_path / "calib.yaml")
+
+
+def _hashes(folder: Path) -> dict[str, str]:
+    import hashlib
+
+    return {str(f.relative_to(folder)): hashlib.sha256(f.read_bytes()).hexdigest() for f in sorted(folder.rglob("*")) if f.is_file()}
+
+
+def test_no_guess_and_no_size_are_invented(realdata: Path, tmp_path: Path) -> None:
+    """Without its calibration a RADIATE sequence has no initial guess; without dataset_keys no target
+    size: each is one ConfigError saying the exact flags, before anything is written."""
+    seq = radiate_sequence(realdata, tmp_path / "seq")
+    before = _hashes(seq)
+    flags = ("--initial-xyz X Y Z --initial-rpy ROLL PITCH YAW (T_radar_lidar in metres and degrees, tape measure "
+             "or CAD)")
+    size = "--circumradius M (the reflector's centre-to-tip distance, docs/target.md)"
+    with pytest.raises(ConfigError) as info:
+        import_radiate(seq, tmp_path / "a")  # no *calib*.yaml beside it
+    assert str(info.value) == f"{seq}: give an initial guess and the target size (no default is safe): pass {flags} and {size}"
+    with pytest.raises(ConfigError) as info:
+        import_radiate(seq, tmp_path / "a", dataset_keys=SIZE)
+    assert str(info.value) == f"{seq}: give an initial guess (no default is safe): pass {flags}"
+    with pytest.raises(ConfigError) as info:
+        import_radiate(seq, tmp_path / "a", calib=realdata / "radiate_default-calib.yaml")
+    assert str(info.value) == f"{seq}: give the target size (no default is safe): pass {size}"
+    assert not (tmp_path / "a").exists() and _hashes(seq) == before
+    guess = {"initial_guess": {"xyz_m": [0.1, -0.6, 0.25], "rpy_deg": [0.0, 1.0, -90.0]}}
+    summary = import_radiate(seq, tmp_path / "b", dataset_keys={**guess, **SIZE})
+    assert summary.notes[0] == "initial_guess = as given"
+    config = open_dataset(tmp_path / "b").config
+    assert config.initial_guess.rpy_deg == (0.0, 1.0, -90.0) and config.targets.circumradius_m == 0.2
+
+
+def test_given_keys_are_validated(realdata: Path, tmp_path: Path) -> None:
+    seq = radiate_sequence(realdata, tmp_path / "seq")
+    nan_guess = {"initial_guess": {"xyz_m": [float("nan"), 0, 0], "rpy_deg": [0, 0, 0]}, **SIZE}
+    with pytest.raises(ConfigError, match=r"^dataset settings: 'initial_guess.xyz_m\[0\]' is nan: every number must be finite$"):
+        import_radiate(seq, tmp_path / "a", dataset_keys=nan_guess)
+    with pytest.raises(ConfigError, match=r"^dataset settings: 'targets.circumradius_m': Input should be greater than 0$"):
+        import_radiate(seq, tmp_path / "a", calib=realdata / "radiate_default-calib.yaml",
+                       dataset_keys={"targets": {"circumradius_m": -0.2}})
+    assert not (tmp_path / "a").exists()

@@ -8,9 +8,65 @@ from __future__ import annotations
 
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Callable, Iterator, List, Optional
+from typing import Any, Callable, Iterator, List, Optional, Tuple
 
 import typer
+
+_XYZ_HELP = "Initial guess of T_radar_lidar: the lidar origin in the radar frame, X Y Z in metres (required: no default is safe)."
+_RPY_HELP = "Initial guess of T_radar_lidar: ROLL PITCH YAW in degrees (R = Rz Ry Rx; required)."
+_SIZE_HELP = "Centre-to-tip distance of the octahedral reflectors in metres (docs/target.md; required)."
+
+
+def _check_positive(value: float | None, flag: str, unit: str) -> None:
+    """A non-positive or non-finite size, gap or count is one line, before any work."""
+    import math
+
+    from radcal.errors import ConfigError
+
+    if value is not None and not (math.isfinite(value) and value > 0):
+        raise ConfigError(f"{flag} must be a positive number of {unit}, got {value:g}")
+
+
+def _given_keys(xyz: Optional[Tuple[float, float, float]], rpy: Optional[Tuple[float, float, float]],
+                circumradius: Optional[float]) -> dict[str, Any]:
+    """dataset.yaml keys from the --initial-xyz, --initial-rpy and --circumradius flags."""
+    import math
+
+    from radcal.errors import ConfigError
+
+    if (xyz is None) != (rpy is None):
+        raise ConfigError("give the initial guess whole: --initial-xyz X Y Z and --initial-rpy ROLL PITCH YAW together")
+    for flag, values in (("--initial-xyz", xyz), ("--initial-rpy", rpy)):
+        if values is not None and not all(math.isfinite(v) for v in values):
+            raise ConfigError(f"{flag} must be three finite numbers, got {' '.join(f'{v:g}' for v in values)}")
+    _check_positive(circumradius, "--circumradius", "metres")
+    keys: dict[str, Any] = {}
+    if xyz is not None and rpy is not None:
+        keys["initial_guess"] = {"xyz_m": list(xyz), "rpy_deg": list(rpy)}
+    if circumradius is not None:
+        keys["targets"] = {"circumradius_m": circumradius}
+    return keys
+
+
+def _dataset_keys(dataset_config: Optional[Path], flag_keys: dict[str, Any]) -> dict[str, Any]:
+    """import-bag's dataset.yaml keys: --dataset-config's with the flags' on top (one level deep, as
+    import_bags merges); the initial guess and the target size must be among them (a bag carries neither)."""
+    from radcal.config import read_yaml
+    from radcal.errors import ConfigError
+    from radcal.io.dataset import check_finite_config
+    from radcal.io.importers import require_given
+
+    keys: dict[str, Any] = {}
+    if dataset_config is not None:
+        keys = read_yaml(dataset_config)
+        if not isinstance(keys, dict):
+            raise ConfigError("expected a mapping of dataset.yaml keys", dataset_config)
+        keys.pop("format", None)
+        check_finite_config(keys, dataset_config)
+    for key, value in flag_keys.items():
+        keys[key] = {**keys[key], **value} if isinstance(keys.get(key), dict) else value
+    require_given(keys, False, None, "--dataset-config")
+    return keys
 
 
 @contextmanager
@@ -61,6 +117,9 @@ def register(app: typer.Typer) -> None:
         azimuth_direction: str = typer.Option("cw", "--azimuth-direction", help="cw (Navtech) or ccw."),
         scene_gap: Optional[float] = typer.Option(None, "--scene-gap", help="Start a new scene where radar and lidar pause longer than this (s)."),
         dataset_config: Optional[Path] = typer.Option(None, "--dataset-config", help="YAML of dataset.yaml keys to set (targets, initial_guess, radar beamwidths, ...)."),
+        initial_xyz: Optional[Tuple[float, float, float]] = typer.Option(None, "--initial-xyz", metavar="X Y Z", help=_XYZ_HELP),
+        initial_rpy: Optional[Tuple[float, float, float]] = typer.Option(None, "--initial-rpy", metavar="ROLL PITCH YAW", help=_RPY_HELP),
+        circumradius: Optional[float] = typer.Option(None, "--circumradius", metavar="M", help=_SIZE_HELP),
         list_topics: bool = typer.Option(False, "--list", help="Only list each bag's topics."),
         force: bool = typer.Option(False, "--force", help="Replace an existing dataset folder."),
     ) -> None:
@@ -80,21 +139,18 @@ def register(app: typer.Typer) -> None:
             raise ConfigError("give the dataset folder to write with --out DATASET")
         if azimuth_direction not in ("cw", "ccw"):
             raise ConfigError(f"--azimuth-direction must be cw or ccw, not '{azimuth_direction}'")
+        _check_positive(scene_gap, "--scene-gap", "seconds")
+        _check_positive(range_resolution, "--range-resolution", "metres")
+        _check_positive(None if encoder_size is None else float(encoder_size), "--encoder-size", "counts per turn")
+        flag_keys = _given_keys(initial_xyz, initial_rpy, circumradius)
         options = BagReadOptions(
             radar_topic=radar_topic, lidar_topic=lidar_topic, imu_topic=imu_topic, odometry_topic=odom_topic,
             range_resolution_m=range_resolution, range_offset_m=range_offset, encoder_size=encoder_size,
             azimuth_direction=azimuth_direction, scene_gap_s=scene_gap,
         )
-        overrides = None
-        if dataset_config is not None:
-            from radcal.config import read_yaml
-
-            overrides = read_yaml(dataset_config)
-            if not isinstance(overrides, dict):
-                raise ConfigError("expected a mapping of dataset.yaml keys", dataset_config)
-            overrides.pop("format", None)
+        overrides = _dataset_keys(dataset_config, flag_keys)
         with _progress("checking bags") as progress:
-            summary = import_bags(bags, out, options, force=force, dataset_overrides=overrides, progress=progress)
+            summary = import_bags(bags, out, options, force=force, dataset_overrides=overrides or None, progress=progress)
         _print_summary(summary, f"{len(bags)} bag(s)")
 
     @app.command("import-dataset")
@@ -107,13 +163,16 @@ def register(app: typer.Typer) -> None:
         lidar: str = typer.Option("velodyne_left", "--lidar", help="Oxford: velodyne_left or velodyne_right."),
         start: Optional[float] = typer.Option(None, "--start", help="Import from this time on (epoch seconds)."),
         end: Optional[float] = typer.Option(None, "--end", help="Import up to this time (epoch seconds)."),
+        initial_xyz: Optional[Tuple[float, float, float]] = typer.Option(None, "--initial-xyz", metavar="X Y Z", help=_XYZ_HELP + " Default for boreas, oxford, radiate: the dataset's own calibration."),
+        initial_rpy: Optional[Tuple[float, float, float]] = typer.Option(None, "--initial-rpy", metavar="ROLL PITCH YAW", help=_RPY_HELP),
+        circumradius: Optional[float] = typer.Option(None, "--circumradius", metavar="M", help=_SIZE_HELP),
         force: bool = typer.Option(False, "--force", help="Replace an existing dataset folder."),
     ) -> None:
         """Import a Boreas, Oxford Radar RobotCar or RADIATE sequence, or an Ouster capture."""
         from radcal.io.importers import import_dataset
 
         kind = kind.lower()
-        options: dict[str, Any] = {"force": force}
+        options: dict[str, Any] = {"force": force, "dataset_keys": _given_keys(initial_xyz, initial_rpy, circumradius)}
         if kind != "ouster":
             options.update(start_us=None if start is None else int(start * 1e6), end_us=None if end is None else int(end * 1e6))
         if kind == "radiate" and calib is not None:

@@ -15,8 +15,10 @@
   degrees), with the convention measured on shared/realdata (radcal.io.radar_png.read_radiate_png).
 - Ouster .pcap (+ metadata .json) or .osf through ouster-sdk (radcal.io.ouster): lidar only.
 
-A known extrinsic goes into dataset.yaml's initial_guess (T_radar_lidar). alignment_score()
-says in metres how well a lidar frame placed by an extrinsic lies on the radar's bright cells.
+A known extrinsic goes into dataset.yaml's initial_guess (T_radar_lidar); without one the caller
+must give the initial guess, and the target size always (`dataset_keys`): no default is safe for
+them, so none is invented (missing_keys_message() says how to give them). alignment_score() says in
+metres how well a lidar frame placed by an extrinsic lies on the radar's bright cells.
 """
 
 from __future__ import annotations
@@ -160,6 +162,43 @@ def initial_guess_of(T_radar_lidar: NDArray[np.float64]) -> dict[str, list[float
     return {"xyz_m": [float(v) for v in xyz], "rpy_deg": [float(v) for v in rpy]}
 
 
+# --- what the user must give ------------------------------------------------------------------
+
+GUESS_FLAGS = "--initial-xyz X Y Z --initial-rpy ROLL PITCH YAW (T_radar_lidar in metres and degrees, tape measure or CAD)"
+SIZE_FLAG = "--circumradius M (the reflector's centre-to-tip distance, docs/target.md)"
+
+
+def missing_keys_message(needs_guess: bool, needs_size: bool, config_option: str | None = None) -> str | None:
+    """One line saying which of the initial guess and the target size are missing and the exact flags
+    that give them (or the keys of `config_option`'s file), or None when nothing is missing."""
+    what = [w for w, missing in (("an initial guess", needs_guess), ("the target size", needs_size)) if missing]
+    if not what:
+        return None
+    flags = [f for f, missing in ((GUESS_FLAGS, needs_guess), (SIZE_FLAG, needs_size)) if missing]
+    keys = [k for k, missing in (("initial_guess", needs_guess), ("targets.circumradius_m", needs_size)) if missing]
+    alternative = f", or set {' and '.join(keys)} in {config_option} FILE" if config_option else ""
+    return f"give {' and '.join(what)} (no default is safe): pass {' and '.join(flags)}{alternative}"
+
+
+def _has_key(keys: dict[str, Any], section: str, key: str) -> bool:
+    block = keys.get(section)
+    return isinstance(block, dict) and key in block
+
+
+def require_given(
+    dataset_keys: dict[str, Any] | None, has_own_calibration: bool, source: str | Path | None,
+    config_option: str | None = None,
+) -> None:
+    """A ConfigError (before anything is written) when the initial guess or the target size is neither
+    in `dataset_keys` nor, for the guess, the dataset's own calibration."""
+    keys = dataset_keys or {}
+    needs_guess = not has_own_calibration and not (
+        _has_key(keys, "initial_guess", "xyz_m") and _has_key(keys, "initial_guess", "rpy_deg"))
+    message = missing_keys_message(needs_guess, not _has_key(keys, "targets", "circumradius_m"), config_option)
+    if message is not None:
+        raise ConfigError(message, source)
+
+
 # --- alignment score --------------------------------------------------------------------------
 
 
@@ -240,13 +279,23 @@ def _write(
     from radcal.config import DatasetConfig
     from radcal.io.dataset import DatasetWriter
 
+    from radcal.config import validate_config
+    from radcal.io.dataset import check_finite_config
+
     if not radar and not lidar:
         raise DatasetError("nothing to import in the time window", source)
+    given = extra or {}
+    require_given(given, T_radar_lidar is not None, source)
+    own_calibration = T_radar_lidar is not None and "initial_guess" not in given
     doc: dict[str, Any] = {"radar": radar_spec, "lidar": {"fields": lidar_fields}, "imu": None}
     if T_radar_lidar is not None:
         doc["initial_guess"] = initial_guess_of(T_radar_lidar)
-    doc.update(extra or {})
-    config = DatasetConfig.model_validate(doc)
+    for key, value in given.items():  # one level deep, as import_bags merges its overrides
+        doc[key] = {**doc[key], **value} if isinstance(value, dict) and isinstance(doc.get(key), dict) else value
+    check_finite_config(doc, "dataset settings")
+    config = validate_config(DatasetConfig, doc, "dataset settings")
+    if not own_calibration:
+        T_radar_lidar = config.initial_guess.as_matrix()  # the given guess: the alignment check scores it
     summary = ImportSummary(Path(out))
     scene = "scene_00"
     summary.sources[scene] = source
@@ -262,7 +311,8 @@ def _write(
                 if progress is not None:
                     progress(1, f"{kind} -> {scene}", total)
     if T_radar_lidar is not None:
-        summary.notes.append("initial_guess = the dataset's own calibration (T_radar_lidar)")
+        summary.notes.append("initial_guess = the dataset's own calibration (T_radar_lidar)" if own_calibration
+                             else "initial_guess = as given")
         if radar and lidar:
             t_radar, load_radar = radar[0]
             _, load_lidar = min(lidar, key=lambda item: abs(item[0] - t_radar))
@@ -276,7 +326,7 @@ def _write(
 
 def import_boreas(
     sequence: str | Path, out: str | Path, *, force: bool = False, start_us: int | None = None,
-    end_us: int | None = None, progress: ProgressFn | None = None,
+    end_us: int | None = None, progress: ProgressFn | None = None, dataset_keys: dict[str, Any] | None = None,
 ) -> ImportSummary:
     """A Boreas sequence folder -> dataset (one scene); calib/T_radar_lidar.txt -> initial_guess."""
     from radcal.io.lidar_files import BOREAS_BIN_FIELDS, read_lidar
@@ -294,7 +344,7 @@ def import_boreas(
     radar = [(t, lambda p=p: decode_radar_png(p, range_resolution_m=resolution)) for t, p in radar_files]
     lidar = [(t, lambda p=p: read_lidar(p, BOREAS_BIN_FIELDS)) for t, p in lidar_files]
     spec = {"range_resolution_m": resolution, "range_offset_m": 0.0, "encoder_size": 5600, "azimuth_direction": "cw"}
-    return _write(Path(out), radar, lidar, spec, ["x", "y", "z", "intensity", "ring", "time"], T, str(seq), force, progress)
+    return _write(Path(out), radar, lidar, spec, ["x", "y", "z", "intensity", "ring", "time"], T, str(seq), force, progress, dataset_keys)
 
 
 def read_oxford_velodyne_bin(path: str | Path, timestamp_us: int | None = None) -> LidarFrame:
@@ -312,6 +362,7 @@ def read_oxford_velodyne_bin(path: str | Path, timestamp_us: int | None = None) 
 def import_oxford(
     sequence: str | Path, out: str | Path, *, lidar: str = "velodyne_left", extrinsics: str | Path | None = None,
     force: bool = False, start_us: int | None = None, end_us: int | None = None, progress: ProgressFn | None = None,
+    dataset_keys: dict[str, Any] | None = None,
 ) -> ImportSummary:
     """An Oxford Radar RobotCar sequence folder -> dataset (one scene)."""
     from radcal.io.radar_png import decode_radar_png
@@ -326,12 +377,13 @@ def import_oxford(
     radar = [(t, lambda p=p: decode_radar_png(p, range_resolution_m=OXFORD_RANGE_RESOLUTION_M)) for t, p in radar_files]
     frames = [(t, lambda p=p, t=t: read_oxford_velodyne_bin(p, t)) for t, p in lidar_files]
     spec = {"range_resolution_m": OXFORD_RANGE_RESOLUTION_M, "encoder_size": 5600, "azimuth_direction": "cw"}
-    return _write(Path(out), radar, frames, spec, ["x", "y", "z", "intensity"], T, str(seq), force, progress)
+    return _write(Path(out), radar, frames, spec, ["x", "y", "z", "intensity"], T, str(seq), force, progress, dataset_keys)
 
 
 def import_radiate(
     sequence: str | Path, out: str | Path, *, calib: str | Path | None = None, force: bool = False,
     start_us: int | None = None, end_us: int | None = None, progress: ProgressFn | None = None,
+    dataset_keys: dict[str, Any] | None = None,
 ) -> ImportSummary:
     """A RADIATE sequence folder -> dataset (one scene), in the Oxford layout; its calibration
     YAML (given, or default-calib.yaml / *calib*.yaml in or beside the folder) -> initial_guess."""
@@ -357,21 +409,22 @@ def import_radiate(
     T = read_radiate_calib(calib) if calib is not None else None
     # Written in the Oxford layout: every azimuth row carries the scan's time and its encoder counter.
     spec = {"range_resolution_m": RADIATE_RANGE_RESOLUTION_M, "encoder_size": 5600, "azimuth_direction": "cw"}
-    return _write(Path(out), radar, lidar, spec, ["x", "y", "z", "intensity", "ring"], T, str(seq), force, progress)
+    return _write(Path(out), radar, lidar, spec, ["x", "y", "z", "intensity", "ring"], T, str(seq), force, progress, dataset_keys)
 
 
 def import_ouster(
     capture: str | Path, out: str | Path, *, metadata: str | Path | None = None, force: bool = False,
-    progress: ProgressFn | None = None,
+    progress: ProgressFn | None = None, dataset_keys: dict[str, Any] | None = None,
 ) -> ImportSummary:
     """An Ouster .pcap/.osf -> dataset of its lidar frames (scene_00/lidar; add the radar scans
     from a bag or folder of your own)."""
     from radcal.io.ouster import read_ouster
 
+    require_given(dataset_keys, False, capture)  # before the capture is decoded
     frames, (rows, columns) = read_ouster(capture, metadata)
     summary = _write(
         Path(out), [], [(f.timestamp_us, lambda f=f: f) for f in frames], {}, ["x", "y", "z", "intensity", "ring", "time"],
-        None, str(capture), force, progress,
+        None, str(capture), force, progress, dataset_keys,
     )
     summary.notes.append(f"{len(frames)} frames of {rows} x {columns} (beams x columns)")
     return summary
