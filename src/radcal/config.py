@@ -114,6 +114,7 @@ class RadarSpec(StrictModel):
 
 class LidarSpec(StrictModel):
     fields: list[str] = Field(default_factory=lambda: ["x", "y", "z", "intensity"], description="Columns of the float32 records of lidar .bin files (Boreas: x, y, z, intensity, ring, time).")
+    check_plausibility: bool = Field(True, description="Refuse a .bin, header-less .csv or .npy frame that the declared fields make implausible (1% negative or NaN intensities, 1% of the points beyond 1 km, or over 10 m above or below the sensor: 8% of them without an intensity field, most with one); false if your data are right.")
 
     @field_validator("fields")
     @classmethod

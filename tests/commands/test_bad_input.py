@@ -229,7 +229,7 @@ def test_a_stop_whose_frames_do_not_register_is_dropped_with_a_warning(tmp_path,
         writer.add_radar("scene_00", make_radar_scan(t0 + np.arange(8) * 100, np.arange(8) * 700,
                                                      rng.integers(0, 255, (8, 20)), range_resolution_m=0.0438))
     for t0 in range(1_000_000, 2_800_000, 100_000):
-        writer.add_lidar("scene_00", LidarFrame(t0, rng.normal(size=(2000, 3)) * 10, rng.random(2000)))
+        writer.add_lidar("scene_00", LidarFrame(t0, rng.normal(size=(2000, 3)) * [10, 10, 1], rng.random(2000)))
     t = 800_000 + np.arange(2200) * 1000
     moving = (t > 1_600_000) & (t < 2_000_000)  # one drive between two rests
     gyro = np.zeros((len(t), 3))
@@ -389,3 +389,22 @@ def test_implausible_dataset_yaml(tmp_path, capsys, section, key, value, problem
     _edit_yaml(root / "dataset.yaml", section, key, value)
     line = _refused(["run", str(root), "--out", str(tmp_path / "run"), "--to", "stops"], root, tmp_path / "run", capsys)
     assert line == f"radcal: error: {root / 'dataset.yaml'}: {problem}"
+
+
+def test_a_three_float_lidar_bin_read_with_the_default_four_fields(tmp_path, capsys):
+    """3 float32 a point, 2000 points (divisible by 4): read as x, y, z, intensity it would give z
+    of tens of metres and negative intensities; refused, with the fields assumed and how to set them."""
+    rng = np.random.default_rng(0)
+    (tmp_path / "in").mkdir()
+    path = tmp_path / "in" / "1600000000000000.bin"
+    np.c_[rng.uniform(-40, 40, (2000, 2)), rng.uniform(-1.8, 2.0, 2000)].astype("<f4").tofile(path)
+    before = _hashes(tmp_path / "in")
+    assert main(["inspect", str(path)]) == 2
+    line = _one_error_line(capsys)
+    assert line.startswith(f"radcal: error: {path}: read as float32 records of 4 fields (x, y, z, intensity) the "
+                           "points look wrong: ")
+    assert line.endswith("% of the intensities are negative or NaN; declare the file's fields (dataset.yaml "
+                         "lidar.fields, e.g. [x, y, z] for 3 float32 a point; radcal inspect --fields), or set "
+                         "lidar.check_plausibility: false in dataset.yaml if the data are right")
+    assert _hashes(tmp_path / "in") == before
+    assert main(["inspect", str(path), "--fields", "x,y,z"]) == 0

@@ -67,8 +67,8 @@ def test_inspect_boreas_bin_with_fields(tmp_path, rng, capsys):
     code, out, err = _run(capsys, path, "--fields", "x,y,z,intensity,ring,time")
     assert code == 0, err
     assert "points       40" in out and "timestamp    1000 us" in out and "rings        4" in out
-    code, out, err = _run(capsys, path)  # default 4 fields: 40*24 bytes is a multiple of 16 -> reads, 60 points
-    assert code == 0 and "points       60" in out
+    code, out, err = _run(capsys, path)  # default 4 fields: 40*24 bytes is a multiple of 16, but ring/time land in x, y, z
+    assert code == 2 and "read as float32 records of 4 fields (x, y, z, intensity) the points look wrong" in err
 
 
 def _dataset(tmp_path, rng):

@@ -129,7 +129,7 @@ def test_oxford_velodyne_4xN_and_extrinsics(tmp_path: Path, rng: np.random.Gener
     t = 1547131046353776
     scan = make_radar_scan(t + np.arange(400) * 625, (np.arange(400) * 14) % 5600, rng.integers(0, 256, (400, 100)), range_resolution_m=0.0438)
     (seq / "radar" / f"{t}.png").write_bytes(encode_radar_png(scan))
-    xyzi = rng.normal(size=(50, 4)).astype(np.float32)
+    xyzi = np.abs(rng.normal(size=(50, 4))).astype(np.float32)  # a reflectance is never negative
     xyzi.T.copy().tofile(seq / "velodyne_left" / f"{t + 10}.bin")  # stored as 4 x N
     (seq / "extrinsics" / "radar.txt").write_text("-0.71813 0.12 -0.54479 0 0.05 0\n")
     (seq / "extrinsics" / "velodyne_left.txt").write_text("-0.60072 -0.34077 -0.26837 -0.0053948 -0.041998 -3.1337\n")

@@ -11,7 +11,7 @@ from radcal.types import LidarFrame
 def _frame(rng: np.random.Generator, n: int = 500, t_us: int = 1_600_000_000_123_456) -> LidarFrame:
     return LidarFrame(
         timestamp_us=t_us,
-        xyz=rng.normal(0, 10, (n, 3)).astype(np.float32).astype(np.float64),
+        xyz=(rng.normal(0, 10, (n, 3)) * [1, 1, 0.1]).astype(np.float32).astype(np.float64),  # plausible heights
         intensity=rng.integers(0, 255, n).astype(np.float64),
         ring=rng.integers(0, 64, n),
         time_s=(np.sort(rng.random(n)) * 0.1).astype(np.float32).astype(np.float64),
@@ -199,7 +199,7 @@ def test_ply_big_endian_and_errors(tmp_path):
 
 
 def test_npy_plain_and_structured(tmp_path, rng):
-    values = rng.normal(size=(30, 4))
+    values = np.abs(rng.normal(size=(30, 4)))  # intensities are never negative
     np.save(tmp_path / "a.npy", values)
     frame = read_lidar(tmp_path / "a.npy")
     np.testing.assert_array_equal(frame.xyz, values[:, :3])
@@ -227,3 +227,102 @@ def test_real_radiate_csv(realdata):
     assert frame.num_points == 20_265
     assert frame.fields == ("x", "y", "z", "intensity", "ring")
     assert frame.ring.min() >= 0 and frame.ring.max() <= 31  # HDL-32E
+
+
+# --- plausibility of declared fields (issue 19) ---
+
+
+def _three_float_file(tmp_path, rng, n: int = 2000):
+    """A lidar seen from 1.8 m up: ground and walls within 40 m, stored as 3 float32 a point (no
+    intensity); n divisible by 4, so x, y, z, intensity records fit the size."""
+    xy = rng.uniform(-40, 40, (n, 2))
+    xyz = np.c_[xy, rng.uniform(-1.8, 2.0, n)].astype("<f4")
+    path = tmp_path / "1600000000000000.bin"
+    xyz.tofile(path)
+    return path, xyz
+
+
+def test_three_floats_read_as_four_are_refused_with_the_fields_and_how_to_set_them(tmp_path, rng):
+    path, xyz = _three_float_file(tmp_path, rng)
+    with pytest.raises(SensorFileError) as info:
+        read_lidar(path)
+    message = str(info.value)
+    assert message.startswith(f"{path}: read as float32 records of 4 fields (x, y, z, intensity) the points look wrong: ")
+    assert "% of the intensities are negative or NaN" in message
+    assert message.endswith("declare the file's fields (dataset.yaml lidar.fields, e.g. [x, y, z] for 3 float32 a "
+                            "point; radcal inspect --fields), or set lidar.check_plausibility: false in dataset.yaml "
+                            "if the data are right")
+    np.testing.assert_array_equal(read_lidar(path, fields=["x", "y", "z"]).xyz, xyz.astype(np.float64))
+    assert read_lidar(path, check_plausibility=False).num_points == len(xyz) * 3 // 4  # told: read as asked
+
+
+def test_four_floats_read_as_three_are_refused_by_their_heights(tmp_path, rng):
+    """No intensity to check: the 4th float (intensity 0-255) and x, y land in z."""
+    n = 3000
+    records = np.c_[rng.uniform(-40, 40, (n, 2)), rng.uniform(-1.8, 2.0, n), rng.integers(0, 256, n)].astype("<f4")
+    path = tmp_path / "a.bin"
+    records.tofile(path)
+    with pytest.raises(SensorFileError, match=r"read as float32 records of 3 fields \(x, y, z\) the points look wrong: "
+                                              r"\d+% of the points are over 10 m above or below the sensor; declare"):
+        read_lidar(path, fields=["x", "y", "z"])
+    assert read_lidar(path).num_points == n
+
+
+def test_headerless_csv_and_npy_are_checked_a_named_header_is_not(tmp_path, rng):
+    values = np.c_[rng.uniform(-20, 20, (50, 3)), -rng.random(50)]  # negative intensities
+    np.savetxt(tmp_path / "a.csv", values, delimiter=",")
+    with pytest.raises(SensorFileError, match=r"read as 4 CSV columns \(x, y, z, intensity\) the points look wrong: "
+                                              r"100% of the intensities are negative or NaN"):
+        read_lidar(tmp_path / "a.csv")
+    np.save(tmp_path / "a.npy", values)
+    with pytest.raises(SensorFileError, match=r"read as 4 columns \(x, y, z, intensity\) the points look wrong"):
+        read_lidar(tmp_path / "a.npy")
+    np.savetxt(tmp_path / "h.csv", values, delimiter=",", header="x,y,z,intensity", comments="")
+    assert read_lidar(tmp_path / "h.csv").num_points == 50  # the file names its fields: nothing assumed
+
+
+def test_a_dataset_can_turn_the_check_off(tmp_path, rng):
+    from radcal.config import DatasetConfig, LidarSpec
+    from radcal.io.dataset import open_dataset
+
+    path, _ = _three_float_file(tmp_path, rng)
+    for check in (True, False):
+        root = tmp_path / f"ds_{check}"
+        (root / "s" / "radar").mkdir(parents=True)
+        (root / "s" / "lidar").mkdir()
+        (root / "s" / "lidar" / path.name).write_bytes(path.read_bytes())
+        doc = DatasetConfig(lidar=LidarSpec(check_plausibility=check)).model_dump(mode="json")
+        import yaml
+
+        (root / "dataset.yaml").write_text(yaml.safe_dump(doc))
+        ds = open_dataset(root)
+        if check:
+            with pytest.raises(SensorFileError, match="lidar.check_plausibility: false"):
+                ds.load_lidar("s", 1600000000000000)
+        else:
+            assert ds.load_lidar("s", 1600000000000000).num_points == 1500
+
+
+def test_no_real_or_simulated_frame_trips_the_check(realdata, tmp_path):
+    """False positives, measured on every real recording we have and on the simulator's output."""
+    import importlib.util
+
+    from radcal.io.lidar_files import implausibilities
+    from radcal.sim.generate import simulate_dataset
+
+    frames = {"pjlab_lidar.pcd": read_lidar(realdata / "pjlab_lidar.pcd"),
+              "radiate_velo_lidar_000018.csv": read_lidar(realdata / "radiate_velo_lidar_000018.csv")}
+    if importlib.util.find_spec("ouster") is not None:
+        from radcal.io.ouster import read_ouster
+
+        ouster, _ = read_ouster(realdata / "ouster_OS-1-128_v2.3.0_1024x10_lb_n3.pcap", None)
+        frames.update({f"ouster {k}": f for k, f in enumerate(ouster)})
+    root = simulate_dataset(tmp_path / "sim", "quick", seed=1)
+    from radcal.io.dataset import open_dataset
+
+    ds = open_dataset(root)
+    for scene in ds.scenes:
+        for t in ds.lidar_timestamps(scene)[:3]:
+            frames[f"sim {scene} {t}"] = ds.load_lidar(scene, int(t))
+    assert {name: implausibilities(f) for name, f in frames.items()} == {name: [] for name in frames}
+    assert len(frames) >= 4

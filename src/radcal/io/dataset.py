@@ -269,7 +269,9 @@ class Dataset:
         )
 
     def load_lidar(self, scene: str, t_us: int) -> LidarFrame:
-        return read_lidar(self.lidar_path(scene, t_us), fields=self.config.lidar.fields, timestamp_us=int(t_us))
+        lidar = self.config.lidar
+        return read_lidar(self.lidar_path(scene, t_us), fields=lidar.fields, timestamp_us=int(t_us),
+                          check_plausibility=lidar.check_plausibility)
 
     def imu_path(self, scene: str) -> Path | None:
         self._scene(scene)

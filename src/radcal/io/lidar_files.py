@@ -9,6 +9,12 @@ exceed ABSOLUTE_TIME_THRESHOLD_S is taken as absolute (epoch) seconds, as in PJL
 ROS-converted clouds, and made relative; smaller values are taken as already relative (Boreas's
 .bin `time` field is seconds since the file name's timestamp).
 
+Where the fields are declared rather than named by the file (.bin, header-less .csv, unstructured
+.npy), a wrong declaration reads garbage silently (3 floats a point read as 4: z of +-27 m,
+negative intensities), so the frame is checked for plausibility (check_plausible) and refused
+with the fields assumed and how to set them, unless check_plausibility=False (dataset.yaml's
+lidar.check_plausibility).
+
 Points whose x, y or z is NaN or infinite are dropped (organised clouds - Ouster, PCL - mark a
 missing return that way; they carry no information), and their count is logged. A file with no
 finite point left is a SensorFileError: an empty frame is never a valid answer.
@@ -36,6 +42,18 @@ BOREAS_BIN_FIELDS = ("x", "y", "z", "intensity", "ring", "time")
 RADIATE_CSV_FIELDS = ("x", "y", "z", "intensity", "ring")
 LIDAR_SUFFIXES = (".bin", ".pcd", ".ply", ".npy", ".csv")
 ABSOLUTE_TIME_THRESHOLD_S = 1e5  # a day: no sweep lasts that long, every epoch time exceeds it
+
+# Plausibility, measured (tests/io/test_lidar_files.py keeps the real files and the simulator's passing): real and simulated frames have at
+# most 1.8% of points over 10 m above or below the sensor (Ouster OS-1-128), none beyond 1 km, no
+# negative intensity; each wrong layout tried (3/5/6 floats read as 4, 4 as 3 or 6) gives 16-63%
+# negative intensities, or, without an intensity, 10-50% of the points over 10 m high. Heights are
+# the weaker evidence (a street canyon, a hillside), so with clean intensities only "most" counts.
+HIGH_POINT_M = 10.0
+MAX_HIGH_SHARE = 0.08  # no intensity field to check
+MAX_HIGH_SHARE_WITH_INTENSITY = 0.5
+FAR_POINT_M = 1000.0
+MAX_FAR_SHARE = 0.01
+MAX_BAD_INTENSITY_SHARE = 0.01
 
 _ALIASES = {
     "x": "x",
@@ -123,10 +141,44 @@ def frame_from_columns(
     )
 
 
+def implausibilities(frame: LidarFrame) -> list[str]:
+    """What makes a frame implausible as a lidar's (heights of tens of metres in many points, points
+    beyond any lidar's reach, negative or NaN intensities); empty when nothing does."""
+    reasons = []
+    has_intensity = frame.intensity is not None and len(frame.intensity) > 0
+    high = float(np.mean(np.abs(frame.xyz[:, 2]) > HIGH_POINT_M))
+    if high > (MAX_HIGH_SHARE_WITH_INTENSITY if has_intensity else MAX_HIGH_SHARE):
+        reasons.append(f"{100 * high:.0f}% of the points are over {HIGH_POINT_M:g} m above or below the sensor")
+    far = float(np.mean(np.linalg.norm(frame.xyz, axis=1) > FAR_POINT_M))
+    if far > MAX_FAR_SHARE:
+        reasons.append(f"{100 * far:.0f}% of the points are beyond {FAR_POINT_M:g} m")
+    if has_intensity:
+        bad = float(np.mean(~(np.asarray(frame.intensity) >= 0)))
+        if bad > MAX_BAD_INTENSITY_SHARE:
+            reasons.append(f"{100 * bad:.0f}% of the intensities are negative or NaN")
+    return reasons
+
+
+def check_plausible(frame: LidarFrame, fields: Sequence[str], path: Path, layout: str) -> LidarFrame:
+    """The frame, or a SensorFileError naming the fields assumed and how to set them."""
+    reasons = implausibilities(frame)
+    if not reasons:
+        return frame
+    raise SensorFileError(
+        f"read as {layout} ({', '.join(fields)}) the points look wrong: {'; '.join(reasons)}; declare the file's "
+        "fields (dataset.yaml lidar.fields, e.g. [x, y, z] for 3 float32 a point; radcal inspect --fields), or set "
+        "lidar.check_plausibility: false in dataset.yaml if the data are right",
+        path,
+    )
+
+
 # --- readers, one per format ----------------------------------------------------------------
 
 
-def read_lidar_bin(path: str | Path, fields: Sequence[str] | None = None, timestamp_us: int | None = None) -> LidarFrame:
+def read_lidar_bin(
+    path: str | Path, fields: Sequence[str] | None = None, timestamp_us: int | None = None,
+    check_plausibility: bool = True,
+) -> LidarFrame:
     """float32 records of len(fields) values each (default x, y, z, intensity; Boreas: BOREAS_BIN_FIELDS)."""
     path = Path(path)
     fields = tuple(fields or DEFAULT_BIN_FIELDS)
@@ -141,7 +193,9 @@ def read_lidar_bin(path: str | Path, fields: Sequence[str] | None = None, timest
             path,
         )
     values = np.fromfile(path, dtype="<f4").reshape(-1, len(fields))
-    return frame_from_columns({name: values[:, k] for k, name in enumerate(fields)}, path, timestamp_us)
+    frame = frame_from_columns({name: values[:, k] for k, name in enumerate(fields)}, path, timestamp_us)
+    layout = f"float32 records of {len(fields)} fields"
+    return check_plausible(frame, fields, path, layout) if check_plausibility else frame
 
 
 def _pcd_header(path: Path) -> dict[str, list[str]]:
@@ -313,7 +367,10 @@ def _columns_from_matrix(values: NDArray, fields: Sequence[str] | None, path: Pa
     return {name: values[:, k] for k, name in enumerate(fields)}
 
 
-def read_lidar_npy(path: str | Path, fields: Sequence[str] | None = None, timestamp_us: int | None = None) -> LidarFrame:
+def read_lidar_npy(
+    path: str | Path, fields: Sequence[str] | None = None, timestamp_us: int | None = None,
+    check_plausibility: bool = True,
+) -> LidarFrame:
     """A .npy array: structured (field names from its dtype) or (N, k) with declared or default fields."""
     path = Path(path)
     try:
@@ -324,10 +381,15 @@ def read_lidar_npy(path: str | Path, fields: Sequence[str] | None = None, timest
         return frame_from_columns({n: values[n] for n in values.dtype.names}, path, timestamp_us)
     if not np.issubdtype(values.dtype, np.number):
         raise SensorFileError(f".npy array has non-numeric dtype {values.dtype}", path)
-    return frame_from_columns(_columns_from_matrix(values, fields, path, ".npy array"), path, timestamp_us)
+    columns = _columns_from_matrix(values, fields, path, ".npy array")
+    frame = frame_from_columns(columns, path, timestamp_us)
+    return check_plausible(frame, list(columns), path, f"{len(columns)} columns") if check_plausibility else frame
 
 
-def read_lidar_csv(path: str | Path, fields: Sequence[str] | None = None, timestamp_us: int | None = None) -> LidarFrame:
+def read_lidar_csv(
+    path: str | Path, fields: Sequence[str] | None = None, timestamp_us: int | None = None,
+    check_plausibility: bool = True,
+) -> LidarFrame:
     """A comma-separated file; a first line with names is the header, else fields as declared or by
     column count (5 columns: RADIATE's x, y, z, intensity, ring)."""
     path = Path(path)
@@ -341,9 +403,11 @@ def read_lidar_csv(path: str | Path, fields: Sequence[str] | None = None, timest
         values = np.loadtxt(path, delimiter=",", skiprows=1 if has_header else 0, ndmin=2, dtype=np.float64)
     except ValueError as exc:
         raise SensorFileError(f"cannot parse CSV as numbers ({exc})", path) from None
-    if has_header:
-        fields = tokens
-    return frame_from_columns(_columns_from_matrix(values, fields, path, "CSV"), path, timestamp_us)
+    if has_header:  # the file names its columns: nothing is assumed
+        return frame_from_columns(_columns_from_matrix(values, tokens, path, "CSV"), path, timestamp_us)
+    columns = _columns_from_matrix(values, fields, path, "CSV")
+    frame = frame_from_columns(columns, path, timestamp_us)
+    return check_plausible(frame, list(columns), path, f"{len(columns)} CSV columns") if check_plausibility else frame
 
 
 def _is_number(token: str) -> bool:
@@ -354,26 +418,30 @@ def _is_number(token: str) -> bool:
     return True
 
 
-def read_lidar(path: str | Path, fields: Sequence[str] | None = None, timestamp_us: int | None = None) -> LidarFrame:
+def read_lidar(
+    path: str | Path, fields: Sequence[str] | None = None, timestamp_us: int | None = None,
+    check_plausibility: bool = True,
+) -> LidarFrame:
     """Read one lidar frame; the format follows the suffix (.bin .pcd .ply .npy .csv).
 
     fields: the column names of a .bin (required unless x, y, z, intensity), .npy or header-less
-    .csv; PCD, PLY and structured .npy name their own fields.
+    .csv; PCD, PLY and structured .npy name their own fields. check_plausibility: refuse a frame
+    whose declared fields make it implausible (check_plausible).
     """
     path = Path(path)
     if not path.is_file():
         raise SensorFileError("lidar file not found" if not path.exists() else "not a file", path)
     suffix = path.suffix.lower()
     if suffix == ".bin":
-        return read_lidar_bin(path, fields, timestamp_us)
+        return read_lidar_bin(path, fields, timestamp_us, check_plausibility)
     if suffix == ".pcd":
         return read_lidar_pcd(path, timestamp_us)
     if suffix == ".ply":
         return read_lidar_ply(path, timestamp_us)
     if suffix == ".npy":
-        return read_lidar_npy(path, fields, timestamp_us)
+        return read_lidar_npy(path, fields, timestamp_us, check_plausibility)
     if suffix == ".csv":
-        return read_lidar_csv(path, fields, timestamp_us)
+        return read_lidar_csv(path, fields, timestamp_us, check_plausibility)
     raise SensorFileError(f"unknown lidar file type '{suffix}' (expected one of {', '.join(LIDAR_SUFFIXES)})", path)
 
 
