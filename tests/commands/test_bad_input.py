@@ -291,6 +291,12 @@ def _refused(argv: list[str], inputs: Path, out: Path, capsys) -> str:
     ("targets", "circumradius_m", float("nan"), "'targets.circumradius_m' is nan: every number must be finite"),
     ("radar", "elevation_beamwidth_deg", 0.0, "'radar.elevation_beamwidth_deg': Input should be greater than 0"),
     ("radar", "azimuth_beamwidth_deg", float("-inf"), "'radar.azimuth_beamwidth_deg' is -inf: every number must be finite"),
+    ("initial_guess", "xyz_m", [1e9, 0.0, 0.0], "'initial_guess.xyz_m' puts the lidar 1e+09 m from the radar: metres are "
+                                                "expected, and a rig's lever arm within 100 m"),
+    ("initial_guess", "rpy_deg", [0.0, 400.0, 0.0], "'initial_guess.rpy_deg[1]' is 400: degrees within one turn [-360, 360] "
+                                                    "are expected"),
+    ("ground_truth", "xyz_m", [0.0, 1e300, 0.0], "'ground_truth.xyz_m' puts the lidar 1e+300 m from the radar: metres are "
+                                                 "expected, and a rig's lever arm within 100 m"),
     (None, "format", _DELETE, "missing required key 'format' (the first line must be format: radcal-problem/1)"),
 ])
 def test_implausible_problem_yaml(problem_dir, tmp_path, capsys, section, key, value, problem):
@@ -308,6 +314,8 @@ def test_implausible_problem_yaml(problem_dir, tmp_path, capsys, section, key, v
     ("radar_azimuth_rad", "45.0", "radar_azimuth_rad 45 is outside one turn [-2 pi, 2 pi]: azimuths are radians, not degrees"),
     ("radar_azimuth_rad", "inf", "column radar_azimuth_rad is inf (NaN or infinite)"),
     ("lidar_x", "nan", "column lidar_x is nan (NaN or infinite)"),
+    ("lidar_y", "1e150", "the target is 1e+150 m from the lidar (lidar_x, lidar_y, lidar_z), beyond 2970.48 m: the radar's "
+                         "reach (65536 bins of range_resolution_m) plus 100 m"),
 ])
 def test_implausible_observation(problem_dir, tmp_path, capsys, column, value, problem):
     path = problem_dir / "observations.csv"
@@ -317,11 +325,15 @@ def test_implausible_observation(problem_dir, tmp_path, capsys, column, value, p
     assert line == f"radcal: error: {path}: line 6: {problem}"
 
 
-def test_a_nan_sample(tmp_path, capsys):
+@pytest.mark.parametrize("value, problem", [
+    ("nan", "column x is nan (NaN or infinite)"),
+    ("1e300", "the sample (x, y, z) is 1e+300 m from the radar, beyond its reach 2870.48 m (65536 bins of range_resolution_m)"),
+])
+def test_an_implausible_sample(tmp_path, capsys, value, problem):
     write_problem(make_problem(3, num_observations=12), tmp_path / "p")
-    edit_csv_cell(tmp_path / "p" / "samples.csv", 4, "x", "nan")
+    edit_csv_cell(tmp_path / "p" / "samples.csv", 4, "x", value)
     line = _refused(["calibrate", str(tmp_path / "p"), "--out", str(tmp_path / "out")], tmp_path / "p", tmp_path / "out", capsys)
-    assert line == f"radcal: error: {tmp_path / 'p' / 'samples.csv'}: line 4: column x is nan (NaN or infinite)"
+    assert line == f"radcal: error: {tmp_path / 'p' / 'samples.csv'}: line 4: {problem}"
 
 
 def test_azimuths_in_degrees_are_refused_at_the_first_row_outside_one_turn(tmp_path, capsys):
@@ -382,6 +394,10 @@ def test_azimuths_the_initial_guess_does_not_predict_warn(tmp_path, caplog):
     ("radar", "elevation_beamwidth_deg", float("nan"), "'radar.elevation_beamwidth_deg' is nan: every number must be finite"),
     ("targets", "circumradius_m", 0.0, "'targets.circumradius_m': Input should be greater than 0"),
     ("targets", "count", 0, "'targets.count': Input should be greater than or equal to 1"),
+    ("initial_guess", "xyz_m", [0.0, 0.0, 500.0], "'initial_guess.xyz_m' puts the lidar 500 m from the radar: metres are "
+                                                  "expected, and a rig's lever arm within 100 m"),
+    ("initial_guess", "rpy_deg", [0.0, 0.0, -720.0], "'initial_guess.rpy_deg[2]' is -720: degrees within one turn "
+                                                     "[-360, 360] are expected"),
     (None, "format", _DELETE, "missing required key 'format' (the first line must be format: radcal-dataset/1)"),
 ])
 def test_implausible_dataset_yaml(tmp_path, capsys, section, key, value, problem):

@@ -330,6 +330,15 @@ def check_finite_config(doc: Any, path: str | Path | None) -> None:
         raise ConfigError(f"'{bad[0]}' is {bad[1]}: every number must be finite", path)
 
 
+def check_initial_guess(config: DatasetConfig, path: str | Path | None) -> None:
+    """A lever arm beyond 100 m or an angle beyond one turn is a ConfigError (metres and degrees expected)."""
+    from radcal.io.problem import extrinsic_problem
+
+    problem = extrinsic_problem("initial_guess", config.initial_guess.xyz_m, config.initial_guess.rpy_deg)
+    if problem is not None:
+        raise ConfigError(problem, path)
+
+
 def open_dataset(root: str | Path) -> Dataset:
     """Open a dataset folder of format v1: reads dataset.yaml and checks the scene folders only.
 
@@ -349,6 +358,7 @@ def open_dataset(root: str | Path) -> Dataset:
     config = validate_config(DatasetConfig, raw, config_path)
     _check_required_keys(raw, config_path)
     check_finite_config(config.model_dump(), config_path)
+    check_initial_guess(config, config_path)
     if config.scenes is not None:
         scenes = tuple(config.scenes)
         for scene in scenes:

@@ -59,6 +59,7 @@ MAX_RANGE_BINS = 65536
 """problem.yaml declares no maximum range: a radar measures at most this many bins of its declared
 range_resolution_m (Navtech CTS350-X: 3768, Boreas 3360, RADIATE 576: this bound is generous)."""
 AZIMUTH_MISMATCH_WARN_DEG = 20.0
+MAX_LEVER_ARM_M = 100.0  # a radar and a lidar on one rig are metres apart; 100 m is a generous bound
 
 
 class ProblemTargets(StrictModel):
@@ -236,7 +237,7 @@ def _to_int(text: str, column: str, line: int, path: Path) -> int:
 
 
 def _quaternion_matrix(q: np.ndarray, line: int, path: Path) -> np.ndarray:
-    norm = float(np.linalg.norm(q))
+    norm = math.hypot(*q)  # a huge component gives a huge norm, not an overflow
     if abs(norm - 1.0) > _QUATERNION_TOL:
         raise ProblemError(
             f"line {line}: lidar quaternion (qx,qy,qz,qw) = {np.round(q, 6).tolist()} is not unit "
@@ -281,7 +282,24 @@ def _read_yaml_doc(path: Path) -> ProblemYaml:
     except ConfigError as exc:
         raise ProblemError(exc.reason, path) from None
     _check_finite(problem_yaml.model_dump(exclude={"metadata"}), path)
+    for name, pose in (("initial_guess", problem_yaml.initial_guess), ("ground_truth", problem_yaml.ground_truth)):
+        problem = None if pose is None else extrinsic_problem(name, pose.xyz_m, pose.rpy_deg)
+        if problem is not None:
+            raise ProblemError(problem, path)
     return problem_yaml
+
+
+def extrinsic_problem(name: str, xyz_m: Any, rpy_deg: Any) -> str | None:
+    """What makes a T_radar_lidar as given (xyz_m, rpy_deg) implausible, or None: a lever arm
+    beyond MAX_LEVER_ARM_M, an angle beyond one turn."""
+    distance = math.hypot(*xyz_m)  # no overflow to inf
+    if distance > MAX_LEVER_ARM_M:
+        return (f"'{name}.xyz_m' puts the lidar {distance:g} m from the radar: metres are expected, and a rig's "
+                f"lever arm within {MAX_LEVER_ARM_M:g} m")
+    for i, angle in enumerate(rpy_deg):
+        if abs(angle) > 360:
+            return f"'{name}.rpy_deg[{i}]' is {angle:g}: degrees within one turn [-360, 360] are expected"
+    return None
 
 
 def _check_finite(doc: Any, path: Path) -> None:
@@ -330,6 +348,7 @@ def _read_observations(path: Path, radar: ProblemRadar) -> dict[str, Any]:
         vals = [_to_float(f[i], OBSERVATION_COLUMNS[i], line, path) for i in range(4, 13)]
         R = _quaternion_matrix(np.array(vals[3:7]), line, path)
         _check_radar_measurement(vals[7], vals[8], line, path, radar)
+        _check_lidar_position(vals[0:3], line, path, radar)
         obs_id.append(oid)
         scene.append(f[1])
         stop.append(_to_int(f[2], "stop", line, path))
@@ -348,7 +367,23 @@ def _read_observations(path: Path, radar: ProblemRadar) -> dict[str, Any]:
     )
 
 
-def _read_samples(path: Path, obs_id: np.ndarray) -> dict[str, Any]:
+def _reach_m(radar: ProblemRadar) -> float:
+    """How far from either sensor a target the radar measures can be: its reach plus a lever arm."""
+    return max_range_m(radar) + MAX_LEVER_ARM_M
+
+
+def _check_lidar_position(xyz: list[float], line: int, path: Path, radar: ProblemRadar) -> None:
+    distance = math.hypot(*xyz)
+    if distance > _reach_m(radar):
+        raise ProblemError(
+            f"line {line}: the target is {distance:g} m from the lidar (lidar_x, lidar_y, lidar_z), beyond "
+            f"{_reach_m(radar):g} m: the radar's reach ({MAX_RANGE_BINS} bins of range_resolution_m) plus "
+            f"{MAX_LEVER_ARM_M:g} m",
+            path,
+        )
+
+
+def _read_samples(path: Path, obs_id: np.ndarray, radar: ProblemRadar) -> dict[str, Any]:
     rows = _read_csv(path, SAMPLE_COLUMNS)
     row_of = {int(o): k for k, o in enumerate(obs_id)}
     index = np.empty(len(rows), dtype=np.int64)
@@ -361,6 +396,12 @@ def _read_samples(path: Path, obs_id: np.ndarray) -> dict[str, Any]:
         index[m] = k
         for j, name in enumerate(SAMPLE_COLUMNS[1:]):
             values[m, j] = _to_float(f[j + 1], name, line, path)
+        if math.hypot(*values[m, :3]) > max_range_m(radar):
+            raise ProblemError(
+                f"line {line}: the sample (x, y, z) is {math.hypot(*values[m, :3]):g} m from the radar, beyond "
+                f"its reach {max_range_m(radar):g} m ({MAX_RANGE_BINS} bins of range_resolution_m)",
+                path,
+            )
     return dict(sample_obs_index=index, sample_xyz_radar=values[:, :3], sample_energy=values[:, 3])
 
 
@@ -373,7 +414,7 @@ def read_problem(folder: str | Path) -> CalibrationProblem:
     obs = _read_observations(folder / OBSERVATIONS_CSV, doc.radar)
     samples: dict[str, Any] = {}
     if (folder / SAMPLES_CSV).exists():
-        samples = _read_samples(folder / SAMPLES_CSV, obs["obs_id"])
+        samples = _read_samples(folder / SAMPLES_CSV, obs["obs_id"], doc.radar)
     truth = None
     if doc.ground_truth is not None:
         truth = transform_from_xyz_rpy(doc.ground_truth.xyz_m, doc.ground_truth.rpy_deg)
