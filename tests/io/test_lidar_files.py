@@ -307,7 +307,7 @@ def test_no_real_or_simulated_frame_trips_the_check(realdata, tmp_path):
     """False positives, measured on every real recording we have and on the simulator's output."""
     import importlib.util
 
-    from radcal.io.lidar_files import implausibilities
+    from radcal.io.plausibility import implausibilities
     from radcal.sim.generate import simulate_dataset
 
     frames = {"pjlab_lidar.pcd": read_lidar(realdata / "pjlab_lidar.pcd"),

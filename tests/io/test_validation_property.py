@@ -23,7 +23,7 @@ from problem_factory import edit_csv_cell, make_problem  # noqa: E402
 from radcal.errors import RadcalError
 from radcal.io.problem import read_problem, write_problem
 
-EXAMPLES = int(os.environ.get("RADCAL_PROPERTY_EXAMPLES", 60))  # more for a deeper search, e.g. 400
+EXAMPLES = int(os.environ.get("RADCAL_PROPERTY_EXAMPLES", "60"))  # more for a deeper search, e.g. 400
 READERS = settings(max_examples=EXAMPLES, deadline=None, derandomize=True,
                    suppress_health_check=[HealthCheck.function_scoped_fixture])
 CLI = settings(max_examples=max(6, EXAMPLES // 10), deadline=None, derandomize=True,

@@ -323,7 +323,7 @@ def _check_required_keys(raw: object, path: Path) -> None:
 def check_finite_config(doc: Any, path: str | Path | None) -> None:
     """A NaN or infinite number anywhere in dataset.yaml's keys is a ConfigError naming its key
     (pydantic lets NaN through every unbounded float: a NaN initial guess would fail 6 s later, misleadingly)."""
-    from radcal.io.problem import non_finite_key
+    from radcal.io.plausibility import non_finite_key
 
     bad = non_finite_key(doc)
     if bad is not None:
@@ -332,7 +332,7 @@ def check_finite_config(doc: Any, path: str | Path | None) -> None:
 
 def check_initial_guess(config: DatasetConfig, path: str | Path | None) -> None:
     """A lever arm beyond 100 m or an angle beyond one turn is a ConfigError (metres and degrees expected)."""
-    from radcal.io.problem import extrinsic_problem
+    from radcal.io.plausibility import extrinsic_problem
 
     problem = extrinsic_problem("initial_guess", config.initial_guess.xyz_m, config.initial_guess.rpy_deg)
     if problem is not None:

@@ -33,6 +33,7 @@ from numpy.typing import NDArray
 
 from radcal.errors import MissingDependencyError, SensorFileError
 from radcal.io.atomic import write_bytes_atomic
+from radcal.io.plausibility import check_plausible
 from radcal.types import LidarFrame
 
 log = logging.getLogger(__name__)
@@ -42,18 +43,6 @@ BOREAS_BIN_FIELDS = ("x", "y", "z", "intensity", "ring", "time")
 RADIATE_CSV_FIELDS = ("x", "y", "z", "intensity", "ring")
 LIDAR_SUFFIXES = (".bin", ".pcd", ".ply", ".npy", ".csv")
 ABSOLUTE_TIME_THRESHOLD_S = 1e5  # a day: no sweep lasts that long, every epoch time exceeds it
-
-# Plausibility, measured (tests/io/test_lidar_files.py keeps the real files and the simulator's passing): real and simulated frames have at
-# most 1.8% of points over 10 m above or below the sensor (Ouster OS-1-128), none beyond 1 km, no
-# negative intensity; each wrong layout tried (3/5/6 floats read as 4, 4 as 3 or 6) gives 16-63%
-# negative intensities, or, without an intensity, 10-50% of the points over 10 m high. Heights are
-# the weaker evidence (a street canyon, a hillside), so with clean intensities only "most" counts.
-HIGH_POINT_M = 10.0
-MAX_HIGH_SHARE = 0.08  # no intensity field to check
-MAX_HIGH_SHARE_WITH_INTENSITY = 0.5
-FAR_POINT_M = 1000.0
-MAX_FAR_SHARE = 0.01
-MAX_BAD_INTENSITY_SHARE = 0.01
 
 _ALIASES = {
     "x": "x",
@@ -138,37 +127,6 @@ def frame_from_columns(
             time_s = t
     return LidarFrame(
         timestamp_us=int(timestamp_us or 0), xyz=xyz, intensity=intensity, ring=ring, time_s=time_s
-    )
-
-
-def implausibilities(frame: LidarFrame) -> list[str]:
-    """What makes a frame implausible as a lidar's (heights of tens of metres in many points, points
-    beyond any lidar's reach, negative or NaN intensities); empty when nothing does."""
-    reasons = []
-    has_intensity = frame.intensity is not None and len(frame.intensity) > 0
-    high = float(np.mean(np.abs(frame.xyz[:, 2]) > HIGH_POINT_M))
-    if high > (MAX_HIGH_SHARE_WITH_INTENSITY if has_intensity else MAX_HIGH_SHARE):
-        reasons.append(f"{100 * high:.0f}% of the points are over {HIGH_POINT_M:g} m above or below the sensor")
-    far = float(np.mean(np.linalg.norm(frame.xyz, axis=1) > FAR_POINT_M))
-    if far > MAX_FAR_SHARE:
-        reasons.append(f"{100 * far:.0f}% of the points are beyond {FAR_POINT_M:g} m")
-    if has_intensity:
-        bad = float(np.mean(~(np.asarray(frame.intensity) >= 0)))
-        if bad > MAX_BAD_INTENSITY_SHARE:
-            reasons.append(f"{100 * bad:.0f}% of the intensities are negative or NaN")
-    return reasons
-
-
-def check_plausible(frame: LidarFrame, fields: Sequence[str], path: Path, layout: str) -> LidarFrame:
-    """The frame, or a SensorFileError naming the fields assumed and how to set them."""
-    reasons = implausibilities(frame)
-    if not reasons:
-        return frame
-    raise SensorFileError(
-        f"read as {layout} ({', '.join(fields)}) the points look wrong: {'; '.join(reasons)}; declare the file's "
-        "fields (dataset.yaml lidar.fields, e.g. [x, y, z] for 3 float32 a point; radcal inspect --fields), or set "
-        "lidar.check_plausibility: false in dataset.yaml if the data are right",
-        path,
     )
 
 

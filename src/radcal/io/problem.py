@@ -39,6 +39,7 @@ from radcal.geometry import (
     transform_to_xyz_rpy,
 )
 from radcal.io.atomic import prepare_output_dir, write_text_atomic
+from radcal.io.plausibility import MAX_LEVER_ARM_M, extrinsic_problem, non_finite_key
 from radcal.types import CalibrationProblem
 
 log = logging.getLogger(__name__)
@@ -59,7 +60,6 @@ MAX_RANGE_BINS = 65536
 """problem.yaml declares no maximum range: a radar measures at most this many bins of its declared
 range_resolution_m (Navtech CTS350-X: 3768, Boreas 3360, RADIATE 576: this bound is generous)."""
 AZIMUTH_MISMATCH_WARN_DEG = 20.0
-MAX_LEVER_ARM_M = 100.0  # a radar and a lidar on one rig are metres apart; 100 m is a generous bound
 
 
 class ProblemTargets(StrictModel):
@@ -249,23 +249,6 @@ def _quaternion_matrix(q: np.ndarray, line: int, path: Path) -> np.ndarray:
     return Rotation.from_quat(q / norm).as_matrix()
 
 
-def non_finite_key(value: Any, key: str = "") -> tuple[str, float] | None:
-    """(dotted key, value) of the first NaN or infinite number in a nested mapping/list, else None."""
-    if isinstance(value, dict):
-        items: Any = ((f"{key}.{k}" if key else str(k), v) for k, v in value.items())
-    elif isinstance(value, (list, tuple)):
-        items = ((f"{key}[{i}]", v) for i, v in enumerate(value))
-    elif isinstance(value, float) and not math.isfinite(value):
-        return key, value
-    else:
-        return None
-    for sub_key, sub in items:
-        found = non_finite_key(sub, sub_key)
-        if found is not None:
-            return found
-    return None
-
-
 def _read_yaml_doc(path: Path) -> ProblemYaml:
     try:
         doc = read_yaml(path)
@@ -287,19 +270,6 @@ def _read_yaml_doc(path: Path) -> ProblemYaml:
         if problem is not None:
             raise ProblemError(problem, path)
     return problem_yaml
-
-
-def extrinsic_problem(name: str, xyz_m: Any, rpy_deg: Any) -> str | None:
-    """What makes a T_radar_lidar as given (xyz_m, rpy_deg) implausible, or None: a lever arm
-    beyond MAX_LEVER_ARM_M, an angle beyond one turn."""
-    distance = math.hypot(*xyz_m)  # no overflow to inf
-    if distance > MAX_LEVER_ARM_M:
-        return (f"'{name}.xyz_m' puts the lidar {distance:g} m from the radar: metres are expected, and a rig's "
-                f"lever arm within {MAX_LEVER_ARM_M:g} m")
-    for i, angle in enumerate(rpy_deg):
-        if abs(angle) > 360:
-            return f"'{name}.rpy_deg[{i}]' is {angle:g}: degrees within one turn [-360, 360] are expected"
-    return None
 
 
 def _check_finite(doc: Any, path: Path) -> None:
