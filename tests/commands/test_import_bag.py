@@ -132,6 +132,7 @@ def test_import_bag_invents_no_initial_guess_or_target_size(tmp_path: Path, rng,
     (["--encoder-size", "0"], "--encoder-size must be a positive number of counts per turn, got 0"),
     (["--circumradius", "-0.2"], "--circumradius must be a positive number of metres, got -0.2"),
     (["--initial-rpy", "nan", "0", "0"], "--initial-rpy must be three finite numbers, got nan 0 0"),
+    (["--range-offset", "inf"], "--range-offset must be a finite number, got inf"),
 ])
 def test_import_bag_refuses_non_positive_gaps_and_sizes(tmp_path: Path, rng, capsys, flags, message) -> None:
     scans, frames = _data(rng)
@@ -178,3 +179,5 @@ def test_import_dataset_radiate_needs_the_target_size(realdata: Path, tmp_path: 
         f"radcal: error: {seq}: give the target size (no default is safe): pass {SIZE_FLAG}")
     assert _refused(argv + ["--circumradius", "inf"], seq, tmp_path / "ds", capsys) == (
         "radcal: error: --circumradius must be a positive number of metres, got inf")
+    assert _refused(argv + ["--circumradius", "0.2", "--start", "nan"], seq, tmp_path / "ds", capsys) == (
+        "radcal: error: --start must be a finite number, got nan")  # was a ValueError traceback

@@ -27,6 +27,15 @@ def _check_positive(value: float | None, flag: str, unit: str) -> None:
         raise ConfigError(f"{flag} must be a positive number of {unit}, got {value:g}")
 
 
+def _check_finite(value: float | None, flag: str) -> None:
+    import math
+
+    from radcal.errors import ConfigError
+
+    if value is not None and not math.isfinite(value):
+        raise ConfigError(f"{flag} must be a finite number, got {value:g}")
+
+
 def _given_keys(xyz: Optional[Tuple[float, float, float]], rpy: Optional[Tuple[float, float, float]],
                 circumradius: Optional[float]) -> dict[str, Any]:
     """dataset.yaml keys from the --initial-xyz, --initial-rpy and --circumradius flags."""
@@ -142,6 +151,7 @@ def register(app: typer.Typer) -> None:
         _check_positive(scene_gap, "--scene-gap", "seconds")
         _check_positive(range_resolution, "--range-resolution", "metres")
         _check_positive(None if encoder_size is None else float(encoder_size), "--encoder-size", "counts per turn")
+        _check_finite(range_offset, "--range-offset")
         flag_keys = _given_keys(initial_xyz, initial_rpy, circumradius)
         options = BagReadOptions(
             radar_topic=radar_topic, lidar_topic=lidar_topic, imu_topic=imu_topic, odometry_topic=odom_topic,
@@ -173,6 +183,8 @@ def register(app: typer.Typer) -> None:
 
         kind = kind.lower()
         options: dict[str, Any] = {"force": force, "dataset_keys": _given_keys(initial_xyz, initial_rpy, circumradius)}
+        _check_finite(start, "--start")
+        _check_finite(end, "--end")
         if kind != "ouster":
             options.update(start_us=None if start is None else int(start * 1e6), end_us=None if end is None else int(end * 1e6))
         if kind == "radiate" and calib is not None:
