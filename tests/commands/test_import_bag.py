@@ -133,6 +133,8 @@ def test_import_bag_invents_no_initial_guess_or_target_size(tmp_path: Path, rng,
     (["--circumradius", "-0.2"], "--circumradius must be a positive number of metres, got -0.2"),
     (["--initial-rpy", "nan", "0", "0"], "--initial-rpy must be three finite numbers, got nan 0 0"),
     (["--range-offset", "inf"], "--range-offset must be a finite number, got inf"),
+    (["--initial-xyz", "500", "0", "0"], "'initial_guess.xyz_m' puts the lidar 500 m from the radar: metres are "
+                                         "expected, and a rig's lever arm within 100 m"),
 ])
 def test_import_bag_refuses_non_positive_gaps_and_sizes(tmp_path: Path, rng, capsys, flags, message) -> None:
     scans, frames = _data(rng)

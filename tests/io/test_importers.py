@@ -196,4 +196,7 @@ def test_given_keys_are_validated(realdata: Path, tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match=r"^dataset settings: 'targets.circumradius_m': Input should be greater than 0$"):
         import_radiate(seq, tmp_path / "a", calib=realdata / "radiate_default-calib.yaml",
                        dataset_keys={"targets": {"circumradius_m": -0.2}})
+    with pytest.raises(ConfigError, match=r"^dataset settings: 'initial_guess.rpy_deg\[2\]' is 540: degrees within one "
+                                          r"turn \[-360, 360\] are expected$"):
+        import_radiate(seq, tmp_path / "a", dataset_keys={"initial_guess": {"xyz_m": [0, 0, 0], "rpy_deg": [0, 0, 540]}, **SIZE})
     assert not (tmp_path / "a").exists()

@@ -64,6 +64,7 @@ def _dataset_keys(dataset_config: Optional[Path], flag_keys: dict[str, Any]) -> 
     from radcal.errors import ConfigError
     from radcal.io.dataset import check_finite_config
     from radcal.io.importers import require_given
+    from radcal.io.plausibility import extrinsic_problem
 
     keys: dict[str, Any] = {}
     if dataset_config is not None:
@@ -75,6 +76,10 @@ def _dataset_keys(dataset_config: Optional[Path], flag_keys: dict[str, Any]) -> 
     for key, value in flag_keys.items():
         keys[key] = {**keys[key], **value} if isinstance(keys.get(key), dict) else value
     require_given(keys, False, None, "--dataset-config")
+    guess = keys["initial_guess"]
+    problem = extrinsic_problem("initial_guess", guess["xyz_m"], guess["rpy_deg"])
+    if problem is not None:
+        raise ConfigError(problem, dataset_config if "initial_guess" not in flag_keys else None)
     return keys
 
 

@@ -280,7 +280,7 @@ def _write(
     from radcal.io.dataset import DatasetWriter
 
     from radcal.config import validate_config
-    from radcal.io.dataset import check_finite_config
+    from radcal.io.dataset import check_finite_config, check_initial_guess
 
     if not radar and not lidar:
         raise DatasetError("nothing to import in the time window", source)
@@ -294,6 +294,7 @@ def _write(
         doc[key] = {**doc[key], **value} if isinstance(value, dict) and isinstance(doc.get(key), dict) else value
     check_finite_config(doc, "dataset settings")
     config = validate_config(DatasetConfig, doc, "dataset settings")
+    check_initial_guess(config, "dataset settings")
     if not own_calibration:
         T_radar_lidar = config.initial_guess.as_matrix()  # the given guess: the alignment check scores it
     summary = ImportSummary(Path(out))
