@@ -212,7 +212,9 @@ class Dataset:
         )
 
     def load_lidar(self, scene: str, t_us: int) -> LidarFrame:
-        return read_lidar(self.lidar_path(scene, t_us), fields=self.config.lidar.fields, timestamp_us=int(t_us))
+        lidar = self.config.lidar
+        return read_lidar(self.lidar_path(scene, t_us), fields=lidar.fields, timestamp_us=int(t_us),
+                          check_plausibility=lidar.check_plausibility)
 
     def imu_path(self, scene: str) -> Path | None:
         self._scene(scene)
@@ -253,10 +255,31 @@ calibrated silently wrong (a wrong bin size scales every range)."""
 
 def _check_required_keys(raw: object, path: Path) -> None:
     doc = raw if isinstance(raw, dict) else {}
+    if "format" not in doc:
+        raise ConfigError("missing required key 'format' (the first line must be format: radcal-dataset/1)", path)
     for (section, key), what in REQUIRED_KEYS.items():
         block = doc.get(section)
         if not isinstance(block, dict) or key not in block:
             raise ConfigError(f"missing required key '{section}.{key}' ({what}; no default is safe)", path)
+
+
+def check_finite_config(doc: Any, path: str | Path | None) -> None:
+    """A NaN or infinite number anywhere in dataset.yaml's keys is a ConfigError naming its key
+    (pydantic lets NaN through every unbounded float: a NaN initial guess would fail 6 s later, misleadingly)."""
+    from radcal.io.plausibility import non_finite_key
+
+    bad = non_finite_key(doc)
+    if bad is not None:
+        raise ConfigError(f"'{bad[0]}' is {bad[1]}: every number must be finite", path)
+
+
+def check_initial_guess(config: DatasetConfig, path: str | Path | None) -> None:
+    """A lever arm beyond 100 m or an angle beyond one turn is a ConfigError (metres and degrees expected)."""
+    from radcal.io.plausibility import extrinsic_problem
+
+    problem = extrinsic_problem("initial_guess", config.initial_guess.xyz_m, config.initial_guess.rpy_deg)
+    if problem is not None:
+        raise ConfigError(problem, path)
 
 
 def open_dataset(root: str | Path) -> Dataset:
@@ -274,8 +297,11 @@ def open_dataset(root: str | Path) -> Dataset:
     if not config_path.is_file():
         raise DatasetError(f"no {DATASET_YAML} here: not a radcal dataset folder (format radcal-dataset/1)", root)
     raw = read_yaml(config_path)
+    check_finite_config(raw, config_path)  # before the bounds: pydantic's words for a NaN mislead
     config = validate_config(DatasetConfig, raw, config_path)
     _check_required_keys(raw, config_path)
+    check_finite_config(config.model_dump(), config_path)
+    check_initial_guess(config, config_path)
     if config.scenes is not None:
         scenes = tuple(config.scenes)
         for scene in scenes:

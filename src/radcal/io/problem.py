@@ -12,12 +12,16 @@ PROBLEM/
 ```
 
 Validation is strict: an unknown or missing column, a duplicate obs_id, a NaN, a non-unit
-quaternion or a sample of an unknown obs_id is a ProblemError naming the file and the line.
+quaternion, a radar range beyond what the declared radar can measure, an azimuth outside one turn
+or a sample of an unknown obs_id is a ProblemError naming the file and the line; a missing format
+tag or a NaN or infinite number in problem.yaml is one naming the key. Azimuths that look like
+another convention, or that the initial guess does not predict, are logged as warnings.
 """
 
 from __future__ import annotations
 
 import csv
+import logging
 import math
 from pathlib import Path
 from typing import Any
@@ -36,7 +40,10 @@ from radcal.geometry import (
 )
 from radcal.io.atomic import prepare_output_dir, write_text_atomic
 from radcal.io.jsonio import plain
+from radcal.io.plausibility import MAX_LEVER_ARM_M, extrinsic_problem, non_finite_key
 from radcal.types import CalibrationProblem
+
+log = logging.getLogger(__name__)
 
 PROBLEM_FORMAT = "radcal-problem/1"
 PROBLEM_YAML = "problem.yaml"
@@ -50,6 +57,10 @@ OBSERVATION_COLUMNS = (
 )  # fmt: skip
 SAMPLE_COLUMNS = ("obs_id", "x", "y", "z", "energy")
 _QUATERNION_TOL = 1e-3
+MAX_RANGE_BINS = 65536
+"""problem.yaml declares no maximum range: a radar measures at most this many bins of its declared
+range_resolution_m (Navtech CTS350-X: 3768, Boreas 3360, RADIATE 576: this bound is generous)."""
+AZIMUTH_MISMATCH_WARN_DEG = 20.0
 
 
 class ProblemTargets(StrictModel):
@@ -214,7 +225,7 @@ def _to_int(text: str, column: str, line: int, path: Path) -> int:
 
 
 def _quaternion_matrix(q: np.ndarray, line: int, path: Path) -> np.ndarray:
-    norm = float(np.linalg.norm(q))
+    norm = math.hypot(*q)  # a huge component gives a huge norm, not an overflow
     if abs(norm - 1.0) > _QUATERNION_TOL:
         raise ProblemError(
             f"line {line}: lidar quaternion (qx,qy,qz,qw) = {np.round(q, 6).tolist()} is not unit "
@@ -231,15 +242,55 @@ def _read_yaml_doc(path: Path) -> ProblemYaml:
         doc = read_yaml(path)
     except ConfigError as exc:
         raise ProblemError(exc.reason, path) from None
+    if isinstance(doc, dict) and "format" not in doc:
+        raise ProblemError(f"missing required key 'format' (the first line must be format: {PROBLEM_FORMAT})", path)
     if isinstance(doc, dict) and doc.get("format") != PROBLEM_FORMAT:
         raise ProblemError(f"format is {doc.get('format')!r}, expected {PROBLEM_FORMAT!r}", path)
+    # before the bounds (pydantic says a NaN circumradius "should be less than 5") and after (a "nan" string)
+    _check_finite({k: v for k, v in doc.items() if k != "metadata"} if isinstance(doc, dict) else None, path)
     try:
-        return validate_config(ProblemYaml, doc, path)
+        problem_yaml = validate_config(ProblemYaml, doc, path)
     except ConfigError as exc:
         raise ProblemError(exc.reason, path) from None
+    _check_finite(problem_yaml.model_dump(exclude={"metadata"}), path)
+    for name, pose in (("initial_guess", problem_yaml.initial_guess), ("ground_truth", problem_yaml.ground_truth)):
+        problem = None if pose is None else extrinsic_problem(name, pose.xyz_m, pose.rpy_deg)
+        if problem is not None:
+            raise ProblemError(problem, path)
+    return problem_yaml
 
 
-def _read_observations(path: Path) -> dict[str, Any]:
+def _check_finite(doc: Any, path: Path) -> None:
+    bad = non_finite_key(doc)
+    if bad is not None:
+        raise ProblemError(f"'{bad[0]}' is {bad[1]}: every number must be finite", path)
+
+
+def max_range_m(radar: ProblemRadar) -> float:
+    """The farthest range a radar of the declared bin size can report (MAX_RANGE_BINS bins)."""
+    return radar.range_resolution_m * MAX_RANGE_BINS
+
+
+def _check_radar_measurement(range_m: float, azimuth_rad: float, line: int, path: Path, radar: ProblemRadar) -> None:
+    """A range within (0, the radar's reach] and an azimuth within one turn, or a ProblemError."""
+    if range_m <= 0:
+        raise ProblemError(f"line {line}: radar_range_m must be positive, got {range_m!r}", path)
+    reach = max_range_m(radar)
+    if range_m > reach:
+        raise ProblemError(
+            f"line {line}: radar_range_m {range_m:g} is beyond {reach:g} m, the most a radar of range_resolution_m "
+            f"{radar.range_resolution_m:g} reaches in {MAX_RANGE_BINS} bins ({PROBLEM_YAML} declares no maximum range)",
+            path,
+        )
+    if abs(azimuth_rad) > 2 * math.pi:
+        raise ProblemError(
+            f"line {line}: radar_azimuth_rad {azimuth_rad:g} is outside one turn [-2 pi, 2 pi]: azimuths are radians, "
+            "not degrees",
+            path,
+        )
+
+
+def _read_observations(path: Path, radar: ProblemRadar) -> dict[str, Any]:
     rows = _read_csv(path, OBSERVATION_COLUMNS)
     if not rows:
         raise ProblemError("no observations (the file holds only its header)", path)
@@ -254,8 +305,8 @@ def _read_observations(path: Path) -> dict[str, Any]:
             raise ProblemError(f"line {line}: column scene is empty", path)
         vals = [_to_float(f[i], OBSERVATION_COLUMNS[i], line, path) for i in range(4, 13)]
         R = _quaternion_matrix(np.array(vals[3:7]), line, path)
-        if vals[7] <= 0:
-            raise ProblemError(f"line {line}: radar_range_m must be positive, got {f[11]}", path)
+        _check_radar_measurement(vals[7], vals[8], line, path, radar)
+        _check_lidar_position(vals[0:3], line, path, radar)
         obs_id.append(oid)
         scene.append(f[1])
         stop.append(_to_int(f[2], "stop", line, path))
@@ -274,7 +325,23 @@ def _read_observations(path: Path) -> dict[str, Any]:
     )
 
 
-def _read_samples(path: Path, obs_id: np.ndarray) -> dict[str, Any]:
+def _reach_m(radar: ProblemRadar) -> float:
+    """How far from either sensor a target the radar measures can be: its reach plus a lever arm."""
+    return max_range_m(radar) + MAX_LEVER_ARM_M
+
+
+def _check_lidar_position(xyz: list[float], line: int, path: Path, radar: ProblemRadar) -> None:
+    distance = math.hypot(*xyz)
+    if distance > _reach_m(radar):
+        raise ProblemError(
+            f"line {line}: the target is {distance:g} m from the lidar (lidar_x, lidar_y, lidar_z), beyond "
+            f"{_reach_m(radar):g} m: the radar's reach ({MAX_RANGE_BINS} bins of range_resolution_m) plus "
+            f"{MAX_LEVER_ARM_M:g} m",
+            path,
+        )
+
+
+def _read_samples(path: Path, obs_id: np.ndarray, radar: ProblemRadar) -> dict[str, Any]:
     rows = _read_csv(path, SAMPLE_COLUMNS)
     row_of = {int(o): k for k, o in enumerate(obs_id)}
     index = np.empty(len(rows), dtype=np.int64)
@@ -287,6 +354,12 @@ def _read_samples(path: Path, obs_id: np.ndarray) -> dict[str, Any]:
         index[m] = k
         for j, name in enumerate(SAMPLE_COLUMNS[1:]):
             values[m, j] = _to_float(f[j + 1], name, line, path)
+        if math.hypot(*values[m, :3]) > max_range_m(radar):
+            raise ProblemError(
+                f"line {line}: the sample (x, y, z) is {math.hypot(*values[m, :3]):g} m from the radar, beyond "
+                f"its reach {max_range_m(radar):g} m ({MAX_RANGE_BINS} bins of range_resolution_m)",
+                path,
+            )
     return dict(sample_obs_index=index, sample_xyz_radar=values[:, :3], sample_energy=values[:, 3])
 
 
@@ -296,13 +369,15 @@ def read_problem(folder: str | Path) -> CalibrationProblem:
     if not folder.is_dir():
         raise ProblemError("problem folder not found (expected problem.yaml and observations.csv in it)", folder)
     doc = _read_yaml_doc(folder / PROBLEM_YAML)
-    obs = _read_observations(folder / OBSERVATIONS_CSV)
+    obs = _read_observations(folder / OBSERVATIONS_CSV, doc.radar)
     samples: dict[str, Any] = {}
     if (folder / SAMPLES_CSV).exists():
-        samples = _read_samples(folder / SAMPLES_CSV, obs["obs_id"])
+        samples = _read_samples(folder / SAMPLES_CSV, obs["obs_id"], doc.radar)
     truth = None
     if doc.ground_truth is not None:
         truth = transform_from_xyz_rpy(doc.ground_truth.xyz_m, doc.ground_truth.rpy_deg)
+    for warning in azimuth_warnings(obs, doc.initial_guess.as_matrix()):
+        log.warning("%s: %s", folder / OBSERVATIONS_CSV, warning)
     return CalibrationProblem(
         **obs,
         T_radar_lidar_initial=doc.initial_guess.as_matrix(),
@@ -314,3 +389,29 @@ def read_problem(folder: str | Path) -> CalibrationProblem:
         metadata=dict(doc.metadata),
         **samples,
     )
+
+
+def azimuth_warnings(obs: dict[str, Any], T_radar_lidar_initial: np.ndarray) -> list[str]:
+    """Warnings about azimuths that read as radians but may not be: outside [-pi, pi] (degrees, or a
+    [0, 2 pi) convention, which is fine), or a median AZIMUTH_MISMATCH_WARN_DEG away from where the
+    initial guess puts the targets seen by the lidar."""
+    from radcal.geometry import transform_points, wrap_angle
+
+    az = obs["radar_azimuth_rad"]
+    warnings = []
+    peak = float(np.max(np.abs(az)))
+    if peak > math.pi:
+        warnings.append(
+            f"radar_azimuth_rad reaches {peak:.3f}, outside [-pi, pi] but within one turn: fine if the azimuths are "
+            "in [0, 2 pi), wrong if they are degrees (radcal reads radians)"
+        )
+    p_radar = transform_points(T_radar_lidar_initial, obs["T_lidar_target"][:, :3, 3])
+    predicted = np.arctan2(p_radar[:, 1], p_radar[:, 0])
+    off_deg = float(np.degrees(np.median(np.abs(wrap_angle(az - predicted)))))
+    if off_deg > AZIMUTH_MISMATCH_WARN_DEG:
+        warnings.append(
+            f"the measured azimuths are a median {off_deg:.1f} deg from where the initial guess puts the lidar's "
+            f"targets (more than {AZIMUTH_MISMATCH_WARN_DEG:g} deg): check initial_guess (yaw, the direction "
+            "T_radar_lidar) and that radar_azimuth_rad is radians, counter-clockwise seen from above"
+        )
+    return warnings
