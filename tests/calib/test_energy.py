@@ -11,6 +11,7 @@ from energy_factory import BEAM_SHAPES, make_energy_problem
 
 from radcal.calib import calibrate, check_loss
 from radcal.calib import energy as en
+from radcal.calib.energy.model import SIDELOBE_CAP_DB, outer_grid
 from radcal.calib.losses import LOSS_CONFIGS
 from radcal.config import CalibConfig, EnergyConfig
 from radcal.geometry import transform_to_xyz_rpy
@@ -100,38 +101,113 @@ def test_energy_that_does_not_follow_any_beam_falls_back_to_reprojection():
     assert err[2] < 0.1 and err[3] < 1.0 and err[4] < 1.0  # reprojection's own accuracy
 
 
+def torch_residuals(theta: torch.Tensor, layout: en.EnergyLayout, data: en.EnergyData, cfg: EnergyConfig,
+                    w: en.Weights) -> dict[str, torch.Tensor]:
+    """en.EnergyModel's whitened residuals by part, transcribed in torch for autograd: rep (2K,),
+    energy (V,), ray hinge (rays,), priors; theta (P,)."""
+    sl = layout.slices()
+    rng, az, el = en.geometry(theta, data)
+    out = {
+        "rep": torch.cat([(data.range_m - rng) / w.sigma_range_m,
+                          torch.atan2(torch.sin(data.azimuth_rad - az), torch.cos(data.azimuth_rad - az)) / w.sigma_azimuth_rad])
+    }
+    if not w.energy:
+        return out
+    pred = en.predicted_peak_db(theta, layout, data, cfg, w.floor)
+    out["energy"] = (data.peak_db - pred)[data.valid] / w.sigma_energy_db
+    if w.ray is not None and w.ray.any():
+        centre = en.beam_centre_deg(theta, layout)
+        bound = data.half_beam_deg + torch.rad2deg(torch.asin(torch.clamp(data.circumradius_m / rng, max=1.0)))
+        hinge = torch.relu((el - centre).abs() - bound)
+        out["ray"] = hinge[torch.as_tensor(np.flatnonzero(w.ray))] / 0.05  # degrees: a hard, one-sided bound
+    prior = []
+    if not layout.gaussian:
+        c = theta[sl["knots"]]
+        d3 = c[3:] - 3 * c[2:-1] + 3 * c[1:-2] - c[:-3]
+        prior.append(d3 / torch.as_tensor(en.knot_smoothness_db(layout, cfg, data.half_beam_deg),
+                                          dtype=theta.dtype))
+        # the anchor: the pattern's peak is 0 dB (the amplitudes carry the level)
+        grid = torch.linspace(layout.knot_x0_deg, layout.knot_x0_deg + layout.knot_h_deg * (layout.num_knots - 3), 241,
+                              dtype=theta.dtype)
+        main = en.beam_gain_db(theta, layout, grid, floor=False)
+        prior.append((torch.logsumexp(main * 5.0, 0) / 5.0)[None] / 0.01)
+        outer = torch.as_tensor(outer_grid(grid.numpy(), data.half_beam_deg))
+        prior.append(torch.relu(main[outer] - SIDELOBE_CAP_DB) / 0.1)
+    if layout.rcs_order:
+        prior.append(theta[sl["rcs"]] / cfg.rcs_prior_db)
+    prior.append((theta[sl["floor"]] + 45.0) / 15.0)  # a weak prior: floors are -30 to -60 dB two-way
+    out["prior"] = torch.cat(prior)
+    return out
+
+
 def test_the_analytic_jacobian_matches_torch_autodiff():
     problem = make_energy_problem(2, "table", scenes=2)
     cfg = EnergyConfig()
     peaks = en.extract_peaks(problem, cfg)
     for gaussian in (False, True):
         layout = en.EnergyLayout(peaks.num_groups, 57, 3, gaussian, -8.3, 0.3)
-        data = en._make_data(problem, peaks, problem.T_radar_lidar_true)
+        data = en.make_energy_data(problem, peaks, problem.T_radar_lidar_true)
         theta = np.zeros(layout.size)
-        theta[:6] = en._theta_of(problem.T_radar_lidar_true) + 0.01
-        theta = en._init_beam(theta, layout, data, cfg, 1.8)
+        theta[:6] = en.theta_of(problem.T_radar_lidar_true) + 0.01
+        theta = en.init_beam(theta, layout, data, cfg, 1.8)
         theta[layout.slices()["rcs"]] = np.random.default_rng(1).normal(0, 1, 6)
         w = en.Weights(0.02, 1e-3, 1.5, True, np.ones(problem.num_observations, dtype=bool))
-        r_np, J_np = en._NumpyModel(layout, data, cfg)(theta, w)
+        r_np, J_np = en.EnergyModel(layout, data, cfg)(theta, w)
 
         def fn(x: torch.Tensor) -> torch.Tensor:
-            return torch.cat(list(en.residuals(x, layout, data, cfg, w).values()))
+            return torch.cat(list(torch_residuals(x, layout, data, cfg, w).values()))
 
         x = torch.as_tensor(theta)
-        assert list(r_np) == list(en.residuals(x, layout, data, cfg, w))
+        assert list(r_np) == list(torch_residuals(x, layout, data, cfg, w))
         np.testing.assert_allclose(np.concatenate(list(r_np.values())), fn(x).numpy(), atol=1e-9)
         J_torch = torch.autograd.functional.jacobian(fn, x).numpy()
         np.testing.assert_allclose(np.concatenate(list(J_np.values())), J_torch, atol=1e-7)
 
 
+def test_the_analytic_jacobian_matches_central_finite_differences():
+    """EnergyModel's Jacobian (R, P) against (r(theta + h e_j) - r(theta - h e_j)) / 2h, column by
+    column, away from the hinges' kinks (ray hinge off, floor on, Gaussian and spline beams)."""
+    problem = make_energy_problem(3, "gaussian", scenes=2)
+    cfg = EnergyConfig()
+    peaks = en.extract_peaks(problem, cfg)
+    for gaussian in (False, True):
+        layout = en.EnergyLayout(peaks.num_groups, 57, 3, gaussian, -8.3, 0.3)
+        data = en.make_energy_data(problem, peaks, problem.T_radar_lidar_true)
+        theta = np.zeros(layout.size)
+        theta[:6] = en.theta_of(problem.T_radar_lidar_true) - 0.005
+        theta = en.init_beam(theta, layout, data, cfg, 1.8)
+        theta[layout.slices()["rcs"]] = np.random.default_rng(2).normal(0, 1, 6)
+        w = en.Weights(0.02, 1e-3, 1.5, True, None)
+        model = en.EnergyModel(layout, data, cfg)
+        r0, J = model(theta, w)
+        J = np.concatenate(list(J.values()))
+        h = 1e-6
+        J_fd = np.empty_like(J)
+        for j in range(len(theta)):
+            e = np.zeros(len(theta))
+            e[j] = h
+            rp, rm = model(theta + e, w)[0], model(theta - e, w)[0]
+            J_fd[:, j] = (np.concatenate(list(rp.values())) - np.concatenate(list(rm.values()))) / (2 * h)
+        # the sidelobe cap is a hinge too: compare only rows whose residual is smooth at theta
+        r = np.concatenate(list(r0.values()))
+        smooth = np.ones(len(r), dtype=bool)
+        if not gaussian:
+            start = sum(len(v) for k, v in r0.items() if k != "prior")
+            n_d3 = layout.num_knots - 3
+            cap = slice(start + n_d3 + 1, start + n_d3 + 1 + int(model.outer.sum()))
+            smooth[cap] = np.abs(r[cap]) > 1e-3  # strictly inside the hinge's active side, or at 0 and flat
+            smooth[cap] |= np.all(np.abs(J[cap]) == 0, axis=1)
+        np.testing.assert_allclose(J[smooth], J_fd[smooth], rtol=1e-5, atol=1e-5)
+
+
 def test_bspline_basis_sums_to_one_and_its_derivative_matches_finite_differences():
     x = np.linspace(-2.0, 2.0, 101)
-    B, dB = en._bspline_np(x, -2.3, 0.3, 19)
+    B, dB = en.bspline_basis_np(x, -2.3, 0.3, 19)
     np.testing.assert_allclose(B.sum(1), 1.0, atol=1e-12)
     c = np.random.default_rng(0).normal(size=19)
     h = 1e-6
-    Bp, _ = en._bspline_np(x + h, -2.3, 0.3, 19)
-    Bm, _ = en._bspline_np(x - h, -2.3, 0.3, 19)
+    Bp, _ = en.bspline_basis_np(x + h, -2.3, 0.3, 19)
+    Bm, _ = en.bspline_basis_np(x - h, -2.3, 0.3, 19)
     np.testing.assert_allclose(dB @ c, (Bp @ c - Bm @ c) / (2 * h), atol=1e-5)
     Bt = en.bspline_basis(torch.as_tensor(x), -2.3, 0.3, 19).numpy()
     np.testing.assert_allclose(Bt, B, atol=1e-12)
@@ -165,12 +241,12 @@ def test_the_beam_ray_hinge_is_zero_inside_half_beam_plus_angular_radius_and_gro
     cfg = EnergyConfig()
     peaks = en.extract_peaks(problem, cfg)
     layout = en.EnergyLayout(peaks.num_groups, 4, 0, True, 0.0, 1.0)
-    data = en._make_data(problem, peaks, problem.T_radar_lidar_true)
+    data = en.make_energy_data(problem, peaks, problem.T_radar_lidar_true)
     theta = np.zeros(layout.size)
-    theta[:6] = en._theta_of(problem.T_radar_lidar_true)
+    theta[:6] = en.theta_of(problem.T_radar_lidar_true)
     theta[layout.slices()["gauss"]] = [0.0, np.log(1.8)]
     w = en.Weights(0.02, 1e-3, 1.5, True, np.ones(problem.num_observations, dtype=bool))
-    r, _ = en._NumpyModel(layout, data, cfg)(theta, w)
+    r, _ = en.EnergyModel(layout, data, cfg)(theta, w)
     rng, _, el = en.geometry(torch.as_tensor(theta), data)
     el, rng = el.numpy(), rng.numpy()
     bound = 0.9 + np.degrees(np.arcsin(0.2 / rng))

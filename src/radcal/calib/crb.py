@@ -58,7 +58,7 @@ def _known_beam_knots(problem: CalibrationProblem, layout: en.EnergyLayout) -> n
         raise ProblemError("beam='known' needs the true elevation pattern (a simulated problem's metadata)")
     el = np.asarray(truth["elevation_deg"], float)
     g = np.asarray(truth["gain_db"], float)
-    B, _ = en._bspline_np(el, layout.knot_x0_deg, layout.knot_h_deg, layout.num_knots)
+    B, _ = en.bspline_basis_np(el, layout.knot_x0_deg, layout.knot_h_deg, layout.num_knots)
     knots, *_ = np.linalg.lstsq(B, g - g.max(), rcond=None)
     return knots
 
@@ -113,9 +113,9 @@ def cramer_rao_bound(
     else:
         peaks = en.extract_peaks(problem, cfg)
         layout = en.EnergyLayout(peaks.num_groups, 4, 0, True, 0.0, 1.0)
-        data = en._make_data(problem, peaks, T)
+        data = en.make_energy_data(problem, peaks, T)
         theta_n = np.zeros(layout.size)
-    theta_n[:6] = en._theta_of(T)
+    theta_n[:6] = en.theta_of(T)
     sl = layout.slices()
     nuis_energy = np.zeros(layout.size, dtype=bool)
     if use_energy:
@@ -167,7 +167,7 @@ def cramer_rao_bound(
         prior[rcs, rcs] += 1.0 / cfg.rcs_prior_db**2
         if beam == "learnt":
             knots = [pos[i] for i in range(sl["knots"].start, sl["knots"].stop)]
-            model_np = en._NumpyModel(layout, data, cfg)
+            model_np = en.EnergyModel(layout, data, cfg)
             Dk = model_np.D3 / model_np.d3_sigma[:, None]  # stiff over the main lobe, as the fit
             prior[np.ix_(knots, knots)] += Dk.T @ Dk
             # the anchor (peak at 0 dB) removes the amplitude / pattern-level degeneracy
@@ -179,7 +179,7 @@ def cramer_rao_bound(
             prior[fl, fl] += 1.0 / 15.0**2
         info = info + prior
     cov_full = np.linalg.pinv(info, rcond=1e-13)
-    cov = en._to_reporting(cov_full[:6, :6])
+    cov = en.to_reporting_units(cov_full[:6, :6])
     return CramerRaoBound(
         model=model,
         beam=beam if use_energy else "none",

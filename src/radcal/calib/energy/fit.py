@@ -1,0 +1,215 @@
+"""The staged fit of the `energy` configuration: reprojection alone, the beam initialised from
+the data, the joint passes, and the guard that falls back to reprojection (docs/method.md)."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from radcal.calib.energy.model import (
+    FLOOR_INIT_DB,
+    KNOT_INIT_MIN_DB,
+    TWO_WAY_GAUSS_DB,
+    EnergyData,
+    EnergyLayout,
+    Weights,
+    make_energy_data,
+)
+from radcal.calib.energy.peaks import extract_peaks
+from radcal.calib.energy.solver import Robust, covariance6, mad, solve, theta_of, to_reporting_units, transform_of
+from radcal.calib.energy.torch_model import beam_gain_db, geometry
+from radcal.config import CalibConfig, EnergyConfig
+from radcal.types import CalibrationProblem
+
+
+@dataclass
+class EnergyFit:
+    """Everything a fit learnt, for the result's extras and the benchmarks."""
+
+    T_radar_lidar: np.ndarray
+    T_rep: np.ndarray
+    used_energy: bool
+    reason: str | None
+    covariance: np.ndarray  # (6, 6) deg and m
+    covariance_rep: np.ndarray
+    sigmas: dict[str, float]
+    theta: np.ndarray | None = None
+    layout: EnergyLayout | None = None
+    data: EnergyData | None = None
+    nfev: int = 0
+    info: dict = field(default_factory=dict)
+
+
+def robust_losses(cfg: EnergyConfig, first: bool = False) -> Robust:
+    """Huber on reprojection from the initial guess (convex: safe far from the answer), Cauchy
+    after it: a wrong peak (clutter taken for the target) is metres or degrees off and must not
+    pull; Cauchy on the energy (sidelobes, clutter)."""
+    if not cfg.robust:
+        return {}
+    return {"rep": ("huber" if first else "cauchy", cfg.rep_robust_scale), "energy": ("cauchy", cfg.robust_scale)}
+
+
+def _fit_rep(problem: CalibrationProblem, data: EnergyData, cfg: EnergyConfig, layout: EnergyLayout
+             ) -> tuple[np.ndarray, Weights, np.ndarray]:
+    """Reprojection alone, three times (noise levels from the previous fit's residuals)."""
+    theta = np.zeros(layout.size)
+    theta[:6] = theta_of(problem.T_radar_lidar_initial)
+    w = Weights(0.05, math.radians(0.2), 2.0, energy=False)
+    free = np.zeros(layout.size, dtype=bool)
+    free[:6] = True
+    K = problem.num_observations
+    for i in range(3):
+        theta, out = solve(theta, layout, data, cfg, w, free, robust=robust_losses(cfg, first=i == 0))
+        rep = out["residuals"]["rep"]
+        w = Weights(max(mad(rep[:K]) * w.sigma_range_m, 1e-3), max(mad(rep[K:]) * w.sigma_azimuth_rad, 1e-5), 2.0,
+                    energy=False)
+    _, out = solve(theta, layout, data, cfg, w, free, robust=robust_losses(cfg), max_nfev=1)
+    return theta, w, covariance6(out["jac"], out["weights"])
+
+
+def init_beam(theta: np.ndarray, layout: EnergyLayout, data: EnergyData, cfg: EnergyConfig, beamwidth_deg: float
+               ) -> np.ndarray:
+    """Centre and width of a Gaussian-with-floor beam that best explain the peaks at the
+    reprojection fit's elevations (grid search; amplitudes by per-reflector means), as the start of
+    the learnt pattern."""
+    sl = layout.slices()
+    with torch.no_grad():
+        rng, _, el = geometry(torch.as_tensor(theta), data)
+    el = el.numpy()
+    v = np.zeros(len(el), dtype=bool)
+    v[data.valid.numpy()] = True
+    y = data.peak_db.numpy() + 10.0 * cfg.range_exponent * np.log10(rng.numpy())
+    g = data.group.numpy()
+    best = (np.inf, 0.0, beamwidth_deg)
+    centres = np.arange(-1.5, 1.51, 0.1) if cfg.beam_from_data else np.array([0.0])
+    widths = beamwidth_deg * (np.arange(0.5, 2.01, 0.1) if cfg.beam_from_data else np.array([1.0]))
+    n_g = layout.num_groups
+
+    def amplitudes(G: np.ndarray) -> np.ndarray:
+        # per reflector: mean of (power - gain) over its main-lobe peaks, else over all of its peaks
+        sel = v & (G > -12.0)
+        num = np.bincount(g[sel], (y - G)[sel], n_g)
+        cnt = np.bincount(g[sel], minlength=n_g)
+        num_all = np.bincount(g[v], (y - G)[v], n_g)
+        cnt_all = np.bincount(g[v], minlength=n_g)
+        return np.where(cnt > 0, num / np.maximum(cnt, 1), num_all / np.maximum(cnt_all, 1))
+
+    for c in centres:
+        for bw in widths:
+            G = np.maximum(-TWO_WAY_GAUSS_DB * ((el - c) / bw) ** 2, -45.0)
+            r = (y - G - amplitudes(G)[g])[v]
+            cost = np.sum(np.log1p((r / 3.0) ** 2))
+            if cost < best[0]:
+                best = (cost, c, bw)
+    _, c, bw = best
+    G = np.maximum(-TWO_WAY_GAUSS_DB * ((el - c) / bw) ** 2, -45.0)
+    theta[sl["amplitude"]] = amplitudes(G)
+    if layout.gaussian:
+        theta[sl["gauss"]] = [c, math.log(bw)]
+    else:
+        knots = layout.knot_x0_deg + layout.knot_h_deg * (np.arange(layout.num_knots) - 1)
+        theta[sl["knots"]] = np.maximum(-TWO_WAY_GAUSS_DB * ((knots - c) / bw) ** 2, KNOT_INIT_MIN_DB)
+    theta[sl["floor"]] = FLOOR_INIT_DB
+    return theta
+
+
+def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None) -> EnergyFit:
+    """Staged fit of the `energy` configuration (see the module doc); no printing, no exits."""
+    config = config or CalibConfig()
+    cfg = config.energy
+    peaks = extract_peaks(problem, cfg)
+    span = cfg.beam_half_width_deg
+    n_knots = int(round(2 * span / cfg.beam_knot_spacing_deg)) + 3
+    layout = EnergyLayout(peaks.num_groups, n_knots, cfg.rcs_order, cfg.beam_shape == "gaussian",
+                          knot_x0_deg=-span - cfg.beam_knot_spacing_deg, knot_h_deg=cfg.beam_knot_spacing_deg)
+    data = make_energy_data(problem, peaks, problem.T_radar_lidar_initial)
+    theta_rep, w_rep, cov_rep = _fit_rep(problem, data, cfg, layout)
+    T_rep = transform_of(theta_rep)
+    sigmas = {"range_m": w_rep.sigma_range_m, "azimuth_deg": math.degrees(w_rep.sigma_azimuth_rad)}
+
+    def fallback(reason: str, **info) -> EnergyFit:
+        return EnergyFit(T_rep, T_rep, False, reason, to_reporting_units(cov_rep), to_reporting_units(cov_rep), sigmas,
+                         info=info)
+
+    if not problem.has_samples:
+        return fallback("the problem has no radar samples (samples.csv)")
+    if peaks.valid.sum() < cfg.min_mainlobe_observations:
+        return fallback(f"only {int(peaks.valid.sum())} observations have a usable peak")
+
+    data = make_energy_data(problem, peaks, T_rep)  # aspects seen from the reprojection fit
+    theta = theta_rep.copy() if cfg.rep_first else np.zeros(layout.size)
+    if not cfg.rep_first:
+        theta[:6] = theta_of(problem.T_radar_lidar_initial)
+    theta = init_beam(theta, layout, data, cfg, float(problem.elevation_beamwidth_deg))
+    w = Weights(w_rep.sigma_range_m, w_rep.sigma_azimuth_rad, 2.0, energy=True, floor=cfg.beam_floor)
+    # a reflector without a usable peak (a Monte Carlo subset can drop all of its observations)
+    # has no information on its amplitude: held, or the scaled trust region steps to infinity
+    free = np.ones(layout.size, dtype=bool)
+    seen = np.bincount(peaks.group[peaks.valid], minlength=layout.num_groups) > 0
+    free[layout.slices()["amplitude"]] = seen
+    nfev = 0
+    out: dict = {}
+    # the first pass holds the pattern stiff (nearly a Gaussian in dB): a pattern free to bend at
+    # once bends to fit the reprojection stage's roll/pitch error instead of correcting it
+    stiff = cfg.model_copy(update={"beam_smoothness": min(cfg.beam_mainlobe_smoothness, cfg.beam_smoothness)})
+    for p in range(cfg.passes):
+        first = stiff if p == 0 and cfg.stiff_first_pass else cfg
+        theta, out = solve(theta, layout, data, first, w, free, robust=robust_losses(cfg))
+        nfev += out["nfev"]
+        res = out["residuals"]
+        K = problem.num_observations
+        s_e = max(mad(res["energy"]) * w.sigma_energy_db, 0.3)
+        s_r = max(mad(res["rep"][:K]) * w.sigma_range_m, 1e-3)
+        s_a = max(mad(res["rep"][K:]) * w.sigma_azimuth_rad, 1e-5)
+        ray = None
+        if cfg.beam_ray:
+            with torch.no_grad():
+                tt = torch.as_tensor(theta)
+                _, _, el = geometry(tt, data)
+                G = beam_gain_db(tt, layout, el, floor=cfg.beam_floor).numpy()
+            ray = G >= -cfg.mainlobe_db
+        w = Weights(s_r, s_a, s_e, energy=True, ray=ray, floor=cfg.beam_floor)
+        if p == cfg.passes - 1 and ray is not None and ray.any():
+            theta, out = solve(theta, layout, data, cfg, w, free, robust=robust_losses(cfg))
+            nfev += out["nfev"]
+    # final curvature with the final weights
+    _, out = solve(theta, layout, data, cfg, w, free, robust=robust_losses(cfg), max_nfev=1)
+    cov = covariance6(out["jac"], out["weights"])
+    sigmas.update(range_m=w.sigma_range_m, azimuth_deg=math.degrees(w.sigma_azimuth_rad), energy_db=w.sigma_energy_db)
+    with torch.no_grad():
+        tt = torch.as_tensor(theta)
+        _, _, el = geometry(tt, data)
+        G = beam_gain_db(tt, layout, el, floor=cfg.beam_floor).numpy()
+    mainlobe = int((peaks.valid & (G >= -cfg.mainlobe_db)).sum())
+    fit = EnergyFit(transform_of(theta), T_rep, True, None, to_reporting_units(cov), to_reporting_units(cov_rep), sigmas, theta, layout,
+                    data, nfev, info={"mainlobe_observations": mainlobe,
+                                      "valid_peaks": int(peaks.valid.sum())})
+    if not cfg.guard:
+        return fit
+    d = theta[:6] - theta_rep[:6]
+    try:
+        chi2 = float(d @ np.linalg.solve(cov_rep, d))
+    except np.linalg.LinAlgError:
+        chi2 = float("inf")
+    fit.info["consistency_chi2"] = chi2
+    std_rep = np.sqrt(np.diag(cov_rep))[[0, 1, 5]]
+    std_e = np.sqrt(np.diag(cov))[[0, 1, 5]]
+    gain = float(np.min(std_rep / np.maximum(std_e, 1e-12)))
+    fit.info["information_gain"] = gain
+    reason = None
+    if mainlobe < cfg.min_mainlobe_observations:
+        reason = f"only {mainlobe} observations lie in the main lobe of the learnt beam (need {cfg.min_mainlobe_observations})"
+    elif w.sigma_energy_db > cfg.max_energy_std_db:
+        reason = f"the peaks do not follow the energy model (robust std {w.sigma_energy_db:.1f} dB > {cfg.max_energy_std_db} dB)"
+    elif chi2 > cfg.max_consistency_chi2:
+        reason = f"the energy fit contradicts the reprojection fit (chi-square {chi2:.1f} > {cfg.max_consistency_chi2})"
+    elif gain < cfg.min_information_gain:
+        reason = f"the energy adds too little information (roll/pitch/z std only {gain:.2f}x smaller than reprojection's)"
+    if reason is not None:
+        fb = fallback(reason, **fit.info)
+        fb.theta, fb.layout, fb.data, fb.nfev = theta, layout, data, nfev
+        return fb
+    return fit
