@@ -60,7 +60,7 @@ BASELINES = ("baseline-2d", "baseline-persic")
 
 
 def default_methods() -> list[str]:
-    from radcal.calib.losses import FURTHER_CONFIGS
+    from radcal.calib.solvers import SOLVERS as FURTHER_CONFIGS
     from radcal.types import LOSS_NAMES
 
     return ["initial", *LOSS_NAMES, *(["energy"] if "energy" in FURTHER_CONFIGS else []), *BASELINES]

@@ -24,7 +24,7 @@ from _common import machine_info
 from radcal.calib import calibrate
 from radcal.calib.baselines import persic_two_step, planar_fit
 from radcal.config import CalibConfig, MonteCarloConfig
-from radcal.evaluate.montecarlo import monte_carlo
+from radcal.calib.montecarlo import monte_carlo
 from radcal.geometry import transform_to_xyz_rpy
 from radcal.types import LOSS_NAMES, PARAMETER_NAMES
 

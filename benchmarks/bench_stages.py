@@ -157,7 +157,7 @@ def main() -> None:
         print(json.dumps(out))
         return
 
-    from radcal.calib.losses import FURTHER_CONFIGS
+    from radcal.calib.solvers import SOLVERS as FURTHER_CONFIGS
     from radcal.pipeline import STAGES
     from radcal.types import LOSS_NAMES
 

@@ -2,29 +2,25 @@
 
     calibrate(problem, config) -> CalibrationResult
     calibrate_all(problem, config) -> {loss name: CalibrationResult}   (the paper's four)
-    monte_carlo(problem, config, mc) -> MonteCarloResult               (radcal.evaluate.montecarlo)
+    monte_carlo(problem, config, mc) -> MonteCarloResult               (radcal.calib.montecarlo)
+    calibrate_with_uncertainty(problem, config, mc) -> CalibrationResult, the Monte Carlo attached
+    SOLVERS: configurations with a solver of their own (energy)        (radcal.calib.solvers)
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Any
-
 from radcal.calib.losses import LOSS_CONFIGS, LOSS_TERMS
+from radcal.calib.montecarlo import (
+    MonteCarloResult,
+    attach_monte_carlo,
+    calibrate_with_uncertainty,
+    monte_carlo,
+)
 from radcal.calib.optimize import calibrate, calibrate_all, check_loss
+from radcal.calib.solvers import SOLVERS
 from radcal.io.result import read_result, write_result
 
-if TYPE_CHECKING:
-    from radcal.evaluate.montecarlo import MonteCarloResult
-
-
-def monte_carlo(problem: Any, config: Any, mc: Any = None, progress: Any = None) -> "MonteCarloResult":
-    """See radcal.evaluate.montecarlo.monte_carlo (imported here lazily: evaluate imports calib)."""
-    from radcal.evaluate.montecarlo import monte_carlo as _monte_carlo
-
-    return _monte_carlo(problem, config, mc, progress)
-
-
 __all__ = [
-    "LOSS_CONFIGS", "LOSS_TERMS", "calibrate", "calibrate_all", "check_loss", "monte_carlo",
-    "read_result", "write_result",
+    "LOSS_CONFIGS", "LOSS_TERMS", "SOLVERS", "MonteCarloResult", "attach_monte_carlo", "calibrate",
+    "calibrate_all", "calibrate_with_uncertainty", "check_loss", "monte_carlo", "read_result", "write_result",
 ]

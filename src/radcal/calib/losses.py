@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import torch
 
 from radcal.calib.model import BatchedExtrinsic, BatchedMLP, positional_encoding
+from radcal.calib.solvers import SOLVERS
 
 
 @dataclass
@@ -161,17 +162,12 @@ LOSS_CONFIGS: dict[str, tuple[str, ...]] = {
 }
 """Configuration name -> its loss terms. The first four are the paper's, as the paper defines them."""
 
-FURTHER_CONFIGS: dict[str, str] = {"energy": "radcal.calib.energy:calibrate_energy"}
-"""Configurations beside the paper's with a solver of their own, as "module:function" taking
-(problem, config, progress) and returning a CalibrationResult. `energy` (issue 11): reprojection
-fitted jointly with a structured model of the radar's return energy (radcal.calib.energy)."""
-
 TERMS_NEEDING_SAMPLES = {"mlp"}
 TERMS_NEEDING_NETWORK = {"mlp"}
 
 
 def needs_samples(loss: str) -> bool:
-    if loss in FURTHER_CONFIGS:
+    if loss in SOLVERS:
         return False  # energy falls back to reprojection, with a warning, without samples
     return any(t in TERMS_NEEDING_SAMPLES for t in LOSS_CONFIGS[loss])
 

@@ -50,7 +50,6 @@ import numpy as np
 import torch
 
 from radcal.calib.losses import (
-    FURTHER_CONFIGS,
     LOSS_CONFIGS,
     LOSS_TERMS,
     TERMS_NEEDING_NETWORK,
@@ -62,22 +61,21 @@ from radcal.calib.losses import (
     samples_in_target_frame,
 )
 from radcal.calib.model import BatchedExtrinsic, BatchedMLP, mlp_input_features
+from radcal.calib.solvers import SOLVERS, Progress
 from radcal.config import CalibConfig
 from radcal.errors import ConfigError, ProblemError
 from radcal.types import LOSS_NAMES, CalibrationProblem, CalibrationResult
 
 log = logging.getLogger(__name__)
 
-Progress = Callable[[int, int], None]
-"""progress(done, total) is called after every iteration (the CLI draws its bar with it)."""
 
 
 def check_loss(problem: CalibrationProblem, loss: str) -> None:
     """Raise a one-line ProblemError when `loss` is unknown or needs samples the problem lacks."""
-    if loss in FURTHER_CONFIGS:
+    if loss in SOLVERS:
         return
     if loss not in LOSS_CONFIGS:
-        known = ", ".join([*LOSS_CONFIGS, *FURTHER_CONFIGS])
+        known = ", ".join([*LOSS_CONFIGS, *SOLVERS])
         raise ConfigError(f"unknown loss configuration '{loss}' (known: {known})")
     if needs_samples(loss) and not problem.has_samples:
         raise ProblemError(
@@ -389,15 +387,12 @@ def calibrate(
     from radcal.calib.uncertainty import curvature_uncertainty
 
     config = config or CalibConfig()
-    if config.loss in FURTHER_CONFIGS:  # a configuration with its own solver (losses.FURTHER_CONFIGS)
-        import importlib
-
+    if config.loss in SOLVERS:  # a configuration with its own solver (radcal.calib.solvers)
         if config.estimate_range_offset:  # refuse rather than silently ignore it
             raise ConfigError(f"estimate_range_offset is not supported by the {config.loss} configuration yet; "
                               "use --loss rep (or mlp, mlp+ray, rep+ray) with --estimate-range-offset")
 
-        module, function = FURTHER_CONFIGS[config.loss].split(":")
-        return getattr(importlib.import_module(module), function)(problem, config, progress)
+        return SOLVERS[config.loss](problem, config, progress)
     fit = optimise_batch(problem, config, np.ones((1, problem.num_observations), dtype=bool), [config.seed],
                          progress=progress, regression_without_pe=True)
     T = fit.T_radar_lidar[0]

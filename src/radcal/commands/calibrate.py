@@ -9,15 +9,10 @@ configurations that need none (rep, rep+ray).
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any, Optional
 
 import typer
-
-
-def _folder_name(loss: str) -> str:
-    return loss.replace("+", "_")
 
 
 def load_calib_configs(path: Path | None) -> tuple[Any, Any]:
@@ -33,24 +28,6 @@ def load_calib_configs(path: Path | None) -> tuple[Any, Any]:
     if not (isinstance(raw, dict) and "monte_carlo" in raw):
         mc = mc.model_copy(update={"runs": 0})
     return run.calib, mc
-
-
-def attach_monte_carlo(result: Any, mcr: Any, mc: Any) -> Any:
-    """The result with the Monte Carlo runs, and their uncertainty as the primary one."""
-    import dataclasses
-
-    extras = dict(result.extras)
-    extras["uncertainties"] = {**extras.get("uncertainties", {}), "monte_carlo": mcr.uncertainty}
-    extras["monte_carlo_info"] = {"fraction": mc.fraction, "seed": mc.seed, "elapsed_s": mcr.elapsed_s,
-                                  "converged_runs": int(mcr.converged.sum())}
-    warnings = list(result.warnings) + [
-        f"{name} is barely constrained by the data (Monte Carlo std "
-        f"{mcr.uncertainty.std[i]:.3g} {'deg' if i < 3 else 'm'})"
-        for i, name in enumerate(("roll", "pitch", "yaw", "x", "y", "z"))
-        if name in mcr.uncertainty.poorly_constrained
-    ]
-    return dataclasses.replace(result, monte_carlo=mcr.parameters, uncertainty=mcr.uncertainty,
-                               warnings=tuple(dict.fromkeys(warnings)), extras=extras)
 
 
 def _table(console: Any, results: dict[str, Any], truth: Any) -> None:
@@ -95,13 +72,14 @@ def register(app: typer.Typer) -> None:
         """Calibrate T_radar_lidar from a problem folder and write result.json and the exports."""
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-        from radcal.calib import calibrate, check_loss, monte_carlo
+        from radcal.calib import calibrate_with_uncertainty, check_loss
         from radcal.calib.losses import needs_samples
+        from radcal.calib.summary import result_folder_name, write_calibration_summary
         from radcal.cli import console, err_console
         from radcal.errors import ConfigError
-        from radcal.io.atomic import prepare_output_dir, write_text_atomic
+        from radcal.io.atomic import prepare_output_dir
         from radcal.io.problem import read_problem
-        from radcal.io.result import plain, write_result
+        from radcal.io.result import write_result
         from radcal.types import LOSS_NAMES
 
         if loss is not None and all_losses:
@@ -130,25 +108,25 @@ def register(app: typer.Typer) -> None:
             for name in names:
                 cfg = calib.model_copy(update={"loss": name})
                 task = bar.add_task(f"{name}: optimising", total=None)
-                result = calibrate(problem, cfg, progress=lambda d, n, _t=task: bar.update(_t, completed=d, total=n))
-                if mc.runs > 0:
-                    bar.update(task, description=f"{name}: Monte Carlo", completed=0, total=mc.runs)
-                    mcr = monte_carlo(problem, cfg, mc, progress=lambda d, n, _t=task: bar.update(_t, completed=d))
-                    result = attach_monte_carlo(result, mcr, mc)
-                results[name] = result
+
+                def mc_progress(done: int, runs: int, _t: Any = task, _name: str = name) -> None:
+                    if done == 0:  # the Monte Carlo starts
+                        bar.update(_t, description=f"{_name}: Monte Carlo", completed=0, total=runs)
+                    else:
+                        bar.update(_t, completed=done)
+
+                results[name] = calibrate_with_uncertainty(
+                    problem, cfg, mc, progress=lambda d, n, _t=task: bar.update(_t, completed=d, total=n),
+                    mc_progress=mc_progress)
                 bar.remove_task(task)
 
         folders = {}
         for name, result in results.items():
-            folder = out / _folder_name(name) if all_losses else out
+            folder = out / result_folder_name(name) if all_losses else out
             write_result(result, folder)
             folders[name] = folder
         if all_losses:
-            summary = {"format": "radcal-calibrate-summary/1", "problem": str(problem_dir),
-                       "results": {n: {"folder": _folder_name(n), "parameters": dict(zip(
-                           ("roll", "pitch", "yaw", "x", "y", "z"), r.parameters)),
-                           "converged": r.converged, "elapsed_s": r.elapsed_s} for n, r in results.items()}}
-            write_text_atomic(out / "summary.json", json.dumps(plain(summary), indent=1) + "\n")
+            write_calibration_summary(out, problem_dir, results)
         _table(console, results, problem.T_radar_lidar_true)
         for name, r in results.items():
             for w in r.warnings:

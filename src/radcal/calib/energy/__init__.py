@@ -31,8 +31,20 @@ from radcal.calib.energy.result import (
     calibrate_energy,
     honest_covariance,
 )
-from radcal.calib.energy.solver import Robust, solve, theta_of, to_reporting_units, transform_of
-from radcal.calib.energy.torch_model import beam_centre_deg, beam_gain_db, bspline_basis, geometry, predicted_peak_db
+from radcal.calib.energy.solver import (
+    Robust,
+    solve,
+    theta_of,
+    to_reporting_units,
+    transform_of,
+)
+from radcal.calib.energy.torch_model import (
+    beam_centre_deg,
+    beam_gain_db,
+    bspline_basis,
+    geometry,
+    predicted_peak_db,
+)
 
 __all__ = [
     "CONFIG_NAME", "DISAGREE_STD", "FALLBACK_NOTE", "MIN_OBSERVATIONS", "EnergyData", "EnergyFit", "EnergyLayout",

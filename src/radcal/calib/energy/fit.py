@@ -19,7 +19,15 @@ from radcal.calib.energy.model import (
     make_energy_data,
 )
 from radcal.calib.energy.peaks import extract_peaks
-from radcal.calib.energy.solver import Robust, covariance6, mad, solve, theta_of, to_reporting_units, transform_of
+from radcal.calib.energy.solver import (
+    Robust,
+    covariance6,
+    mad,
+    solve,
+    theta_of,
+    to_reporting_units,
+    transform_of,
+)
 from radcal.calib.energy.torch_model import beam_gain_db, geometry
 from radcal.config import CalibConfig, EnergyConfig
 from radcal.types import CalibrationProblem

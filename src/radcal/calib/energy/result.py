@@ -14,7 +14,12 @@ from radcal.calib.energy.pattern import elevation_pattern
 from radcal.calib.energy.torch_model import beam_centre_deg
 from radcal.config import CalibConfig
 from radcal.geometry import transform_to_xyz_rpy
-from radcal.types import PARAMETER_NAMES, CalibrationProblem, CalibrationResult, Uncertainty
+from radcal.types import (
+    PARAMETER_NAMES,
+    CalibrationProblem,
+    CalibrationResult,
+    Uncertainty,
+)
 
 CONFIG_NAME = "energy"
 _Z95 = 1.959963984540054

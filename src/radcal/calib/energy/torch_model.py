@@ -9,7 +9,12 @@ from __future__ import annotations
 import torch
 
 from radcal.calib import so3
-from radcal.calib.energy.model import LN10_10, TWO_WAY_GAUSS_DB, EnergyData, EnergyLayout
+from radcal.calib.energy.model import (
+    LN10_10,
+    TWO_WAY_GAUSS_DB,
+    EnergyData,
+    EnergyLayout,
+)
 from radcal.config import EnergyConfig
 
 

@@ -4,24 +4,28 @@ observations, all from the same initial guess, fitted together as one batched op
 Runs are independent inside the batch (radcal.calib.model explains why), so the batch gives what
 K sequential calibrations with the same subsets and seeds give (`monte_carlo_sequential`, the
 reference the tests compare it with). Chunks of `chunk_size` runs bound the memory and keep
-each chunk's activations small enough for the cache (DESIGN.md measured 100 MLPs in one bmm
-twice slower per model than one).
+each chunk's activations small enough for the cache (100 MLPs in one bmm ran twice slower per
+model than one: docs/method.md).
+
+    calibrate_with_uncertainty(problem, config, mc) -> CalibrationResult   the use-case: calibrate,
+        then (mc.runs > 0) the Monte Carlo, attached by attach_monte_carlo
 """
 
 from __future__ import annotations
 
+import dataclasses
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
 
 from radcal.calib.optimize import calibrate, optimise_batch
+from radcal.calib.solvers import SOLVERS, Progress
 from radcal.calib.uncertainty import monte_carlo_uncertainty
 from radcal.config import CalibConfig, MonteCarloConfig
 from radcal.errors import ProblemError
 from radcal.geometry import transform_to_xyz_rpy
-from radcal.types import CalibrationProblem, Uncertainty
+from radcal.types import PARAMETER_NAMES, CalibrationProblem, CalibrationResult, Uncertainty
 
 
 @dataclass(frozen=True)
@@ -63,15 +67,13 @@ def monte_carlo(
     problem: CalibrationProblem,
     config: CalibConfig,
     mc: MonteCarloConfig | None = None,
-    progress: Callable[[int, int], None] | None = None,
+    progress: Progress | None = None,
 ) -> MonteCarloResult:
     """mc.runs calibrations under config.loss on random subsamples, batched chunk by chunk.
 
     progress(runs_done, runs) is called after each chunk."""
     mc = mc or MonteCarloConfig()
-    from radcal.calib.losses import FURTHER_CONFIGS
-
-    if config.loss in FURTHER_CONFIGS:  # their own solvers are not batched: the runs one by one
+    if config.loss in SOLVERS:  # their own solvers are not batched: the runs one by one
         return monte_carlo_sequential(problem, config, mc)
     t0 = time.perf_counter()
     rows = monte_carlo_subsets(problem.num_observations, mc)
@@ -124,3 +126,46 @@ def monte_carlo_sequential(
         uncertainty=monte_carlo_uncertainty(params, config),
         elapsed_s=time.perf_counter() - t0,
     )
+
+
+def attach_monte_carlo(result: CalibrationResult, mcr: MonteCarloResult, mc: MonteCarloConfig, *,
+                       annotate: bool = True) -> CalibrationResult:
+    """The result with the Monte Carlo runs, and their uncertainty as the primary one.
+
+    annotate (`radcal calibrate`): also extras["uncertainties"]["monte_carlo"], extras
+    ["monte_carlo_info"] and a warning per poorly constrained parameter; `radcal demo` has always
+    attached the runs and the uncertainty alone (annotate=False keeps its result.json as it was)."""
+    if not annotate:
+        return dataclasses.replace(result, monte_carlo=mcr.parameters, uncertainty=mcr.uncertainty)
+    extras = dict(result.extras)
+    extras["uncertainties"] = {**extras.get("uncertainties", {}), "monte_carlo": mcr.uncertainty}
+    extras["monte_carlo_info"] = {"fraction": mc.fraction, "seed": mc.seed, "elapsed_s": mcr.elapsed_s,
+                                  "converged_runs": int(mcr.converged.sum())}
+    warnings = list(result.warnings) + [
+        f"{name} is barely constrained by the data (Monte Carlo std "
+        f"{mcr.uncertainty.std[i]:.3g} {'deg' if i < 3 else 'm'})"
+        for i, name in enumerate(PARAMETER_NAMES)
+        if name in mcr.uncertainty.poorly_constrained
+    ]
+    return dataclasses.replace(result, monte_carlo=mcr.parameters, uncertainty=mcr.uncertainty,
+                               warnings=tuple(dict.fromkeys(warnings)), extras=extras)
+
+
+def calibrate_with_uncertainty(
+    problem: CalibrationProblem,
+    config: CalibConfig,
+    mc: MonteCarloConfig,
+    progress: Progress | None = None,
+    mc_progress: Progress | None = None,
+    *,
+    annotate: bool = True,
+) -> CalibrationResult:
+    """calibrate(problem, config), then, when mc.runs > 0, mc.runs Monte Carlo runs attached
+    (attach_monte_carlo). mc_progress(0, mc.runs) announces the Monte Carlo, then each chunk."""
+    result = calibrate(problem, config, progress=progress)
+    if mc.runs <= 0:
+        return result
+    if mc_progress is not None:
+        mc_progress(0, mc.runs)
+    mcr = monte_carlo(problem, config, mc, progress=mc_progress)
+    return attach_monte_carlo(result, mcr, mc, annotate=annotate)
