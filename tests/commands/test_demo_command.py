@@ -20,7 +20,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "evaluate"))
 from run_factory import OFFSETS, fabricate_result, make_problem  # noqa: E402
 
 from radcal.cli import main  # noqa: E402
-from radcal.commands import demo  # noqa: E402
+import radcal.calib  # noqa: E402
+import radcal.demo  # noqa: E402
+import radcal.sim  # noqa: E402
 
 
 @pytest.fixture
@@ -43,14 +45,14 @@ def stand_ins(monkeypatch):
     def monte_carlo(prob, config, mc):
         calls.setdefault("monte_carlo", []).append(config.loss)
         like = "mlp+ray" if config.loss == "energy" else config.loss
-        return types.SimpleNamespace(parameters=fabricate_result(prob, like, mc_runs=mc.runs).monte_carlo)
+        fab = fabricate_result(prob, like, mc_runs=mc.runs)
+        return types.SimpleNamespace(parameters=fab.monte_carlo, uncertainty=fab.uncertainty)
 
-    fake = {("radcal.sim", "simulate_problem"): simulate_problem, ("radcal.calib", "calibrate_all"): calibrate_all,
-            ("radcal.calib", "calibrate"): calibrate,
-            ("radcal.calib", "monte_carlo"): monte_carlo}
-    real_need = demo._need
-    monkeypatch.setattr(demo, "_need", lambda module, name: fake.get((module, name)) or real_need(module, name))
-    monkeypatch.setattr(demo, "_full_path_available", lambda: False)
+    monkeypatch.setattr(radcal.sim, "simulate_problem", simulate_problem)
+    monkeypatch.setattr(radcal.calib, "calibrate_all", calibrate_all)
+    monkeypatch.setattr(radcal.calib, "calibrate", calibrate)
+    monkeypatch.setattr(radcal.calib, "monte_carlo", monte_carlo)
+    monkeypatch.setattr(radcal.demo, "DEMO_AUTO_PATH", "problem")
     return calls
 
 
