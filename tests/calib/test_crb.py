@@ -30,7 +30,7 @@ def test_the_rep_bound_scales_with_the_noise_and_grows_with_lidar_nuisance(probl
     np.testing.assert_allclose(b.std, 2 * a.std, rtol=1e-6)
     c = cramer_rao_bound(p, "rep", sigma_lidar_m=0.01, **KW)
     assert np.all(c.std > a.std)
-    # roll, pitch and z are what reprojection cannot see well (DESIGN.md)
+    # roll, pitch and z are what reprojection cannot see well (docs/method.md, the energy configuration)
     assert a.std[0] > 0.2 and a.std[1] > 0.2 and a.std[5] > 0.03 and a.std[2] < 0.05
 
 

@@ -112,7 +112,7 @@ def ray_loss(state: LossState, inputs: LossInputs) -> torch.Tensor:
 
 def samples_in_target_frame(state: LossState, inputs: LossInputs) -> tuple[torch.Tensor, torch.Tensor]:
     """(B, S, 3) sample positions and (B, S, 3) ray directions in their target's frame:
-    x_target = inv(T_lidar_target) inv(T_radar_lidar) x_radar (DESIGN.md, problem format v1)."""
+    x_target = inv(T_lidar_target) inv(T_radar_lidar) x_radar (docs/formats.md, problem format v1)."""
     assert inputs.sample_xyz_radar is not None and inputs.sample_obs is not None
     ext = state.extrinsic
     R = ext.rotation_matrix()

@@ -1,41 +1,12 @@
 """The paper's optimiser (section III-C): Adam on T_radar_lidar (and the MLP) under a loss
 configuration, for one run or a batch of independent runs at once.
 
-Where the paper is silent, each choice below was measured on simulated problems with known truth
-(tests/calib/problem_factory.py; figures in BENCHMARKS.md) and is a CalibConfig field:
-
-- Learning rates decay along a cosine to lr_final_fraction of their start. With constant rates
-  (0.005 rad for the rotation) Adam on an L1 loss never settles: on problem_factory seeds 1 and 2
-  (rep, 400 iterations) the extrinsic still moved more than 0.01 deg / 1 mm over the last 10%
-  (converged False), yaw error 0.054 / 0.038 deg; decayed, it settles, yaw error 0.053 / 0.021.
-- Energy configurations are staged: the extrinsic is first fitted by their other terms alone
-  (rep_warmup_iterations), then the network alone with the extrinsic held
-  (network_warmup_iterations), then everything jointly (iterations). Joint from the initial
-  guess, the network learns the energy field of the wrong extrinsic and holds it there
-  (DESIGN.md), and every iteration of the joint stage costs an MLP pass over every sample.
-  Measured (problem_factory seed 1, mlp, 16 samples per observation): joint from the initial
-  guess for 550 iterations left roll/pitch -0.30 / -1.63 deg off; staged (300 + 100 + 150),
-  0.09 / 0.08 deg.
-- Energies are divided by energy_scale (255, Navtech full scale), so that under the paper's
-  equal weights the regression term is of the reprojection term's size rather than 255 times
-  larger. Measured on one seed (problem_factory 1) it is a trade, not a clear win: raw energies
-  gave roll/pitch 0.08 / 0.00 deg but x/y 0.48 / 0.63 cm; divided, 0.09 / 0.08 deg and
-  0.08 / 0.44 cm. Kept for the translation, which the reprojection knows best.
-- `iterations` (400) counts the final stage; in the MLP configurations that joint stage runs
-  min(iterations, joint_iterations = 200). The literal 1500 iterations over every sample took
-  minutes (DESIGN.md); after the staged start the joint stage only refines, and the cosine decay
-  brings the steps down by 100x by its end. Measured (`paper` preset seeds 0-2, `mlp`, 16 samples
-  per observation; roll / pitch deg, z cm, each seed): joint 400 gave 0.09/0.25/3.2,
-  0.05/0.29/1.2, 0.13/0.34/0.7; joint 200 (network warm-up 50) 0.10/0.26/3.3, 0.04/0.24/0.0,
-  0.11/0.26/0.7, in half the MLP passes. Reprojection alone needs its 400: at 200 it stopped
-  short on seed 1 (roll 1.4 deg against 0.65, not converged).
-- At most max_samples_per_observation (8) samples per observation: the strongest half and an
-  even spread of the rest. Cells far from the target hold only the noise floor; the cost of the
-  MLP is linear in the samples. Measured (`paper` preset seeds 0-2, `mlp`; roll / pitch deg,
-  z cm, each seed): 32 samples (joint 400) gave 0.08/0.25/3.0, 0.08/0.36/1.5, 0.18/0.30/1.1;
-  16 (joint 200) 0.12/0.22/3.3, 0.06/0.31/0.1, 0.14/0.34/0.6; 8 (joint 200) 0.13/0.17/3.1,
-  0.06/0.29/0.1, 0.13/0.24/0.6: no worse at a quarter of the work, which is what lets a
-  100-run Monte Carlo of `mlp` fit in minutes.
+Where the paper is silent, each choice is a CalibConfig field measured on simulated problems with
+known truth: cosine-decayed learning rates (constant ones never settle under Adam on an L1 loss),
+staged energy configurations (reprojection, then the network alone, then jointly: joint from the
+initial guess the network learns the wrong extrinsic's field), energies divided by energy_scale,
+a joint stage of min(iterations, joint_iterations) and at most max_samples_per_observation
+samples. docs/method.md ("The optimiser") has the measurements.
 """
 
 from __future__ import annotations

@@ -2,7 +2,8 @@
 
 Shapes are (..., 3) for axis-angle vectors and (..., 3, 3) for matrices; every function works in
 any float dtype and keeps gradients finite at zero angle (the initial guess of the paper is the
-identity rotation, so the optimiser starts exactly there). Euler angles follow DESIGN.md:
+identity rotation, so the optimiser starts exactly there). Euler angles follow docs/method.md
+("Conventions"):
 R = Rz(yaw) @ Ry(pitch) @ Rx(roll), returned as (roll, pitch, yaw).
 """
 

@@ -30,6 +30,49 @@ def load_calib_configs(path: Path | None) -> tuple[Any, Any]:
     return run.calib, mc
 
 
+def _loss_names(problem: Any, loss: str | None, all_losses: bool, default: str) -> list[str]:
+    """The configurations to run: --loss, the config's, or (--all-losses) the paper's four that the problem allows."""
+    from radcal.calib.losses import needs_samples
+    from radcal.cli import err_console
+    from radcal.types import LOSS_NAMES
+
+    if not all_losses:
+        return [loss or default]
+    names = [n for n in LOSS_NAMES if problem.has_samples or not needs_samples(n)]
+    skipped = [n for n in LOSS_NAMES if n not in names]
+    if skipped:
+        err_console.print(f"radcal: {', '.join(skipped)} skipped: the problem has no samples.csv "
+                          "(the regression needs the radar samples)", markup=False, highlight=False)
+    return names
+
+
+def _calibrate_with_bar(problem: Any, names: list[str], calib: Any, mc: Any) -> dict[str, Any]:
+    """calibrate_with_uncertainty for each configuration, drawing a progress bar per configuration."""
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from radcal.calib import calibrate_with_uncertainty
+    from radcal.cli import console
+
+    results = {}
+    with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                  console=console, transient=True) as bar:
+        for name in names:
+            cfg = calib.model_copy(update={"loss": name})
+            task = bar.add_task(f"{name}: optimising", total=None)
+
+            def mc_progress(done: int, runs: int, _t: Any = task, _name: str = name) -> None:
+                if done == 0:  # the Monte Carlo starts
+                    bar.update(_t, description=f"{_name}: Monte Carlo", completed=0, total=runs)
+                else:
+                    bar.update(_t, completed=done)
+
+            results[name] = calibrate_with_uncertainty(
+                problem, cfg, mc, progress=lambda d, n, _t=task: bar.update(_t, completed=d, total=n),
+                mc_progress=mc_progress)
+            bar.remove_task(task)
+    return results
+
+
 def _table(console: Any, results: dict[str, Any], truth: Any) -> None:
     import numpy as np
     from rich.table import Table
@@ -70,17 +113,13 @@ def register(app: typer.Typer) -> None:
         force: bool = typer.Option(False, "--force", help="Replace what is in --out."),
     ) -> None:
         """Calibrate T_radar_lidar from a problem folder and write result.json and the exports."""
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
-
-        from radcal.calib import calibrate_with_uncertainty, check_loss
-        from radcal.calib.losses import needs_samples
+        from radcal.calib import check_loss
         from radcal.calib.summary import result_folder_name, write_calibration_summary
         from radcal.cli import console, err_console
         from radcal.errors import ConfigError
         from radcal.io.atomic import prepare_output_dir
         from radcal.io.problem import read_problem
         from radcal.io.result import write_result
-        from radcal.types import LOSS_NAMES
 
         if loss is not None and all_losses:
             raise ConfigError("give --loss NAME or --all-losses, not both")
@@ -90,35 +129,11 @@ def register(app: typer.Typer) -> None:
         if monte_carlo_runs is not None:
             mc = mc.model_copy(update={"runs": monte_carlo_runs})
         problem = read_problem(problem_dir)
-        if all_losses:
-            names = [n for n in LOSS_NAMES if problem.has_samples or not needs_samples(n)]
-            skipped = [n for n in LOSS_NAMES if n not in names]
-            if skipped:
-                err_console.print(f"radcal: {', '.join(skipped)} skipped: the problem has no samples.csv "
-                                  "(the regression needs the radar samples)", markup=False, highlight=False)
-        else:
-            names = [loss or calib.loss]
+        names = _loss_names(problem, loss, all_losses, calib.loss)
         for name in names:
             check_loss(problem, name)  # a refusal is one line, before any file is written
         prepare_output_dir(out, force, what="calibration output folder")
-
-        results = {}
-        with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                      console=console, transient=True) as bar:
-            for name in names:
-                cfg = calib.model_copy(update={"loss": name})
-                task = bar.add_task(f"{name}: optimising", total=None)
-
-                def mc_progress(done: int, runs: int, _t: Any = task, _name: str = name) -> None:
-                    if done == 0:  # the Monte Carlo starts
-                        bar.update(_t, description=f"{_name}: Monte Carlo", completed=0, total=runs)
-                    else:
-                        bar.update(_t, completed=done)
-
-                results[name] = calibrate_with_uncertainty(
-                    problem, cfg, mc, progress=lambda d, n, _t=task: bar.update(_t, completed=d, total=n),
-                    mc_progress=mc_progress)
-                bar.remove_task(task)
+        results = _calibrate_with_bar(problem, names, calib, mc)
 
         folders = {}
         for name, result in results.items():

@@ -124,15 +124,78 @@ def init_beam(theta: np.ndarray, layout: EnergyLayout, data: EnergyData, cfg: En
     return theta
 
 
+def _gain_at_observations(theta: np.ndarray, layout: EnergyLayout, data: EnergyData, cfg: EnergyConfig) -> np.ndarray:
+    """(K,) the learnt beam's gain G(el_k) in dB at every observation's predicted elevation."""
+    with torch.no_grad():
+        tt = torch.as_tensor(theta)
+        _, _, el = geometry(tt, data)
+        return beam_gain_db(tt, layout, el, floor=cfg.beam_floor).numpy()
+
+
+def _layout(num_groups: int, cfg: EnergyConfig) -> EnergyLayout:
+    span = cfg.beam_half_width_deg
+    n_knots = int(round(2 * span / cfg.beam_knot_spacing_deg)) + 3
+    return EnergyLayout(num_groups, n_knots, cfg.rcs_order, cfg.beam_shape == "gaussian",
+                        knot_x0_deg=-span - cfg.beam_knot_spacing_deg, knot_h_deg=cfg.beam_knot_spacing_deg)
+
+
+def _joint_passes(problem: CalibrationProblem, layout: EnergyLayout, data: EnergyData, cfg: EnergyConfig,
+                  theta: np.ndarray, w: Weights, free: np.ndarray) -> tuple[np.ndarray, Weights, int]:
+    """cfg.passes joint fits, the noise levels (and the ray hinge's observations) re-estimated after
+    each; the last pass is refitted with the hinge on. Returns theta, the final weights and nfev."""
+    nfev = 0
+    # the first pass holds the pattern stiff (nearly a Gaussian in dB): a pattern free to bend at
+    # once bends to fit the reprojection stage's roll/pitch error instead of correcting it
+    stiff = cfg.model_copy(update={"beam_smoothness": min(cfg.beam_mainlobe_smoothness, cfg.beam_smoothness)})
+    K = problem.num_observations
+    for p in range(cfg.passes):
+        first = stiff if p == 0 and cfg.stiff_first_pass else cfg
+        theta, out = solve(theta, layout, data, first, w, free, robust=robust_losses(cfg))
+        nfev += out["nfev"]
+        res = out["residuals"]
+        s_e = max(mad(res["energy"]) * w.sigma_energy_db, 0.3)
+        s_r = max(mad(res["rep"][:K]) * w.sigma_range_m, 1e-3)
+        s_a = max(mad(res["rep"][K:]) * w.sigma_azimuth_rad, 1e-5)
+        ray = _gain_at_observations(theta, layout, data, cfg) >= -cfg.mainlobe_db if cfg.beam_ray else None
+        w = Weights(s_r, s_a, s_e, energy=True, ray=ray, floor=cfg.beam_floor)
+        if p == cfg.passes - 1 and ray is not None and ray.any():
+            theta, out = solve(theta, layout, data, cfg, w, free, robust=robust_losses(cfg))
+            nfev += out["nfev"]
+    return theta, w, nfev
+
+
+def _guard_reason(fit: EnergyFit, theta_rep: np.ndarray, cov: np.ndarray, cov_rep: np.ndarray, mainlobe: int,
+                  cfg: EnergyConfig) -> str | None:
+    """Why the energy fit must not be returned (None: it may); records the guard's figures in fit.info."""
+    assert fit.theta is not None
+    d = fit.theta[:6] - theta_rep[:6]
+    try:
+        chi2 = float(d @ np.linalg.solve(cov_rep, d))
+    except np.linalg.LinAlgError:
+        chi2 = float("inf")
+    fit.info["consistency_chi2"] = chi2
+    std_rep = np.sqrt(np.diag(cov_rep))[[0, 1, 5]]
+    std_e = np.sqrt(np.diag(cov))[[0, 1, 5]]
+    gain = float(np.min(std_rep / np.maximum(std_e, 1e-12)))
+    fit.info["information_gain"] = gain
+    sigma_energy_db = fit.sigmas["energy_db"]
+    if mainlobe < cfg.min_mainlobe_observations:
+        return f"only {mainlobe} observations lie in the main lobe of the learnt beam (need {cfg.min_mainlobe_observations})"
+    if sigma_energy_db > cfg.max_energy_std_db:
+        return f"the peaks do not follow the energy model (robust std {sigma_energy_db:.1f} dB > {cfg.max_energy_std_db} dB)"
+    if chi2 > cfg.max_consistency_chi2:
+        return f"the energy fit contradicts the reprojection fit (chi-square {chi2:.1f} > {cfg.max_consistency_chi2})"
+    if gain < cfg.min_information_gain:
+        return f"the energy adds too little information (roll/pitch/z std only {gain:.2f}x smaller than reprojection's)"
+    return None
+
+
 def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None) -> EnergyFit:
-    """Staged fit of the `energy` configuration (see the module doc); no printing, no exits."""
+    """Staged fit of the `energy` configuration (docs/method.md); no printing, no exits."""
     config = config or CalibConfig()
     cfg = config.energy
     peaks = extract_peaks(problem, cfg)
-    span = cfg.beam_half_width_deg
-    n_knots = int(round(2 * span / cfg.beam_knot_spacing_deg)) + 3
-    layout = EnergyLayout(peaks.num_groups, n_knots, cfg.rcs_order, cfg.beam_shape == "gaussian",
-                          knot_x0_deg=-span - cfg.beam_knot_spacing_deg, knot_h_deg=cfg.beam_knot_spacing_deg)
+    layout = _layout(peaks.num_groups, cfg)
     data = make_energy_data(problem, peaks, problem.T_radar_lidar_initial)
     theta_rep, w_rep, cov_rep = _fit_rep(problem, data, cfg, layout)
     T_rep = transform_of(theta_rep)
@@ -158,64 +221,19 @@ def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None) -
     free = np.ones(layout.size, dtype=bool)
     seen = np.bincount(peaks.group[peaks.valid], minlength=layout.num_groups) > 0
     free[layout.slices()["amplitude"]] = seen
-    nfev = 0
-    out: dict = {}
-    # the first pass holds the pattern stiff (nearly a Gaussian in dB): a pattern free to bend at
-    # once bends to fit the reprojection stage's roll/pitch error instead of correcting it
-    stiff = cfg.model_copy(update={"beam_smoothness": min(cfg.beam_mainlobe_smoothness, cfg.beam_smoothness)})
-    for p in range(cfg.passes):
-        first = stiff if p == 0 and cfg.stiff_first_pass else cfg
-        theta, out = solve(theta, layout, data, first, w, free, robust=robust_losses(cfg))
-        nfev += out["nfev"]
-        res = out["residuals"]
-        K = problem.num_observations
-        s_e = max(mad(res["energy"]) * w.sigma_energy_db, 0.3)
-        s_r = max(mad(res["rep"][:K]) * w.sigma_range_m, 1e-3)
-        s_a = max(mad(res["rep"][K:]) * w.sigma_azimuth_rad, 1e-5)
-        ray = None
-        if cfg.beam_ray:
-            with torch.no_grad():
-                tt = torch.as_tensor(theta)
-                _, _, el = geometry(tt, data)
-                G = beam_gain_db(tt, layout, el, floor=cfg.beam_floor).numpy()
-            ray = G >= -cfg.mainlobe_db
-        w = Weights(s_r, s_a, s_e, energy=True, ray=ray, floor=cfg.beam_floor)
-        if p == cfg.passes - 1 and ray is not None and ray.any():
-            theta, out = solve(theta, layout, data, cfg, w, free, robust=robust_losses(cfg))
-            nfev += out["nfev"]
+    theta, w, nfev = _joint_passes(problem, layout, data, cfg, theta, w, free)
     # final curvature with the final weights
     _, out = solve(theta, layout, data, cfg, w, free, robust=robust_losses(cfg), max_nfev=1)
     cov = covariance6(out["jac"], out["weights"])
     sigmas.update(range_m=w.sigma_range_m, azimuth_deg=math.degrees(w.sigma_azimuth_rad), energy_db=w.sigma_energy_db)
-    with torch.no_grad():
-        tt = torch.as_tensor(theta)
-        _, _, el = geometry(tt, data)
-        G = beam_gain_db(tt, layout, el, floor=cfg.beam_floor).numpy()
+    G = _gain_at_observations(theta, layout, data, cfg)
     mainlobe = int((peaks.valid & (G >= -cfg.mainlobe_db)).sum())
-    fit = EnergyFit(transform_of(theta), T_rep, True, None, to_reporting_units(cov), to_reporting_units(cov_rep), sigmas, theta, layout,
-                    data, nfev, info={"mainlobe_observations": mainlobe,
-                                      "valid_peaks": int(peaks.valid.sum())})
+    fit = EnergyFit(transform_of(theta), T_rep, True, None, to_reporting_units(cov), to_reporting_units(cov_rep), sigmas,
+                    theta, layout, data, nfev, info={"mainlobe_observations": mainlobe,
+                                                     "valid_peaks": int(peaks.valid.sum())})
     if not cfg.guard:
         return fit
-    d = theta[:6] - theta_rep[:6]
-    try:
-        chi2 = float(d @ np.linalg.solve(cov_rep, d))
-    except np.linalg.LinAlgError:
-        chi2 = float("inf")
-    fit.info["consistency_chi2"] = chi2
-    std_rep = np.sqrt(np.diag(cov_rep))[[0, 1, 5]]
-    std_e = np.sqrt(np.diag(cov))[[0, 1, 5]]
-    gain = float(np.min(std_rep / np.maximum(std_e, 1e-12)))
-    fit.info["information_gain"] = gain
-    reason = None
-    if mainlobe < cfg.min_mainlobe_observations:
-        reason = f"only {mainlobe} observations lie in the main lobe of the learnt beam (need {cfg.min_mainlobe_observations})"
-    elif w.sigma_energy_db > cfg.max_energy_std_db:
-        reason = f"the peaks do not follow the energy model (robust std {w.sigma_energy_db:.1f} dB > {cfg.max_energy_std_db} dB)"
-    elif chi2 > cfg.max_consistency_chi2:
-        reason = f"the energy fit contradicts the reprojection fit (chi-square {chi2:.1f} > {cfg.max_consistency_chi2})"
-    elif gain < cfg.min_information_gain:
-        reason = f"the energy adds too little information (roll/pitch/z std only {gain:.2f}x smaller than reprojection's)"
+    reason = _guard_reason(fit, theta_rep, cov, cov_rep, mainlobe, cfg)
     if reason is not None:
         fb = fallback(reason, **fit.info)
         fb.theta, fb.layout, fb.data, fb.nfev = theta, layout, data, nfev

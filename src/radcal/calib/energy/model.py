@@ -243,7 +243,8 @@ class EnergyModel:
         return c, g
 
     def __call__(self, theta: np.ndarray, w: Weights) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
-        L, sl, cfg = self.layout, self.sl, self.cfg
+        """Whitened residuals by part and their Jacobians (rows, P), theta (P,): "rep" (2K: range,
+        then azimuth), with w.energy also "energy" (V), "ray" (the hinge's observations) and "prior"."""
         P = len(theta)
         g = self.geometry(theta)
         K = len(g["range"])
@@ -256,6 +257,16 @@ class EnergyModel:
         jac = {"rep": J_rep}
         if not w.energy:
             return res, jac
+        res["energy"], jac["energy"] = self._energy(theta, g, w)
+        if w.ray is not None and w.ray.any():
+            res["ray"], jac["ray"] = self._ray(theta, g, w.ray)
+        res["prior"], jac["prior"] = self._priors(theta)
+        return res, jac
+
+    def _energy(self, theta: np.ndarray, g: dict[str, np.ndarray], w: Weights) -> tuple[np.ndarray, np.ndarray]:
+        """(V,) whitened peak-power residuals and their (V, P) Jacobian."""
+        L, sl, cfg = self.layout, self.sl, self.cfg
+        P = len(theta)
         v = self.valid
         el, rng = g["el"][v], g["range"][v]
         G, dG_del, dG_dbeam = self.beam(theta, el, w.floor)
@@ -273,23 +284,30 @@ class EnergyModel:
         ds[:, sl["floor"]] = dG_dbeam[:, -1:]
         if L.rcs_order:
             ds[:, sl["rcs"]] = self.rcs_features[v]
-        res["energy"] = (self.y[v] - pred) / w.sigma_energy_db
-        jac["energy"] = -(b / w.sigma_energy_db)[:, None] * ds
-        if w.ray is not None and w.ray.any():
-            idx = np.flatnonzero(w.ray)
-            c, dc = self.centre(theta)
-            R_ = g["range"][idx]
-            q = np.clip(self.rc / R_, 0, 1 - 1e-12)
-            bound = self.half_beam + np.degrees(np.arcsin(q))
-            dbound = np.degrees(-self.rc / (R_**2 * np.sqrt(1 - q**2)))[:, None] * g["d_range"][idx]
-            off = g["el"][idx] - c
-            h = np.abs(off) - bound
-            on = h > 0
-            res["ray"] = np.where(on, h, 0.0) / 0.05
-            Jr = np.zeros((len(idx), P))
-            Jr[:, :6] = np.sign(off)[:, None] * g["d_el"][idx] - dbound
-            Jr -= np.sign(off)[:, None] * dc[None, :]
-            jac["ray"] = Jr * (on / 0.05)[:, None]
+        return (self.y[v] - pred) / w.sigma_energy_db, -(b / w.sigma_energy_db)[:, None] * ds
+
+    def _ray(self, theta: np.ndarray, g: dict[str, np.ndarray], ray: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The beam-aware ray hinge of the observations in ray (K,) bool, in 0.05 deg, and its Jacobian."""
+        P = len(theta)
+        idx = np.flatnonzero(ray)
+        c, dc = self.centre(theta)
+        R_ = g["range"][idx]
+        q = np.clip(self.rc / R_, 0, 1 - 1e-12)
+        bound = self.half_beam + np.degrees(np.arcsin(q))
+        dbound = np.degrees(-self.rc / (R_**2 * np.sqrt(1 - q**2)))[:, None] * g["d_range"][idx]
+        off = g["el"][idx] - c
+        h = np.abs(off) - bound
+        on = h > 0
+        Jr = np.zeros((len(idx), P))
+        Jr[:, :6] = np.sign(off)[:, None] * g["d_el"][idx] - dbound
+        Jr -= np.sign(off)[:, None] * dc[None, :]
+        return np.where(on, h, 0.0) / 0.05, Jr * (on / 0.05)[:, None]
+
+    def _priors(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The priors as residuals: knots' third differences, the 0 dB anchor, the sidelobe cap
+        (spline beams), the RCS coefficients, the floor; and their Jacobian."""
+        L, sl, cfg = self.layout, self.sl, self.cfg
+        P = len(theta)
         pr, pj = [], []
         if not L.gaussian:
             c_k = theta[sl["knots"]]
@@ -318,6 +336,4 @@ class EnergyModel:
         J = np.zeros((1, P))
         J[0, sl["floor"]] = 1 / 15.0
         pj.append(J)
-        res["prior"] = np.concatenate(pr)
-        jac["prior"] = np.concatenate(pj)
-        return res, jac
+        return np.concatenate(pr), np.concatenate(pj)

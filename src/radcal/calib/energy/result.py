@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -21,31 +22,26 @@ from radcal.types import (
     Uncertainty,
 )
 
+if TYPE_CHECKING:
+    from radcal.calib.outliers import Rejection
+
 CONFIG_NAME = "energy"
 _Z95 = 1.959963984540054
 
 
+# a fallback flags roll, pitch and z whatever their curvature std (reprojection overstates them: docs/method.md)
 FALLBACK_NOTE = "; reprojection alone, whose curvature overstates roll, pitch and z"
-"""Why a fallback flags roll, pitch and z whatever their curvature std: reprojection sees them only
-through the slant range of the targets' small elevations, a second-order effect. Measured, its pitch
-error on the paper preset (5 seeds) is up to 6 times its curvature std (1.5 deg against 0.25), and with
-every target at one height (issue 9, seed 1) its z was 27 cm off at a curvature std of 4.5 cm."""
 
-DISAGREE_STD = 3.5
+DISAGREE_STD = 3.5  # energy and reprojection disagree beyond this many of reprojection's std (docs/method.md)
+# too few residual degrees of freedom below this to estimate the noise from the residuals (docs/method.md)
 MIN_OBSERVATIONS = 10
-"""Fewer observations leave 2K - 6 residual degrees of freedom, too few for noise levels estimated
-from the residuals (4 observations: every std came out 2-30x too small on the paper preset)."""
 
 
 def honest_covariance(fit: EnergyFit) -> tuple[np.ndarray, np.ndarray, dict[str, str], tuple[str, ...]]:
     """The energy fit's covariance, with roll, pitch or z flagged where the energy fit and
-    reprojection alone disagree on it by more than DISAGREE_STD of reprojection's std (one of them
-    is wrong and nothing says which), and then all three widened to at least reprojection's std and
-    the difference (the fit is coupled: wrong in one, suspect in all). Measured on the paper preset (3 scenes x 12 stops):
-    normal scenes reach 2.8 (7 fits); every target at one height, pitch 4.4, where energy claimed
-    0.11 deg and was 3.1 deg off. Widening wherever reprojection alone is weak was tried and
-    dropped: that is where the energy is worth having (tests' generator, 60 observations:
-    reprojection 1.3 deg, energy 0.04 deg and 0.03-0.05 deg off).
+    reprojection alone disagree on it by more than DISAGREE_STD of reprojection's std, and then all
+    three widened to at least reprojection's std and the difference (the fit is coupled: wrong in
+    one, suspect in all; docs/method.md has the measurements).
     Returns (cov, std, {parameter: why it was widened}, parameters to flag whatever their std)."""
     cov = np.array(fit.covariance, dtype=float)
     std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
@@ -89,34 +85,22 @@ def calibrate_energy(problem: CalibrationProblem, config: CalibConfig | None = N
                      progress: Callable[[int, int], None] | None = None) -> CalibrationResult:
     """Calibrate with the `energy` configuration; returns a CalibrationResult (loss "energy").
 
-    The solver runs with one BLAS thread: its least-squares steps are SVDs of small Jacobians,
-    where OpenBLAS's threads cost more than they give. Measured (paper preset, every target at
-    one height, seed 0): 2.1 s on one thread against 3.3 s on two; two such calibrations side by
-    side, 2.1 s each against 11.7 s (and up to 165 s inside `make bench`'s two workers).
-    """
+    One BLAS thread: the solver's SVDs of small Jacobians run slower on more (docs/method.md)."""
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=1, user_api="blas"):
         return _calibrate_energy(problem, config, progress)
 
 
-def _calibrate_energy(problem: CalibrationProblem, config: CalibConfig | None,
-                      progress: Callable[[int, int], None] | None) -> CalibrationResult:
-    """calibrate_energy's work (see there for extras).
-
-    extras: "elevation_pattern" ({elevation_deg, gain_db, true_gain_db where known,
-    observation_elevation_deg, observation_gain_db}), "energy" (noise levels, beam centre,
-    guard figures, which fit was returned), "T_radar_lidar_rep" (the reprojection stage's result),
-    "rejected_observations" ([{obs_id, scene, stop, target, robust_z, reason}] left out of the refit).
-    """
-    config = config or CalibConfig(loss=CONFIG_NAME)
-    t0 = time.perf_counter()
-    fit = fit_energy(problem, config)
-    dr, daz = rep_residuals(problem, fit)
-    # outliers (wrong associations, ghosts, moved targets): the robust fit found them, a refit
-    # without them removes the pull the Cauchy tail still leaves (radcal.calib.outliers)
+def _fit_without_outliers(problem: CalibrationProblem, config: CalibConfig
+                          ) -> tuple[EnergyFit, CalibrationProblem, Rejection, np.ndarray, np.ndarray]:
+    """The fit, refitted without the reprojection outliers it found (wrong associations, ghosts,
+    moved targets: the Cauchy tail still pulls); returns (fit, the problem fitted, the rejection,
+    every observation's range and azimuth residuals)."""
     from radcal.calib.outliers import reprojection_outliers
 
+    fit = fit_energy(problem, config)
+    dr, daz = rep_residuals(problem, fit)
     rejection = reprojection_outliers(problem, dr, daz, fit.sigmas["range_m"], math.radians(fit.sigmas["azimuth_deg"]),
                                       config.energy.reject_outliers_std, config.energy.max_rejected_fraction)
     fit_problem = problem
@@ -124,12 +108,17 @@ def _calibrate_energy(problem: CalibrationProblem, config: CalibConfig | None,
         fit_problem = problem.subset(np.setdiff1d(np.arange(problem.num_observations), rejection.rows))
         fit = fit_energy(fit_problem, config)
         dr, daz = rep_residuals(problem, fit)  # every observation's, the rejected ones included
-    T = fit.T_radar_lidar
-    cov, std, weak_notes, disagree = honest_covariance(fit)
-    too_few = fit_problem.num_observations < MIN_OBSERVATIONS
-    est = np.concatenate([transform_to_xyz_rpy(T)[1], T[:3, 3]])
+    return fit, fit_problem, rejection, dr, daz
+
+
+def _uncertainty(fit: EnergyFit, config: CalibConfig, too_few: bool) -> tuple[Uncertainty, dict[str, str]]:
+    """The curvature uncertainty made honest (honest_covariance), its poorly constrained parameters,
+    and {parameter: the note its warning carries}."""
     from radcal.calib.uncertainty import weak_parameters
 
+    T = fit.T_radar_lidar
+    cov, std, weak_notes, disagree = honest_covariance(fit)
+    est = np.concatenate([transform_to_xyz_rpy(T)[1], T[:3, 3]])
     poorly = [n for n in PARAMETER_NAMES if n in weak_parameters(std, config) or n in disagree]
     if not fit.used_energy:  # reprojection alone: its curvature overstates roll, pitch and z
         for name in ("roll", "pitch", "z"):
@@ -139,6 +128,13 @@ def _calibrate_energy(problem: CalibrationProblem, config: CalibConfig | None,
         poorly = PARAMETER_NAMES
     unc = Uncertainty(std=std, ci95_low=est - _Z95 * std, ci95_high=est + _Z95 * std, source="curvature",
                       covariance=cov, poorly_constrained=tuple(poorly))
+    return unc, weak_notes
+
+
+def _warnings(problem: CalibrationProblem, fit: EnergyFit, rejection: Rejection, num_fitted: int, unc: Uncertainty,
+              weak_notes: dict[str, str]) -> list[str]:
+    from radcal.calib.checks import initial_guess_warning
+
     warnings = []
     if fit.reason is not None:
         warnings.append(f"energy: fell back to reprojection only: {fit.reason}")
@@ -149,27 +145,47 @@ def _calibrate_energy(problem: CalibrationProblem, config: CalibConfig | None,
         ids += ", ..." if len(rejection.observations) > 20 else ""
         warnings.append(f"energy: rejected {len(rejection.observations)} outlier observations and refitted without "
                         f"them (obs_id {ids}; the report lists why)")
-    from radcal.calib.checks import initial_guess_warning
-
-    far = initial_guess_warning(problem.T_radar_lidar_initial, T)
+    far = initial_guess_warning(problem.T_radar_lidar_initial, fit.T_radar_lidar)
     if far:
         warnings.append(far)
-    if too_few:
-        warnings.append(f"only {fit_problem.num_observations} observations (need {MIN_OBSERVATIONS}): too few to estimate "
+    if num_fitted < MIN_OBSERVATIONS:
+        warnings.append(f"only {num_fitted} observations (need {MIN_OBSERVATIONS}): too few to estimate "
                         "the noise and check the fit, so no parameter is constrained; collect more stops")
     warnings += [f"{n} is barely constrained by the data (curvature std {s:.3g} {'deg' if i < 3 else 'm'}"
                  f"{weak_notes.get(n, '')})"
-                 for i, (n, s) in enumerate(zip(PARAMETER_NAMES, std)) if n in unc.poorly_constrained]
+                 for i, (n, s) in enumerate(zip(PARAMETER_NAMES, unc.std)) if n in unc.poorly_constrained]
+    return warnings
+
+
+def _energy_info(fit: EnergyFit) -> dict[str, Any]:
+    """extras["energy"]: the guard's figures, which fit was returned, noise levels, beam centre, floor."""
     info = dict(fit.info)
     info.update(used_energy=fit.used_energy, fallback_reason=fit.reason, noise=fit.sigmas, nfev=fit.nfev)
     if fit.theta is not None and fit.layout is not None:
         with torch.no_grad():
             info["beam_centre_deg"] = float(beam_centre_deg(torch.as_tensor(fit.theta), fit.layout))
             info["floor_db"] = float(fit.theta[fit.layout.slices()["floor"]][0])
+    return info
+
+
+def _calibrate_energy(problem: CalibrationProblem, config: CalibConfig | None,
+                      progress: Callable[[int, int], None] | None) -> CalibrationResult:
+    """calibrate_energy's work.
+
+    extras: "elevation_pattern" ({elevation_deg, gain_db, true_gain_db where known,
+    observation_elevation_deg, observation_gain_db}), "energy" (noise levels, beam centre,
+    guard figures, which fit was returned), "T_radar_lidar_rep" (the reprojection stage's result),
+    "rejected_observations" ([{obs_id, scene, stop, target, robust_z, reason}] left out of the refit).
+    """
+    config = config or CalibConfig(loss=CONFIG_NAME)
+    t0 = time.perf_counter()
+    fit, fit_problem, rejection, dr, daz = _fit_without_outliers(problem, config)
+    unc, weak_notes = _uncertainty(fit, config, fit_problem.num_observations < MIN_OBSERVATIONS)
+    warnings = _warnings(problem, fit, rejection, fit_problem.num_observations, unc, weak_notes)
     extras = {
         "elevation_pattern": elevation_pattern(fit, fit_problem, config.energy),
         "rejected_observations": rejection.observations,
-        "energy": info,
+        "energy": _energy_info(fit),
         "T_radar_lidar_rep": fit.T_rep.tolist(),
         "uncertainties": {"curvature": unc},
         "config": config.model_dump(mode="json"),
@@ -178,7 +194,7 @@ def _calibrate_energy(problem: CalibrationProblem, config: CalibConfig | None,
         progress(1, 1)
     return CalibrationResult(
         loss=CONFIG_NAME,
-        T_radar_lidar=T,
+        T_radar_lidar=fit.T_radar_lidar,
         T_radar_lidar_initial=np.asarray(problem.T_radar_lidar_initial, dtype=np.float64),
         final_losses={"rep_range_rms_m": float(np.sqrt(np.mean(dr**2))),
                       "rep_azimuth_rms_deg": float(np.degrees(np.sqrt(np.mean(daz**2)))),
