@@ -30,7 +30,7 @@ import numpy as np
 import torch
 
 from radcal.calib import energy as en
-from radcal.config import CalibConfig
+from radcal.config import CalibConfig, EnergyConfig
 from radcal.errors import ProblemError
 from radcal.types import CalibrationProblem
 
@@ -61,6 +61,67 @@ def _known_beam_knots(problem: CalibrationProblem, layout: en.EnergyLayout) -> n
     B, _ = en.bspline_basis_np(el, layout.knot_x0_deg, layout.knot_h_deg, layout.num_knots)
     knots, *_ = np.linalg.lstsq(B, g - g.max(), rcond=None)
     return knots
+
+
+def _evaluation_point(problem: CalibrationProblem, use_energy: bool, beam: str, T: np.ndarray,
+                      fit: en.EnergyFit | None, config: CalibConfig
+                      ) -> tuple[en.EnergyLayout, en.EnergyData, np.ndarray]:
+    """The layout, data and parameter vector (P,) the bound is evaluated at: T's extrinsic, and for
+    "energy" the fit's nuisance values (its beam, or the true one fitted by the spline)."""
+    if use_energy:
+        if fit is None:
+            fit = en.fit_energy(problem, config)
+        if fit.theta is None or fit.layout is None or fit.data is None:
+            raise ProblemError(f"the energy model could not be fitted: {fit.reason}")
+        layout, data = fit.layout, fit.data
+        theta_n = fit.theta.copy()
+        if layout.gaussian:
+            raise ValueError("the bound is defined for the learnt spline beam (beam_shape: spline)")
+        if beam == "known":
+            theta_n[layout.slices()["knots"]] = _known_beam_knots(problem, layout)
+    else:
+        peaks = en.extract_peaks(problem, config.energy)
+        layout = en.EnergyLayout(peaks.num_groups, 4, 0, True, 0.0, 1.0)
+        data = en.make_energy_data(problem, peaks, T)
+        theta_n = np.zeros(layout.size)
+    theta_n[:6] = en.theta_of(T)
+    return layout, data, theta_n
+
+
+def _nuisance_prior(P: int, n_pre: int, nuis_energy: np.ndarray, sl: dict[str, slice], layout: en.EnergyLayout,
+                    data: en.EnergyData, cfg: EnergyConfig, theta_n: np.ndarray, beam: str) -> np.ndarray:
+    """(P, P) prior information of the nuisance: what the estimator assumes too (module doc); the
+    nuisance columns start at n_pre, in the order of nuis_energy's (P_model,) True entries."""
+    prior = np.zeros((P, P))
+    pos = {i: n_pre + j for j, i in enumerate(np.flatnonzero(nuis_energy))}
+    rcs = [pos[i] for i in range(sl["rcs"].start, sl["rcs"].stop)]
+    prior[rcs, rcs] += 1.0 / cfg.rcs_prior_db**2
+    if beam == "learnt":
+        knots = [pos[i] for i in range(sl["knots"].start, sl["knots"].stop)]
+        model_np = en.EnergyModel(layout, data, cfg)
+        Dk = model_np.D3 / model_np.d3_sigma[:, None]  # stiff over the main lobe, as the fit
+        prior[np.ix_(knots, knots)] += Dk.T @ Dk
+        # the anchor (peak at 0 dB) removes the amplitude / pattern-level degeneracy
+        M = model_np.B_grid @ theta_n[sl["knots"]]
+        sm = np.exp(5 * (M - M.max()))
+        a = (sm / sm.sum()) @ model_np.B_grid / 0.01
+        prior[np.ix_(knots, knots)] += np.outer(a, a)
+        fl = pos[sl["floor"].start]
+        prior[fl, fl] += 1.0 / 15.0**2
+    return prior
+
+
+def _nuisance_mask(layout: en.EnergyLayout, use_energy: bool, beam: str) -> np.ndarray:
+    """(P,) bool: the model parameters that are nuisance (amplitudes, RCS; the beam when learnt)."""
+    sl = layout.slices()
+    nuis_energy = np.zeros(layout.size, dtype=bool)
+    if use_energy:
+        nuis_energy[sl["amplitude"]] = True
+        nuis_energy[sl["rcs"]] = True
+        if beam == "learnt":
+            nuis_energy[sl["knots"]] = True
+            nuis_energy[sl["floor"]] = True
+    return nuis_energy
 
 
 def cramer_rao_bound(
@@ -99,31 +160,9 @@ def cramer_rao_bound(
         raise ProblemError("the Cramer-Rao bound needs T_radar_lidar (the problem has no ground truth)")
     K = problem.num_observations
     use_energy = model == "energy"
-    if use_energy:
-        if fit is None:
-            fit = en.fit_energy(problem, config)
-        if fit.theta is None or fit.layout is None or fit.data is None:
-            raise ProblemError(f"the energy model could not be fitted: {fit.reason}")
-        layout, data = fit.layout, fit.data
-        theta_n = fit.theta.copy()
-        if layout.gaussian:
-            raise ValueError("the bound is defined for the learnt spline beam (beam_shape: spline)")
-        if beam == "known":
-            theta_n[layout.slices()["knots"]] = _known_beam_knots(problem, layout)
-    else:
-        peaks = en.extract_peaks(problem, cfg)
-        layout = en.EnergyLayout(peaks.num_groups, 4, 0, True, 0.0, 1.0)
-        data = en.make_energy_data(problem, peaks, T)
-        theta_n = np.zeros(layout.size)
-    theta_n[:6] = en.theta_of(T)
+    layout, data, theta_n = _evaluation_point(problem, use_energy, beam, T, fit, config)
     sl = layout.slices()
-    nuis_energy = np.zeros(layout.size, dtype=bool)
-    if use_energy:
-        nuis_energy[sl["amplitude"]] = True
-        nuis_energy[sl["rcs"]] = True
-        if beam == "learnt":
-            nuis_energy[sl["knots"]] = True
-            nuis_energy[sl["floor"]] = True
+    nuis_energy = _nuisance_mask(layout, use_energy, beam)
     free_idx = torch.as_tensor(np.flatnonzero(nuis_energy))
     base = torch.as_tensor(theta_n, dtype=torch.float64)
     p0 = data.p_lidar.clone()
@@ -159,25 +198,7 @@ def cramer_rao_bound(
         J, sigmas = _without_lidar_share(J, K, use_energy, sigmas, sigma_lidar_m)
     info = J.T @ J
     if use_energy:
-        # prior information of the nuisance: what the estimator assumes too (module doc)
-        P = len(phi0)
-        prior = np.zeros((P, P))
-        pos = {i: n_pre + j for j, i in enumerate(np.flatnonzero(nuis_energy))}
-        rcs = [pos[i] for i in range(sl["rcs"].start, sl["rcs"].stop)]
-        prior[rcs, rcs] += 1.0 / cfg.rcs_prior_db**2
-        if beam == "learnt":
-            knots = [pos[i] for i in range(sl["knots"].start, sl["knots"].stop)]
-            model_np = en.EnergyModel(layout, data, cfg)
-            Dk = model_np.D3 / model_np.d3_sigma[:, None]  # stiff over the main lobe, as the fit
-            prior[np.ix_(knots, knots)] += Dk.T @ Dk
-            # the anchor (peak at 0 dB) removes the amplitude / pattern-level degeneracy
-            M = model_np.B_grid @ theta_n[sl["knots"]]
-            sm = np.exp(5 * (M - M.max()))
-            a = (sm / sm.sum()) @ model_np.B_grid / 0.01
-            prior[np.ix_(knots, knots)] += np.outer(a, a)
-            fl = pos[sl["floor"].start]
-            prior[fl, fl] += 1.0 / 15.0**2
-        info = info + prior
+        info = info + _nuisance_prior(len(phi0), n_pre, nuis_energy, sl, layout, data, cfg, theta_n, beam)
     cov_full = np.linalg.pinv(info, rcond=1e-13)
     cov = en.to_reporting_units(cov_full[:6, :6])
     return CramerRaoBound(

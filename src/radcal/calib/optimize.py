@@ -11,6 +11,7 @@ samples. docs/method.md ("The optimiser") has the measurements.
 
 from __future__ import annotations
 
+import itertools
 import logging
 import math
 import time
@@ -179,6 +180,50 @@ class _Curves:
         return out
 
 
+def _stage_optimizer(what: str, state: LossState, config: CalibConfig) -> torch.optim.Adam:
+    """Adam over what the stage fits: "extrinsic", "network" or "all"."""
+    extrinsic, mlp = state.extrinsic, state.mlp
+    groups = []
+    if what in ("extrinsic", "all"):
+        groups.append({"params": [extrinsic.rotation], "lr": config.lr_rotation})
+        trans = [extrinsic.translation] + ([extrinsic.range_offset] if config.estimate_range_offset else [])
+        groups.append({"params": trans, "lr": config.lr_translation})
+    if what in ("network", "all") and mlp is not None:
+        groups.append({"params": list(mlp.parameters()), "lr": config.lr_network})
+    return torch.optim.Adam(groups)
+
+
+def _run_stage(what: str, terms: Sequence[str], n_iter: int, state: LossState, inputs: LossInputs,
+               config: CalibConfig, weights: dict[str, float], curves: "_Curves",
+               tick: Callable[[], None]) -> np.ndarray | None:
+    """n_iter Adam iterations of one stage (learning rates on a cosine decay), tick() after each.
+    Returns the (B, 6) extrinsic step over the last 10% (None for the network-only stage)."""
+    extrinsic, mlp = state.extrinsic, state.mlp
+    opt = _stage_optimizer(what, state, config)
+    if what == "network" and mlp is not None:
+        with torch.no_grad():
+            state.frozen_features = mlp_features(state, inputs)
+    base_lrs = [g["lr"] for g in opt.param_groups]
+    snapshot = None
+    for i in range(n_iter):
+        if i == int(0.9 * n_iter):
+            snapshot = _extrinsic_vector(extrinsic)
+        opt.zero_grad(set_to_none=True)
+        values = {t: LOSS_TERMS[t](state, inputs) for t in terms}
+        total = sum(weights[t] * values[t] for t in terms)
+        total.sum().backward()
+        opt.step()
+        scale = _cosine(i + 1, n_iter, config.lr_final_fraction)
+        for g, lr0 in zip(opt.param_groups, base_lrs):
+            g["lr"] = lr0 * scale
+        curves.add(values, total)
+        tick()
+    state.frozen_features = None
+    if what != "network" and snapshot is not None:
+        return _extrinsic_vector(extrinsic) - snapshot
+    return None
+
+
 def optimise_batch(
     problem: CalibrationProblem,
     config: CalibConfig,
@@ -216,40 +261,12 @@ def optimise_batch(
     plan = stage_plan(loss, config)
     total_iters = sum(n for _, _, n in plan)
     curves = _Curves()
-    done = 0
+    counter = itertools.count(1)  # iterations done, over every stage
     converged = np.zeros(B, dtype=bool)
     for what, terms, n_iter in plan:
-        groups = []
-        if what in ("extrinsic", "all"):
-            groups.append({"params": [extrinsic.rotation], "lr": config.lr_rotation})
-            trans = [extrinsic.translation] + ([extrinsic.range_offset] if config.estimate_range_offset else [])
-            groups.append({"params": trans, "lr": config.lr_translation})
-        if what in ("network", "all") and mlp is not None:
-            groups.append({"params": list(mlp.parameters()), "lr": config.lr_network})
-        opt = torch.optim.Adam(groups)
-        if what == "network" and mlp is not None:
-            with torch.no_grad():
-                state.frozen_features = mlp_features(state, inputs)
-        base_lrs = [g["lr"] for g in groups]
-        snapshot = None
-        for i in range(n_iter):
-            if i == int(0.9 * n_iter):
-                snapshot = _extrinsic_vector(extrinsic)
-            opt.zero_grad(set_to_none=True)
-            values = {t: LOSS_TERMS[t](state, inputs) for t in terms}
-            total = sum(weights[t] * values[t] for t in terms)
-            total.sum().backward()
-            opt.step()
-            scale = _cosine(i + 1, n_iter, config.lr_final_fraction)
-            for g, lr0 in zip(opt.param_groups, base_lrs):
-                g["lr"] = lr0 * scale
-            curves.add(values, total)
-            done += 1
-            if progress is not None:
-                progress(done, total_iters)
-        state.frozen_features = None
-        if what != "network" and snapshot is not None:
-            step = _extrinsic_vector(extrinsic) - snapshot
+        step = _run_stage(what, terms, n_iter, state, inputs, config, weights, curves,
+                          lambda: None if progress is None else progress(next(counter), total_iters))
+        if step is not None:
             converged = (np.degrees(np.abs(step[:, :3])).max(1) < 0.01) & (np.abs(step[:, 3:]).max(1) < 1e-3)
 
     with torch.no_grad():
