@@ -157,8 +157,9 @@ def rotation_and_derivatives(rpy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 
 class EnergyModel:
-    """The residuals of `residuals` and their Jacobian, written out in numpy (about 50x faster
-    than torch autodiff on problems this small; tests check the two against each other)."""
+    """The model's whitened residuals and their Jacobian, written out in numpy: 50x faster than
+    torch autodiff on problems this small (tests/calib/test_energy.py checks it against autograd on
+    a torch transcription and against finite differences)."""
 
     def __init__(self, layout: EnergyLayout, data: EnergyData, cfg: EnergyConfig) -> None:
         self.layout, self.cfg = layout, cfg
@@ -188,6 +189,8 @@ class EnergyModel:
         self.rcs_features = np.concatenate([np.cos(self.aspect[:, None] * m), np.sin(self.aspect[:, None] * m)], 1)
 
     def geometry(self, theta: np.ndarray) -> dict[str, np.ndarray]:
+        """Every target centre's predicted "range" (K,) m, "az" (K,) rad, "el" (K,) deg, and their
+        derivatives "d_range", "d_az", "d_el" (K, 6) in (roll, pitch, yaw, x, y, z)."""
         R, dR = rotation_and_derivatives(theta[:3])
         p = self.p_l @ R.T + theta[3:6]
         K = len(p)
