@@ -19,10 +19,10 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "evaluate"))
 
 from run_factory import OFFSETS, fabricate_result, make_problem  # noqa: E402
 
-from radcal.cli import main  # noqa: E402
 import radcal.calib  # noqa: E402
 import radcal.demo  # noqa: E402
 import radcal.sim  # noqa: E402
+from radcal.cli import main  # noqa: E402
 
 
 @pytest.fixture

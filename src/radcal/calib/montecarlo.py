@@ -25,7 +25,12 @@ from radcal.calib.uncertainty import monte_carlo_uncertainty
 from radcal.config import CalibConfig, MonteCarloConfig
 from radcal.errors import ProblemError
 from radcal.geometry import transform_to_xyz_rpy
-from radcal.types import PARAMETER_NAMES, CalibrationProblem, CalibrationResult, Uncertainty
+from radcal.types import (
+    PARAMETER_NAMES,
+    CalibrationProblem,
+    CalibrationResult,
+    Uncertainty,
+)
 
 
 @dataclass(frozen=True)

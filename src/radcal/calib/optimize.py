@@ -194,7 +194,7 @@ def _stage_optimizer(what: str, state: LossState, config: CalibConfig) -> torch.
 
 
 def _run_stage(what: str, terms: Sequence[str], n_iter: int, state: LossState, inputs: LossInputs,
-               config: CalibConfig, weights: dict[str, float], curves: "_Curves",
+               config: CalibConfig, weights: dict[str, float], curves: _Curves,
                tick: Callable[[], None]) -> np.ndarray | None:
     """n_iter Adam iterations of one stage (learning rates on a cosine decay), tick() after each.
     Returns the (B, 6) extrinsic step over the last 10% (None for the network-only stage)."""

@@ -48,7 +48,13 @@ def _loss_names(problem: Any, loss: str | None, all_losses: bool, default: str) 
 
 def _calibrate_with_bar(problem: Any, names: list[str], calib: Any, mc: Any) -> dict[str, Any]:
     """calibrate_with_uncertainty for each configuration, drawing a progress bar per configuration."""
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+    )
 
     from radcal.calib import calibrate_with_uncertainty
     from radcal.cli import console
@@ -75,11 +81,10 @@ def _calibrate_with_bar(problem: Any, names: list[str], calib: Any, mc: Any) -> 
 
 def _table(console: Any, results: dict[str, Any], truth: Any) -> None:
     import numpy as np
+    from rich import box
     from rich.table import Table
 
     from radcal.geometry import transform_to_xyz_rpy
-
-    from rich import box
 
     table = Table(title="T_radar_lidar: roll, pitch, yaw in deg; x, y, z in m", box=box.SIMPLE_HEAD, pad_edge=False)
     for col in ("", "roll", "pitch", "yaw", "x", "y", "z", "s", "conv"):

@@ -40,7 +40,7 @@ def register(app: typer.Typer) -> None:
         _print_summary(console, result, time.perf_counter() - t0)
 
 
-def _print_summary(console: Any, s: "DemoResult", elapsed_s: float) -> None:
+def _print_summary(console: Any, s: DemoResult, elapsed_s: float) -> None:
     from radcal.types import PARAMETER_NAMES
 
     console.print(f"radcal demo ({s.path} path) finished in {elapsed_s:.0f} s:")
