@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import torch
 
 from radcal.calib.model import BatchedExtrinsic, BatchedMLP, positional_encoding
+from radcal.calib.solvers import SOLVERS
 
 
 @dataclass
@@ -111,7 +112,7 @@ def ray_loss(state: LossState, inputs: LossInputs) -> torch.Tensor:
 
 def samples_in_target_frame(state: LossState, inputs: LossInputs) -> tuple[torch.Tensor, torch.Tensor]:
     """(B, S, 3) sample positions and (B, S, 3) ray directions in their target's frame:
-    x_target = inv(T_lidar_target) inv(T_radar_lidar) x_radar (DESIGN.md, problem format v1)."""
+    x_target = inv(T_lidar_target) inv(T_radar_lidar) x_radar (docs/formats.md, problem format v1)."""
     assert inputs.sample_xyz_radar is not None and inputs.sample_obs is not None
     ext = state.extrinsic
     R = ext.rotation_matrix()
@@ -161,17 +162,12 @@ LOSS_CONFIGS: dict[str, tuple[str, ...]] = {
 }
 """Configuration name -> its loss terms. The first four are the paper's, as the paper defines them."""
 
-FURTHER_CONFIGS: dict[str, str] = {"energy": "radcal.calib.energy:calibrate_energy"}
-"""Configurations beside the paper's with a solver of their own, as "module:function" taking
-(problem, config, progress) and returning a CalibrationResult. `energy` (issue 11): reprojection
-fitted jointly with a structured model of the radar's return energy (radcal.calib.energy)."""
-
 TERMS_NEEDING_SAMPLES = {"mlp"}
 TERMS_NEEDING_NETWORK = {"mlp"}
 
 
 def needs_samples(loss: str) -> bool:
-    if loss in FURTHER_CONFIGS:
+    if loss in SOLVERS:
         return False  # energy falls back to reprojection, with a warning, without samples
     return any(t in TERMS_NEEDING_SAMPLES for t in LOSS_CONFIGS[loss])
 

@@ -1,45 +1,17 @@
 """The paper's optimiser (section III-C): Adam on T_radar_lidar (and the MLP) under a loss
 configuration, for one run or a batch of independent runs at once.
 
-Where the paper is silent, each choice below was measured on simulated problems with known truth
-(tests/calib/problem_factory.py; figures in BENCHMARKS.md) and is a CalibConfig field:
-
-- Learning rates decay along a cosine to lr_final_fraction of their start. With constant rates
-  (0.005 rad for the rotation) Adam on an L1 loss never settles: on problem_factory seeds 1 and 2
-  (rep, 400 iterations) the extrinsic still moved more than 0.01 deg / 1 mm over the last 10%
-  (converged False), yaw error 0.054 / 0.038 deg; decayed, it settles, yaw error 0.053 / 0.021.
-- Energy configurations are staged: the extrinsic is first fitted by their other terms alone
-  (rep_warmup_iterations), then the network alone with the extrinsic held
-  (network_warmup_iterations), then everything jointly (iterations). Joint from the initial
-  guess, the network learns the energy field of the wrong extrinsic and holds it there
-  (DESIGN.md), and every iteration of the joint stage costs an MLP pass over every sample.
-  Measured (problem_factory seed 1, mlp, 16 samples per observation): joint from the initial
-  guess for 550 iterations left roll/pitch -0.30 / -1.63 deg off; staged (300 + 100 + 150),
-  0.09 / 0.08 deg.
-- Energies are divided by energy_scale (255, Navtech full scale), so that under the paper's
-  equal weights the regression term is of the reprojection term's size rather than 255 times
-  larger. Measured on one seed (problem_factory 1) it is a trade, not a clear win: raw energies
-  gave roll/pitch 0.08 / 0.00 deg but x/y 0.48 / 0.63 cm; divided, 0.09 / 0.08 deg and
-  0.08 / 0.44 cm. Kept for the translation, which the reprojection knows best.
-- `iterations` (400) counts the final stage; in the MLP configurations that joint stage runs
-  min(iterations, joint_iterations = 200). The literal 1500 iterations over every sample took
-  minutes (DESIGN.md); after the staged start the joint stage only refines, and the cosine decay
-  brings the steps down by 100x by its end. Measured (`paper` preset seeds 0-2, `mlp`, 16 samples
-  per observation; roll / pitch deg, z cm, each seed): joint 400 gave 0.09/0.25/3.2,
-  0.05/0.29/1.2, 0.13/0.34/0.7; joint 200 (network warm-up 50) 0.10/0.26/3.3, 0.04/0.24/0.0,
-  0.11/0.26/0.7, in half the MLP passes. Reprojection alone needs its 400: at 200 it stopped
-  short on seed 1 (roll 1.4 deg against 0.65, not converged).
-- At most max_samples_per_observation (8) samples per observation: the strongest half and an
-  even spread of the rest. Cells far from the target hold only the noise floor; the cost of the
-  MLP is linear in the samples. Measured (`paper` preset seeds 0-2, `mlp`; roll / pitch deg,
-  z cm, each seed): 32 samples (joint 400) gave 0.08/0.25/3.0, 0.08/0.36/1.5, 0.18/0.30/1.1;
-  16 (joint 200) 0.12/0.22/3.3, 0.06/0.31/0.1, 0.14/0.34/0.6; 8 (joint 200) 0.13/0.17/3.1,
-  0.06/0.29/0.1, 0.13/0.24/0.6: no worse at a quarter of the work, which is what lets a
-  100-run Monte Carlo of `mlp` fit in minutes.
+Where the paper is silent, each choice is a CalibConfig field measured on simulated problems with
+known truth: cosine-decayed learning rates (constant ones never settle under Adam on an L1 loss),
+staged energy configurations (reprojection, then the network alone, then jointly: joint from the
+initial guess the network learns the wrong extrinsic's field), energies divided by energy_scale,
+a joint stage of min(iterations, joint_iterations) and at most max_samples_per_observation
+samples. docs/method.md ("The optimiser") has the measurements.
 """
 
 from __future__ import annotations
 
+import itertools
 import logging
 import math
 import time
@@ -50,7 +22,6 @@ import numpy as np
 import torch
 
 from radcal.calib.losses import (
-    FURTHER_CONFIGS,
     LOSS_CONFIGS,
     LOSS_TERMS,
     TERMS_NEEDING_NETWORK,
@@ -62,22 +33,21 @@ from radcal.calib.losses import (
     samples_in_target_frame,
 )
 from radcal.calib.model import BatchedExtrinsic, BatchedMLP, mlp_input_features
+from radcal.calib.solvers import SOLVERS, Progress
 from radcal.config import CalibConfig
 from radcal.errors import ConfigError, ProblemError
 from radcal.types import LOSS_NAMES, CalibrationProblem, CalibrationResult
 
 log = logging.getLogger(__name__)
 
-Progress = Callable[[int, int], None]
-"""progress(done, total) is called after every iteration (the CLI draws its bar with it)."""
 
 
 def check_loss(problem: CalibrationProblem, loss: str) -> None:
     """Raise a one-line ProblemError when `loss` is unknown or needs samples the problem lacks."""
-    if loss in FURTHER_CONFIGS:
+    if loss in SOLVERS:
         return
     if loss not in LOSS_CONFIGS:
-        known = ", ".join([*LOSS_CONFIGS, *FURTHER_CONFIGS])
+        known = ", ".join([*LOSS_CONFIGS, *SOLVERS])
         raise ConfigError(f"unknown loss configuration '{loss}' (known: {known})")
     if needs_samples(loss) and not problem.has_samples:
         raise ProblemError(
@@ -210,6 +180,50 @@ class _Curves:
         return out
 
 
+def _stage_optimizer(what: str, state: LossState, config: CalibConfig) -> torch.optim.Adam:
+    """Adam over what the stage fits: "extrinsic", "network" or "all"."""
+    extrinsic, mlp = state.extrinsic, state.mlp
+    groups = []
+    if what in ("extrinsic", "all"):
+        groups.append({"params": [extrinsic.rotation], "lr": config.lr_rotation})
+        trans = [extrinsic.translation] + ([extrinsic.range_offset] if config.estimate_range_offset else [])
+        groups.append({"params": trans, "lr": config.lr_translation})
+    if what in ("network", "all") and mlp is not None:
+        groups.append({"params": list(mlp.parameters()), "lr": config.lr_network})
+    return torch.optim.Adam(groups)
+
+
+def _run_stage(what: str, terms: Sequence[str], n_iter: int, state: LossState, inputs: LossInputs,
+               config: CalibConfig, weights: dict[str, float], curves: _Curves,
+               tick: Callable[[], None]) -> np.ndarray | None:
+    """n_iter Adam iterations of one stage (learning rates on a cosine decay), tick() after each.
+    Returns the (B, 6) extrinsic step over the last 10% (None for the network-only stage)."""
+    extrinsic, mlp = state.extrinsic, state.mlp
+    opt = _stage_optimizer(what, state, config)
+    if what == "network" and mlp is not None:
+        with torch.no_grad():
+            state.frozen_features = mlp_features(state, inputs)
+    base_lrs = [g["lr"] for g in opt.param_groups]
+    snapshot = None
+    for i in range(n_iter):
+        if i == int(0.9 * n_iter):
+            snapshot = _extrinsic_vector(extrinsic)
+        opt.zero_grad(set_to_none=True)
+        values = {t: LOSS_TERMS[t](state, inputs) for t in terms}
+        total = sum(weights[t] * values[t] for t in terms)
+        total.sum().backward()
+        opt.step()
+        scale = _cosine(i + 1, n_iter, config.lr_final_fraction)
+        for g, lr0 in zip(opt.param_groups, base_lrs):
+            g["lr"] = lr0 * scale
+        curves.add(values, total)
+        tick()
+    state.frozen_features = None
+    if what != "network" and snapshot is not None:
+        return _extrinsic_vector(extrinsic) - snapshot
+    return None
+
+
 def optimise_batch(
     problem: CalibrationProblem,
     config: CalibConfig,
@@ -247,40 +261,12 @@ def optimise_batch(
     plan = stage_plan(loss, config)
     total_iters = sum(n for _, _, n in plan)
     curves = _Curves()
-    done = 0
+    counter = itertools.count(1)  # iterations done, over every stage
     converged = np.zeros(B, dtype=bool)
     for what, terms, n_iter in plan:
-        groups = []
-        if what in ("extrinsic", "all"):
-            groups.append({"params": [extrinsic.rotation], "lr": config.lr_rotation})
-            trans = [extrinsic.translation] + ([extrinsic.range_offset] if config.estimate_range_offset else [])
-            groups.append({"params": trans, "lr": config.lr_translation})
-        if what in ("network", "all") and mlp is not None:
-            groups.append({"params": list(mlp.parameters()), "lr": config.lr_network})
-        opt = torch.optim.Adam(groups)
-        if what == "network" and mlp is not None:
-            with torch.no_grad():
-                state.frozen_features = mlp_features(state, inputs)
-        base_lrs = [g["lr"] for g in groups]
-        snapshot = None
-        for i in range(n_iter):
-            if i == int(0.9 * n_iter):
-                snapshot = _extrinsic_vector(extrinsic)
-            opt.zero_grad(set_to_none=True)
-            values = {t: LOSS_TERMS[t](state, inputs) for t in terms}
-            total = sum(weights[t] * values[t] for t in terms)
-            total.sum().backward()
-            opt.step()
-            scale = _cosine(i + 1, n_iter, config.lr_final_fraction)
-            for g, lr0 in zip(opt.param_groups, base_lrs):
-                g["lr"] = lr0 * scale
-            curves.add(values, total)
-            done += 1
-            if progress is not None:
-                progress(done, total_iters)
-        state.frozen_features = None
-        if what != "network" and snapshot is not None:
-            step = _extrinsic_vector(extrinsic) - snapshot
+        step = _run_stage(what, terms, n_iter, state, inputs, config, weights, curves,
+                          lambda: None if progress is None else progress(next(counter), total_iters))
+        if step is not None:
             converged = (np.degrees(np.abs(step[:, :3])).max(1) < 0.01) & (np.abs(step[:, 3:]).max(1) < 1e-3)
 
     with torch.no_grad():
@@ -389,15 +375,12 @@ def calibrate(
     from radcal.calib.uncertainty import curvature_uncertainty
 
     config = config or CalibConfig()
-    if config.loss in FURTHER_CONFIGS:  # a configuration with its own solver (losses.FURTHER_CONFIGS)
-        import importlib
-
+    if config.loss in SOLVERS:  # a configuration with its own solver (radcal.calib.solvers)
         if config.estimate_range_offset:  # refuse rather than silently ignore it
             raise ConfigError(f"estimate_range_offset is not supported by the {config.loss} configuration yet; "
                               "use --loss rep (or mlp, mlp+ray, rep+ray) with --estimate-range-offset")
 
-        module, function = FURTHER_CONFIGS[config.loss].split(":")
-        return getattr(importlib.import_module(module), function)(problem, config, progress)
+        return SOLVERS[config.loss](problem, config, progress)
     fit = optimise_batch(problem, config, np.ones((1, problem.num_observations), dtype=bool), [config.seed],
                          progress=progress, regression_without_pe=True)
     T = fit.T_radar_lidar[0]

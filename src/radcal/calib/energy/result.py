@@ -1,0 +1,212 @@
+"""calibrate_energy: the fit, its outlier refit, the honest covariance and the CalibrationResult."""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import torch
+
+from radcal.calib.energy.fit import EnergyFit, fit_energy
+from radcal.calib.energy.pattern import elevation_pattern
+from radcal.calib.energy.torch_model import beam_centre_deg
+from radcal.config import CalibConfig
+from radcal.geometry import transform_to_xyz_rpy
+from radcal.types import (
+    PARAMETER_NAMES,
+    CalibrationProblem,
+    CalibrationResult,
+    Uncertainty,
+)
+
+if TYPE_CHECKING:
+    from radcal.calib.outliers import Rejection
+
+CONFIG_NAME = "energy"
+_Z95 = 1.959963984540054
+
+
+# a fallback flags roll, pitch and z whatever their curvature std (reprojection overstates them: docs/method.md)
+FALLBACK_NOTE = "; reprojection alone, whose curvature overstates roll, pitch and z"
+
+DISAGREE_STD = 3.5  # energy and reprojection disagree beyond this many of reprojection's std (docs/method.md)
+# too few residual degrees of freedom below this to estimate the noise from the residuals (docs/method.md)
+MIN_OBSERVATIONS = 10
+
+
+def honest_covariance(fit: EnergyFit) -> tuple[np.ndarray, np.ndarray, dict[str, str], tuple[str, ...]]:
+    """The energy fit's covariance, with roll, pitch or z flagged where the energy fit and
+    reprojection alone disagree on it by more than DISAGREE_STD of reprojection's std, and then all
+    three widened to at least reprojection's std and the difference (the fit is coupled: wrong in
+    one, suspect in all; docs/method.md has the measurements).
+    Returns (cov, std, {parameter: why it was widened}, parameters to flag whatever their std)."""
+    cov = np.array(fit.covariance, dtype=float)
+    std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    notes: dict[str, str] = {}
+    if not fit.used_energy:
+        return cov, std, notes, ()
+    std_rep = np.sqrt(np.clip(np.diag(fit.covariance_rep), 0.0, None))
+    xyz_e, rpy_e = transform_to_xyz_rpy(fit.T_radar_lidar)
+    xyz_r, rpy_r = transform_to_xyz_rpy(fit.T_rep)
+    diff = np.abs(np.concatenate([rpy_e - rpy_r, xyz_e - xyz_r]))
+    scale = np.ones(6)
+    disagree = [i for i in (0, 1, 5) if np.isfinite(std_rep[i]) and diff[i] > DISAGREE_STD * std_rep[i]]
+    if disagree:  # a coupled fit that is wrong in one of them is suspect in all three
+        for i in (0, 1, 5):
+            scale[i] = max(std[i], std_rep[i], diff[i]) / max(std[i], 1e-12)
+    for i in disagree:
+        unit = "deg" if i < 3 else "m"
+        notes[PARAMETER_NAMES[i]] = (f"; the energy fit and reprojection alone disagree on it by {diff[i]:.3g} {unit}, "
+                                     f"{diff[i] / std_rep[i]:.1f} times reprojection's std: the targets' geometry "
+                                     "(one height, one range, or few) does not constrain it")
+    for i in (0, 1, 5):
+        if disagree and i not in disagree:
+            notes[PARAMETER_NAMES[i]] = (f"; widened to reprojection's std and the difference of the two fits: they "
+                                         f"disagree on {', '.join(PARAMETER_NAMES[j] for j in disagree)}, so the coupled "
+                                         "energy fit is not trusted here either")
+    if notes:
+        cov = cov * scale[:, None] * scale[None, :]
+        std = std * scale
+    return cov, std, notes, tuple(PARAMETER_NAMES[i] for i in disagree)
+
+
+def rep_residuals(problem: CalibrationProblem, fit: EnergyFit) -> tuple[np.ndarray, np.ndarray]:
+    """(K,) range (m) and azimuth (rad) residuals, measured minus predicted, of every observation."""
+    T = fit.T_radar_lidar
+    p = problem.T_lidar_target[:, :3, 3] @ T[:3, :3].T + T[:3, 3]  # as `geometry`: slant range
+    dr = problem.radar_range_m - np.linalg.norm(p, axis=1)
+    return dr, np.angle(np.exp(1j * (problem.radar_azimuth_rad - np.arctan2(p[:, 1], p[:, 0]))))
+
+
+def calibrate_energy(problem: CalibrationProblem, config: CalibConfig | None = None,
+                     progress: Callable[[int, int], None] | None = None) -> CalibrationResult:
+    """Calibrate with the `energy` configuration; returns a CalibrationResult (loss "energy").
+
+    One BLAS thread: the solver's SVDs of small Jacobians run slower on more (docs/method.md)."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _calibrate_energy(problem, config, progress)
+
+
+def _fit_without_outliers(problem: CalibrationProblem, config: CalibConfig
+                          ) -> tuple[EnergyFit, CalibrationProblem, Rejection, np.ndarray, np.ndarray]:
+    """The fit, refitted without the reprojection outliers it found (wrong associations, ghosts,
+    moved targets: the Cauchy tail still pulls); returns (fit, the problem fitted, the rejection,
+    every observation's range and azimuth residuals)."""
+    from radcal.calib.outliers import reprojection_outliers
+
+    fit = fit_energy(problem, config)
+    dr, daz = rep_residuals(problem, fit)
+    rejection = reprojection_outliers(problem, dr, daz, fit.sigmas["range_m"], math.radians(fit.sigmas["azimuth_deg"]),
+                                      config.energy.reject_outliers_std, config.energy.max_rejected_fraction)
+    fit_problem = problem
+    if len(rejection.rows):
+        fit_problem = problem.subset(np.setdiff1d(np.arange(problem.num_observations), rejection.rows))
+        fit = fit_energy(fit_problem, config)
+        dr, daz = rep_residuals(problem, fit)  # every observation's, the rejected ones included
+    return fit, fit_problem, rejection, dr, daz
+
+
+def _uncertainty(fit: EnergyFit, config: CalibConfig, too_few: bool) -> tuple[Uncertainty, dict[str, str]]:
+    """The curvature uncertainty made honest (honest_covariance), its poorly constrained parameters,
+    and {parameter: the note its warning carries}."""
+    from radcal.calib.uncertainty import weak_parameters
+
+    T = fit.T_radar_lidar
+    cov, std, weak_notes, disagree = honest_covariance(fit)
+    est = np.concatenate([transform_to_xyz_rpy(T)[1], T[:3, 3]])
+    poorly = [n for n in PARAMETER_NAMES if n in weak_parameters(std, config) or n in disagree]
+    if not fit.used_energy:  # reprojection alone: its curvature overstates roll, pitch and z
+        for name in ("roll", "pitch", "z"):
+            weak_notes[name] = FALLBACK_NOTE
+        poorly = [n for n in PARAMETER_NAMES if n in poorly or n in ("roll", "pitch", "z")]
+    if too_few:
+        poorly = PARAMETER_NAMES
+    unc = Uncertainty(std=std, ci95_low=est - _Z95 * std, ci95_high=est + _Z95 * std, source="curvature",
+                      covariance=cov, poorly_constrained=tuple(poorly))
+    return unc, weak_notes
+
+
+def _warnings(problem: CalibrationProblem, fit: EnergyFit, rejection: Rejection, num_fitted: int, unc: Uncertainty,
+              weak_notes: dict[str, str]) -> list[str]:
+    from radcal.calib.checks import initial_guess_warning
+
+    warnings = []
+    if fit.reason is not None:
+        warnings.append(f"energy: fell back to reprojection only: {fit.reason}")
+    if rejection.warning:
+        warnings.append(f"energy: {rejection.warning}")
+    if rejection.observations:
+        ids = ", ".join(str(o["obs_id"]) for o in rejection.observations[:20])
+        ids += ", ..." if len(rejection.observations) > 20 else ""
+        warnings.append(f"energy: rejected {len(rejection.observations)} outlier observations and refitted without "
+                        f"them (obs_id {ids}; the report lists why)")
+    far = initial_guess_warning(problem.T_radar_lidar_initial, fit.T_radar_lidar)
+    if far:
+        warnings.append(far)
+    if num_fitted < MIN_OBSERVATIONS:
+        warnings.append(f"only {num_fitted} observations (need {MIN_OBSERVATIONS}): too few to estimate "
+                        "the noise and check the fit, so no parameter is constrained; collect more stops")
+    warnings += [f"{n} is barely constrained by the data (curvature std {s:.3g} {'deg' if i < 3 else 'm'}"
+                 f"{weak_notes.get(n, '')})"
+                 for i, (n, s) in enumerate(zip(PARAMETER_NAMES, unc.std)) if n in unc.poorly_constrained]
+    return warnings
+
+
+def _energy_info(fit: EnergyFit) -> dict[str, Any]:
+    """extras["energy"]: the guard's figures, which fit was returned, noise levels, beam centre, floor."""
+    info = dict(fit.info)
+    info.update(used_energy=fit.used_energy, fallback_reason=fit.reason, noise=fit.sigmas, nfev=fit.nfev)
+    if fit.theta is not None and fit.layout is not None:
+        with torch.no_grad():
+            info["beam_centre_deg"] = float(beam_centre_deg(torch.as_tensor(fit.theta), fit.layout))
+            info["floor_db"] = float(fit.theta[fit.layout.slices()["floor"]][0])
+    return info
+
+
+def _calibrate_energy(problem: CalibrationProblem, config: CalibConfig | None,
+                      progress: Callable[[int, int], None] | None) -> CalibrationResult:
+    """calibrate_energy's work.
+
+    extras: "elevation_pattern" ({elevation_deg, gain_db, true_gain_db where known,
+    observation_elevation_deg, observation_gain_db}), "energy" (noise levels, beam centre,
+    guard figures, which fit was returned), "T_radar_lidar_rep" (the reprojection stage's result),
+    "rejected_observations" ([{obs_id, scene, stop, target, robust_z, reason}] left out of the refit).
+    """
+    config = config or CalibConfig(loss=CONFIG_NAME)
+    t0 = time.perf_counter()
+    fit, fit_problem, rejection, dr, daz = _fit_without_outliers(problem, config)
+    unc, weak_notes = _uncertainty(fit, config, fit_problem.num_observations < MIN_OBSERVATIONS)
+    warnings = _warnings(problem, fit, rejection, fit_problem.num_observations, unc, weak_notes)
+    extras = {
+        "elevation_pattern": elevation_pattern(fit, fit_problem, config.energy),
+        "rejected_observations": rejection.observations,
+        "energy": _energy_info(fit),
+        "T_radar_lidar_rep": fit.T_rep.tolist(),
+        "uncertainties": {"curvature": unc},
+        "config": config.model_dump(mode="json"),
+    }
+    if progress is not None:
+        progress(1, 1)
+    return CalibrationResult(
+        loss=CONFIG_NAME,
+        T_radar_lidar=fit.T_radar_lidar,
+        T_radar_lidar_initial=np.asarray(problem.T_radar_lidar_initial, dtype=np.float64),
+        final_losses={"rep_range_rms_m": float(np.sqrt(np.mean(dr**2))),
+                      "rep_azimuth_rms_deg": float(np.degrees(np.sqrt(np.mean(daz**2)))),
+                      "energy_std_db": float(fit.sigmas.get("energy_db", float("nan")))},
+        loss_curves={},
+        residual_range_m=dr,
+        residual_azimuth_rad=daz,
+        obs_id=problem.obs_id.copy(),
+        iterations=int(fit.nfev),
+        converged=True,
+        elapsed_s=time.perf_counter() - t0,
+        uncertainty=unc,
+        warnings=tuple(warnings),
+        extras=extras,
+    )
