@@ -17,7 +17,6 @@ UPPER = ("commands", "pipeline", "evaluate")
 # Imports that break the rule today, as (importer, imported) module prefixes, and what removes each.
 # Delete a line when its branch lands: test_every_allowed_exception_still_exists then says so.
 ALLOWED: dict[tuple[str, str], str] = {
-    ("radcal.calib", "radcal.evaluate.montecarlo"): "branch s21-calib: the Monte Carlo moves to calib/montecarlo.py",
     ("radcal.frontend.targets", "radcal.sim.targets"): "branch s21-geom: the reflector geometry gets radcal/reflector.py",
     # The energy loss's beam-pattern fit reads the simulator's presets and radar model; no branch of
     # this round removes it (s21-calib moves it to calib/energy/pattern.py, still importing sim).
