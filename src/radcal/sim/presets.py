@@ -39,6 +39,18 @@ class PatternSpec(StrictModel):
     table_db: list[float] = Field(default_factory=list)
 
 
+class GroundSpec(StrictModel):
+    """The ground under the targets (held-out physics, off by default): `two_ray` adds the
+    ground-bounce image paths of each target with the Fresnel reflection coefficient of a smooth
+    dielectric (relative permittivity eps' - j eps'') at the path's grazing angle, in the radar's
+    polarisation, times the coherent loss exp(-g / 2), g = (2 k roughness sin grazing)^2."""
+
+    kind: Literal["none", "two_ray"] = "none"
+    permittivity: float = Field(3.2, ge=1)  # dry asphalt at 77 GHz is about 3 (grass, wet soil: 5-15)
+    permittivity_imag: float = Field(0.2, ge=0)  # loss (eps''); asphalt about 0.1-0.3
+    roughness_m: float = Field(0.0, ge=0)  # rms height; asphalt about 0.5-1 mm
+
+
 class RadarModelSpec(StrictModel):
     """Navtech CIR/CTS-class FMCW scanning radar."""
 
@@ -69,6 +81,11 @@ class RadarModelSpec(StrictModel):
     multipath: bool = False  # ground-bounce paths of the targets (coherent, lobing in elevation)
     ground_reflection_coeff: float = Field(0.3, ge=0, le=1)
     rcs_floor_db: float = Field(-20.0, le=0)  # reflector RCS between lobes, relative to peak
+    # Held-out physics (radcal.sim.rcs_po, radcal.sim.target_returns), all off by default:
+    rcs_model: Literal["lobes", "physical_optics"] = "lobes"  # lobes: targets.reflector_rcs_m2
+    polarisation: Literal["horizontal", "vertical"] = "horizontal"  # linear, fixed in the radar frame
+    target_gain_spread_db: float = Field(0.0, ge=0)  # per-reflector gain offset, N(0, this) dB, per seed
+    ground: GroundSpec = Field(default_factory=GroundSpec)
 
 
 class LidarModelSpec(StrictModel):

@@ -129,6 +129,13 @@ class RadarSimulator:
         self._noise_kernel = self._make_noise_kernel()
         self._mean_cache: tuple[bytes, FloatArray] | None = None
         self._static_field_cache: tuple[bytes, tuple[NDArray[np.float32], NDArray[np.float32]]] | None = None
+        # any held-out physics on: targets go through radcal.sim.target_returns (else the home model)
+        self.held_out_physics = spec.rcs_model != "lobes" or spec.ground.kind != "none" or spec.target_gain_spread_db > 0
+        if self.held_out_physics and spec.multipath:
+            from radcal.errors import ConfigError
+
+            raise ConfigError("radar.multipath (a constant ground coefficient) cannot be combined with the held-out "
+                              "physics; use radar.ground.kind=two_ray for the ground bounce")
         self._min_power = 1e-2 * spec.noise_mean_counts  # 20 dB under the noise: not worth the PSF
         # Effective area factors of distributed clutter: azimuth integral of the two-way pattern and
         # range integral of the squared PSF, for the expected power of a cell.
@@ -239,7 +246,12 @@ class RadarSimulator:
             power = self.k_counts * rcs * g2 / np.maximum(leg["range"], 0.5) ** 4
             emit(rows, leg["range"], power, 4.0 * np.pi * leg["range"] / lam + c.phase_rad[j])
 
-        if targets and len(self.scene.T_scene_target):
+        if targets and len(self.scene.T_scene_target) and self.held_out_physics:
+            from radcal.sim.target_returns import target_returns
+
+            for rows, range_m, power, phase in target_returns(self, T_rows):
+                emit(rows, range_m, power, phase)
+        elif targets and len(self.scene.T_scene_target):
             T_t = self.scene.T_scene_target
             centres = T_t[:, :3, 3]
             rows, k = self._candidate_pairs(centres, T_rows)
