@@ -56,6 +56,33 @@ VARIANTS: dict[str, tuple[str, Callable[[Any], dict]]] = {
     "beam_1deg": ("1 deg vertical beam (one-way -3 dB)", lambda c: {"radar": {"elevation_pattern": {"beamwidth_deg": 1.0}}}),
     "beam_3deg": ("3 deg vertical beam (one-way -3 dB)", lambda c: {"radar": {"elevation_pattern": {"beamwidth_deg": 3.0}}}),
 }  # fmt: skip
+
+# Held-out radar physics (issue 17): the reflector's RCS from its plates (radcal.sim.rcs_po),
+# reflectors that differ by N(0, 2 dB), the two-ray ground (Fresnel, asphalt), under three beam
+# shapes. Decided before any tuning on them: report them apart, never tune on them.
+_BEAMS = {
+    "gaussian": {"kind": "gaussian_floor", "beamwidth_deg": 1.8, "floor_db": -30.0},
+    "sinc": {"kind": "sinc", "beamwidth_deg": 1.8, "floor_db": -30.0},
+    "asymmetric": {"kind": "asymmetric", "beamwidth_deg": 1.8, "tilt_deg": 0.5, "upper_beamwidth_deg": 1.35,
+                   "lower_beamwidth_deg": 2.4, "floor_db": -30.0},
+}
+_PO = {"rcs_model": "physical_optics"}
+_SPREAD = {"target_gain_spread_db": 2.0}
+_GROUND = {"ground": {"kind": "two_ray", "permittivity": 3.2, "permittivity_imag": 0.2, "roughness_m": 0.0005}}
+HELD_OUT_VARIANTS: dict[str, tuple[str, Callable[[Any], dict]]] = {
+    "po_rcs": ("physical-optics RCS of the plates (sinc beam)", lambda c: {"radar": _PO}),
+    "po_rcs_gain_spread": ("physical-optics RCS, reflector gains N(0, 2 dB)", lambda c: {"radar": {**_PO, **_SPREAD}}),
+    "two_ray_ground": ("home RCS, two-ray asphalt ground (eps 3.2-0.2j, 0.5 mm rough)", lambda c: {"radar": _GROUND}),
+    "po_two_ray_sinc": ("physical optics + gains N(0, 2 dB) + two-ray ground, sinc beam",
+                        lambda c: {"radar": {**_PO, **_SPREAD, **_GROUND, "elevation_pattern": _BEAMS["sinc"]}}),
+    "po_two_ray_gaussian": ("physical optics + gains N(0, 2 dB) + two-ray ground, Gaussian beam",
+                            lambda c: {"radar": {**_PO, **_SPREAD, **_GROUND, "elevation_pattern": _BEAMS["gaussian"]}}),
+    "po_two_ray_asymmetric": ("physical optics + gains N(0, 2 dB) + two-ray ground, asymmetric tilted beam",
+                              lambda c: {"radar": {**_PO, **_SPREAD, **_GROUND, "elevation_pattern": _BEAMS["asymmetric"]}}),
+}  # fmt: skip
+VARIANTS.update(HELD_OUT_VARIANTS)
+HELD_OUT: frozenset[str] = frozenset(HELD_OUT_VARIANTS)
+"""Variants nobody tunes on (issue 17): the summary marks them `held_out`."""
 BASELINES = ("baseline-2d", "baseline-persic")
 
 
@@ -175,7 +202,7 @@ def summarise(rows: list[dict], methods: list[str], variants: list[str]) -> dict
     summary: dict = {}
     for variant in variants:
         rs = sorted((r for r in rows if r["variant"] == variant), key=lambda r: r["seed"])
-        entry: dict = {"description": VARIANTS[variant][0], "seeds": [r["seed"] for r in rs],
+        entry: dict = {"description": VARIANTS[variant][0], "held_out": variant in HELD_OUT, "seeds": [r["seed"] for r in rs],
                        "observations_median": float(np.median([r["observations"] for r in rs])) if rs else 0,
                        "methods": {}}  # fmt: skip
         for name in methods:
@@ -222,7 +249,7 @@ def _crb_summary(crbs: list[dict], methods: dict) -> dict:
     return out
 
 
-def aims(summary: dict) -> dict:
+def aims(summary: dict, rows: list[dict] | None = None) -> dict:
     """The accuracy aims of issue 4 (best configuration, paper preset) and issue 11 (energy)."""
     out: dict = {}
     paper = summary.get("paper", {}).get("methods", {})
@@ -237,6 +264,33 @@ def aims(summary: dict) -> dict:
             v: {"met": bool(np.all(np.array([e["methods"]["energy"]["median"][a] for a in AXES]) <= a11)),
                 "axes_worse_than_rep": len(e["methods"]["energy"].get("axes_worse_than_rep", []))}
             for v, e in summary.items() if "energy" in e.get("methods", {})}}  # fmt: skip
+    held = _issue17(summary, rows or [])
+    if held:
+        out["issue17_held_out"] = held
+    return out
+
+
+def _issue17(summary: dict, rows: list[dict]) -> dict:
+    """Issue 17's check on each held-out variant: energy's medians against issue 11's aims, the
+    seeds where energy is worse than rep in roll, pitch or z by more than rep's own 1 sigma, and
+    the x, y, yaw RMSE over rep's (aim <= 1.5)."""
+    a11 = np.array([0.1, 0.1, 0.02, 0.3, 0.3, 0.5])
+    out: dict = {}
+    for v, e in summary.items():
+        m = e.get("methods", {})
+        if not e.get("held_out") or "energy" not in m or "rep" not in m:
+            continue
+        worse = []
+        for r in rows:
+            if r["variant"] != v or "energy" not in r["error"] or "rep" not in r["error"] or "rep" not in r["std"]:
+                continue
+            sd = np.array(r["std"]["rep"])
+            en, rp = np.abs(np.array(r["error"]["energy"])), np.abs(np.array(r["error"]["rep"]))
+            worse += [f"seed {r['seed']} {AXES[a]}" for a in (0, 1, 5) if en[a] > rp[a] + sd[a]]
+        ratio = {a: round(m["energy"]["rmse"][a] / max(m["rep"]["rmse"][a], 1e-12), 2) for a in ("yaw_deg", "x_cm", "y_cm")}
+        out[v] = {"medians_met": bool(np.all(np.array([m["energy"]["median"][a] for a in AXES]) <= a11)),
+                  "worse_than_rep_by_its_sigma": worse, "rmse_over_rep": ratio,
+                  "rmse_ratio_met": bool(all(x <= 1.5 for x in ratio.values()))}  # fmt: skip
     return out
 
 
@@ -244,7 +298,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--preset", default="paper")
     ap.add_argument("--seeds", type=int, default=5)
-    ap.add_argument("--variants", default=",".join(VARIANTS))
+    ap.add_argument("--variants", default=",".join(v for v in VARIANTS if v not in HELD_OUT),
+                    help="comma-separated; 'held_out' stands for every held-out variant (default: the others)")
     ap.add_argument("--methods", default=None, help="comma-separated (default: every one)")
     ap.add_argument("--mlp-variants", default=None,
                     help="run the MLP configurations (mlp, mlp+ray: the costly ones) only on these variants (default: all)")
@@ -253,7 +308,7 @@ def main() -> None:
     ap.add_argument("--set", dest="sets", action="append", default=[], help="calib.KEY=VALUE (YAML value)")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
-    variants = [v for v in args.variants.split(",") if v]
+    variants = [w for v in args.variants.split(",") if v for w in (sorted(HELD_OUT, key=list(VARIANTS).index) if v == "held_out" else [v])]
     unknown = [v for v in variants if v not in VARIANTS]
     if unknown:
         ap.error(f"unknown variant(s) {', '.join(unknown)} (valid: {', '.join(VARIANTS)})")
@@ -288,7 +343,7 @@ def main() -> None:
     report = {"benchmark": "accuracy", "preset": args.preset, "source": "radcal.sim.simulate_problem (direct problem)",
               "seeds": args.seeds, "methods": methods,
               "mlp_variants": sorted(mlp_variants), "calib_overrides": args.sets, "machine": machine,
-              "wall_s": round(time.perf_counter() - t0, 1), "summary": summary, "aims": aims(summary), "runs": rows}  # fmt: skip
+              "wall_s": round(time.perf_counter() - t0, 1), "summary": summary, "aims": aims(summary, rows), "runs": rows}  # fmt: skip
     text = json.dumps(report, indent=1)
     if args.out:
         args.out.write_text(text + "\n")

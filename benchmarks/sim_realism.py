@@ -74,15 +74,25 @@ def above(power: np.ndarray) -> dict[str, float]:
     return {f">{t}": round(float((power > t).mean()), 5) for t in THRESHOLDS}
 
 
-def simulated(seed: int = 0):
-    """A paper-preset scan at a stop, the (A, B) mask of its empty cells, and its target cells."""
+import os
+
+TEXTURE_DB = float(os.environ.get("TEXTURE_DB", 3.0))
+ARTEFACTS = {
+    # radcal.sim.radar_artefacts switched on (issue 16), at levels read off the Oxford scan below
+    "radar": {"artefacts": {"occlusion_loss_db": 30.0, "noise_texture_db": TEXTURE_DB, "interference_rows_per_scan": 2.0,
+                            "interference_level_db": 8.0, "saturation_db": 68.0}},
+}  # fmt: skip
+
+
+def simulated(seed: int = 0, overrides: dict | None = None):
+    """A paper-preset scan at a stop and the (A, B) mask of its empty cells."""
     from radcal.geometry import invert_transform
     from radcal.sim import make_config
     from radcal.sim.generate import true_extrinsic
     from radcal.sim.radar import RadarSimulator
     from radcal.sim.scene import build_scene
 
-    cfg = make_config("paper")
+    cfg = make_config("paper", overrides)
     scene = build_scene(cfg, "scene_00", np.random.default_rng(seed))
     radar = RadarSimulator(scene, cfg.radar, invert_transform(true_extrinsic(cfg)))
     t = float(scene.trajectory.stops_s[0, 0] + 0.2)
@@ -97,6 +107,7 @@ def simulated(seed: int = 0):
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--figure", type=Path, default=None)
+    parser.add_argument("--artefacts", action="store_true", help="also a scan with the real-scan artefacts on (ARTEFACTS)")
     args = parser.parse_args()
     from radcal.io.radar_png import decode_radar_png
 
@@ -113,8 +124,18 @@ def main() -> None:
             "points": point_widths(sim.power, 90),
             "above": above(sim.power),
         },
+        "max": {"oxford": float(real.power.max()), "simulator": float(sim.power.max())},
         "note": "Oxford: urban street, 3768 bins (165 m); simulator: paper yard, 800 bins (35 m).",
     }
+    if args.artefacts:
+        art, art_empty = simulated(overrides=ARTEFACTS)
+        result["simulator_artefacts"] = {
+            "settings": ARTEFACTS,
+            "noise": {**noise_stats(art.power[:, -150:]), "fraction_zero_all_empty_cells": round(float((art.power[art_empty] == 0).mean()), 3)},
+            "points": point_widths(art.power, 90),
+            "above": above(art.power),
+            "max": float(art.power.max()),
+        }  # fmt: skip
     print(json.dumps(result, indent=2))
     if args.figure:
         figure(real, real_empty, sim, sim_empty_values, args.figure)

@@ -51,6 +51,16 @@ class GroundSpec(StrictModel):
     roughness_m: float = Field(0.0, ge=0)  # rms height; asphalt about 0.5-1 mm
 
 
+class RadarArtefactsSpec(StrictModel):
+    """What real Navtech scans have (issue 16, radcal.sim.radar_artefacts); all off by default."""
+
+    occlusion_loss_db: float = Field(0.0, ge=0)  # walls and vehicles block the radar by this much (0: off)
+    noise_texture_db: float = Field(0.0, ge=0)  # std of a log-normal texture of the noise power (0: off)
+    interference_rows_per_scan: float = Field(0.0, ge=0)  # Poisson mean of rows hit by another radar
+    interference_level_db: float = 8.0  # their extra noise power over the receiver noise (Oxford: 6-8 dB)
+    saturation_db: float | None = None  # receiver compression towards this power (dB of counts; Oxford tops at 68)
+
+
 class RadarModelSpec(StrictModel):
     """Navtech CIR/CTS-class FMCW scanning radar."""
 
@@ -86,6 +96,7 @@ class RadarModelSpec(StrictModel):
     polarisation: Literal["horizontal", "vertical"] = "horizontal"  # linear, fixed in the radar frame
     target_gain_spread_db: float = Field(0.0, ge=0)  # per-reflector gain offset, N(0, this) dB, per seed
     ground: GroundSpec = Field(default_factory=GroundSpec)
+    artefacts: RadarArtefactsSpec = Field(default_factory=RadarArtefactsSpec)
 
 
 class LidarModelSpec(StrictModel):

@@ -130,7 +130,13 @@ class RadarSimulator:
         self._mean_cache: tuple[bytes, FloatArray] | None = None
         self._static_field_cache: tuple[bytes, tuple[NDArray[np.float32], NDArray[np.float32]]] | None = None
         # any held-out physics on: targets go through radcal.sim.target_returns (else the home model)
-        self.held_out_physics = spec.rcs_model != "lobes" or spec.ground.kind != "none" or spec.target_gain_spread_db > 0
+        self.held_out_physics = (spec.rcs_model != "lobes" or spec.ground.kind != "none" or spec.target_gain_spread_db > 0
+                                 or spec.artefacts.occlusion_loss_db > 0)  # fmt: skip
+        self._occlusion = None
+        if spec.artefacts.occlusion_loss_db > 0:
+            from radcal.sim.radar_artefacts import RadarOcclusion
+
+            self._occlusion = RadarOcclusion(scene)
         if self.held_out_physics and spec.multipath:
             from radcal.errors import ConfigError
 
@@ -244,6 +250,8 @@ class RadarSimulator:
             rcs = c.rcs_m2[j] * np.where(omni, 1.0, np.clip(facing, 0.0, None) ** 2)
             g2 = self.azimuth_two_way(leg["daz"]) * pattern_gain(spec.elevation_pattern, leg["el"]) ** 2
             power = self.k_counts * rcs * g2 / np.maximum(leg["range"], 0.5) ** 4
+            if self._occlusion is not None:
+                power = power * self.occlusion_factor(T_rows, c.xyz)[j]
             emit(rows, leg["range"], power, 4.0 * np.pi * leg["range"] / lam + c.phase_rad[j])
 
         if targets and len(self.scene.T_scene_target) and self.held_out_physics:
@@ -278,6 +286,13 @@ class RadarSimulator:
             np.concatenate(out_range) if out_range else np.zeros(0),
             np.concatenate(out_amp) if out_amp else np.zeros(0, np.complex128),
         )
+
+    def occlusion_factor(self, T_rows: FloatArray, xyz: FloatArray) -> FloatArray:
+        """(N,) power factor of points seen from the mid-scan radar: 1, or the occlusion loss."""
+        if self._occlusion is None:
+            return np.ones(len(xyz))
+        vis = self._occlusion.visible(T_rows[self.spec.num_azimuths // 2, :3, 3], xyz)
+        return np.where(vis, 1.0, 10.0 ** (-self.spec.artefacts.occlusion_loss_db / 10.0))
 
     def accumulate(self, returns: PointReturns) -> NDArray[np.complex128]:
         """The coherent field (A, B): each return spread over range bins by the PSF."""
@@ -417,16 +432,33 @@ class RadarSimulator:
     def power_counts(self, T_rows: FloatArray, rng: np.random.Generator, *, targets: bool = True) -> NDArray[np.float32]:
         """(A, B) received power in counts (before the uint8 encoding)."""
         coherent = self.accumulate(self.point_returns(T_rows, targets=targets))
+        art = self.spec.artefacts
+        noise: float | NDArray[np.float32] = np.float32(self.spec.noise_mean_counts)
+        if art.noise_texture_db > 0:
+            from radcal.sim.radar_artefacts import textured_noise_power
+
+            noise = textured_noise_power(self.spec.noise_mean_counts, coherent.shape, art.noise_texture_db, rng)
         if self.static_speckle:
-            re, im = self.distributed_field(np.float32(self.spec.noise_mean_counts), rng)  # receiver noise: new every scan
+            re, im = self.distributed_field(noise, rng)  # receiver noise: new every scan
             static_re, static_im = self.static_clutter_field(T_rows)
             re += static_re
             im += static_im
+        elif art.noise_texture_db > 0:
+            re, im = self.distributed_field(noise + self.static_clutter_power(T_rows), rng)
         else:
             re, im = self.distributed_field(self.mean_clutter_power(T_rows), rng)
         re += coherent.real.astype(np.float32)
         im += coherent.imag.astype(np.float32)
-        return re * re + im * im
+        power = re * re + im * im
+        if art.interference_rows_per_scan > 0:
+            from radcal.sim.radar_artefacts import interference
+
+            power = interference(power, self.spec.noise_mean_counts, art, rng)
+        if art.saturation_db is not None:
+            from radcal.sim.radar_artefacts import saturate
+
+            power = saturate(power, art.saturation_db)
+        return power
 
     def scan(self, t0_s: float, rng: np.random.Generator, epoch_us: int = 0) -> RadarScan:
         """The scan whose first row is measured at scene time t0_s; file times are epoch_us + scene time."""

@@ -94,6 +94,7 @@ def target_returns(sim: RadarSimulator, T_rows: FloatArray) -> list[tuple[NDArra
     centres = T_t[:, :3, 3]
     rows, k = sim._candidate_pairs(centres, T_rows)
     gain = 10.0 ** (target_gain_offsets_db(T_t, spec.target_gain_spread_db)[k] / 20.0)
+    gain = gain * np.sqrt(sim.occlusion_factor(T_rows, centres))[k]  # walls and vehicles in the way
     R_target, z_radar = T_t[k, :3, :3], T_rows[rows, :3, 2]
     direct = sim._legs(T_rows, rows, centres[k])
     u_direct = direct["to_radar"]
