@@ -69,6 +69,8 @@ _BEAMS = {
 _PO = {"rcs_model": "physical_optics"}
 _SPREAD = {"target_gain_spread_db": 2.0}
 _GROUND = {"ground": {"kind": "two_ray", "permittivity": 3.2, "permittivity_imag": 0.2, "roughness_m": 0.0005}}
+_ARTEFACTS = {"occlusion_loss_db": 30.0, "noise_texture_db": 3.0, "interference_rows_per_scan": 2.0,
+              "interference_level_db": 8.0, "saturation_db": 68.0}  # as benchmarks/sim_realism.py
 HELD_OUT_VARIANTS: dict[str, tuple[str, Callable[[Any], dict]]] = {
     "po_rcs": ("physical-optics RCS of the plates (sinc beam)", lambda c: {"radar": _PO}),
     "po_rcs_gain_spread": ("physical-optics RCS, reflector gains N(0, 2 dB)", lambda c: {"radar": {**_PO, **_SPREAD}}),
@@ -79,7 +81,15 @@ HELD_OUT_VARIANTS: dict[str, tuple[str, Callable[[Any], dict]]] = {
                             lambda c: {"radar": {**_PO, **_SPREAD, **_GROUND, "elevation_pattern": _BEAMS["gaussian"]}}),
     "po_two_ray_asymmetric": ("physical optics + gains N(0, 2 dB) + two-ray ground, asymmetric tilted beam",
                               lambda c: {"radar": {**_PO, **_SPREAD, **_GROUND, "elevation_pattern": _BEAMS["asymmetric"]}}),
+    "po_two_ray_artefacts": (("physical optics + gains + two-ray ground + real-scan artefacts (occlusion, noise texture, "
+                              "interference, saturation at 68 dB; radcal.sim.radar_artefacts), sinc beam"),
+                             lambda c: {"radar": {**_PO, **_SPREAD, **_GROUND, "artefacts": _ARTEFACTS}}),
 }  # fmt: skip
+VARIANTS.update({  # the home physics under the other beams: the controls of the po_two_ray_* variants
+    "beam_gaussian": ("Gaussian elevation beam (home physics)", lambda c: {"radar": {"elevation_pattern": _BEAMS["gaussian"]}}),
+    "beam_asymmetric": ("asymmetric tilted elevation beam (home physics)",
+                        lambda c: {"radar": {"elevation_pattern": _BEAMS["asymmetric"]}}),
+})
 VARIANTS.update(HELD_OUT_VARIANTS)
 HELD_OUT: frozenset[str] = frozenset(HELD_OUT_VARIANTS)
 """Variants nobody tunes on (issue 17): the summary marks them `held_out`."""

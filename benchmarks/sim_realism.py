@@ -74,9 +74,7 @@ def above(power: np.ndarray) -> dict[str, float]:
     return {f">{t}": round(float((power > t).mean()), 5) for t in THRESHOLDS}
 
 
-import os
-
-TEXTURE_DB = float(os.environ.get("TEXTURE_DB", 3.0))
+TEXTURE_DB = 3.0  # 2-5 dB tried: p99 rises 28 -> 34 while p90 passes Oxford's (BENCHMARKS.md)
 ARTEFACTS = {
     # radcal.sim.radar_artefacts switched on (issue 16), at levels read off the Oxford scan below
     "radar": {"artefacts": {"occlusion_loss_db": 30.0, "noise_texture_db": TEXTURE_DB, "interference_rows_per_scan": 2.0,

@@ -7,9 +7,17 @@ import numpy as np
 import pytest
 
 from radcal.sim.presets import GroundSpec
-from radcal.sim.rcs_po import reflector_rcs_po_m2, retro_beam_factor, triple_bounce_area_m2
+from radcal.sim.rcs_po import (
+    reflector_rcs_po_m2,
+    retro_beam_factor,
+    triple_bounce_area_m2,
+)
 from radcal.sim.target_returns import fresnel_reflection
-from radcal.sim.targets import SPEED_OF_LIGHT_M_S, catch_rain_rotation, trihedral_peak_rcs_m2
+from radcal.sim.targets import (
+    SPEED_OF_LIGHT_M_S,
+    catch_rain_rotation,
+    trihedral_peak_rcs_m2,
+)
 
 A = 0.2
 FREQ = 76.5e9
