@@ -106,7 +106,11 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--figure", type=Path, default=None)
     parser.add_argument("--artefacts", action="store_true", help="also a scan with the real-scan artefacts on (ARTEFACTS)")
+    parser.add_argument("--po-figure", type=Path, default=None,
+                        help="also draw the physical-optics RCS of the catch-rain reflector against azimuth and elevation")
     args = parser.parse_args()
+    if args.po_figure:
+        po_figure(args.po_figure)
     from radcal.io.radar_png import decode_radar_png
 
     real = decode_radar_png(REALDATA / OXFORD, range_resolution_m=0.0438)
@@ -137,6 +141,36 @@ def main() -> None:
     print(json.dumps(result, indent=2))
     if args.figure:
         figure(real, real_empty, sim, sim_empty_values, args.figure)
+
+
+def po_figure(path: Path) -> None:
+    """RCS (dBsm, horizontal polarisation) of the catch-rain reflector, radcal.sim.rcs_po, with the
+    home model's (radcal.sim.targets) beside it, over the elevations the radar sees a target at."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from radcal.io.atomic import write_with_atomic
+    from radcal.sim.rcs_po import reflector_rcs_po_m2
+    from radcal.sim.targets import SPEED_OF_LIGHT_M_S, catch_rain_rotation, reflector_rcs_m2
+
+    az, el = np.meshgrid(np.radians(np.arange(0.0, 120.0, 0.1)), np.radians(np.arange(-10.0, 10.01, 0.05)))
+    v = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], -1).reshape(-1, 3)
+    e = np.stack([-np.sin(az), np.cos(az), 0 * az], -1).reshape(-1, 3)
+    R = catch_rain_rotation()
+    po = reflector_rcs_po_m2(v @ R, 0.2, SPEED_OF_LIGHT_M_S / 76.5e9, e @ R).reshape(az.shape)
+    home = reflector_rcs_m2(v @ R, 0.2, 76.5e9).reshape(az.shape)
+    fig, axes = plt.subplots(1, 2, figsize=(13, 4.5), sharey=True)
+    for ax, rcs, title in ((axes[0], po, "physical optics (rcs_po, HH)"), (axes[1], home, "home model (eight lobes + floor)")):
+        im = ax.imshow(10 * np.log10(rcs), origin="lower", aspect="auto", extent=(0, 120, -10, 10), vmin=0, vmax=35, cmap="viridis")
+        ax.set_title(title)
+        ax.set_xlabel("azimuth (deg; repeats every 120)")
+    fig.suptitle("RCS of the catch-rain octahedral reflector, a = 0.2 m, 76.5 GHz")
+    axes[0].set_ylabel("view elevation (deg)")
+    fig.colorbar(im, ax=axes, label="RCS (dBsm)")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_with_atomic(path, lambda tmp: fig.savefig(tmp, dpi=80, format="png"))
 
 
 def figure(real, real_empty, sim, sim_empty_values, path: Path) -> None:
