@@ -83,3 +83,11 @@ def test_cells_near_are_within_radius_and_carry_energy(rng):
     expected = np.pi * 0.36 / (RES * 10 * 2 * np.pi / 400)
     assert 0.85 * expected < len(e) < 1.15 * expected
     assert e[np.argmin(d)] > 100  # the return itself, as read
+
+
+def test_scans_that_disagree_are_rejected_with_a_reason_not_a_crash(rng):
+    # two scans of a stop, each with its own single peak 0.5 m apart: the median lies between them
+    scans = [_scan([(12.0, -1.0, 60.0)], rng), _scan([(12.5, -1.0, 60.0)], rng)]
+    found, agree, rejected = detect_in_scans(scans, 12.25, -1.0, RadarDetectConfig())
+    assert found is None and agree == []
+    assert rejected[-1].reason == "ambiguous" and "2 detections disagree" in rejected[-1].detail

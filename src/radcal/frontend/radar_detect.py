@@ -212,6 +212,9 @@ def detect_in_scans(
         for f in found
         if abs(f.range_m - med_r) <= 2 * scans[0].range_resolution_m and abs(wrap_angle(f.azimuth_rad - med_a)) <= np.radians(0.4)
     ]
+    if not agree:  # two scans' detections far apart (a stripe, a ghost): the median lies between them
+        spread = ", ".join(f"{f.range_m:.2f} m" for f in found)
+        return None, [], [*rejected, Rejection("ambiguous", f"the stop's {len(found)} detections disagree ({spread})")]
     r = float(np.mean([f.range_m for f in agree]))
     az = float(wrap_angle(med_a + np.mean([wrap_angle(f.azimuth_rad - med_a) for f in agree])))
     best = max(agree, key=lambda f: f.snr_db)
