@@ -74,15 +74,23 @@ def above(power: np.ndarray) -> dict[str, float]:
     return {f">{t}": round(float((power > t).mean()), 5) for t in THRESHOLDS}
 
 
-def simulated(seed: int = 0):
-    """A paper-preset scan at a stop, the (A, B) mask of its empty cells, and its target cells."""
+TEXTURE_DB = 3.0  # 2-5 dB tried: p99 rises 28 -> 34 while p90 passes Oxford's (BENCHMARKS.md)
+ARTEFACTS = {
+    # radcal.sim.radar_artefacts switched on (issue 16), at levels read off the Oxford scan below
+    "radar": {"artefacts": {"occlusion_loss_db": 30.0, "noise_texture_db": TEXTURE_DB, "interference_rows_per_scan": 2.0,
+                            "interference_level_db": 8.0, "saturation_db": 68.0}},
+}  # fmt: skip
+
+
+def simulated(seed: int = 0, overrides: dict | None = None):
+    """A paper-preset scan at a stop and the (A, B) mask of its empty cells."""
     from radcal.geometry import invert_transform
     from radcal.sim import make_config
     from radcal.sim.generate import true_extrinsic
     from radcal.sim.radar import RadarSimulator
     from radcal.sim.scene import build_scene
 
-    cfg = make_config("paper")
+    cfg = make_config("paper", overrides)
     scene = build_scene(cfg, "scene_00", np.random.default_rng(seed))
     radar = RadarSimulator(scene, cfg.radar, invert_transform(true_extrinsic(cfg)))
     t = float(scene.trajectory.stops_s[0, 0] + 0.2)
@@ -97,7 +105,12 @@ def simulated(seed: int = 0):
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--figure", type=Path, default=None)
+    parser.add_argument("--artefacts", action="store_true", help="also a scan with the real-scan artefacts on (ARTEFACTS)")
+    parser.add_argument("--po-figure", type=Path, default=None,
+                        help="also draw the physical-optics RCS of the catch-rain reflector against azimuth and elevation")
     args = parser.parse_args()
+    if args.po_figure:
+        po_figure(args.po_figure)
     from radcal.io.radar_png import decode_radar_png
 
     real = decode_radar_png(REALDATA / OXFORD, range_resolution_m=0.0438)
@@ -113,11 +126,51 @@ def main() -> None:
             "points": point_widths(sim.power, 90),
             "above": above(sim.power),
         },
+        "max": {"oxford": float(real.power.max()), "simulator": float(sim.power.max())},
         "note": "Oxford: urban street, 3768 bins (165 m); simulator: paper yard, 800 bins (35 m).",
     }
+    if args.artefacts:
+        art, art_empty = simulated(overrides=ARTEFACTS)
+        result["simulator_artefacts"] = {
+            "settings": ARTEFACTS,
+            "noise": {**noise_stats(art.power[:, -150:]), "fraction_zero_all_empty_cells": round(float((art.power[art_empty] == 0).mean()), 3)},
+            "points": point_widths(art.power, 90),
+            "above": above(art.power),
+            "max": float(art.power.max()),
+        }  # fmt: skip
     print(json.dumps(result, indent=2))
     if args.figure:
         figure(real, real_empty, sim, sim_empty_values, args.figure)
+
+
+def po_figure(path: Path) -> None:
+    """RCS (dBsm, horizontal polarisation) of the catch-rain reflector, radcal.sim.rcs_po, with the
+    home model's (radcal.sim.targets) beside it, over the elevations the radar sees a target at."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from radcal.io.atomic import write_with_atomic
+    from radcal.sim.rcs_po import reflector_rcs_po_m2
+    from radcal.sim.targets import SPEED_OF_LIGHT_M_S, catch_rain_rotation, reflector_rcs_m2
+
+    az, el = np.meshgrid(np.radians(np.arange(0.0, 120.0, 0.1)), np.radians(np.arange(-10.0, 10.01, 0.05)))
+    v = np.stack([np.cos(el) * np.cos(az), np.cos(el) * np.sin(az), np.sin(el)], -1).reshape(-1, 3)
+    e = np.stack([-np.sin(az), np.cos(az), 0 * az], -1).reshape(-1, 3)
+    R = catch_rain_rotation()
+    po = reflector_rcs_po_m2(v @ R, 0.2, SPEED_OF_LIGHT_M_S / 76.5e9, e @ R).reshape(az.shape)
+    home = reflector_rcs_m2(v @ R, 0.2, 76.5e9).reshape(az.shape)
+    fig, axes = plt.subplots(1, 2, figsize=(13, 4.5), sharey=True)
+    for ax, rcs, title in ((axes[0], po, "physical optics (rcs_po, HH)"), (axes[1], home, "home model (eight lobes + floor)")):
+        im = ax.imshow(10 * np.log10(rcs), origin="lower", aspect="auto", extent=(0, 120, -10, 10), vmin=0, vmax=35, cmap="viridis")
+        ax.set_title(title)
+        ax.set_xlabel("azimuth (deg; repeats every 120)")
+    fig.suptitle("RCS of the catch-rain octahedral reflector, a = 0.2 m, 76.5 GHz")
+    axes[0].set_ylabel("view elevation (deg)")
+    fig.colorbar(im, ax=axes, label="RCS (dBsm)")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    write_with_atomic(path, lambda tmp: fig.savefig(tmp, dpi=80, format="png"))
 
 
 def figure(real, real_empty, sim, sim_empty_values, path: Path) -> None:

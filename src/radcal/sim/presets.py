@@ -39,6 +39,28 @@ class PatternSpec(StrictModel):
     table_db: list[float] = Field(default_factory=list)
 
 
+class GroundSpec(StrictModel):
+    """The ground under the targets (held-out physics, off by default): `two_ray` adds the
+    ground-bounce image paths of each target with the Fresnel reflection coefficient of a smooth
+    dielectric (relative permittivity eps' - j eps'') at the path's grazing angle, in the radar's
+    polarisation, times the coherent loss exp(-g / 2), g = (2 k roughness sin grazing)^2."""
+
+    kind: Literal["none", "two_ray"] = "none"
+    permittivity: float = Field(3.2, ge=1)  # dry asphalt at 77 GHz is about 3 (grass, wet soil: 5-15)
+    permittivity_imag: float = Field(0.2, ge=0)  # loss (eps''); asphalt about 0.1-0.3
+    roughness_m: float = Field(0.0, ge=0)  # rms height; asphalt about 0.5-1 mm
+
+
+class RadarArtefactsSpec(StrictModel):
+    """What real Navtech scans have (issue 16, radcal.sim.radar_artefacts); all off by default."""
+
+    occlusion_loss_db: float = Field(0.0, ge=0)  # walls and vehicles block the radar by this much (0: off)
+    noise_texture_db: float = Field(0.0, ge=0)  # std of a log-normal texture of the noise power (0: off)
+    interference_rows_per_scan: float = Field(0.0, ge=0)  # Poisson mean of rows hit by another radar
+    interference_level_db: float = 8.0  # their extra noise power over the receiver noise (Oxford: 6-8 dB)
+    saturation_db: float | None = None  # receiver compression towards this power (dB of counts; Oxford tops at 68)
+
+
 class RadarModelSpec(StrictModel):
     """Navtech CIR/CTS-class FMCW scanning radar."""
 
@@ -69,6 +91,12 @@ class RadarModelSpec(StrictModel):
     multipath: bool = False  # ground-bounce paths of the targets (coherent, lobing in elevation)
     ground_reflection_coeff: float = Field(0.3, ge=0, le=1)
     rcs_floor_db: float = Field(-20.0, le=0)  # reflector RCS between lobes, relative to peak
+    # Held-out physics (radcal.sim.rcs_po, radcal.sim.target_returns), all off by default:
+    rcs_model: Literal["lobes", "physical_optics"] = "lobes"  # lobes: targets.reflector_rcs_m2
+    polarisation: Literal["horizontal", "vertical"] = "horizontal"  # linear, fixed in the radar frame
+    target_gain_spread_db: float = Field(0.0, ge=0)  # per-reflector gain offset, N(0, this) dB, per seed
+    ground: GroundSpec = Field(default_factory=GroundSpec)
+    artefacts: RadarArtefactsSpec = Field(default_factory=RadarArtefactsSpec)
 
 
 class LidarModelSpec(StrictModel):
