@@ -20,11 +20,10 @@ from pathlib import Path
 import numpy as np
 
 from _common import machine_info
-
 from radcal.calib import calibrate
 from radcal.calib.baselines import persic_two_step, planar_fit
-from radcal.config import CalibConfig, MonteCarloConfig
 from radcal.calib.montecarlo import monte_carlo
+from radcal.config import CalibConfig, MonteCarloConfig
 from radcal.geometry import transform_to_xyz_rpy
 from radcal.types import LOSS_NAMES, PARAMETER_NAMES
 
@@ -71,7 +70,7 @@ def main() -> None:
 
     config = _set(CalibConfig(), args.sets)
     losses = args.losses.split(",")
-    report = {"benchmark": "calibrate", "machine": {**machine_info(), "torch_threads": __import__("torch").get_num_threads()}, "config": config.model_dump(), "seeds": {}}
+    report = {"benchmark": "calibrate", "machine": {**machine_info(), "torch_threads": __import__("torch").get_num_threads()}, "config": config.model_dump(), "seeds": {}}  # noqa: E501
     problems = {}
     for seed in range(args.first_seed, args.first_seed + args.seeds):
         problem = simulate_problem(None, "paper", seed)
@@ -80,11 +79,11 @@ def main() -> None:
         rows = {"num_observations": problem.num_observations, "num_samples": int(len(problem.sample_energy))}
         for name in losses:
             if name == "baseline-2d":
-                fn = lambda: planar_fit(problem)  # noqa: E731
+                fn = lambda: planar_fit(problem)  # noqa: B023, E731
             elif name == "baseline-persic":
-                fn = lambda: persic_two_step(problem, config)  # noqa: E731
+                fn = lambda: persic_two_step(problem, config)  # noqa: B023, E731
             else:
-                fn = lambda n=name: calibrate(problem, config.model_copy(update={"loss": n}))  # noqa: E731
+                fn = lambda n=name: calibrate(problem, config.model_copy(update={"loss": n}))  # noqa: B023, E731
             res, wall, cpu = _timed(fn)
             rows[name] = _row(res, truth, wall, cpu)
         rows["all_four_wall_s"] = round(sum(rows[n]["wall_s"] for n in LOSS_NAMES if n in rows), 2)
@@ -107,7 +106,7 @@ def main() -> None:
                 continue
             runs = args.mc_runs_mlp if (name == "mlp" and args.mc_runs_mlp is not None) else args.mc_runs
             mc = MonteCarloConfig(runs=runs)
-            mcr, wall, cpu = _timed(lambda n=name: monte_carlo(first, config.model_copy(update={"loss": n}), mc))
+            mcr, wall, cpu = _timed(lambda n=name: monte_carlo(first, config.model_copy(update={"loss": n}), mc))  # noqa: B023
             report["monte_carlo"][name] = {"runs": runs, "wall_s": round(wall, 1), "cpu_s": round(cpu, 1),
                                            "std": dict(zip(PARAMETER_NAMES, np.round(mcr.uncertainty.std, 4).tolist()))}
             print(json.dumps({"monte_carlo": name, **report["monte_carlo"][name]}), flush=True)

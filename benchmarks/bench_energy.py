@@ -140,7 +140,7 @@ def main() -> None:
                 kw = dict(sigma_range_m=s["range_m"], sigma_azimuth_rad=math.radians(s["azimuth_deg"]))
                 row["crb"] = {"rep": (cramer_rao_bound(p, "rep", **kw).std * SCALE).round(5).tolist()}
                 if fit.theta is not None:
-                    row["crb"]["energy"] = (cramer_rao_bound(p, "energy", fit=fit, sigma_energy_db=s.get("energy_db", 1.5), **kw).std * SCALE).round(5).tolist()
+                    row["crb"]["energy"] = (cramer_rao_bound(p, "energy", fit=fit, sigma_energy_db=s.get("energy_db", 1.5), **kw).std * SCALE).round(5).tolist()  # noqa: E501
                 row["noise"] = {k: round(v, 4) for k, v in s.items()}
             rows.append(row)
             print(json.dumps({"done": f"{beam} seed {seed}", "errors": row["errors"]}), file=sys.stderr, flush=True)
@@ -164,7 +164,7 @@ def main() -> None:
                 entry["crb_" + model] = dict(zip(AXES, bound.round(4).tolist()))
                 entry["rmse_over_crb"] = dict(zip(AXES, (np.sqrt((E**2).mean(0)) / bound).round(2).tolist()))
             summary[beam][name] = entry
-    out = {"benchmark": "bench_energy", "source": args.source, "seeds": args.seeds, "machine": {**machine_info(), "torch_threads": int(os.environ.get("OMP_NUM_THREADS", "0") or 0)},
+    out = {"benchmark": "bench_energy", "source": args.source, "seeds": args.seeds, "machine": {**machine_info(), "torch_threads": int(os.environ.get("OMP_NUM_THREADS", "0") or 0)},  # noqa: E501
            "summary": summary, "runs": rows}
     text = json.dumps(out, indent=1)
     print(text)

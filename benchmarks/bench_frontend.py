@@ -95,7 +95,7 @@ def main() -> None:
     from radcal.pipeline import run_pipeline
 
     tmp = Path(tempfile.mkdtemp(prefix="bench_frontend_"))
-    report: dict = {"benchmark": "frontend", "preset": args.preset, "seed": args.seed, "machine": {**machine_info(), "python": platform.python_version()}}
+    report: dict = {"benchmark": "frontend", "preset": args.preset, "seed": args.seed, "machine": {**machine_info(), "python": platform.python_version()}}  # noqa: E501
     try:
         dataset_root = args.dataset
         if dataset_root is None:

@@ -77,7 +77,7 @@ def compare(dataset_root: Path, pairs: int) -> dict:
         if done >= pairs:
             break
     out = {"pairs": done, "prepare_sweep_median_s": round(float(np.median(prep_s)), 3) if prep_s else None,
-           "map_config": {k: cfg.model_dump()[k] for k in ("voxel_size_m", "icp_voxel_m", "icp_max_correspondence_m", "icp_max_iterations", "num_threads")},
+           "map_config": {k: cfg.model_dump()[k] for k in ("voxel_size_m", "icp_voxel_m", "icp_max_correspondence_m", "icp_max_iterations", "num_threads")},  # noqa: E501
            "backends": {}}  # fmt: skip
     for name, v in rec.items():
         if not v["t_cm"]:

@@ -147,7 +147,7 @@ def render_stages(r: dict) -> str:
     rows = []
     sim = r.get("simulate", {})
     if "wall_s" in sim:
-        rows.append(["simulate dataset (not a stage)", _f(sim["wall_s"], 1), _f(sim.get("cpu_s"), 1), _f(sim.get("rss_start_mb"), 0), _f(sim.get("peak_rss_mb"), 0), ""])
+        rows.append(["simulate dataset (not a stage)", _f(sim["wall_s"], 1), _f(sim.get("cpu_s"), 1), _f(sim.get("rss_start_mb"), 0), _f(sim.get("peak_rss_mb"), 0), ""])  # noqa: E501
     for stage, s in r.get("stages", {}).items():
         note = s.get("error", "")
         summ = s.get("summary", {})
@@ -160,7 +160,7 @@ def render_stages(r: dict) -> str:
         rows.append([f"calibrate `{name}`", _f(s.get("wall_s"), 1), _f(s.get("cpu_s"), 1), _f(s.get("rss_start_mb"), 0), _f(s.get("peak_rss_mb"), 0),
                      s.get("error", "" if s.get("converged", True) else "not converged")])  # fmt: skip
     for name, s in r.get("monte_carlo", {}).items():
-        rows.append([f"Monte Carlo `{name}` runs", _f(s.get("wall_s"), 1), _f(s.get("cpu_s"), 1), _f(s.get("rss_start_mb"), 0), _f(s.get("peak_rss_mb"), 0),
+        rows.append([f"Monte Carlo `{name}` runs", _f(s.get("wall_s"), 1), _f(s.get("cpu_s"), 1), _f(s.get("rss_start_mb"), 0), _f(s.get("peak_rss_mb"), 0),  # noqa: E501
                      s.get("error", f"{s.get('converged')} of {s.get('runs')} converged")])  # fmt: skip
     text = [f"Preset `{r['preset']}`, seed {r['seed']}: raw files at full lidar resolution through `radcal.pipeline`, "
             "each stage in a process of its own (RSS at start: imports and the loaded artefacts before it; peak: VmHWM).\n",
@@ -193,7 +193,7 @@ def render_throughput(r: dict) -> str:
         f"The paper's MLP ({md['layers']} layers, hidden {md['hidden']}, {md['input_features']} input features), forward and "
         f"backward of an L1 loss, {r['machine']['torch_threads']} torch threads; batched = radcal's BatchedMLP (baddbmm), "
         "loop = the same networks as plain torch.nn.Sequential one after another; medians of interleaved repetitions.\n",
-        _table(["case", "networks", "samples each", "batched samples/s", "loop samples/s", "batched / loop", "max abs difference"], rows)])  # fmt: skip
+        _table(["case", "networks", "samples each", "batched samples/s", "loop samples/s", "batched / loop", "max abs difference"], rows)])  # fmt: skip  # noqa: E501
 
 
 BENCHES = (
@@ -269,7 +269,7 @@ def render_safe(bench: Bench, report: dict) -> str:
     try:
         return bench.render(report)
     except Exception as exc:  # a renderer bug must not lose the figures: show the JSON's summary
-        return f"(table could not be rendered: {type(exc).__name__}: {exc})\n\n```json\n{json.dumps(report.get('summary', report), indent=1)[:4000]}\n```"
+        return f"(table could not be rendered: {type(exc).__name__}: {exc})\n\n```json\n{json.dumps(report.get('summary', report), indent=1)[:4000]}\n```"  # noqa: E501
 
 
 def write_sections(path: Path, sections: dict[str, str]) -> None:
@@ -288,7 +288,7 @@ def _write_sections_locked(path: Path, sections: dict[str, str], write_text_atom
     for name, body in sections.items():
         pattern = re.compile(rf"<!-- run_all:{re.escape(name)} begin.*?<!-- run_all:{re.escape(name)} end -->", re.S)
         if pattern.search(text):
-            text = pattern.sub(lambda _m: body, text, count=1)
+            text = pattern.sub(lambda _m: body, text, count=1)  # noqa: B023
         else:
             if "<!-- run_all:" not in text:
                 text = text.rstrip("\n") + "\n\n## Cross-cutting benchmarks (`benchmarks/run_all.py`)\n\n" \

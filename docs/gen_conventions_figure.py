@@ -71,7 +71,7 @@ def side_view(ax) -> None:
     ax.text(7.2, 0.6, "target, slightly above the radar's plane", fontsize=8)
     ax.plot(7.03, 0.0, "o", ms=8, mfc="none", color="k")
     ax.plot([7.0, 7.03], [0.5, 0.05], color="k", lw=0.7, ls=":")
-    ax.text(7.2, -0.3, "where the radar puts its bin: (r cos θ, r sin θ, 0);\nelevation is not measured, only the power\nsays how far off the beam centre it is", fontsize=8)
+    ax.text(7.2, -0.3, "where the radar puts its bin: (r cos θ, r sin θ, 0);\nelevation is not measured, only the power\nsays how far off the beam centre it is", fontsize=8)  # noqa: E501
     ax.axhline(0, color="0.6", lw=0.6)
     ax.text(0.2, -1.55, "Euler angles of T_radar_lidar: R = Rz(yaw) · Ry(pitch) · Rx(roll),\n"
             "roll about x, pitch about y (positive: x tips down), yaw about z", fontsize=8)

@@ -29,9 +29,9 @@ import numpy as np
 from PIL import Image
 
 from radcal.calib import calibrate
+from radcal.calib.montecarlo import monte_carlo
 from radcal.config import CalibConfig, MonteCarloConfig
 from radcal.evaluate import metrics
-from radcal.calib.montecarlo import monte_carlo
 from radcal.evaluate.report import ReportInput, build_report
 from radcal.sim import simulate_problem
 from radcal.types import CalibrationProblem, CalibrationResult

@@ -18,9 +18,6 @@ UPPER = ("commands", "pipeline", "evaluate")
 # Delete a line when its branch lands: test_every_allowed_exception_still_exists then says so.
 ALLOWED: dict[tuple[str, str], str] = {
     ("radcal.frontend.targets", "radcal.sim.targets"): "branch s21-geom: the reflector geometry gets radcal/reflector.py",
-    # The energy loss's beam-pattern fit reads the simulator's presets and radar model; no branch of
-    # this round removes it (s21-calib moves it to calib/energy/pattern.py, still importing sim).
-    ("radcal.calib.energy", "radcal.sim."): "open: issue 21, 'no production module imports sim'",
 }
 
 

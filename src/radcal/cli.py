@@ -8,8 +8,6 @@ from __future__ import annotations
 
 import logging
 import sys
-from pathlib import Path
-from typing import Optional
 
 import typer
 from rich.console import Console
@@ -39,7 +37,7 @@ def _version_callback(value: bool) -> None:
 @app.callback()
 def _main(
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Log debug messages."),
-    version: Optional[bool] = typer.Option(None, "--version", callback=_version_callback, is_eager=True),
+    version: bool | None = typer.Option(None, "--version", callback=_version_callback, is_eager=True),
 ) -> None:
     logging.basicConfig(
         level=logging.DEBUG if verbose else logging.WARNING,

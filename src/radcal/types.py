@@ -215,7 +215,7 @@ class CalibrationProblem:
     def has_samples(self) -> bool:
         return self.sample_xyz_radar is not None and len(self.sample_xyz_radar) > 0
 
-    def subset(self, rows: NDArray[np.int64]) -> "CalibrationProblem":
+    def subset(self, rows: NDArray[np.int64]) -> CalibrationProblem:
         """The problem restricted to observation rows `rows` (samples follow, re-indexed)."""
         rows = np.asarray(rows, dtype=np.int64)
         kw: dict[str, Any] = {}

@@ -163,9 +163,9 @@ def make_energy_problem(
                 c_r, c_az = RR.reshape(-1)[keep], AA.reshape(-1)[keep]
 
                 def response(rng_m: float, az_rad: float, power: float, phase: float) -> np.ndarray:
-                    daz = np.angle(np.exp(1j * (c_az - az_rad)))
+                    daz = np.angle(np.exp(1j * (c_az - az_rad)))  # noqa: B023
                     g_az = np.exp(-_FOUR_LN2 * (np.degrees(daz) / 1.8) ** 2) * (1 - 10**-3.2) + 10**-3.2
-                    return np.sqrt(power) * g_az * _range_psf((c_r - rng_m) / native) * np.exp(1j * phase)
+                    return np.sqrt(power) * g_az * _range_psf((c_r - rng_m) / native) * np.exp(1j * phase)  # noqa: B023
 
                 p_target = k_counts * sigma * g_el**2 / r**4
                 field = response(r, az, p_target, rng.uniform(0, 2 * np.pi))

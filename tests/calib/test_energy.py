@@ -155,7 +155,7 @@ def test_the_analytic_jacobian_matches_torch_autodiff():
         r_np, J_np = en.EnergyModel(layout, data, cfg)(theta, w)
 
         def fn(x: torch.Tensor) -> torch.Tensor:
-            return torch.cat(list(torch_residuals(x, layout, data, cfg, w).values()))
+            return torch.cat(list(torch_residuals(x, layout, data, cfg, w).values()))  # noqa: B023
 
         x = torch.as_tensor(theta)
         assert list(r_np) == list(torch_residuals(x, layout, data, cfg, w))

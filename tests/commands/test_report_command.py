@@ -8,11 +8,11 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "evaluate"))
 
-from run_factory import OFFSETS, fabricate_result, make_problem  # noqa: E402
+from run_factory import fabricate_result, make_problem  # noqa: E402
 
 from radcal.cli import main  # noqa: E402
-from radcal.io.result import write_result  # noqa: E402
 from radcal.io.problem import write_problem  # noqa: E402
+from radcal.io.result import write_result  # noqa: E402
 
 
 @pytest.fixture(scope="module")

@@ -13,9 +13,8 @@ from radcal.errors import PipelineError
 from radcal.evaluate import metrics
 from radcal.evaluate.report import SECTION_IDS, ReportInput, build_report, write_report
 from radcal.evaluate.run_folder import load_run
-from radcal.io.result import read_results_json
-from radcal.io.result import write_result
 from radcal.io.problem import write_problem
+from radcal.io.result import read_results_json, write_result
 from radcal.types import PARAMETER_NAMES
 
 

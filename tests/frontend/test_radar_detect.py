@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from radcal.config import RadarDetectConfig
-from radcal.frontend.radar_detect import Rejection, RadarReturn, detect_in_scans, detect_return, predict_polar
+from radcal.frontend.radar_detect import RadarReturn, Rejection, detect_in_scans, detect_return, predict_polar
 from radcal.frontend.sampling import cells_near
 from radcal.geometry import transform_from_xyz_rpy
 from radcal.types import RadarScan

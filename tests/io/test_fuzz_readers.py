@@ -13,7 +13,7 @@ from radcal.errors import RadcalError
 from radcal.io.lidar_files import read_lidar
 from radcal.io.radar_png import decode_radar_png, encode_radar_png, make_radar_scan, read_radiate_png
 
-FUZZ = settings(max_examples=int(__import__("os").environ.get("RADCAL_FUZZ_EXAMPLES", 50)), deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+FUZZ = settings(max_examples=int(__import__("os").environ.get("RADCAL_FUZZ_EXAMPLES", 50)), deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])  # noqa: E501
 
 
 def _valid_png() -> bytes:
@@ -64,7 +64,7 @@ def test_png_reader_on_arbitrary_pixels(pixels, width):
 
 
 PCD_HEADERS = [
-    b"VERSION 0.7\nFIELDS x y z intensity\nSIZE 4 4 4 4\nTYPE F F F F\nCOUNT 1 1 1 1\nWIDTH 8\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS 8\nDATA binary\n",
+    b"VERSION 0.7\nFIELDS x y z intensity\nSIZE 4 4 4 4\nTYPE F F F F\nCOUNT 1 1 1 1\nWIDTH 8\nHEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS 8\nDATA binary\n",  # noqa: E501
     b"VERSION 0.7\nFIELDS x y z ring\nSIZE 4 4 4 2\nTYPE F F F U\nCOUNT 1 1 1 1\nWIDTH 8\nHEIGHT 1\nPOINTS 8\nDATA binary_compressed\n",
     b"VERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 8\nHEIGHT 1\nPOINTS 8\nDATA ascii\n",
 ]

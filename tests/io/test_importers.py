@@ -102,7 +102,7 @@ def test_boreas_z_down_frame_and_resolution_change(tmp_path: Path) -> None:
     p_b = transform_points(T_boreas, target_lidar)[0]
     az_boreas = np.mod(np.arctan2(p_b[1], p_b[0]), 2 * np.pi)  # Boreas: azimuth = encoder * pi / 2800
     t = 1_636_900_000_000_000
-    scan, counter = _bright_scan(t, BOREAS_RESOLUTION_AFTER_M, int(round(az_boreas * 2800 / np.pi)), int(np.hypot(p_b[0], p_b[1]) / BOREAS_RESOLUTION_AFTER_M))
+    scan, counter = _bright_scan(t, BOREAS_RESOLUTION_AFTER_M, int(round(az_boreas * 2800 / np.pi)), int(np.hypot(p_b[0], p_b[1]) / BOREAS_RESOLUTION_AFTER_M))  # noqa: E501
     (seq / "radar" / f"{t}.png").write_bytes(encode_radar_png(scan))
     points = np.c_[target_lidar, [[7.0, 3.0, 0.01]]].astype(np.float32)
     points.tofile(seq / "lidar" / f"{t + 50_000}.bin")

@@ -1,7 +1,6 @@
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from radcal.geometry import transform_points
 from radcal.sim.lidar import OS1_128_BEAM_ALTITUDE_DEG, LidarSimulator

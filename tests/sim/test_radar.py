@@ -3,10 +3,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from radcal.antenna import pattern_gain, two_way_gain_db
 from radcal.geometry import invert_transform
 from radcal.sim import make_config
 from radcal.sim.presets import PatternSpec
-from radcal.sim.radar import RadarSimulator, navtech_encode, pattern_gain, range_psf, two_way_gain_db
+from radcal.sim.radar import RadarSimulator, navtech_encode, range_psf
 from radcal.sim.targets import reflector_rcs_m2, target_transform
 
 from .conftest import lone_target_scene

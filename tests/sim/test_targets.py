@@ -4,7 +4,11 @@ import numpy as np
 import pytest
 
 from radcal.sim.targets import (
-    OCTANT_AXES, catch_rain_rotation, reflector_mesh, reflector_rcs_m2, trihedral_peak_rcs_m2,
+    OCTANT_AXES,
+    catch_rain_rotation,
+    reflector_mesh,
+    reflector_rcs_m2,
+    trihedral_peak_rcs_m2,
 )  # fmt: skip
 
 

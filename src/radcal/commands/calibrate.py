@@ -10,7 +10,7 @@ configurations that need none (rep, rep+ray).
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
 import typer
 
@@ -110,10 +110,10 @@ def register(app: typer.Typer) -> None:
     def calibrate_cmd(
         problem_dir: Path = typer.Argument(..., metavar="PROBLEM", help="Problem folder (format v1: problem.yaml, observations.csv, samples.csv)."),
         out: Path = typer.Option(..., "--out", help="Folder to write result.json and the exports into."),
-        loss: Optional[str] = typer.Option(None, "--loss", help="Loss configuration: the paper's rep, mlp, mlp+ray, rep+ray, or radcal's energy (default: the config's)."),
+        loss: str | None = typer.Option(None, "--loss", help="Loss configuration: the paper's rep, mlp, mlp+ray, rep+ray, or radcal's energy (default: the config's)."),
         all_losses: bool = typer.Option(False, "--all-losses", help="Run the paper's four configurations."),
-        monte_carlo_runs: Optional[int] = typer.Option(None, "--monte-carlo", min=0, help="K Monte Carlo runs on random 50% subsamples (default: none)."),
-        config_file: Optional[Path] = typer.Option(None, "--config", help="YAML with calib: and monte_carlo: sections."),
+        monte_carlo_runs: int | None = typer.Option(None, "--monte-carlo", min=0, help="K Monte Carlo runs on random 50% subsamples (default: none)."),
+        config_file: Path | None = typer.Option(None, "--config", help="YAML with calib: and monte_carlo: sections."),
         estimate_range_offset: bool = typer.Option(False, "--estimate-range-offset", help="Fit a radar range offset jointly."),
         force: bool = typer.Option(False, "--force", help="Replace what is in --out."),
     ) -> None:
@@ -148,7 +148,7 @@ def register(app: typer.Typer) -> None:
         if all_losses:
             write_calibration_summary(out, problem_dir, results)
         _table(console, results, problem.T_radar_lidar_true)
-        for name, r in results.items():
+        for r in results.values():
             for w in r.warnings:
                 err_console.print(f"radcal: warning: {w}", markup=False, highlight=False)
         console.print(f"wrote {', '.join(str(f / 'result.json') for f in folders.values())}", markup=False)

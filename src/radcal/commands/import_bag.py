@@ -6,9 +6,10 @@ progress bar, and print what each scene holds. `--list` shows a bag's topics wit
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any, Callable, Iterator, List, Optional, Tuple
+from typing import Any
 
 import typer
 
@@ -36,8 +37,8 @@ def _check_finite(value: float | None, flag: str) -> None:
         raise ConfigError(f"{flag} must be a finite number, got {value:g}")
 
 
-def _given_keys(xyz: Optional[Tuple[float, float, float]], rpy: Optional[Tuple[float, float, float]],
-                circumradius: Optional[float]) -> dict[str, Any]:
+def _given_keys(xyz: tuple[float, float, float] | None, rpy: tuple[float, float, float] | None,
+                circumradius: float | None) -> dict[str, Any]:
     """dataset.yaml keys from the --initial-xyz, --initial-rpy and --circumradius flags."""
     import math
 
@@ -57,7 +58,7 @@ def _given_keys(xyz: Optional[Tuple[float, float, float]], rpy: Optional[Tuple[f
     return keys
 
 
-def _dataset_keys(dataset_config: Optional[Path], flag_keys: dict[str, Any]) -> dict[str, Any]:
+def _dataset_keys(dataset_config: Path | None, flag_keys: dict[str, Any]) -> dict[str, Any]:
     """import-bag's dataset.yaml keys: --dataset-config's with the flags' on top (one level deep, as
     import_bags merges); the initial guess and the target size must be among them (a bag carries neither)."""
     from radcal.config import read_yaml
@@ -119,21 +120,21 @@ def _print_summary(summary: Any, what: str) -> None:
 def register(app: typer.Typer) -> None:  # long only by its typer option declarations (one per CLI option)
     @app.command("import-bag")
     def import_bag(
-        bags: List[Path] = typer.Argument(..., help="ROS 1 .bag, ROS 2 .db3/.mcap or ROS 2 bag folder; one scene each."),
-        out: Optional[Path] = typer.Option(None, "--out", "-o", help="Dataset folder to write (format v1)."),
-        radar_topic: Optional[str] = typer.Option(None, "--radar-topic", help="Radar topic (Image in the Oxford layout or navtech RadarBScanMsg)."),
-        lidar_topic: Optional[str] = typer.Option(None, "--lidar-topic", help="Lidar topic (PointCloud2)."),
-        imu_topic: Optional[str] = typer.Option(None, "--imu-topic", help="IMU topic (sensor_msgs/Imu)."),
-        odom_topic: Optional[str] = typer.Option(None, "--odom-topic", help="Odometry topic (nav_msgs/Odometry)."),
-        range_resolution: Optional[float] = typer.Option(None, "--range-resolution", help="Radar bin size in metres (default: the driver's configuration message)."),
-        range_offset: Optional[float] = typer.Option(None, "--range-offset", help="Radar range offset in metres."),
-        encoder_size: Optional[int] = typer.Option(None, "--encoder-size", help="Radar encoder counts per turn (default 5600)."),
+        bags: list[Path] = typer.Argument(..., help="ROS 1 .bag, ROS 2 .db3/.mcap or ROS 2 bag folder; one scene each."),
+        out: Path | None = typer.Option(None, "--out", "-o", help="Dataset folder to write (format v1)."),
+        radar_topic: str | None = typer.Option(None, "--radar-topic", help="Radar topic (Image in the Oxford layout or navtech RadarBScanMsg)."),
+        lidar_topic: str | None = typer.Option(None, "--lidar-topic", help="Lidar topic (PointCloud2)."),
+        imu_topic: str | None = typer.Option(None, "--imu-topic", help="IMU topic (sensor_msgs/Imu)."),
+        odom_topic: str | None = typer.Option(None, "--odom-topic", help="Odometry topic (nav_msgs/Odometry)."),
+        range_resolution: float | None = typer.Option(None, "--range-resolution", help="Radar bin size in metres (default: the driver's configuration message)."),
+        range_offset: float | None = typer.Option(None, "--range-offset", help="Radar range offset in metres."),
+        encoder_size: int | None = typer.Option(None, "--encoder-size", help="Radar encoder counts per turn (default 5600)."),
         azimuth_direction: str = typer.Option("cw", "--azimuth-direction", help="cw (Navtech) or ccw."),
-        scene_gap: Optional[float] = typer.Option(None, "--scene-gap", help="Start a new scene where radar and lidar pause longer than this (s)."),
-        dataset_config: Optional[Path] = typer.Option(None, "--dataset-config", help="YAML of dataset.yaml keys to set (targets, initial_guess, radar beamwidths, ...)."),
-        initial_xyz: Optional[Tuple[float, float, float]] = typer.Option(None, "--initial-xyz", metavar="X Y Z", help=_XYZ_HELP),
-        initial_rpy: Optional[Tuple[float, float, float]] = typer.Option(None, "--initial-rpy", metavar="ROLL PITCH YAW", help=_RPY_HELP),
-        circumradius: Optional[float] = typer.Option(None, "--circumradius", metavar="M", help=_SIZE_HELP),
+        scene_gap: float | None = typer.Option(None, "--scene-gap", help="Start a new scene where radar and lidar pause longer than this (s)."),
+        dataset_config: Path | None = typer.Option(None, "--dataset-config", help="YAML of dataset.yaml keys to set (targets, initial_guess, radar beamwidths, ...)."),
+        initial_xyz: tuple[float, float, float] | None = typer.Option(None, "--initial-xyz", metavar="X Y Z", help=_XYZ_HELP),
+        initial_rpy: tuple[float, float, float] | None = typer.Option(None, "--initial-rpy", metavar="ROLL PITCH YAW", help=_RPY_HELP),
+        circumradius: float | None = typer.Option(None, "--circumradius", metavar="M", help=_SIZE_HELP),
         list_topics: bool = typer.Option(False, "--list", help="Only list each bag's topics."),
         force: bool = typer.Option(False, "--force", help="Replace an existing dataset folder."),
     ) -> None:
@@ -173,14 +174,14 @@ def register(app: typer.Typer) -> None:  # long only by its typer option declara
         kind: str = typer.Argument(..., help="boreas | oxford | radiate | ouster"),
         path: Path = typer.Argument(..., help="Sequence folder (Boreas, Oxford, RADIATE) or Ouster .pcap/.osf."),
         out: Path = typer.Option(..., "--out", "-o", help="Dataset folder to write (format v1)."),
-        calib: Optional[Path] = typer.Option(None, "--calib", help="RADIATE calibration YAML (default: *calib*.yaml beside the sequence)."),
-        meta: Optional[Path] = typer.Option(None, "--meta", help="Ouster sensor metadata .json (default: the one beside the .pcap)."),
+        calib: Path | None = typer.Option(None, "--calib", help="RADIATE calibration YAML (default: *calib*.yaml beside the sequence)."),
+        meta: Path | None = typer.Option(None, "--meta", help="Ouster sensor metadata .json (default: the one beside the .pcap)."),
         lidar: str = typer.Option("velodyne_left", "--lidar", help="Oxford: velodyne_left or velodyne_right."),
-        start: Optional[float] = typer.Option(None, "--start", help="Import from this time on (epoch seconds)."),
-        end: Optional[float] = typer.Option(None, "--end", help="Import up to this time (epoch seconds)."),
-        initial_xyz: Optional[Tuple[float, float, float]] = typer.Option(None, "--initial-xyz", metavar="X Y Z", help=_XYZ_HELP + " Default for boreas, oxford, radiate: the dataset's own calibration."),
-        initial_rpy: Optional[Tuple[float, float, float]] = typer.Option(None, "--initial-rpy", metavar="ROLL PITCH YAW", help=_RPY_HELP),
-        circumradius: Optional[float] = typer.Option(None, "--circumradius", metavar="M", help=_SIZE_HELP),
+        start: float | None = typer.Option(None, "--start", help="Import from this time on (epoch seconds)."),
+        end: float | None = typer.Option(None, "--end", help="Import up to this time (epoch seconds)."),
+        initial_xyz: tuple[float, float, float] | None = typer.Option(None, "--initial-xyz", metavar="X Y Z", help=_XYZ_HELP + " Default for boreas, oxford, radiate: the dataset's own calibration."),
+        initial_rpy: tuple[float, float, float] | None = typer.Option(None, "--initial-rpy", metavar="ROLL PITCH YAW", help=_RPY_HELP),
+        circumradius: float | None = typer.Option(None, "--circumradius", metavar="M", help=_SIZE_HELP),
         force: bool = typer.Option(False, "--force", help="Replace an existing dataset folder."),
     ) -> None:
         """Import a Boreas, Oxford Radar RobotCar or RADIATE sequence, or an Ouster capture."""

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -127,10 +126,10 @@ def register(app: typer.Typer) -> None:
     @app.command("inspect")
     def inspect_command(
         path: Path = typer.Argument(..., help="A radar .png, a lidar file (.bin .pcd .ply .npy .csv) or a dataset folder."),
-        plot: Optional[Path] = typer.Option(None, "--plot", help="Also draw it into this image (radar: Cartesian image; lidar: bird's-eye view by height; dataset: frame timeline)."),
+        plot: Path | None = typer.Option(None, "--plot", help="Also draw it into this image (radar: Cartesian image; lidar: bird's-eye view by height; dataset: frame timeline)."),
         layout: str = typer.Option("oxford", "--layout", help="Radar PNG layout: oxford (Oxford/Boreas, with metadata columns) or radiate."),
-        range_resolution: Optional[float] = typer.Option(None, "--range-resolution", help="Radar metres per range bin [default: 0.0438 for oxford, 0.173611 for radiate]."),
-        fields: Optional[str] = typer.Option(None, "--fields", help="Lidar .bin/.npy/.csv columns, comma-separated [default: x,y,z,intensity]; e.g. x,y,z,intensity,ring,time for Boreas."),
+        range_resolution: float | None = typer.Option(None, "--range-resolution", help="Radar metres per range bin [default: 0.0438 for oxford, 0.173611 for radiate]."),
+        fields: str | None = typer.Option(None, "--fields", help="Lidar .bin/.npy/.csv columns, comma-separated [default: x,y,z,intensity]; e.g. x,y,z,intensity,ring,time for Boreas."),
         force: bool = typer.Option(False, "--force", help="Overwrite an existing plot file."),
     ) -> None:
         """Summarise a radar scan, a lidar frame or a dataset folder; optionally draw it."""

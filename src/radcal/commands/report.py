@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Optional
 
 import typer
 
@@ -12,8 +11,8 @@ def register(app: typer.Typer) -> None:
     @app.command("report")
     def report(
         run: Path = typer.Argument(..., help="Run folder (radcal run / calibrate / demo output) holding result.json files."),
-        out: Optional[Path] = typer.Option(None, "--out", "-o", help="HTML file to write (default RUN/report.html)."),
-        config: Optional[str] = typer.Option(None, "--config", help="Configuration the verdict speaks of (default: energy, else mlp+ray, mlp, rep+ray, rep)."),
+        out: Path | None = typer.Option(None, "--out", "-o", help="HTML file to write (default RUN/report.html)."),
+        config: str | None = typer.Option(None, "--config", help="Configuration the verdict speaks of (default: energy, else mlp+ray, mlp, rep+ray, rep)."),
         force: bool = typer.Option(False, "--force", help="Overwrite an existing report."),
     ) -> None:
         """Write one self-contained HTML report of a calibration run, with report.csv and report.json beside it."""
@@ -23,8 +22,8 @@ def register(app: typer.Typer) -> None:
         console.print(f"report: {paths['html']}  (tables: {paths['csv'].name}, {paths['json'].name})")
 
 
-def write_run_report(run: Path, out: Optional[Path] = None, *, config: Optional[str] = None,
-                     force: bool = False, notes: Optional[list[str]] = None) -> dict[str, Path]:
+def write_run_report(run: Path, out: Path | None = None, *, config: str | None = None,
+                     force: bool = False, notes: list[str] | None = None) -> dict[str, Path]:
     """Load the run, build the report and write it; an existing report is kept unless force."""
     from radcal.cli import console
     from radcal.errors import ConfigError, OutputExistsError

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Optional
+from typing import TYPE_CHECKING, Any
 
 import typer
 
@@ -37,7 +37,7 @@ def _summary_line(stage: str, s: StageSummary) -> str:
     return stage
 
 
-def run_command(dataset: Path, out: Path, from_stage: Optional[str], to_stage: Optional[str], config_file: Optional[Path], force: bool) -> None:
+def run_command(dataset: Path, out: Path, from_stage: str | None, to_stage: str | None, config_file: Path | None, force: bool) -> None:
     from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
     from radcal.cli import console
@@ -77,9 +77,9 @@ def register(app: typer.Typer) -> None:
     def run(
         dataset: Path = typer.Argument(..., help="Dataset folder (format v1)."),
         out: Path = typer.Option(..., "--out", "-o", help="Run folder: artefacts of every stage; an earlier run of the same dataset is resumed."),
-        from_stage: Optional[str] = typer.Option(None, "--from", help="Re-run from this stage: stops, map, targets, radar, calibrate, evaluate."),
-        to_stage: Optional[str] = typer.Option(None, "--to", help="Stop after this stage."),
-        config: Optional[Path] = typer.Option(None, "--config", help="RunConfig YAML (sections stops, map, targets, radar, calib, ...)."),
+        from_stage: str | None = typer.Option(None, "--from", help="Re-run from this stage: stops, map, targets, radar, calibrate, evaluate."),
+        to_stage: str | None = typer.Option(None, "--to", help="Stop after this stage."),
+        config: Path | None = typer.Option(None, "--config", help="RunConfig YAML (sections stops, map, targets, radar, calib, ...)."),
         force: bool = typer.Option(False, "--force", help="Replace the run folder's contents."),
     ) -> None:
         """Dataset to calibration: stops, maps, targets, radar returns, calibrate, report (cached per stage)."""
@@ -100,7 +100,7 @@ def _register_stage(app: typer.Typer, stage: str) -> None:
     def command(
         dataset: Path = typer.Argument(..., help="Dataset folder (format v1)."),
         out: Path = typer.Option(..., "--out", "-o", help="Run folder (shared with radcal run)."),
-        config: Optional[Path] = typer.Option(None, "--config", help="RunConfig YAML."),
+        config: Path | None = typer.Option(None, "--config", help="RunConfig YAML."),
         force: bool = typer.Option(False, "--force", help="Replace the run folder's contents."),
         rerun: bool = typer.Option(False, "--rerun", help=f"Re-run {stage} even when cached."),
     ) -> None:

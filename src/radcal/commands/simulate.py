@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import time
 from pathlib import Path
-from typing import Any, Optional
+from typing import Any
 
 import typer
 
@@ -46,7 +46,7 @@ def register(app: typer.Typer) -> None:
         seed: int = typer.Option(0, "--seed", help="Seed: same seed, same bytes."),
         problem: bool = typer.Option(False, "--problem", help="Write a calibration problem instead of a dataset."),
         force: bool = typer.Option(False, "--force", help="Replace what is in OUT."),
-        set_: Optional[list[str]] = typer.Option(None, "--set", help="Override a simulator parameter, e.g. scene.stops=5."),
+        set_: list[str] | None = typer.Option(None, "--set", help="Override a simulator parameter, e.g. scene.stops=5."),
     ) -> None:
         """Simulate a radar-lidar-IMU recording of corner reflectors with known truth."""
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn

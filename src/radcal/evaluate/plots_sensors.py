@@ -82,7 +82,7 @@ def plot_dataset_timeline(
 ) -> None:
     """One row per scene: a tick per radar scan and per lidar frame, the IMU span as a bar, in seconds
     from the scene's first timestamp."""
-    for k, scene in enumerate(scenes):
+    for k, _scene in enumerate(scenes):
         stamps = [s for s in (radar_us[k], lidar_us[k]) if len(s)]
         t0 = min(int(s[0]) for s in stamps) if stamps else 0
         if imu_span_us is not None and imu_span_us[k] is not None:

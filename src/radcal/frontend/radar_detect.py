@@ -10,7 +10,7 @@ cell of a flat top, which the half-dB encoding of a Navtech value makes common).
 A return is rejected (with the reason) when it is too weak (no cell above threshold), saturated
 (the peak is clipped, so its shape and centre are wrong), on the window's edge (the true peak
 may be outside it), or ambiguous (a second, separate return almost as strong in the window).
-"""
+"""  # noqa: E501
 
 from __future__ import annotations
 

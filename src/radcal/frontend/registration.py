@@ -396,7 +396,6 @@ def _final_quality(
     sweeps: dict[int, PreparedSweep], poses: dict[int, FloatArray], edges: Sequence[PairRegistration], config: MapConfig
 ) -> tuple[FloatArray, FloatArray]:
     """Per stop, the overlap with its best partner under the final poses (fitness, RMSE)."""
-    o3d = _o3d()
     order = list(poses)
     fitness = np.full(len(order), np.nan)
     rmse = np.full(len(order), np.nan)

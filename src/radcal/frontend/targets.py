@@ -25,8 +25,10 @@ from scipy.spatial.transform import Rotation
 
 from radcal.config import TargetDetectConfig
 from radcal.geometry import invert_transform, make_transform, transform_points
-from radcal.types import TargetPose
-from radcal.types import SceneTargets  # defined in radcal.types since issue 21 (io reads it back)
+from radcal.types import (
+    SceneTargets,  # defined in radcal.types since issue 21 (io reads it back)
+    TargetPose,
+)
 
 log = logging.getLogger(__name__)
 
@@ -150,7 +152,7 @@ def _score(tree: cKDTree, pts_target: FloatArray, truncate_m: float) -> float:
     return float(np.mean(d**2))
 
 
-def fit_target(points_scene: FloatArray, centre_guess: FloatArray | None, circumradius_m: float, config: TargetDetectConfig, seed: int = 0) -> tuple[FloatArray, float]:
+def fit_target(points_scene: FloatArray, centre_guess: FloatArray | None, circumradius_m: float, config: TargetDetectConfig, seed: int = 0) -> tuple[FloatArray, float]:  # noqa: E501
     """T_scene_target and the RMS point-to-model distance of the best fit of the model to the points."""
     import open3d as o3d
 

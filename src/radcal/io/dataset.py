@@ -336,7 +336,7 @@ class DatasetWriter:
         self._written: dict[tuple[str, str], set[int]] = {}
         self._closed = False
 
-    def __enter__(self) -> "DatasetWriter":
+    def __enter__(self) -> DatasetWriter:
         return self
 
     def __exit__(self, exc_type: Any, exc: Any, tb: Any) -> None:

@@ -276,11 +276,8 @@ def _write(
     progress: ProgressFn | None,
     extra: dict[str, Any] | None = None,
 ) -> ImportSummary:
-    from radcal.config import DatasetConfig
-    from radcal.io.dataset import DatasetWriter
-
-    from radcal.config import validate_config
-    from radcal.io.dataset import check_finite_config, check_initial_guess
+    from radcal.config import DatasetConfig, validate_config
+    from radcal.io.dataset import DatasetWriter, check_finite_config, check_initial_guess
 
     if not radar and not lidar:
         raise DatasetError("nothing to import in the time window", source)

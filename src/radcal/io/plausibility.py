@@ -6,8 +6,9 @@ it garbage. Each returns what is wrong (for the reader's one-line error) or noth
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import numpy as np
 

@@ -30,7 +30,7 @@ import numpy as np
 import yaml
 from pydantic import Field
 
-from radcal.config import InitialGuess, StrictModel, validate_config, read_yaml
+from radcal.config import InitialGuess, StrictModel, read_yaml, validate_config
 from radcal.errors import ConfigError, ProblemError
 from radcal.geometry import (
     make_transform,

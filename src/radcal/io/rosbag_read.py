@@ -260,7 +260,7 @@ class BagReader:
         log.debug("%s: rosbag2 metadata version %s read as version 8 (rosbags < 0.10)", folder, match.group(2))
         return shadow
 
-    def __enter__(self) -> "BagReader":
+    def __enter__(self) -> BagReader:
         self.open()
         return self
 

@@ -68,7 +68,7 @@ def stage_map(dataset: Any, stops: dict[str, StopsResult], config: RunConfig, pr
         by_index = {s.index: s for s in r.stops}
 
         def load(i: int, scene: str = scene) -> np.ndarray:
-            return dataset.load_lidar(scene, _middle(by_index[i].lidar_timestamps_us)).xyz
+            return dataset.load_lidar(scene, _middle(by_index[i].lidar_timestamps_us)).xyz  # noqa: B023
 
         out[scene] = build_scene_map(scene, list(by_index), load, config.map, progress=lambda text: progress("map", text))
     return out

@@ -108,8 +108,8 @@ def lidar_frame_times(scene: Scene, cfg: SimConfig, phase_s: float) -> list[tupl
             mid = len(inside) // 2
             pick = sorted(inside, key=lambda t: abs(inside.index(t) - mid))[: m.static_lidar_frames]
             out.update((t, True) for t in pick)
-        before = [grid(k) for k in range(int(np.ceil((s - m.approach_s - phase_s) / period)), int(np.floor((s - margin - period - phase_s) / period)) + 1)]
-        after = [grid(k) for k in range(int(np.ceil((e + margin - phase_s) / period)), int(np.floor((e + m.depart_s - period - phase_s) / period)) + 1)]
+        before = [grid(k) for k in range(int(np.ceil((s - m.approach_s - phase_s) / period)), int(np.floor((s - margin - period - phase_s) / period)) + 1)]  # noqa: E501
+        after = [grid(k) for k in range(int(np.ceil((e + margin - phase_s) / period)), int(np.floor((e + m.depart_s - period - phase_s) / period)) + 1)]  # noqa: E501
         out.update((t, False) for t in before[::-1][: m.moving_lidar_frames] if t >= 0)
         out.update((t, False) for t in after[: m.moving_lidar_frames])
     return sorted(out)
@@ -261,7 +261,6 @@ def simulate_problem(
                 if np.isfinite(t_hit[0]) and t_hit[0] < dist - 1.5 * scene.circumradius_m:
                     continue  # something else is in front of it
                 p = T_radar_lidar[:3, :3] @ c + T_radar_lidar[:3, 3]
-                r_true = float(np.linalg.norm(p[:2]))
                 az_true = float(np.arctan2(p[1], p[0]))
                 row0 = int(np.round(np.mod(-az_true / (2 * np.pi) * A, A)))
                 bin0 = int(np.floor(np.linalg.norm(p) / res))

@@ -11,32 +11,11 @@ from typing import Any, Literal
 
 from pydantic import Field
 
+from radcal.antenna import PatternSpec
 from radcal.config import StrictModel, validate_config
 from radcal.errors import ConfigError
 
 PRESETS = ("paper", "quick")
-
-
-class PatternSpec(StrictModel):
-    """A one-way antenna power pattern in one plane (azimuth or elevation), as a function of angle.
-
-    `beamwidth_deg` is the one-way half-power (-3 dB) width, the datasheet convention; the radar
-    applies the pattern twice (transmit and receive). Kinds:
-    - `gaussian_floor`: exp(-4 ln2 (theta/bw)^2) plus a constant sidelobe floor;
-    - `sinc`: sinc^2 of a uniform aperture (two-way sinc^4), first sidelobe -13.3 dB, plus floor;
-    - `asymmetric`: Gaussian with its own widths above and below a boresight tilted by `tilt_deg`;
-    - `table`: linear interpolation of `table_db` at `table_deg` (outside: the end values).
-    `tilt_deg` shifts the boresight for every kind (an antenna mounted off its nominal axis).
-    """
-
-    kind: Literal["gaussian_floor", "sinc", "asymmetric", "table"] = "sinc"
-    beamwidth_deg: float = Field(1.8, gt=0, lt=90)
-    floor_db: float = Field(-30.0, le=0)  # far sidelobes and null filling, one-way
-    tilt_deg: float = 0.0
-    upper_beamwidth_deg: float | None = Field(None, gt=0, lt=90)  # asymmetric: above boresight
-    lower_beamwidth_deg: float | None = Field(None, gt=0, lt=90)  # asymmetric: below boresight
-    table_deg: list[float] = Field(default_factory=list)
-    table_db: list[float] = Field(default_factory=list)
 
 
 class GroundSpec(StrictModel):

@@ -30,47 +30,17 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from radcal.antenna import pattern_gain
 from radcal.geometry import invert_transform, wrap_angle
-from radcal.sim.presets import PatternSpec, RadarModelSpec
+from radcal.sim.presets import RadarModelSpec
 from radcal.sim.scene import Scene
 from radcal.sim.targets import SPEED_OF_LIGHT_M_S, reflector_rcs_m2
 from radcal.types import RadarScan
 
 FloatArray = NDArray[np.float64]
-_FOUR_LN2 = 4.0 * np.log(2.0)
 
 
 # --- antenna patterns (pluggable) ---------------------------------------------------------------
-
-
-def pattern_gain(spec: PatternSpec, angle_rad: FloatArray) -> FloatArray:
-    """One-way power gain (1 on boresight) of the pattern at angles (rad) off the nominal axis."""
-    theta = np.degrees(np.asarray(angle_rad, dtype=float)) - spec.tilt_deg
-    floor = 10.0 ** (spec.floor_db / 10.0)
-    bw = spec.beamwidth_deg
-    if spec.kind == "gaussian_floor":
-        g = np.exp(-_FOUR_LN2 * (theta / bw) ** 2)
-    elif spec.kind == "sinc":
-        # Uniform aperture: one-way power sinc^2, half power at theta = bw / 2 (np.sinc(0.443) ^ 2 = 0.5).
-        g = np.sinc(0.886 * theta / bw) ** 2
-    elif spec.kind == "asymmetric":
-        up = spec.upper_beamwidth_deg or bw
-        down = spec.lower_beamwidth_deg or bw
-        g = np.exp(-_FOUR_LN2 * (theta / np.where(theta >= 0, up, down)) ** 2)
-    elif spec.kind == "table":
-        if len(spec.table_deg) < 2 or len(spec.table_deg) != len(spec.table_db):
-            from radcal.errors import ConfigError
-
-            raise ConfigError("a 'table' antenna pattern needs table_deg and table_db of equal length >= 2")
-        return 10.0 ** (np.interp(theta, spec.table_deg, spec.table_db) / 10.0)
-    else:  # pragma: no cover - pydantic restricts kind
-        raise ValueError(spec.kind)
-    return g * (1.0 - floor) + floor
-
-
-def two_way_gain_db(spec: PatternSpec, angle_rad: FloatArray) -> FloatArray:
-    """The two-way (transmit and receive) gain in dB of a one-way pattern."""
-    return 20.0 * np.log10(pattern_gain(spec, angle_rad))
 
 
 def range_psf(x_native: FloatArray, window: str = "hann") -> FloatArray:

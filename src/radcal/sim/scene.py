@@ -300,7 +300,7 @@ def _place_targets(cfg: SimConfig, rng: np.random.Generator) -> FloatArray:
     s = cfg.scene
     lo, hi = s.target_height_m
     xyz = []
-    for k in range(s.targets):
+    for _k in range(s.targets):
         for _ in range(1000):
             r = s.target_spread_m * np.sqrt(rng.uniform())
             a = rng.uniform(0, 2 * np.pi)

@@ -28,6 +28,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from numpy.typing import NDArray
 
+from radcal.antenna import pattern_gain
 from radcal.sim.rcs_po import reflector_scattering_m, retro_beam_factor
 from radcal.sim.targets import reflector_rcs_m2
 
@@ -107,7 +108,6 @@ def target_returns(sim: RadarSimulator, T_rows: FloatArray) -> list[tuple[NDArra
         radar_z = T_rows[rows, 2, 3]
         grazing = np.arcsin(np.clip((radar_z + centres[k, 2]) / np.maximum(image["range"], 1e-9), 0.0, 1.0))
         legs["image"] = (image, u_image, fresnel_reflection(grazing, spec.ground, spec.polarisation, sim.wavelength_m))
-    from radcal.sim.radar import pattern_gain
 
     g_az = sim.azimuth_two_way(direct["daz"])  # both legs share the azimuth (the image lies under the target)
     out = []

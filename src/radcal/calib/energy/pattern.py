@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
+from radcal.antenna import PatternSpec, two_way_gain_db
 from radcal.calib.energy.fit import EnergyFit
 from radcal.calib.energy.torch_model import beam_gain_db, geometry
 from radcal.config import EnergyConfig
@@ -20,9 +21,6 @@ def true_elevation_pattern(problem: CalibrationProblem) -> dict[str, list[float]
     spec = (meta.get("simulator") or {}).get("elevation_pattern")
     if not spec:
         return None
-    from radcal.sim.presets import PatternSpec
-    from radcal.sim.radar import two_way_gain_db
-
     grid = np.linspace(-15.0, 15.0, 601)
     return {"elevation_deg": grid.tolist(), "gain_db": two_way_gain_db(PatternSpec(**spec), np.radians(grid)).tolist()}
 
