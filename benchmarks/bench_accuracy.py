@@ -73,6 +73,8 @@ _ARTEFACTS = {"occlusion_loss_db": 30.0, "noise_texture_db": 3.0, "interference_
               "interference_level_db": 8.0, "saturation_db": 68.0}  # as benchmarks/sim_realism.py
 HELD_OUT_VARIANTS: dict[str, tuple[str, Callable[[Any], dict]]] = {
     "po_rcs": ("physical-optics RCS of the plates (sinc beam)", lambda c: {"radar": _PO}),
+    "po_rcs_triple_only": ("physical optics, cups only (no dihedral flashes, no plates): which part costs z",
+                           lambda c: {"radar": {**_PO, "rcs_bounces": [3]}}),
     "po_rcs_gain_spread": ("physical-optics RCS, reflector gains N(0, 2 dB)", lambda c: {"radar": {**_PO, **_SPREAD}}),
     "two_ray_ground": ("home RCS, two-ray asphalt ground (eps 3.2-0.2j, 0.5 mm rough)", lambda c: {"radar": _GROUND}),
     "po_two_ray_sinc": ("physical optics + gains N(0, 2 dB) + two-ray ground, sinc beam",
