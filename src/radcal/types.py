@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -54,7 +54,7 @@ class RadarScan:
     @property
     def range_m(self) -> FloatArray:
         """(B,) range of the centre of every bin."""
-        return (np.arange(self.num_bins) + 0.5) * self.range_resolution_m + self.range_offset_m
+        return cast(FloatArray, (np.arange(self.num_bins) + 0.5) * self.range_resolution_m + self.range_offset_m)
 
     @property
     def max_range_m(self) -> float:

@@ -93,7 +93,7 @@ def _nuisance_prior(P: int, n_pre: int, nuis_energy: np.ndarray, sl: dict[str, s
     """(P, P) prior information of the nuisance: what the estimator assumes too (module doc); the
     nuisance columns start at n_pre, in the order of nuis_energy's (P_model,) True entries."""
     prior = np.zeros((P, P))
-    pos = {i: n_pre + j for j, i in enumerate(np.flatnonzero(nuis_energy))}
+    pos: dict[int | np.integer, int] = {i: n_pre + j for j, i in enumerate(np.flatnonzero(nuis_energy))}
     rcs = [pos[i] for i in range(sl["rcs"].start, sl["rcs"].stop)]
     prior[rcs, rcs] += 1.0 / cfg.rcs_prior_db**2
     if beam == "learnt":

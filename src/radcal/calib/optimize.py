@@ -17,6 +17,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any, cast
 
 import numpy as np
 import torch
@@ -210,7 +211,7 @@ def _run_stage(what: str, terms: Sequence[str], n_iter: int, state: LossState, i
             snapshot = _extrinsic_vector(extrinsic)
         opt.zero_grad(set_to_none=True)
         values = {t: LOSS_TERMS[t](state, inputs) for t in terms}
-        total = sum(weights[t] * values[t] for t in terms)
+        total = cast(torch.Tensor, sum(weights[t] * values[t] for t in terms))
         total.sum().backward()
         opt.step()
         scale = _cosine(i + 1, n_iter, config.lr_final_fraction)
@@ -271,7 +272,7 @@ def optimise_batch(
 
     with torch.no_grad():
         final = {t: LOSS_TERMS[t](state, inputs) for t in LOSS_CONFIGS[loss]}
-        final_total = sum(weights[t] * final[t] for t in LOSS_CONFIGS[loss])
+        final_total = cast(torch.Tensor, sum(weights[t] * final[t] for t in LOSS_CONFIGS[loss]))
         dr, daz = reprojection_residuals(state, inputs)
         regression = _regression_summary(state, inputs, problem, config) if mlp is not None else None
     if regression is not None and regression_without_pe:
@@ -396,7 +397,7 @@ def calibrate(
         for i, (name, s) in enumerate(zip(("roll", "pitch", "yaw", "x", "y", "z"), uncertainty.std))
         if name in uncertainty.poorly_constrained
     ]
-    extras = {
+    extras: dict[str, Any] = {
         "range_offset_m": float(fit.range_offset_m[0]) if config.estimate_range_offset else None,
         "num_samples_used": int(fit.num_samples[0]),
         "stages": [{"fit": w, "terms": list(t), "iterations": n} for w, t, n in stage_plan(fit.loss, config)],

@@ -73,7 +73,7 @@ def _calibrate_with_bar(problem: Any, names: list[str], calib: Any, mc: Any) -> 
                     bar.update(_t, completed=done)
 
             results[name] = calibrate_with_uncertainty(
-                problem, cfg, mc, progress=lambda d, n, _t=task: bar.update(_t, completed=d, total=n),
+                problem, cfg, mc, progress=lambda d, n, _t=task: bar.update(_t, completed=d, total=n),  # type: ignore[misc]  # mypy cannot infer a lambda with a default argument
                 mc_progress=mc_progress)
             bar.remove_task(task)
     return results

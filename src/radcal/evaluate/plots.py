@@ -86,7 +86,7 @@ def plot_reprojection_histograms(ax: Axes, errors_m: Mapping[str, ArrayLike], bi
     hi = max(float(np.percentile(v, 99)) for v in finite.values())
     edges = np.linspace(0.0, max(hi, 1e-3) * 1.05, bins + 1)
     for name, e in finite.items():
-        ax.hist(np.clip(e, 0, edges[-1]), bins=edges, histtype="step", linewidth=1.8, color=colour_of(name),
+        ax.hist(np.clip(e, 0, edges[-1]), bins=edges, histtype="step", linewidth=1.8, color=colour_of(name),  # type: ignore[arg-type]  # matplotlib's stub: bins may be any array of edges
                 label=f"{name} (median {np.median(e):.1f} cm)")
     ax.set_xlabel("reprojection error (cm)")
     ax.set_ylabel("observations")
@@ -203,7 +203,7 @@ def plot_regression_examples(ax: Axes, examples: Sequence[Mapping[str, Any]] | N
         ax.plot(xs, predicted[order], color=colour, lw=1.5, label=f"obs {ex.get('obs_id', k)}")
         offset = float(xs.max()) + (xs.max() - xs.min()) * 0.15 + 1.0
     what = {"distance_m": "distance from the radar's target centre (m)", "elevation_deg": "elevation (deg)"}
-    ax.set_xlabel(f"{what[keys.pop()]}, one group per target" if len(keys) == 1 and None not in keys
+    ax.set_xlabel(f"{what[keys.pop()]}, one group per target" if len(keys) == 1 and None not in keys  # type: ignore[index]  # None not in keys (checked)
                   else "samples around each target (ordered)")
     ax.set_ylabel("energy")
     ax.set_title(title + "\n(dots measured, lines predicted)", fontsize=10)
@@ -231,8 +231,8 @@ def plot_regression_error_histograms(ax: Axes, errors: Mapping[str, ArrayLike] |
         colour = colours.get(k, _EXTRA_COLOURS[i % len(_EXTRA_COLOURS)])
         budget = f", {iterations[k]} it." if iterations and k in iterations else ""
         median = float(np.median(v))
-        ax.hist(np.clip(v, 0.0, hi), bins=edges, histtype="stepfilled", alpha=0.25, color=colour)
-        ax.hist(np.clip(v, 0.0, hi), bins=edges, histtype="step", lw=1.8, color=colour,
+        ax.hist(np.clip(v, 0.0, hi), bins=edges, histtype="stepfilled", alpha=0.25, color=colour)  # type: ignore[arg-type]  # matplotlib's stub: bins may be any array of edges
+        ax.hist(np.clip(v, 0.0, hi), bins=edges, histtype="step", lw=1.8, color=colour,  # type: ignore[arg-type]  # matplotlib's stub: bins may be any array of edges
                 label=f"{labels.get(k, k)}{budget}: median {median:.2f}")
         ax.axvline(median, color=colour, ls="--", lw=1.4)
     ax.set_xlabel("|predicted minus measured energy| (raw units; dashed: medians)")

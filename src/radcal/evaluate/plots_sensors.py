@@ -86,7 +86,7 @@ def plot_dataset_timeline(
         stamps = [s for s in (radar_us[k], lidar_us[k]) if len(s)]
         t0 = min(int(s[0]) for s in stamps) if stamps else 0
         if imu_span_us is not None and imu_span_us[k] is not None:
-            a, b = imu_span_us[k]
+            a, b = imu_span_us[k]  # type: ignore[misc]  # not None (the line above); mypy does not narrow an index
             ax.plot([(a - t0) * 1e-6, (b - t0) * 1e-6], [k, k], color="0.8", linewidth=8, solid_capstyle="butt",
                     label="IMU" if k == 0 else None)
         ax.plot((np.asarray(radar_us[k]) - t0) * 1e-6, np.full(len(radar_us[k]), k + 0.15), "|", color="tab:red",

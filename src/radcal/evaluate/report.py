@@ -149,9 +149,9 @@ def table_one(inp: ReportInput) -> dict[str, list[dict[str, Any]]]:
         std, lo, hi, source = _std_of(inp.results[n])
         if std is None:
             continue
-        poorly = set(inp.results[n].uncertainty.poorly_constrained) if inp.results[n].uncertainty else set()
+        poorly = set(inp.results[n].uncertainty.poorly_constrained) if inp.results[n].uncertainty else set()  # type: ignore[union-attr]  # checked in the same line
         uncertainty.append({"config": n, "source": source, **_param_dict(std),
-                            "ci95_low": _param_dict(lo), "ci95_high": _param_dict(hi),
+                            "ci95_low": _param_dict(lo), "ci95_high": _param_dict(hi),  # type: ignore[arg-type]  # lo and hi are set where std is
                             "poorly_constrained": sorted(poorly)})
         # the other estimates the result keeps (curvature beside Monte Carlo), so they can be compared
         for key, other in (inp.results[n].extras.get("uncertainties") or {}).items():
@@ -204,7 +204,7 @@ def residual_table(inp: ReportInput, name: str, limit: int = WORST_ROWS) -> list
     check = metrics.elevation_check(inp.problem, res.T_radar_lidar)
     order = np.argsort(-err, kind="stable")[:limit]
     rejected = {int(r["obs_id"]) for r in rejected_table(inp, name)}
-    out = []
+    out: list[dict[str, Any]] = []
     for j in order:
         k = int(rows[j])
         out.append({

@@ -51,7 +51,7 @@ def predict_polar(T_radar_lidar: FloatArray, T_lidar_target: FloatArray) -> tupl
     return float(r[0]), float(az[0]), float(el[0])
 
 
-def _db(value: NDArray) -> FloatArray:
+def _db(value: NDArray | float) -> FloatArray:
     """Power in dB of a Navtech value (20 log10 of power counts, so half-dB steps)."""
     return np.asarray(value, dtype=np.float64) / 2.0
 
@@ -180,7 +180,7 @@ def _extend_rows(scan: RadarScan, rows: NDArray[np.int64]) -> NDArray[np.int64]:
     return np.concatenate([[order[(first - 1) % n]], rows, [order[(last + 1) % n]]]).astype(np.int64)
 
 
-def _second_peak_db(masked: FloatArray, i: int, j: int, config: RadarDetectConfig) -> float | None:
+def _second_peak_db(masked: FloatArray, i: int | np.integer, j: int | np.integer, config: RadarDetectConfig) -> float | None:
     """Strongest above-threshold cell outside the main return's own lobe (range and azimuth)."""
     m = masked.copy()
     gr = config.ambiguity_guard_bins
@@ -202,7 +202,7 @@ def detect_in_scans(
     rejected: list[Rejection] = []
     for scan in scans:
         r = detect_return(scan, range_m, azimuth_rad, config)
-        (found if isinstance(r, RadarReturn) else rejected).append(r)
+        (found if isinstance(r, RadarReturn) else rejected).append(r)  # type: ignore[arg-type]  # the list is picked by r's type
     if not found:
         return None, found, rejected
     med_r = float(np.median([f.range_m for f in found]))
@@ -215,7 +215,7 @@ def detect_in_scans(
     if not agree:  # two scans' detections far apart (a stripe, a ghost): the median lies between them
         spread = ", ".join(f"{f.range_m:.2f} m" for f in found)
         return None, [], [*rejected, Rejection("ambiguous", f"the stop's {len(found)} detections disagree ({spread})")]
-    r = float(np.mean([f.range_m for f in agree]))
+    r = float(np.mean([f.range_m for f in agree]))  # type: ignore[assignment]  # r now the mean range (m)
     az = float(wrap_angle(med_a + np.mean([wrap_angle(f.azimuth_rad - med_a) for f in agree])))
     best = max(agree, key=lambda f: f.snr_db)
-    return RadarReturn(r, az, best.peak_value, best.snr_db, best.row, best.bin), agree, rejected
+    return RadarReturn(r, az, best.peak_value, best.snr_db, best.row, best.bin), agree, rejected  # type: ignore[arg-type]  # r: the float above

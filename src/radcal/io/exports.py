@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 import numpy as np
 import yaml
@@ -171,7 +171,7 @@ def write_exports(
     Refuses to overwrite earlier exports unless force.
     """
     result = result_or_T if isinstance(result_or_T, CalibrationResult) else None
-    T = check_transform(result.T_radar_lidar if result is not None else result_or_T, "T_radar_lidar")
+    T = check_transform(result.T_radar_lidar if result is not None else cast(ArrayLike, result_or_T), "T_radar_lidar")
     if uncertainty is None and result is not None:
         uncertainty = result.uncertainty
     for name in (parent_frame, child_frame):

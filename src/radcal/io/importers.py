@@ -421,7 +421,7 @@ def import_ouster(
     require_given(dataset_keys, False, capture)  # before the capture is decoded
     frames, (rows, columns) = read_ouster(capture, metadata)
     summary = _write(
-        Path(out), [], [(f.timestamp_us, lambda f=f: f) for f in frames], {}, ["x", "y", "z", "intensity", "ring", "time"],
+        Path(out), [], [(f.timestamp_us, lambda f=f: f) for f in frames], {}, ["x", "y", "z", "intensity", "ring", "time"],  # type: ignore[misc]  # mypy cannot infer a lambda with a default argument
         None, str(capture), force, progress, dataset_keys,
     )
     summary.notes.append(f"{len(frames)} frames of {rows} x {columns} (beams x columns)")
@@ -430,7 +430,8 @@ def import_ouster(
 
 def import_dataset(kind: str, path: str | Path, out: str | Path, **options: Any) -> ImportSummary:
     """Dispatch on `kind` (one of KINDS)."""
-    importers = {"boreas": import_boreas, "oxford": import_oxford, "radiate": import_radiate, "ouster": import_ouster}
+    importers: dict[str, Callable[..., ImportSummary]] = {
+        "boreas": import_boreas, "oxford": import_oxford, "radiate": import_radiate, "ouster": import_ouster}
     if kind not in importers:
         raise DatasetError(f"unknown dataset kind '{kind}' (known: {', '.join(KINDS)})")
     if not Path(path).exists():

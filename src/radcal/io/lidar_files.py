@@ -412,7 +412,7 @@ def lidar_frame_to_records(frame: LidarFrame, fields: Sequence[str] = DEFAULT_BI
     for name in fields:
         key = canonical_field(name)
         if key in ("x", "y", "z"):
-            values = frame.xyz[:, "xyz".index(key)]
+            values: NDArray[np.generic] | None = frame.xyz[:, "xyz".index(key)]
         elif key == "intensity":
             values = frame.intensity
         elif key == "ring":

@@ -392,7 +392,7 @@ def _import_one(
             summary.count(scene_name(index), "imu", len(data.t_us))
     for index, samples in odometry.items():
         if scene_name(index) in summary.scenes:
-            data = odometry_from_samples(samples)
-            write_text_atomic(writer.root / scene_name(index) / "odometry.csv", odometry_to_csv(data))
+            data = odometry_from_samples(samples)  # type: ignore[assignment]  # data reused for the odometry
+            write_text_atomic(writer.root / scene_name(index) / "odometry.csv", odometry_to_csv(data))  # type: ignore[arg-type]  # OdometryData (line above)
             summary.count(scene_name(index), "odometry", len(data.t_us))
     return scene_offset + last_scene + 1

@@ -250,7 +250,7 @@ def lidar_frame_from_pointcloud2(msg: Any, source: str = "point cloud") -> Lidar
     axes = [_first_field(names, (a,)) for a in ("x", "y", "z")]
     if None in axes:
         raise SensorFileError(f"{source}: point cloud has no x, y, z fields (fields: {', '.join(names) or 'none'})")
-    xyz = np.stack([points[a].astype(np.float64) for a in axes], axis=1)  # type: ignore[index]
+    xyz = np.stack([points[a].astype(np.float64) for a in axes], axis=1)
     keep = np.all(np.isfinite(xyz), axis=1) & np.any(xyz != 0.0, axis=1)
     if not np.any(keep):
         raise SensorFileError(f"{source}: point cloud holds no valid point ({len(xyz)} points, all NaN or zero)")

@@ -75,7 +75,7 @@ def normalize_msgtype(msgtype: str) -> str:
 
 def stamp_to_us(stamp: Any) -> int:
     """A builtin_interfaces/Time (sec, nanosec) or ROS 1 time (sec, nsec) in integer microseconds."""
-    nanosec = getattr(stamp, "nanosec", None)
+    nanosec: Any = getattr(stamp, "nanosec", None)
     if nanosec is None:
         nanosec = getattr(stamp, "nsec", 0)
     return int(stamp.sec) * 1_000_000 + int(nanosec) // 1000

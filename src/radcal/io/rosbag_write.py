@@ -95,6 +95,7 @@ def radar_config_msg(store: Any, config: RadarConfig, t_us: int, ros2: bool) -> 
 
 def pointcloud2_msg(store: Any, frame: LidarFrame, ros2: bool, layout: str = "ouster", frame_id: str = "lidar") -> Any:
     """sensor_msgs/PointCloud2 of a frame in the Ouster or Velodyne driver's field layout (one row)."""
+    fields: tuple[tuple[str, str, int], ...]
     fields, point_step = OUSTER_LAYOUT if layout == "ouster" else VELODYNE_LAYOUT
     # Only the fields the frame has (the driver's offsets kept): a zero ring or time column would
     # read back as data. Ouster's reflectivity and ambient go with intensity.
@@ -155,16 +156,16 @@ def _open_writer(path: Path, fmt: BagFormat) -> Any:
         from rosbags.rosbag1 import Writer
 
         return Writer(path)
-    from rosbags.rosbag2 import Writer
+    from rosbags.rosbag2 import Writer  # type: ignore[assignment]  # rosbag1's or rosbag2's Writer, one per branch
 
     try:
-        from rosbags.rosbag2 import StoragePlugin  # rosbags >= 0.10
+        from rosbags.rosbag2 import StoragePlugin  # type: ignore[attr-defined, unused-ignore]  # rosbags >= 0.10
     except ImportError:
         if fmt == "mcap":
             raise MissingDependencyError("writing MCAP bags needs rosbags >= 0.10: pip install 'rosbags>=0.10'") from None
         return Writer(path)
     plugin = StoragePlugin.MCAP if fmt == "mcap" else StoragePlugin.SQLITE3
-    return Writer(path, version=9, storage_plugin=plugin)
+    return Writer(path, version=9, storage_plugin=plugin)  # type: ignore[call-arg, unused-ignore]  # rosbags >= 0.10 only
 
 
 def write_bag(

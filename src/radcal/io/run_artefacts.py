@@ -73,7 +73,7 @@ def _save_npy(tmp: Path, array: np.ndarray) -> None:
 def save_maps(folder: Path, maps: dict[str, SceneMap]) -> None:
     doc = {}
     for scene, m in maps.items():
-        write_with_atomic(folder / f"{scene}.npy", lambda tmp, m=m: _save_npy(tmp, m.points))
+        write_with_atomic(folder / f"{scene}.npy", lambda tmp, m=m: _save_npy(tmp, m.points))  # type: ignore[misc]  # mypy cannot infer a lambda with a default argument
         doc[scene] = {
             "stop_index": list(m.stop_index),
             "T_scene_lidar": [_mat(T) for T in m.T_scene_lidar],

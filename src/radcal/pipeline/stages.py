@@ -42,7 +42,7 @@ def stage_stops(dataset: Any, config: RunConfig, progress: Progress = noop) -> d
 
         out[scene] = find_stops(
             scene, dataset.load_imu(scene), dataset.radar_timestamps(scene), span,
-            dataset.lidar_timestamps(scene), lambda t, scene=scene: dataset.load_lidar(scene, t), config.stops,
+            dataset.lidar_timestamps(scene), lambda t, scene=scene: dataset.load_lidar(scene, t), config.stops,  # type: ignore[misc]  # mypy cannot infer a lambda with a default argument
         )  # fmt: skip
     if not any(r.stops for r in out.values()):
         if all(r.method == "lidar" for r in out.values()):  # no scene has an IMU: the lidar was the only motion information

@@ -111,7 +111,7 @@ def _load_radar(folder: Path) -> RadarStageResult:
 def _radar_summary(ctx: StageContext, r: RadarStageResult) -> RadarSummary:
     n, k = len(r.detections), r.problem.num_observations
     warnings = [f"radar: {n - k} of {n} target sightings without a usable return"] if k < n else []
-    return RadarSummary(k, n, len(r.problem.sample_energy), warnings + st.unseen_targets(r.detections))
+    return RadarSummary(k, n, len(r.problem.sample_energy), warnings + st.unseen_targets(r.detections))  # type: ignore[arg-type]  # the radar stage's problem has sample energy
 
 
 def _save_result(ctx: StageContext, result: Any) -> Any:

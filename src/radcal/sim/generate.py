@@ -60,7 +60,7 @@ def initial_guess(cfg: SimConfig, seed: int) -> InitialGuess:
     m = cfg.mount
     rpy = tuple(round(float(v + s * m.guess_error_deg), 9) for v, s in zip(m.rpy_deg, signs[:3]))
     xyz = tuple(round(float(v + s * m.guess_error_m), 9) for v, s in zip(m.xyz_m, signs[3:]))
-    return InitialGuess(xyz_m=xyz, rpy_deg=rpy)  # type: ignore[arg-type]
+    return InitialGuess(xyz_m=xyz, rpy_deg=rpy)
 
 
 def dataset_config(cfg: SimConfig, seed: int) -> DatasetConfig:
@@ -287,8 +287,8 @@ def simulate_problem(
                 T_meas[:3, :3] = T_lt[:3, :3] @ dR
                 T_meas[:3, 3] = c + r_noise.normal(0.0, pspec.target_position_noise_m, 3)
                 obs_row = len(rows["scene"])
-                rows["scene"].append(name), rows["stop"].append(stop_index), rows["target"].append(t_index)
-                rows["T"].append(T_meas), rows["range"].append(range_m), rows["az"].append(az_m)
+                rows["scene"].append(name), rows["stop"].append(stop_index), rows["target"].append(t_index)  # type: ignore[func-returns-value]  # a row of appends
+                rows["T"].append(T_meas), rows["range"].append(range_m), rows["az"].append(az_m)  # type: ignore[func-returns-value]  # a row of appends
                 # samples: the scan's cells within sample_radius of the measured centre
                 centre = np.array([range_m * np.cos(az_m), range_m * np.sin(az_m)])
                 half_rows = int(np.ceil(pspec.sample_radius_m / max(range_m - pspec.sample_radius_m, 0.3) / (2 * np.pi / A))) + 1

@@ -50,8 +50,8 @@ class LidarSimulator:
         self._reflectivity = np.array(list(MATERIALS.values()))[mesh.material]
         self._rc = o3d.t.geometry.RaycastingScene()
         tmesh = o3d.t.geometry.TriangleMesh()
-        tmesh.vertex.positions = o3d.core.Tensor(mesh.vertices.astype(np.float32))
-        tmesh.triangle.indices = o3d.core.Tensor(mesh.triangles.astype(np.int32))
+        tmesh.vertex.positions = o3d.core.Tensor(mesh.vertices.astype(np.float32))  # type: ignore[call-overload]  # open3d's stub lacks Tensor(ndarray)
+        tmesh.triangle.indices = o3d.core.Tensor(mesh.triangles.astype(np.int32))  # type: ignore[call-overload]  # open3d's stub lacks Tensor(ndarray)
         self._rc.add_triangles(tmesh)
         self._o3d = o3d
         beams = np.arange(0, 128, spec.beam_stride)
@@ -69,7 +69,7 @@ class LidarSimulator:
     def cast(self, origins: FloatArray, directions: FloatArray) -> tuple[FloatArray, NDArray[np.int64], FloatArray]:
         """Ray cast (N, 3) origins and unit directions: (t_hit, triangle id, normals)."""
         rays = np.concatenate([origins, directions], axis=1).astype(np.float32)
-        ans = self._rc.cast_rays(self._o3d.core.Tensor(rays))
+        ans = self._rc.cast_rays(self._o3d.core.Tensor(rays))  # type: ignore[call-overload]  # open3d's stub lacks Tensor(ndarray)
         return (
             ans["t_hit"].numpy().astype(np.float64),
             ans["primitive_ids"].numpy().astype(np.int64),
@@ -78,7 +78,7 @@ class LidarSimulator:
 
     def distance_to_surfaces(self, points_scene: FloatArray) -> FloatArray:
         """Unsigned distance (N,) from scene points to the nearest mesh surface (for tests)."""
-        q = self._o3d.core.Tensor(np.asarray(points_scene, dtype=np.float32))
+        q = self._o3d.core.Tensor(np.asarray(points_scene, dtype=np.float32))  # type: ignore[call-overload]  # open3d's stub lacks Tensor(ndarray)
         return self._rc.compute_distance(q).numpy().astype(np.float64)
 
     def frame(self, T_scene_lidar_columns: FloatArray, timestamp_us: int, rng: np.random.Generator) -> LidarFrame:

@@ -72,7 +72,7 @@ class RadarModelSpec(StrictModel):
     rcs_floor_db: float = Field(-20.0, le=0)  # reflector RCS between lobes, relative to peak
     # Held-out physics (radcal.sim.rcs_po, radcal.sim.target_returns), all off by default:
     rcs_model: Literal["lobes", "physical_optics"] = "lobes"  # lobes: targets.reflector_rcs_m2
-    rcs_bounces: list[Literal[1, 2, 3]] = Field(default_factory=lambda: [1, 2, 3])  # physical_optics: plates, dihedrals, cups
+    rcs_bounces: list[Literal[1, 2, 3]] = Field(default_factory=lambda: [1, 2, 3])  # type: ignore[arg-type]  # mypy reads [1, 2, 3] as list[int]; physical_optics: plates, dihedrals, cups
     polarisation: Literal["horizontal", "vertical"] = "horizontal"  # linear, fixed in the radar frame
     target_gain_spread_db: float = Field(0.0, ge=0)  # per-reflector gain offset, N(0, this) dB, per seed
     ground: GroundSpec = Field(default_factory=GroundSpec)

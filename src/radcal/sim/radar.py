@@ -26,6 +26,7 @@ saturating at 127.5 dB. The real Oxford scans take exactly these values (0, 6, 9
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -43,7 +44,7 @@ FloatArray = NDArray[np.float64]
 # --- antenna patterns (pluggable) ---------------------------------------------------------------
 
 
-def range_psf(x_native: FloatArray, window: str = "hann") -> FloatArray:
+def range_psf(x_native: NDArray[np.floating], window: str = "hann") -> FloatArray:
     """Amplitude (1 at 0) of the range response at x native resolution cells (c / 2B) off the peak."""
     x = np.asarray(x_native, dtype=float)
     if window == "rect":
@@ -191,7 +192,7 @@ class RadarSimulator:
         if not spec.azimuth_smear:
             return pattern_gain(spec.azimuth_pattern, daz_rad) ** 2
         step = 2.0 * np.pi / spec.num_azimuths
-        return sum(pattern_gain(spec.azimuth_pattern, daz_rad + f * step) ** 2 for f in (-1 / 3, 0.0, 1 / 3)) / 3.0
+        return cast(FloatArray, sum(pattern_gain(spec.azimuth_pattern, daz_rad + f * step) ** 2 for f in (-1 / 3, 0.0, 1 / 3)) / 3.0)
 
     def point_returns(self, T_rows: FloatArray, *, targets: bool = True) -> PointReturns:
         """Every coherent return of one scan (rows posed by T_rows)."""
@@ -294,8 +295,8 @@ class RadarSimulator:
             vals.append(val[ok])
         flat = np.concatenate(flats)
         val = np.concatenate(vals)
-        field_re = np.bincount(flat, weights=val.real, minlength=A * B)
-        field_im = np.bincount(flat, weights=val.imag, minlength=A * B)
+        field_re = np.bincount(flat, weights=val.real, minlength=A * B)  # type: ignore[assignment]  # bincount with weights is float64
+        field_im = np.bincount(flat, weights=val.imag, minlength=A * B)  # type: ignore[assignment]  # (as above)
         return (field_re + 1j * field_im).reshape(A, B)
 
     _PSF_STEPS = 512  # table samples per native cell: the table's error is far under the noise
@@ -372,7 +373,9 @@ class RadarSimulator:
         ground = self.k_counts * sigma0 * area * self._elevation_two_way_lookup(el) / r**4
         return mean + np.where(on_ground, ground, 0.0)
 
-    def distributed_field(self, mean_power: FloatArray, rng: np.random.Generator) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+    def distributed_field(
+        self, mean_power: float | NDArray[np.floating], rng: np.random.Generator
+    ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
         """Real and imaginary parts (A, B) of a complex Gaussian field with the given mean power.
 
         White noise is filtered by the range window (as a real receiver's noise passes the same
@@ -448,7 +451,7 @@ class RadarSimulator:
 _ENCODE_LUT = np.clip(np.rint(20.0 * np.log10(np.maximum(np.arange(65536), 1.0))), 0, 255).astype(np.float32)
 
 
-def navtech_encode(power_counts: FloatArray) -> NDArray[np.float32]:
+def navtech_encode(power_counts: NDArray[np.floating]) -> NDArray[np.float32]:
     """uint8-valued power: round(20 log10(round(P))) clipped to 0..255 (half-dB steps of power)."""
     n = np.rint(np.asarray(power_counts))
     big = n >= 65535  # 96 dB and up: the table ends there, compute those few directly

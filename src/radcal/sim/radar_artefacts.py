@@ -51,8 +51,8 @@ class RadarOcclusion:
         self._rc = None
         if verts:
             self._rc = o3d.t.geometry.RaycastingScene()
-            self._rc.add_triangles(o3d.core.Tensor(np.concatenate(verts).astype(np.float32)),
-                                   o3d.core.Tensor(np.concatenate(tris).astype(np.uint32)))  # fmt: skip
+            self._rc.add_triangles(o3d.core.Tensor(np.concatenate(verts).astype(np.float32)),  # type: ignore[call-overload]  # open3d's stub lacks Tensor(ndarray)
+                                   o3d.core.Tensor(np.concatenate(tris).astype(np.uint32)))  # type: ignore[call-overload]  # fmt: skip
 
     def visible(self, origin: FloatArray, xyz: FloatArray, margin_m: float = 0.15) -> NDArray[np.bool_]:
         """(N,) True where nothing blocking lies between origin (3,) and the points (N, 3)."""
@@ -64,7 +64,7 @@ class RadarOcclusion:
         d = xyz - origin
         dist = np.linalg.norm(d, axis=1)
         rays = np.concatenate([np.broadcast_to(origin, d.shape), d / np.maximum(dist, 1e-9)[:, None]], 1)
-        t_hit = self._rc.cast_rays(o3d.core.Tensor(rays.astype(np.float32)))["t_hit"].numpy()
+        t_hit = self._rc.cast_rays(o3d.core.Tensor(rays.astype(np.float32)))["t_hit"].numpy()  # type: ignore[call-overload]  # open3d's stub lacks Tensor(ndarray)
         return ~(t_hit < dist - margin_m)  # a scatterer on a wall's face is not behind it
 
 

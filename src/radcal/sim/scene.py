@@ -12,7 +12,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from numpy.typing import NDArray
+from numpy.typing import ArrayLike, NDArray
 
 from radcal.sim.presets import SimConfig
 from radcal.sim.targets import box_mesh, reflector_mesh, target_transform
@@ -75,7 +75,7 @@ class Trajectory:
     def end_s(self) -> float:
         return float(self.t0_s[-1] + self.duration_s[-1])
 
-    def _profile(self, t_s: FloatArray) -> tuple[NDArray[np.int64], FloatArray, FloatArray, FloatArray]:
+    def _profile(self, t_s: NDArray[np.floating]) -> tuple[NDArray[np.int64], FloatArray, FloatArray, FloatArray]:
         """Segment index and normalised progress u, du/dt, d2u/dt2 at times t_s."""
         t = np.clip(np.asarray(t_s, dtype=float), 0.0, self.end_s)
         k = np.clip(np.searchsorted(self.t0_s, t, side="right") - 1, 0, len(self.t0_s) - 1)
@@ -92,7 +92,7 @@ class Trajectory:
         ddu = np.where(up, a, np.where(down, -a, 0.0))
         return k, np.clip(u, 0.0, 1.0), du, ddu
 
-    def planar(self, t_s: FloatArray) -> dict[str, FloatArray]:
+    def planar(self, t_s: NDArray[np.floating]) -> dict[str, FloatArray]:
         """xy (N, 2), yaw (N,), their first and second time derivatives at times t_s."""
         k, u, du, ddu = self._profile(t_s)
         dxy = self.xy1[k] - self.xy0[k]
@@ -156,7 +156,7 @@ def _mesh(vertices: FloatArray, triangles: NDArray[np.int32], material: str | ND
     return Mesh(np.asarray(vertices, dtype=float), np.asarray(triangles, dtype=np.int32), mat)
 
 
-def _transform_vertices(v: FloatArray, yaw: float, xyz: FloatArray) -> FloatArray:
+def _transform_vertices(v: FloatArray, yaw: float, xyz: ArrayLike) -> FloatArray:
     c, s = np.cos(yaw), np.sin(yaw)
     R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
     return v @ R.T + np.asarray(xyz, dtype=float)
@@ -183,7 +183,7 @@ def _ellipsoid(radii: FloatArray, n_lat: int = 6, n_lon: int = 10) -> tuple[Floa
         for lo in lon:
             v.append([np.cos(la) * np.cos(lo), np.cos(la) * np.sin(lo), np.sin(la)])
     v.append([0, 0, 1.0])
-    v = np.asarray(v) * np.asarray(radii)
+    v = np.asarray(v) * np.asarray(radii)  # type: ignore[assignment]  # the vertex list as an array
     tris = []
     top = len(v) - 1
     for j in range(n_lon):
@@ -196,7 +196,7 @@ def _ellipsoid(radii: FloatArray, n_lat: int = 6, n_lon: int = 10) -> tuple[Floa
     base = 1 + (n_lat - 2) * n_lon
     for j in range(n_lon):
         tris.append([top, base + j, base + (j + 1) % n_lon])
-    return v, np.asarray(tris, dtype=np.int32)
+    return v, np.asarray(tris, dtype=np.int32)  # type: ignore[return-value]  # v is the array (line above the loop)
 
 
 def _surface_points(
@@ -299,7 +299,7 @@ def _add_target(meshes: list[Mesh], sc: _ScatterBuilder, T_scene_target: FloatAr
 def _place_targets(cfg: SimConfig, rng: np.random.Generator) -> FloatArray:
     s = cfg.scene
     lo, hi = s.target_height_m
-    xyz = []
+    xyz: list[FloatArray] = []
     for _k in range(s.targets):
         for _ in range(1000):
             r = s.target_spread_m * np.sqrt(rng.uniform())
@@ -369,12 +369,12 @@ def _make_trajectory(cfg: SimConfig, stop_poses: FloatArray, rng: np.random.Gene
         a, b = waypoints[i], waypoints[i + 1]
         dyaw = float(np.angle(np.exp(1j * (b[2] - a[2]))))  # turn the short way
         T = _segment_duration(cfg, float(np.linalg.norm(b[:2] - a[:2])), dyaw)
-        t0.append(t), dur.append(T), xy0.append(a[:2]), xy1.append(b[:2]), yaw0.append(a[2]), yaw1.append(a[2] + dyaw)
+        t0.append(t), dur.append(T), xy0.append(a[:2]), xy1.append(b[:2]), yaw0.append(a[2]), yaw1.append(a[2] + dyaw)  # type: ignore[func-returns-value]  # a row of appends
         waypoints[i + 1] = np.array([b[0], b[1], a[2] + dyaw])
         t += T
         if i < len(waypoints) - 2:  # a stop at waypoint i + 1
             p = waypoints[i + 1]
-            t0.append(t), dur.append(m.stop_duration_s), xy0.append(p[:2]), xy1.append(p[:2]), yaw0.append(p[2]), yaw1.append(p[2])
+            t0.append(t), dur.append(m.stop_duration_s), xy0.append(p[:2]), xy1.append(p[:2]), yaw0.append(p[2]), yaw1.append(p[2])  # type: ignore[func-returns-value]  # a row of appends
             stops.append((t, t + m.stop_duration_s))
             t += m.stop_duration_s
     return Trajectory(
@@ -428,8 +428,8 @@ def build_scene(cfg: SimConfig, name: str, rng: np.random.Generator) -> Scene:
         obstacles.append((T[:2, 3], 0.5))
     # Radar-only texture of a real yard (no mesh: too small for the lidar to matter).
     n = s.ground_scatterers
-    r = s.extent_m * np.sqrt(rng.uniform(size=n))
-    a = rng.uniform(0, 2 * np.pi, n)
+    r = s.extent_m * np.sqrt(rng.uniform(size=n))  # type: ignore[assignment]  # r, a reused for the ground scatterers
+    a = rng.uniform(0, 2 * np.pi, n)  # type: ignore[assignment]  # (arrays now)
     sc.add(np.c_[r * np.cos(a), r * np.sin(a), rng.uniform(0.0, 0.3, n)], rng.exponential(s.ground_scatterer_rcs_m2, n))
 
     stop_poses = _place_stops(cfg, targets_xyz, obstacles, rng)

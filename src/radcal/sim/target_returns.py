@@ -99,7 +99,7 @@ def target_returns(sim: RadarSimulator, T_rows: FloatArray) -> list[tuple[NDArra
     R_target, z_radar = T_t[k, :3, :3], T_rows[rows, :3, 2]
     direct = sim._legs(T_rows, rows, centres[k])
     u_direct = direct["to_radar"]
-    legs = {"direct": (direct, u_direct, None)}
+    legs: dict[str, tuple[dict[str, FloatArray], FloatArray, NDArray[np.complex128] | None]] = {"direct": (direct, u_direct, None)}
     if spec.ground.kind == "two_ray":
         image = sim._legs(T_rows, rows, centres[k] * _MIRROR)
         # the ray from the target to the ground heads for the radar's image: the image leg's

@@ -86,7 +86,7 @@ def init_beam(theta: np.ndarray, layout: EnergyLayout, data: EnergyData, cfg: En
     sl = layout.slices()
     with torch.no_grad():
         rng, _, el = geometry(torch.as_tensor(theta), data)
-    el = el.numpy()
+    el = el.numpy()  # type: ignore[assignment]  # el as numpy from here on
     v = np.zeros(len(el), dtype=bool)
     v[data.valid.numpy()] = True
     y = data.peak_db.numpy() + 10.0 * cfg.range_exponent * np.log10(rng.numpy())

@@ -119,7 +119,7 @@ def _uncertainty(fit: EnergyFit, config: CalibConfig, too_few: bool) -> tuple[Un
     T = fit.T_radar_lidar
     cov, std, weak_notes, disagree = honest_covariance(fit)
     est = np.concatenate([transform_to_xyz_rpy(T)[1], T[:3, 3]])
-    poorly = [n for n in PARAMETER_NAMES if n in weak_parameters(std, config) or n in disagree]
+    poorly: list[str] | tuple[str, ...] = [n for n in PARAMETER_NAMES if n in weak_parameters(std, config) or n in disagree]
     if not fit.used_energy:  # reprojection alone: its curvature overstates roll, pitch and z
         for name in ("roll", "pitch", "z"):
             weak_notes[name] = FALLBACK_NOTE
