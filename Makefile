@@ -21,6 +21,8 @@ demo: $(STAMP)
 	$(VENV)/bin/radcal demo --out runs/demo --force
 
 test: $(STAMP)
+	$(VENV)/bin/ruff check src tests benchmarks
+	$(VENV)/bin/mypy src/radcal
 	$(PY) -m pytest -q
 
 bench: $(STAMP)
