@@ -57,7 +57,7 @@ def format_validation_error(model: type[BaseModel], exc: ValidationError) -> str
     return "; ".join(parts)
 
 
-def validate_config(model: type[M], data: Any, source: str | Path | None = None) -> M:
+def validate_config(model: type[M], data: object, source: str | Path | None = None) -> M:
     """Validate a mapping against `model`, raising ConfigError with a readable one-line message."""
     if data is None:
         data = {}

@@ -10,12 +10,15 @@ configurations that need none (rep, rep+ray).
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import typer
 
+if TYPE_CHECKING:
+    from radcal.config import CalibConfig, MonteCarloConfig
 
-def load_calib_configs(path: Path | None) -> tuple[Any, Any]:
+
+def load_calib_configs(path: Path | None) -> tuple[CalibConfig, MonteCarloConfig]:
     """(CalibConfig, MonteCarloConfig) from a YAML with `calib:` / `monte_carlo:` sections (a run.yaml).
 
     The Monte Carlo runs only when asked for: by --monte-carlo, or by the file's own monte_carlo

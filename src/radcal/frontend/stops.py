@@ -161,9 +161,9 @@ def sensor_data_in_window(
 def find_stops(
     scene: str,
     imu: ImuData | None,
-    radar_t_us: Sequence[int],
+    radar_t_us: Sequence[int] | NDArray[np.int64],
     radar_span: Callable[[int], tuple[int, int]],
-    lidar_t_us: Sequence[int],
+    lidar_t_us: Sequence[int] | NDArray[np.int64],
     load_lidar: Callable[[int], LidarFrame],
     config: StopsConfig,
 ) -> StopsResult:

@@ -263,7 +263,7 @@ def _check_required_keys(raw: object, path: Path) -> None:
             raise ConfigError(f"missing required key '{section}.{key}' ({what}; no default is safe)", path)
 
 
-def check_finite_config(doc: Any, path: str | Path | None) -> None:
+def check_finite_config(doc: object, path: str | Path | None) -> None:
     """A NaN or infinite number anywhere in dataset.yaml's keys is a ConfigError naming its key
     (pydantic lets NaN through every unbounded float: a NaN initial guess would fail 6 s later, misleadingly)."""
     from radcal.io.plausibility import non_finite_key

@@ -30,7 +30,7 @@ MAX_FAR_SHARE = 0.01
 MAX_BAD_INTENSITY_SHARE = 0.01
 
 
-def non_finite_key(value: Any, key: str = "") -> tuple[str, float] | None:
+def non_finite_key(value: object, key: str = "") -> tuple[str, float] | None:
     """(dotted key, value) of the first NaN or infinite number in a nested mapping/list, else None."""
     if isinstance(value, dict):
         items: Any = ((f"{key}.{k}" if key else str(k), v) for k, v in value.items())
@@ -47,7 +47,7 @@ def non_finite_key(value: Any, key: str = "") -> tuple[str, float] | None:
     return None
 
 
-def extrinsic_problem(name: str, xyz_m: Any, rpy_deg: Any) -> str | None:
+def extrinsic_problem(name: str, xyz_m: Sequence[float], rpy_deg: Sequence[float]) -> str | None:
     """What makes a T_radar_lidar as given (xyz_m, rpy_deg) implausible, or None: a lever arm
     beyond MAX_LEVER_ARM_M, an angle beyond one turn."""
     distance = math.hypot(*xyz_m)  # no overflow to inf

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -21,6 +21,9 @@ from radcal.types import (
     StopsResult,
 )
 
+if TYPE_CHECKING:
+    from radcal.io.dataset import Dataset
+
 Progress = Callable[[str, str], None]
 
 
@@ -28,7 +31,7 @@ def noop(stage: str, text: str) -> None:
     pass
 
 
-def stage_stops(dataset: Any, config: RunConfig, progress: Progress = noop) -> dict[str, StopsResult]:
+def stage_stops(dataset: Dataset, config: RunConfig, progress: Progress = noop) -> dict[str, StopsResult]:
     """Static stops of every scene (radcal.frontend.stops)."""
     from radcal.frontend.stops import find_stops
 
@@ -57,7 +60,7 @@ def _middle(values: tuple[int, ...]) -> int:
     return values[len(values) // 2]
 
 
-def stage_map(dataset: Any, stops: dict[str, StopsResult], config: RunConfig, progress: Progress = noop) -> dict[str, SceneMap]:
+def stage_map(dataset: Dataset, stops: dict[str, StopsResult], config: RunConfig, progress: Progress = noop) -> dict[str, SceneMap]:
     """One registered map per scene (radcal.frontend.registration); each stop uses its middle sweep."""
     from radcal.frontend.registration import build_scene_map
 
@@ -74,7 +77,7 @@ def stage_map(dataset: Any, stops: dict[str, StopsResult], config: RunConfig, pr
     return out
 
 
-def stage_targets(dataset: Any, stops: dict[str, StopsResult], maps: dict[str, SceneMap], config: RunConfig,
+def stage_targets(dataset: Dataset, stops: dict[str, StopsResult], maps: dict[str, SceneMap], config: RunConfig,
                   progress: Progress = noop) -> dict[str, SceneTargets]:  # fmt: skip
     """Reflectors of every scene (radcal.frontend.targets), fitted on all static sweeps of its stops.
 
@@ -120,7 +123,7 @@ class _Sightings:
         self.samples_obs: list[np.ndarray] = []
 
 
-def stage_radar(dataset: Any, stops: dict[str, StopsResult], maps: dict[str, SceneMap], targets: dict[str, SceneTargets],
+def stage_radar(dataset: Dataset, stops: dict[str, StopsResult], maps: dict[str, SceneMap], targets: dict[str, SceneTargets],
                 config: RunConfig, progress: Progress = noop) -> RadarStageResult:  # fmt: skip
     """Per stop and target: the radar return near the predicted position, and the cells around it."""
     from radcal.geometry import invert_transform
