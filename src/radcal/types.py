@@ -323,7 +323,7 @@ class StageSummary:
 
     elapsed_s: float
 
-    def to_json(self) -> dict[str, Any]:
+    def to_json(self) -> dict[str, object]:
         from dataclasses import fields
 
         return {f.name: getattr(self, f.name) for f in fields(self)}  # type: ignore[arg-type]

@@ -10,7 +10,6 @@ true target centre through the true extrinsic.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -49,7 +48,7 @@ class FrontendErrors:
     observations: int = 0
     notes: list[str] = field(default_factory=list)
 
-    def summary(self) -> dict[str, Any]:
+    def summary(self) -> dict[str, object]:
         def med(x: list[float]) -> float | None:
             return float(np.median(np.abs(x))) if x else None
 

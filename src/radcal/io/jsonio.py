@@ -53,7 +53,7 @@ def uncertainty_to_dict(u: Uncertainty) -> dict[str, Any]:
     })  # fmt: skip
 
 
-def dump_json(path: Path, doc: Any) -> None:
+def dump_json(path: Path, doc: object) -> None:
     """An artefact's JSON (indent 1, no trailing newline), atomically."""
     write_text_atomic(path, json.dumps(doc, indent=1))
 

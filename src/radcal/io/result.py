@@ -64,7 +64,7 @@ def write_result(result: CalibrationResult, folder: str | Path, *, exports: bool
     return path
 
 
-def matrix_from_json(value: Any, what: str, path: Path) -> np.ndarray:
+def matrix_from_json(value: object, what: str, path: Path) -> np.ndarray:
     if isinstance(value, Mapping) and "xyz_m" in value and "rpy_deg" in value:
         return transform_from_xyz_rpy(value["xyz_m"], value["rpy_deg"])
     T = np.asarray(value, dtype=float)

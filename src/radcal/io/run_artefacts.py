@@ -15,6 +15,7 @@ moved by 1e-13 and the calibration after them by more).
 from __future__ import annotations
 
 import json
+from collections.abc import Mapping
 from dataclasses import asdict
 from pathlib import Path
 from typing import Any
@@ -147,7 +148,7 @@ def stage_done(folder: Path) -> bool:
     return (folder / STAGE_FILE).is_file()
 
 
-def write_stage_file(folder: Path, doc: dict[str, Any]) -> None:
+def write_stage_file(folder: Path, doc: Mapping[str, object]) -> None:
     dump_json(folder / STAGE_FILE, doc)
 
 
@@ -167,7 +168,7 @@ def stage_config_hash(folder: Path) -> str | None:
         return None
 
 
-def write_run_yaml(run_dir: Path, dataset_root: Path, config_doc: dict[str, Any]) -> None:
+def write_run_yaml(run_dir: Path, dataset_root: Path, config_doc: Mapping[str, object]) -> None:
     """RUN/run.yaml: the dataset's absolute path and the RunConfig used (as JSON-mode builtins)."""
     import yaml
 
