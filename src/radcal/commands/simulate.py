@@ -14,7 +14,7 @@ from typing import Any
 import typer
 
 
-def parse_overrides(items: list[str]) -> dict[str, Any]:
+def parse_overrides(items: list[str]) -> dict[str, object]:
     """`a.b=value` strings -> nested dict; the value is parsed as YAML (numbers, lists, true/false)."""
     import yaml
 

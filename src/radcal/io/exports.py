@@ -75,7 +75,7 @@ def calibration_document(
     parent: Literal["radar", "lidar"] = "radar",
     uncertainty: Uncertainty | None = None,
     result: CalibrationResult | None = None,
-) -> dict[str, Any]:
+) -> dict[str, object]:
     """The content of calibration.yaml / calibration.json."""
     T = check_transform(T_radar_lidar, "T_radar_lidar")
     T_inv = invert_transform(T)

@@ -40,7 +40,7 @@ def plain(value: Any, *, nonfinite_as_none: bool = True) -> Any:
     return value
 
 
-def uncertainty_to_dict(u: Uncertainty) -> dict[str, Any]:
+def uncertainty_to_dict(u: Uncertainty) -> dict[str, object]:
     """An Uncertainty as result.json holds it: each 6-vector by parameter name."""
     return plain({
         "source": u.source,

@@ -26,7 +26,7 @@ __all__ = ["RESULT_FORMAT", "plain", "uncertainty_to_dict", "result_to_dict", "r
 RESULT_FORMAT = "radcal-result/1"
 
 
-def result_to_dict(result: CalibrationResult) -> dict[str, Any]:
+def result_to_dict(result: CalibrationResult) -> dict[str, object]:
     extras = dict(result.extras)
     uncertainties = extras.pop("uncertainties", {})
     mc = extras.pop("monte_carlo_info", None)

@@ -193,7 +193,7 @@ def pointcloud2_dtype(msg: Any, source: str = "point cloud") -> np.dtype:
         raise SensorFileError(f"{source}: fields do not fit in point_step {point_step} ({exc})") from None
 
 
-def pointcloud2_to_array(msg: Any, source: str = "point cloud") -> NDArray[Any]:
+def pointcloud2_to_array(msg: Any, source: str = "point cloud") -> NDArray[np.void]:
     """(height * width,) structured array of a PointCloud2's points (row padding removed)."""
     dtype = pointcloud2_dtype(msg, source)
     height, width = int(msg.height), int(msg.width)
@@ -222,7 +222,7 @@ def _first_field(names: Sequence[str], candidates: Sequence[str]) -> str | None:
     return None
 
 
-def per_point_time_s(values: NDArray[Any], frame_us: int) -> NDArray[np.float64]:
+def per_point_time_s(values: NDArray[np.generic], frame_us: int) -> NDArray[np.float64]:
     """A per-point time field -> seconds after the frame's stamp.
 
     Integer fields are nanoseconds (Ouster `t`, Livox `offset_time`), float fields seconds

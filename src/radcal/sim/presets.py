@@ -176,7 +176,7 @@ def _deep_merge(base: dict[str, Any], overrides: dict[str, Any]) -> dict[str, An
     return out
 
 
-def preset_dict(preset: str) -> dict[str, Any]:
+def preset_dict(preset: str) -> dict[str, object]:
     """The preset's values that differ from the model defaults (which are the `paper` preset)."""
     if preset == "paper":
         return {"preset": "paper"}
