@@ -7,9 +7,12 @@ import logging
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from radcal.errors import MissingDependencyError, RadcalError, SensorFileError
+
+if TYPE_CHECKING:
+    from rosbags.typesys.store import Typestore
 
 log = logging.getLogger(__name__)
 
@@ -144,7 +147,7 @@ def _fielddefs(store: Any) -> dict[str, Any]:
     return dict(defs)
 
 
-def build_typestore(connections: Sequence[Any], ros2: bool) -> tuple[Any, dict[str, str]]:
+def build_typestore(connections: Sequence[Any], ros2: bool) -> tuple[Typestore, dict[str, str]]:
     """A Typestore for a bag: the bag's own definitions first, then ROS's standard types, then
     navtech_msgs from NAVTECH_MSG_DEFINITIONS; and {msgtype: why it cannot be read} for types
     still unknown.

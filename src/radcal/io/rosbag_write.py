@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
@@ -28,6 +28,9 @@ from radcal.io.rosbag_read import (
     _rosbags,
 )
 from radcal.types import ImuData, LidarFrame, RadarScan
+
+if TYPE_CHECKING:
+    from rosbags.typesys.store import Typestore
 
 BagFormat = Literal["ros1", "db3", "mcap"]
 
@@ -55,26 +58,26 @@ def _typestore(ros2: bool) -> Any:
     return store
 
 
-def _header(store: Any, t_us: int, frame_id: str, ros2: bool) -> Any:
+def _header(store: Typestore, t_us: int, frame_id: str, ros2: bool) -> Any:
     Time = store.types["builtin_interfaces/msg/Time"]
     Header = store.types["std_msgs/msg/Header"]
     stamp = Time(sec=int(t_us // 1_000_000), nanosec=int(t_us % 1_000_000) * 1000)
     return Header(stamp=stamp, frame_id=frame_id) if ros2 else Header(seq=0, stamp=stamp, frame_id=frame_id)
 
 
-def _image(store: Any, header: Any, pixels: np.ndarray) -> Any:
+def _image(store: Typestore, header: Any, pixels: np.ndarray) -> Any:
     return store.types[IMAGE](
         header=header, height=pixels.shape[0], width=pixels.shape[1], encoding="mono8", is_bigendian=0,
         step=pixels.shape[1], data=np.ascontiguousarray(pixels, dtype=np.uint8).reshape(-1),
     )
 
 
-def radar_image_msg(store: Any, scan: RadarScan, ros2: bool, frame_id: str = "radar") -> Any:
+def radar_image_msg(store: Typestore, scan: RadarScan, ros2: bool, frame_id: str = "radar") -> Any:
     """sensor_msgs/Image (mono8, Oxford layout) of a scan."""
     return _image(store, _header(store, scan.timestamp_us, frame_id, ros2), radar_scan_to_pixels(scan))
 
 
-def radar_bscan_msg(store: Any, scan: RadarScan, ros2: bool, frame_id: str = "radar", stamp_unit: str = "ns") -> Any:
+def radar_bscan_msg(store: Typestore, scan: RadarScan, ros2: bool, frame_id: str = "radar", stamp_unit: str = "ns") -> Any:
     """navtech_msgs/RadarBScanMsg of a scan (azimuth timestamps in ns or us)."""
     power = radar_scan_to_pixels(scan)[:, 11:]
     scale = 1000 if stamp_unit == "ns" else 1
@@ -85,7 +88,7 @@ def radar_bscan_msg(store: Any, scan: RadarScan, ros2: bool, frame_id: str = "ra
     )
 
 
-def radar_config_msg(store: Any, config: RadarConfig, t_us: int, ros2: bool) -> Any:
+def radar_config_msg(store: Typestore, config: RadarConfig, t_us: int, ros2: bool) -> Any:
     return store.types[RADAR_CONFIG](
         header=_header(store, t_us, "radar", ros2), azimuth_samples=config.azimuth_samples or 400,
         encoder_size=config.encoder_size or 5600, azimuth_offset=0, bin_size=float(config.range_resolution_m),
@@ -93,7 +96,7 @@ def radar_config_msg(store: Any, config: RadarConfig, t_us: int, ros2: bool) -> 
     )
 
 
-def pointcloud2_msg(store: Any, frame: LidarFrame, ros2: bool, layout: str = "ouster", frame_id: str = "lidar") -> Any:
+def pointcloud2_msg(store: Typestore, frame: LidarFrame, ros2: bool, layout: str = "ouster", frame_id: str = "lidar") -> Any:
     """sensor_msgs/PointCloud2 of a frame in the Ouster or Velodyne driver's field layout (one row)."""
     fields: tuple[tuple[str, str, int], ...]
     fields, point_step = OUSTER_LAYOUT if layout == "ouster" else VELODYNE_LAYOUT
@@ -135,7 +138,7 @@ def pointcloud2_msg(store: Any, frame: LidarFrame, ros2: bool, layout: str = "ou
     )
 
 
-def imu_msgs(store: Any, imu: ImuData, ros2: bool, frame_id: str = "imu") -> list[tuple[int, Any]]:
+def imu_msgs(store: Typestore, imu: ImuData, ros2: bool, frame_id: str = "imu") -> list[tuple[int, Any]]:
     Vector3 = store.types["geometry_msgs/msg/Vector3"]
     Quaternion = store.types["geometry_msgs/msg/Quaternion"]
     out = []
@@ -234,6 +237,6 @@ def write_dataset_bags(dataset: str | Path, folder: str | Path, fmt: BagFormat =
     return bags
 
 
-def typestore_for(fmt: BagFormat) -> Any:
+def typestore_for(fmt: BagFormat) -> Typestore:
     """The typestore write_bag uses for `fmt`, to build `extra` messages."""
     return _typestore(fmt != "ros1")
