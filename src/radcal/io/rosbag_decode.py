@@ -193,7 +193,7 @@ def pointcloud2_dtype(msg: Any, source: str = "point cloud") -> np.dtype:
         raise SensorFileError(f"{source}: fields do not fit in point_step {point_step} ({exc})") from None
 
 
-def pointcloud2_to_array(msg: Any, source: str = "point cloud") -> NDArray[Any]:
+def pointcloud2_to_array(msg: Any, source: str = "point cloud") -> NDArray[np.void]:
     """(height * width,) structured array of a PointCloud2's points (row padding removed)."""
     dtype = pointcloud2_dtype(msg, source)
     height, width = int(msg.height), int(msg.width)
@@ -222,7 +222,7 @@ def _first_field(names: Sequence[str], candidates: Sequence[str]) -> str | None:
     return None
 
 
-def per_point_time_s(values: NDArray[Any], frame_us: int) -> NDArray[np.float64]:
+def per_point_time_s(values: NDArray[np.generic], frame_us: int) -> NDArray[np.float64]:
     """A per-point time field -> seconds after the frame's stamp.
 
     Integer fields are nanoseconds (Ouster `t`, Livox `offset_time`), float fields seconds
@@ -250,7 +250,7 @@ def lidar_frame_from_pointcloud2(msg: Any, source: str = "point cloud") -> Lidar
     axes = [_first_field(names, (a,)) for a in ("x", "y", "z")]
     if None in axes:
         raise SensorFileError(f"{source}: point cloud has no x, y, z fields (fields: {', '.join(names) or 'none'})")
-    xyz = np.stack([points[a].astype(np.float64) for a in axes], axis=1)  # type: ignore[index]
+    xyz = np.stack([points[a].astype(np.float64) for a in axes], axis=1)
     keep = np.all(np.isfinite(xyz), axis=1) & np.any(xyz != 0.0, axis=1)
     if not np.any(keep):
         raise SensorFileError(f"{source}: point cloud holds no valid point ({len(xyz)} points, all NaN or zero)")
