@@ -2,7 +2,7 @@
 
 Stands in for radcal.sim.simulate_problem's pluggable elevation patterns (until it is there) so
 that the structured energy model (radcal.calib.energy) is tested on beams it does not assume.
-The physics follows radcal.sim.radar (same pattern definitions, same encoding):
+The physics is radcal.sim.radar's and radcal.reflector's (their functions, not copies):
 
 - scenes of 3 octahedral reflectors hung catch-rain (body diagonal vertical; 8 trihedral lobes,
   20 degree half-power half-width, so a 60 degree ripple of a few dB in azimuth), at 0.4-1.7 m
@@ -25,6 +25,9 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from radcal.geometry import invert_transform, make_transform, transform_from_xyz_rpy
+from radcal.reflector import catch_rain_rotation, octahedral_rcs_at_wavelength
+from radcal.sim.presets import PatternSpec
+from radcal.sim.radar import pattern_gain, range_psf, two_way_gain_db
 from radcal.types import CalibrationProblem
 
 BEAM_SHAPES = ("gaussian", "sinc", "asymmetric", "table")
@@ -32,58 +35,40 @@ TRUE_XYZ_M = (0.56, -0.26, 0.02)
 TRUE_RPY_DEG = (0.4, 3.0, 1.05)
 INITIAL_XYZ_M = (0.5, -0.25, 0.05)
 INITIAL_RPY_DEG = (0.0, 0.0, 0.0)
-_FOUR_LN2 = 4.0 * np.log(2.0)
 
 # A measured-looking one-way pattern (dB): shoulders, asymmetric sidelobes, a slightly flat top.
 _TABLE_DEG = np.array([-15, -8, -5.5, -4, -3, -2.2, -1.6, -1.0, -0.5, 0.0, 0.4, 0.9, 1.4, 2.0, 2.6, 3.5, 5.0, 8, 15])
 _TABLE_DB = np.array([-34, -27, -23, -19, -21, -13, -7.5, -3.0, -0.6, 0.0, -0.5, -2.6, -6.8, -14, -18, -17, -24, -29, -35.0])
 
 
-def one_way_gain(shape: str, elevation_rad: np.ndarray, beamwidth_deg: float = 1.8, floor_db: float = -30.0) -> np.ndarray:
-    """One-way power gain (1 on boresight) of the named elevation pattern."""
-    theta = np.degrees(np.asarray(elevation_rad, dtype=float))
-    floor = 10.0 ** (floor_db / 10.0)
+def beam_pattern(shape: str, beamwidth_deg: float = 1.8, floor_db: float = -30.0) -> PatternSpec:
+    """The simulator's PatternSpec of the named elevation pattern ("table" has no floor)."""
     if shape == "gaussian":
-        g = np.exp(-_FOUR_LN2 * (theta / beamwidth_deg) ** 2)
-    elif shape == "sinc":
-        g = np.sinc(0.886 * theta / beamwidth_deg) ** 2
-    elif shape == "asymmetric":
-        t = theta - 0.5
-        g = np.exp(-_FOUR_LN2 * (t / np.where(t >= 0, 0.75 * beamwidth_deg, 1.35 * beamwidth_deg)) ** 2)
-    elif shape == "table":
-        return 10.0 ** (np.interp(theta, _TABLE_DEG * beamwidth_deg / 1.8, _TABLE_DB) / 10.0)
-    else:
-        raise ValueError(f"unknown beam shape {shape!r} (known: {BEAM_SHAPES})")
-    return g * (1.0 - floor) + floor
+        return PatternSpec(kind="gaussian_floor", beamwidth_deg=beamwidth_deg, floor_db=floor_db)
+    if shape == "sinc":
+        return PatternSpec(kind="sinc", beamwidth_deg=beamwidth_deg, floor_db=floor_db)
+    if shape == "asymmetric":
+        return PatternSpec(
+            kind="asymmetric", beamwidth_deg=beamwidth_deg, floor_db=floor_db, tilt_deg=0.5,
+            upper_beamwidth_deg=0.75 * beamwidth_deg, lower_beamwidth_deg=1.35 * beamwidth_deg,
+        )  # fmt: skip
+    if shape == "table":
+        return PatternSpec(kind="table", beamwidth_deg=beamwidth_deg, table_deg=(_TABLE_DEG * beamwidth_deg / 1.8).tolist(), table_db=_TABLE_DB.tolist())
+    raise ValueError(f"unknown beam shape {shape!r} (known: {BEAM_SHAPES})")
 
 
-def two_way_gain_db(shape: str, elevation_rad: np.ndarray, beamwidth_deg: float = 1.8) -> np.ndarray:
-    return 20.0 * np.log10(one_way_gain(shape, elevation_rad, beamwidth_deg))
+def one_way_gain(shape: str, elevation_rad: np.ndarray, beamwidth_deg: float = 1.8, floor_db: float = -30.0) -> np.ndarray:
+    """One-way power gain (1 on boresight) of the named elevation pattern (radcal.sim.radar.pattern_gain)."""
+    return pattern_gain(beam_pattern(shape, beamwidth_deg, floor_db), elevation_rad)
 
 
-def _range_psf(x_native: np.ndarray) -> np.ndarray:
-    """Amplitude of a Hann-windowed range response x native cells off the peak (radcal.sim.radar)."""
-    x = np.asarray(x_native, dtype=float)
-    near_one = np.abs(np.abs(x) - 1.0) < 1e-6
-    return np.where(near_one, 0.5, np.sinc(x) / np.where(near_one, 1.0, 1.0 - x**2))
+_AZIMUTH_PATTERN = PatternSpec(kind="gaussian_floor", beamwidth_deg=1.8, floor_db=-32.0)
+_WAVELENGTH_M = 3.92e-3
 
 
-_OCTANT_AXES = np.array([[sx, sy, sz] for sx in (1, -1) for sy in (1, -1) for sz in (1, -1)], float) / np.sqrt(3.0)
-
-
-def reflector_rcs_m2(view_target: np.ndarray, circumradius_m: float = 0.2, wavelength_m: float = 3.92e-3) -> np.ndarray:
-    """Octahedral reflector: eight trihedral lobes (20 deg half-power half-width) plus a -20 dB floor."""
-    v = view_target / np.linalg.norm(view_target, axis=-1, keepdims=True)
-    ang = np.arccos(np.clip(v @ _OCTANT_AXES.T, -1.0, 1.0))
-    sigma = np.radians(20.0) / np.sqrt(2.0 * np.log(2.0))
-    peak = 4.0 * np.pi * circumradius_m**4 / (3.0 * wavelength_m**2)
-    return peak * (np.exp(-0.5 * (ang / sigma) ** 2).sum(-1) + 0.01)
-
-
-def _catch_rain() -> np.ndarray:
-    d = np.ones(3) / np.sqrt(3.0)
-    axis = np.cross(d, [0.0, 0.0, 1.0])
-    return Rotation.from_rotvec(axis / np.linalg.norm(axis) * np.arccos(d[2])).as_matrix()
+def reflector_rcs_m2(view_target: np.ndarray, circumradius_m: float = 0.2) -> np.ndarray:
+    """The octahedral reflector's RCS (radcal.reflector) at the factory's 3.92 mm wavelength."""
+    return octahedral_rcs_at_wavelength(view_target, circumradius_m, _WAVELENGTH_M)
 
 
 def make_energy_problem(
@@ -114,7 +99,7 @@ def make_energy_problem(
     k_counts = 10 ** 4.8 * 1e4  # 48 dB for 1 m^2 at 10 m
     noise_counts = 2.3
     radius = 0.6
-    R_cr = _catch_rain()
+    R_cr = catch_rain_rotation()
     out = {k: [] for k in ("T", "r", "az", "scene", "stop", "target", "si", "sx", "se")}
     k_obs = 0
     for s in range(scenes):
@@ -164,8 +149,8 @@ def make_energy_problem(
 
                 def response(rng_m: float, az_rad: float, power: float, phase: float) -> np.ndarray:
                     daz = np.angle(np.exp(1j * (c_az - az_rad)))
-                    g_az = np.exp(-_FOUR_LN2 * (np.degrees(daz) / 1.8) ** 2) * (1 - 10**-3.2) + 10**-3.2
-                    return np.sqrt(power) * g_az * _range_psf((c_r - rng_m) / native) * np.exp(1j * phase)
+                    g_az = pattern_gain(_AZIMUTH_PATTERN, daz)
+                    return np.sqrt(power) * g_az * range_psf((c_r - rng_m) / native) * np.exp(1j * phase)
 
                 p_target = k_counts * sigma * g_el**2 / r**4
                 field = response(r, az, p_target, rng.uniform(0, 2 * np.pi))
@@ -208,7 +193,7 @@ def make_energy_problem(
             sample_energy=np.concatenate(out["se"]).astype(np.float64),
         )
     el_grid = np.linspace(-15.0, 15.0, 601)
-    truth_db = two_way_gain_db(beam, np.radians(el_grid), beamwidth_deg)
+    truth_db = two_way_gain_db(beam_pattern(beam, beamwidth_deg), np.radians(el_grid))
     return CalibrationProblem(
         obs_id=np.arange(k_obs, dtype=np.int64),
         scene=tuple(out["scene"]),

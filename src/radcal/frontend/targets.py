@@ -6,8 +6,8 @@ thin mast (or on nothing), unlike poles (thin and tall), bushes (wide down to th
 walls and vehicles (large). The fit runs on the raw points of every stop's sweep near the head,
 so the map's voxel size does not limit the accuracy.
 
-The model is the simulator's own geometry (radcal.sim.targets.reflector_mesh: three orthogonal
-plates plus two foam blocks); the plates alone are symmetric under the 24 rotations of a cube,
+The model is the reflector's geometry (radcal.reflector.reflector_mesh: three orthogonal
+plates plus the default two foam blocks); the plates alone are symmetric under the 24 rotations of a cube,
 the foam makes the orientation unique. The fit is point-to-plane ICP of the data onto the model
 surface from many starting orientations, scored by the truncated data-to-model distance.
 """
@@ -25,6 +25,7 @@ from scipy.spatial.transform import Rotation
 
 from radcal.config import TargetDetectConfig
 from radcal.geometry import invert_transform, make_transform, transform_points
+from radcal.reflector import catch_rain_rotation, reflector_mesh, sample_mesh_surface
 from radcal.types import TargetPose
 
 log = logging.getLogger(__name__)
@@ -57,22 +58,9 @@ def target_model_points(circumradius_m: float, spacing_m: float = 0.01) -> tuple
     Foam faces inside the metal octant they cover are kept: the lidar sees the foam's outside
     only, and the truncated score does not mind unseen surface.
     """
-    from radcal.sim.targets import reflector_mesh
-
-    v, t, _ = reflector_mesh(circumradius_m, foam=True)
-    tri = v[t]  # (T, 3, 3)
-    cross = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
-    area = 0.5 * np.linalg.norm(cross, axis=1)
-    normals = cross / np.maximum(2 * area, 1e-12)[:, None]
-    n = int(area.sum() / spacing_m**2)
-    rng = np.random.default_rng(0)  # the model must be the same on every call
-    which = rng.choice(len(t), n, p=area / area.sum())
-    u, w = rng.random(n), rng.random(n)
-    flip = u + w > 1
-    u[flip], w[flip] = 1 - u[flip], 1 - w[flip]
-    e0, e1, e2 = tri[which, 0], tri[which, 1], tri[which, 2]
-    points = e0 + u[:, None] * (e1 - e0) + w[:, None] * (e2 - e0)
-    return points, normals[which]
+    v, t, _ = reflector_mesh(circumradius_m)
+    points, normals, _ = sample_mesh_surface(v, t, spacing_m, seed=0)
+    return points, normals
 
 
 def remove_ground(points: FloatArray, distance_m: float, seed: int = 0) -> tuple[FloatArray, FloatArray]:
@@ -146,8 +134,6 @@ def candidate_rotations(num_yaw: int = 24) -> FloatArray:
     """
     cube = Rotation.create_group("O").as_matrix()  # 24
     yaws = Rotation.from_euler("z", (np.arange(num_yaw) * 2 * np.pi / num_yaw)[:, None]).as_matrix()
-    from radcal.sim.targets import catch_rain_rotation
-
     tilts = [np.eye(3), catch_rain_rotation()]
     return np.array([y @ t @ c for y in yaws for t in tilts for c in cube])
 
@@ -214,15 +200,13 @@ def _rotation_z_to(up: FloatArray) -> FloatArray:
 def fit_target_hung(
     points_scene: FloatArray, up_scene: FloatArray, circumradius_m: float, config: TargetDetectConfig
 ) -> tuple[FloatArray, float]:
-    """Like fit_target for a reflector hung catch-rain (radcal.sim.targets.catch_rain_rotation):
+    """Like fit_target for a reflector hung catch-rain (radcal.reflector.catch_rain_rotation):
     only the yaw about the vertical and the centre are free (4 DoF instead of 6).
 
     Measured on the quick preset (32 beams, 15-150 points per target): the 6-DoF fit put the
     model 10 cm off in 5 of 6 targets (a few scan lines fit many poses), this one within 1.5 cm.
     """
     from scipy.optimize import least_squares
-
-    from radcal.sim.targets import catch_rain_rotation
 
     model_xyz, model_normals = target_model_points(circumradius_m, config.model_spacing_m)
     tree = cKDTree(model_xyz)
