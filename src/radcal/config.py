@@ -204,13 +204,23 @@ class TargetDetectConfig(StrictModel):
     head_height_factor: float = Field(2.2, gt=0)  # head = top of a cluster, this many circumradii tall
     min_size_factor: float = Field(1.0, gt=0)  # head's horizontal size, in circumradii
     max_size_factor: float = Field(3.5, gt=0, description='Largest horizontal size of a head, in circumradii.')
-    max_mast_radius_m: float = Field(0.1, gt=0)  # what is under the head must be this thin
+    max_mast_radius_m: float = Field(0.1, gt=0)  # what is just under the head must be this thin
+    neck_height_m: float = Field(0.3, gt=0)  # the mast test looks this far under the head (a tripod splays lower)
     gather_radius_factor: float = Field(2.0, gt=0)  # raw points within this many circumradii are fitted
     model_spacing_m: float = Field(0.01, gt=0, description='Point spacing of the reflector model that is fitted.')
     fit_truncate_m: float = Field(0.05, gt=0, description='Fit: point-to-model distances are truncated at this (robust).')
     num_yaw_starts: int = Field(24, ge=1, description='Fit: yaw angles tried as starting orientations.')
     num_icp_starts: int = Field(8, ge=1, description='Fit: best-scoring starts refined by ICP.')
-    max_fit_rmse_m: float = Field(0.025, gt=0)  # true targets fit to 0.010-0.022 m, clutter that passed the gates 0.027-0.04 m
+    # mesh: the plates and the default foam blocks (radcal.reflector.reflector_mesh) by ICP; plates:
+    # the plates alone, robust to unmodelled foam and stands (radcal.frontend.plate_fit; issue 16).
+    fit_model: Literal["mesh", "plates"] = Field("mesh", description='Target model fitted: the plates with the default foam, or the plates alone.')
+    max_mesh_rmse_m: float = Field(0.025, gt=0)  # mesh gate: true targets fit to 0.010-0.022 m, clutter that passed the gates 0.027-0.04 m
+    # The plate fit (radcal.frontend.plate_fit): gates measured on the plates only.
+    plate_inlier_m: float = Field(0.05, gt=0, description='Plate fit: points farther than this from every plate (foam, stands) weigh nothing.')
+    max_fit_points: int = Field(800, ge=10)  # the fit subsamples a target's points to this many (a paper-preset target has up to ~8000)
+    max_fit_rmse_m: float = Field(0.025, gt=0, description='Gate: RMS distance of the points on the plates to the fitted plates.')
+    min_plate_inlier_fraction: float = Field(0.3, ge=0, le=1, description="Gate: share of a target's points on the fitted plates.")
+    min_plate_points: int = Field(10, ge=1)  # gate: points on each of the three plates
     mounting: Literal["catch_rain", "any"] = "catch_rain"  # catch_rain: a body diagonal vertical, only yaw free
 
 

@@ -253,7 +253,7 @@ def _find_all_targets(dataset, maps: dict, stops: dict, config: RunConfig, progr
         def sweeps(scene: str = scene, m=m, by_index=by_index):
             for i, T in zip(m.stop_index, m.T_scene_lidar):
                 for t_us in by_index[i].lidar_timestamps_us:
-                    yield transform_points(T, dataset.load_lidar(scene, t_us).xyz)
+                    yield transform_points(T, dataset.load_lidar(scene, t_us).xyz), T[:3, 3]  # points, sensor origin
 
         out[scene] = find_targets(scene, m.points.astype(np.float64), sweeps(), spec.circumradius_m, spec.count, config.targets)
     if not any(st.targets for st in out.values()):

@@ -24,6 +24,8 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from radcal.config import TargetDetectConfig
+from radcal.frontend.plate_fit import fit_plates, gate_failure
+from radcal.frontend.plate_fit import rotation_z_to as _rotation_z_to
 from radcal.geometry import invert_transform, make_transform, transform_points
 from radcal.reflector import catch_rain_rotation, reflector_mesh, sample_mesh_surface
 from radcal.types import TargetPose
@@ -95,8 +97,9 @@ def head_of(cluster_points: FloatArray, plane: FloatArray, circumradius_m: float
     a = circumradius_m
     height = cluster_points @ plane[:3] + plane[3]
     top = height.max()
-    head = cluster_points[height >= top - config.head_height_factor * a]
-    below = cluster_points[height < top - config.head_height_factor * a]
+    bottom = top - config.head_height_factor * a
+    head = cluster_points[height >= bottom]
+    neck = cluster_points[(height < bottom) & (height >= bottom - config.neck_height_m)]
     lo, hi = head.min(axis=0), head.max(axis=0)
     extent = hi - lo
     horizontal = float(max(extent[0], extent[1]))
@@ -104,13 +107,14 @@ def head_of(cluster_points: FloatArray, plane: FloatArray, circumradius_m: float
         return None
     if np.linalg.norm(extent) > 2 * config.max_size_factor * a:
         return None
-    if len(below):
-        # What lies under the head must be a mast: thin around the head's vertical axis.
+    if len(neck):
+        # What lies just under the head must be a mast: thin around the head's vertical axis. Only
+        # the neck is tested, so that a tripod's legs, splayed lower down, pass; a bush does not.
         centre_xy = head[:, :2].mean(axis=0)
-        spread = np.linalg.norm(below[:, :2] - centre_xy, axis=1)
+        spread = np.linalg.norm(neck[:, :2] - centre_xy, axis=1)
         if np.quantile(spread, 0.9) > config.max_mast_radius_m:
             return None
-    return TargetCandidate(head.mean(axis=0), float(top - config.head_height_factor * a), extent, len(head))
+    return TargetCandidate(head.mean(axis=0), float(bottom), extent, len(head))
 
 
 def detect_candidates(map_points: FloatArray, circumradius_m: float, config: TargetDetectConfig) -> tuple[list[TargetCandidate], FloatArray]:
@@ -187,16 +191,6 @@ def fit_target(points_scene: FloatArray, centre_guess: FloatArray | None, circum
     return invert_transform(best[1]), float(np.sqrt(best[0]))
 
 
-def _rotation_z_to(up: FloatArray) -> FloatArray:
-    """The smallest rotation taking +z onto the unit vector `up`."""
-    up = np.asarray(up, float) / np.linalg.norm(up)
-    axis = np.cross([0.0, 0.0, 1.0], up)
-    angle = np.arctan2(np.linalg.norm(axis), up[2])
-    if np.linalg.norm(axis) < 1e-12:
-        return np.eye(3)
-    return Rotation.from_rotvec(axis / np.linalg.norm(axis) * angle).as_matrix()
-
-
 def fit_target_hung(
     points_scene: FloatArray, up_scene: FloatArray, circumradius_m: float, config: TargetDetectConfig
 ) -> tuple[FloatArray, float]:
@@ -265,28 +259,61 @@ def fit_target_hung(
     return make_transform(rot(best[1]), best[2]), float(np.sqrt(best[0]))
 
 
-def gather_points(sweeps_scene: Iterable[FloatArray], centres: FloatArray, radius_m: float) -> list[FloatArray]:
-    """For each centre, the points of all sweeps (already in the scene frame) within radius_m of it."""
-    parts: list[list[FloatArray]] = [[] for _ in range(len(centres))]
-    for xyz in sweeps_scene:
+Sweep = FloatArray | tuple[FloatArray, FloatArray]
+"""One stop's points in the scene frame (N, 3), optionally with the sensor's origin (3,) in the scene frame."""
+
+
+@dataclass(frozen=True)
+class GatheredPoints:
+    """A candidate's raw points from all sweeps, each point's sensor origin (NaN where unknown), and
+    the rays that passed by it: they ended more than the gather radius beyond it (free space)."""
+
+    points: FloatArray
+    origins: FloatArray
+    passing_points: FloatArray
+    passing_origins: FloatArray
+
+
+def gather_points(sweeps_scene: Iterable[Sweep], centres: FloatArray, radius_m: float, max_passing: int = 3000) -> list[GatheredPoints]:
+    """For each centre, the points of all sweeps (already in the scene frame) within radius_m of it,
+    with their origins, and up to max_passing rays passing within radius_m of it (sweeps with origins)."""
+    parts: list[list[tuple[FloatArray, FloatArray, FloatArray, FloatArray]]] = [[] for _ in range(len(centres))]
+    for sweep in sweeps_scene:
         if len(centres) == 0:
             break
-        d = np.linalg.norm(xyz[:, None, :] - centres[None, :, :], axis=2) if len(xyz) * len(centres) < 5e7 else None
-        for k in range(len(centres)):
-            near = d[:, k] < radius_m if d is not None else np.linalg.norm(xyz - centres[k], axis=1) < radius_m
-            parts[k].append(xyz[near])
-    return [np.concatenate(p) if p else np.zeros((0, 3)) for p in parts]
+        xyz, origin = sweep if isinstance(sweep, tuple) else (sweep, np.full(3, np.nan))
+        o = np.asarray(origin, float)
+        for k, c in enumerate(centres):
+            near = np.linalg.norm(xyz - c, axis=1) < radius_m
+            passing = np.zeros(len(xyz), dtype=bool)
+            if np.isfinite(o).all():
+                ray = xyz - o
+                length = np.linalg.norm(ray, axis=1)
+                t = ray @ (c - o) / np.maximum(length, 1e-9)  # along each ray to the centre's foot
+                perp2 = np.sum((c - o) ** 2) - t**2
+                passing = (t > 0) & (perp2 < radius_m**2) & (length > t + radius_m)
+            parts[k].append((xyz[near], np.broadcast_to(o, (int(near.sum()), 3)), xyz[passing], np.broadcast_to(o, (int(passing.sum()), 3))))
+    out = []
+    for k, p in enumerate(parts):
+        cat = [np.concatenate([x[i] for x in p]) if p else np.zeros((0, 3)) for i in range(4)]
+        if len(cat[2]) > max_passing:
+            pick = np.random.default_rng(k).choice(len(cat[2]), max_passing, replace=False)
+            cat[2], cat[3] = cat[2][pick], cat[3][pick]
+        out.append(GatheredPoints(*cat))
+    return out
 
 
 def find_targets(
     scene: str,
     map_points: FloatArray,
-    sweeps_scene: Iterable[FloatArray],
+    sweeps_scene: Iterable[Sweep],
     circumradius_m: float,
     expected: int,
     config: TargetDetectConfig,
 ) -> SceneTargets:
-    """Detect and fit the reflectors of one scene; `sweeps_scene` yields each stop's raw points in the scene frame.
+    """Detect and fit the reflectors of one scene; `sweeps_scene` yields each stop's raw points in the
+    scene frame, best with the sensor's origin (xyz, origin): the fit then knows that the lidar does
+    not see through the plates (radcal.frontend.plate_fit).
 
     Keeps the `expected` best fits when more candidates pass (the rest are clutter that happened
     to pass the gates); says so when fewer are found.
@@ -295,21 +322,35 @@ def find_targets(
     centres = np.array([c.centre for c in cands]).reshape(-1, 3)
     near = gather_points(sweeps_scene, centres, config.gather_radius_factor * circumradius_m)
     fits = []
-    for k, (cand, pts) in enumerate(zip(cands, near)):
+    warnings = []
+    for k, (cand, got) in enumerate(zip(cands, near)):
+        pts, origins = got.points, got.origins
         h = pts @ plane[:3] + plane[3]
         # The mast (and the ground) below the head would pull the fit down.
-        pts = pts[(h > config.ground_distance_m) & (h >= cand.bottom_height_m)]
+        above = (h > config.ground_distance_m) & (h >= cand.bottom_height_m)
+        pts, origins = pts[above], origins[above]
+        where = f"{scene}: candidate at ({cand.centre[0]:.2f}, {cand.centre[1]:.2f}, {cand.centre[2]:.2f}) not fitted"
         if len(pts) < config.min_points:
+            warnings.append(f"{where}: {len(pts)} points, under min_points {config.min_points}")
             continue
-        if config.mounting == "catch_rain":
-            T, rmse = fit_target_hung(pts, plane[:3], circumradius_m, config)
-        else:
-            T, rmse = fit_target(pts, None, circumradius_m, config, seed=k)
-        if rmse > config.max_fit_rmse_m:
+        if config.fit_model == "mesh":
+            if config.mounting == "catch_rain":
+                T, rmse = fit_target_hung(pts, plane[:3], circumradius_m, config)
+            else:
+                T, rmse = fit_target(pts, None, circumradius_m, config, seed=k)
+            if rmse > config.max_mesh_rmse_m:
+                warnings.append(f"{where}: reflector-and-foam RMSE {rmse:.3f} m over max_mesh_rmse_m {config.max_mesh_rmse_m}")
+                continue
+            fits.append((rmse, T, len(pts)))
             continue
-        fits.append((rmse, T, len(pts)))
+        up = plane[:3] if config.mounting == "catch_rain" else None
+        fit = fit_plates(pts, up, circumradius_m, config, origins_scene=origins, passing=(got.passing_points, got.passing_origins))
+        failure = gate_failure(fit, config)
+        if failure is not None:
+            warnings.append(f"{where}: {failure}")
+            continue
+        fits.append((fit.plate_rmse_m, fit.T_scene_target, len(pts)))
     fits.sort(key=lambda f: f[0])
-    warnings = []
     if len(fits) > expected:
         warnings.append(f"{scene}: {len(fits)} reflector-like objects found, kept the {expected} best fits")
         fits = fits[:expected]

@@ -14,7 +14,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from radcal.sim.presets import LidarModelSpec
-from radcal.sim.scene import MATERIALS, Scene
+from radcal.sim.scene import MATERIAL_NAMES, MATERIALS, SPECULAR_MATERIALS, Scene
 from radcal.types import LidarFrame
 
 FloatArray = NDArray[np.float64]
@@ -48,6 +48,7 @@ class LidarSimulator:
         mesh = scene.combined_mesh()
         self._material = mesh.material
         self._reflectivity = np.array(list(MATERIALS.values()))[mesh.material]
+        self._specular = np.isin(mesh.material, [MATERIAL_NAMES.index(m) for m in SPECULAR_MATERIALS])
         self._rc = o3d.t.geometry.RaycastingScene()
         tmesh = o3d.t.geometry.TriangleMesh()
         tmesh.vertex.positions = o3d.core.Tensor(mesh.vertices.astype(np.float32))
@@ -98,7 +99,11 @@ class LidarSimulator:
         # Return strength 0..1: Lambertian reflectivity * cos(incidence) / range^2, saturating near.
         strength = np.clip(refl * cos_inc * (10.0 / np.maximum(r, 1.0)) ** 2, 0.0, 1.0)
         weak = 1.0 - np.sqrt(strength)
-        keep = rng.uniform(size=len(idx)) >= spec.dropout + spec.weak_dropout * weak
+        drop = spec.dropout + spec.weak_dropout * weak
+        if self._specular.any():  # polished metal: a return only within ~15 deg of normal incidence, else 5 %
+            spec_hit = self._specular[prim[idx]]
+            drop = np.where(spec_hit, np.maximum(drop, 0.95 * (1.0 - cos_inc**20)), drop)
+        keep = rng.uniform(size=len(idx)) >= drop
         noise_sd = spec.range_noise_m + (spec.range_noise_weak_m - spec.range_noise_m) * weak
         r_meas = r + rng.normal(0.0, 1.0, len(idx)) * noise_sd
         idx, r_meas, strength = idx[keep], r_meas[keep], strength[keep]

@@ -124,6 +124,16 @@ class SceneSpec(StrictModel):
     extent_m: float = Field(32.0, gt=0)  # clutter lies within this radius of the scene centre
 
 
+class TargetBuildSpec(StrictModel):
+    """How the reflectors are built (radcal.sim.targets.TARGET_BUILDS: foam blocks and mounting)."""
+
+    build: Literal[
+        "default", "no_foam", "foam_small_offset", "foam_one_large", "foam_two_other", "foam_three",
+        "tripod", "foam_two_other_tripod", "foam_one_large_tripod",
+    ] = "default"  # fmt: skip
+    specular_plates: bool = False  # polished metal: the lidar gets returns only near normal incidence
+
+
 class MountSpec(StrictModel):
     """The true T_radar_lidar and how far the initial guess in dataset.yaml is from it."""
 
@@ -154,6 +164,7 @@ class SimConfig(StrictModel):
     imu: ImuModelSpec = Field(default_factory=ImuModelSpec)
     motion: MotionSpec = Field(default_factory=MotionSpec)
     scene: SceneSpec = Field(default_factory=SceneSpec)
+    targets: TargetBuildSpec = Field(default_factory=TargetBuildSpec)
     mount: MountSpec = Field(default_factory=MountSpec)
     problem: ProblemSpec = Field(default_factory=ProblemSpec)
 

@@ -14,16 +14,18 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
-from radcal.sim.presets import SimConfig
-from radcal.sim.targets import box_mesh, reflector_mesh, target_transform
+from radcal.sim.presets import SimConfig, TargetBuildSpec
+from radcal.sim.targets import TARGET_BUILDS, box_mesh, build_mesh, target_transform
 
 FloatArray = NDArray[np.float64]
 
 # Lidar reflectivity (0..1) per material: the intensity channel and weak-return noise use it.
 MATERIALS: dict[str, float] = {
     "ground": 0.15, "wall": 0.5, "pole": 0.6, "vehicle": 0.35, "bush": 0.25,
-    "tripod": 0.3, "metal": 0.9, "foam": 0.8,
+    "tripod": 0.3, "metal": 0.9, "foam": 0.8, "metal_specular": 0.9,
 }  # fmt: skip
+SPECULAR_MATERIALS = ("metal_specular",)
+"""Polished surfaces: the lidar gets a return only near normal incidence (radcal.sim.lidar)."""
 MATERIAL_NAMES = tuple(MATERIALS)
 
 # Radar clutter per metre-ish patch (m^2 per scatterer point; a surface's points carry
@@ -279,18 +281,46 @@ def _add_bush(meshes: list[Mesh], sc: _ScatterBuilder, xy: FloatArray, radii: Fl
     sc.add(inside, rng.exponential(BUSH_RCS_M2, len(inside)))
 
 
-def _add_target(meshes: list[Mesh], sc: _ScatterBuilder, T_scene_target: FloatArray, circumradius_m: float, foam: bool) -> None:
-    v, t, part = reflector_mesh(circumradius_m, foam)
+def _rod(p0: FloatArray, p1: FloatArray, radius: float, segments: int = 6) -> tuple[FloatArray, NDArray[np.int32]]:
+    """An open prism of the given radius from point p0 to point p1 (a tripod leg)."""
+    axis = np.asarray(p1, float) - np.asarray(p0, float)
+    u = np.cross(axis, [0.0, 0.0, 1.0] if abs(axis[2]) < 0.9 * np.linalg.norm(axis) else [1.0, 0.0, 0.0])
+    u /= np.linalg.norm(u)
+    w = np.cross(axis / np.linalg.norm(axis), u)
+    ang = np.linspace(0.0, 2.0 * np.pi, segments, endpoint=False)
+    ring = radius * (np.cos(ang)[:, None] * u + np.sin(ang)[:, None] * w)
+    v = np.vstack([ring + p0, ring + p1])
+    tris = [[i, (i + 1) % segments, segments + i] for i in range(segments)]
+    tris += [[(i + 1) % segments, segments + (i + 1) % segments, segments + i] for i in range(segments)]
+    return v, np.asarray(tris, dtype=np.int32)
+
+
+def _add_target(
+    meshes: list[Mesh], sc: _ScatterBuilder, T_scene_target: FloatArray, circumradius_m: float, foam: bool,
+    build: TargetBuildSpec | None = None,
+) -> None:
+    spec = build or TargetBuildSpec()
+    b = TARGET_BUILDS[spec.build]
+    v, t, part = build_mesh(circumradius_m, b, foam)
     vs = v @ T_scene_target[:3, :3].T + T_scene_target[:3, 3]
-    mats = np.where(part == 0, MATERIAL_NAMES.index("metal"), MATERIAL_NAMES.index("foam"))
+    metal = MATERIAL_NAMES.index("metal_specular" if spec.specular_plates else "metal")
+    mats = np.where(part == 0, metal, MATERIAL_NAMES.index("foam"))
     meshes.append(_mesh(vs, t, mats.astype(np.int32)))
-    # Tripod: a 3 cm mast from the ground to just under the reflector, weakly radar-reflective.
+    # Stand: a 3 cm mast from the ground (or a tripod's hub) to just under the reflector, weakly radar-reflective.
     top = T_scene_target[2, 3] - circumradius_m
+    x, y = T_scene_target[0, 3], T_scene_target[1, 3]
     if top > 0.05:
-        mv, mt = _cylinder(0.015, top, segments=6)
-        meshes.append(_mesh(mv + [T_scene_target[0, 3], T_scene_target[1, 3], 0.0], mt, "tripod"))
+        hub = 0.5 * top if b.stand == "tripod" else 0.0
+        mv, mt = _cylinder(0.015, top - hub, segments=6)
+        meshes.append(_mesh(mv + [x, y, hub], mt, "tripod"))
         z = np.arange(0.15, top, 0.3)
-        sc.add(np.c_[np.full(len(z), T_scene_target[0, 3]), np.full(len(z), T_scene_target[1, 3]), z], TRIPOD_RCS_M2)
+        sc.add(np.c_[np.full(len(z), x), np.full(len(z), y), z], TRIPOD_RCS_M2)
+        if b.stand == "tripod":  # three legs from the hub to the ground, 0.4 m out, turned with the target
+            yaw = np.arctan2(T_scene_target[1, 0], T_scene_target[0, 0])
+            for k in range(3):
+                a = yaw + 2.0 * np.pi * k / 3.0
+                lv, lt = _rod(np.array([x, y, hub]), np.array([x + 0.4 * np.cos(a), y + 0.4 * np.sin(a), 0.0]), 0.012)
+                meshes.append(_mesh(lv, lt, "tripod"))
 
 
 # --- the scene --------------------------------------------------------------------------------
@@ -402,7 +432,7 @@ def build_scene(cfg: SimConfig, name: str, rng: np.random.Generator) -> Scene:
     targets_xyz = _place_targets(cfg, rng)
     T_targets = np.stack([target_transform(p, rng.uniform(-np.pi, np.pi)) for p in targets_xyz])
     for T in T_targets:
-        _add_target(meshes, sc, T, s.circumradius_m, s.foam)
+        _add_target(meshes, sc, T, s.circumradius_m, s.foam, cfg.targets)
 
     obstacles: list[tuple[FloatArray, float]] = []
     inner = s.target_spread_m + 3.0

@@ -6,6 +6,9 @@ calibration; this module keeps the simulator's own names for them and the target
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+from typing import Literal
+
 import numpy as np
 from numpy.typing import NDArray
 
@@ -14,6 +17,7 @@ from radcal.reflector import (  # noqa: F401  (re-exported: the simulator's name
     OCTANT_AXES,
     SPEED_OF_LIGHT_M_S,
     TRIHEDRAL_LOBE_HALF_POWER_DEG,
+    Box,
     box_mesh,
     catch_rain_rotation,
     reflector_rcs_m2,
@@ -31,3 +35,35 @@ FOAM_BLOCKS = DEFAULT_FOAM_BLOCKS
 def reflector_mesh(circumradius_m: float, foam: bool = True) -> tuple[FloatArray, NDArray[np.int32], NDArray[np.int32]]:
     """radcal.reflector.reflector_mesh with the default foam blocks (foam=True) or none."""
     return _reflector_mesh(circumradius_m, FOAM_BLOCKS if foam else ())
+
+
+@dataclass(frozen=True)
+class TargetBuild:
+    """One way of building the target: foam boxes (units of the circumradius) and the stand."""
+
+    foam_blocks: tuple[Box, ...]
+    stand: Literal["mast", "tripod"] = "mast"
+
+
+_SMALL_OFFSET: tuple[Box, ...] = (((0.15, -0.35, 0.0), (0.6, 0.1, 0.45)),)  # rests on the xy plate, off the apex
+_ONE_LARGE: tuple[Box, ...] = (((-0.2, -0.6, -0.6), (1.1, 0.6, 0.6)),)  # swallows the apex and a third of the plates
+_TWO_OTHER: tuple[Box, ...] = (((0.0, -0.4, -0.3), (0.8, 0.4, 0.3)), ((-0.6, -0.9, -0.4), (0.3, -0.5, 0.4)))
+_THREE: tuple[Box, ...] = (*DEFAULT_FOAM_BLOCKS, ((-0.9, -0.3, -0.3), (-0.4, 0.3, 0.3)))
+
+TARGET_BUILDS: dict[str, TargetBuild] = {
+    "default": TargetBuild(DEFAULT_FOAM_BLOCKS),
+    "no_foam": TargetBuild(()),
+    "foam_small_offset": TargetBuild(_SMALL_OFFSET),
+    "foam_one_large": TargetBuild(_ONE_LARGE),
+    "foam_two_other": TargetBuild(_TWO_OTHER),
+    "foam_three": TargetBuild(_THREE),
+    "tripod": TargetBuild(DEFAULT_FOAM_BLOCKS, "tripod"),
+    "foam_two_other_tripod": TargetBuild(_TWO_OTHER, "tripod"),
+    "foam_one_large_tripod": TargetBuild(_ONE_LARGE, "tripod"),
+}
+"""The `targets.build` choices of radcal.sim.presets.TargetBuildSpec (issue 16: targets as people build them)."""
+
+
+def build_mesh(circumradius_m: float, build: TargetBuild, foam: bool = True) -> tuple[FloatArray, NDArray[np.int32], NDArray[np.int32]]:
+    """The reflector of `build` (part 0 metal, 1 foam); foam=False drops its foam (SceneSpec.foam)."""
+    return _reflector_mesh(circumradius_m, build.foam_blocks if foam else ())

@@ -1,0 +1,153 @@
+"""Target-stage benchmark over reflector builds (issue 16): found %, false targets, centre and orientation error.
+
+    .venv/bin/python benchmarks/bench_targets.py --set tuned|held_out|all|NAME[,NAME] --seeds 5 [--preset paper]
+        [--columns 2048 --beam-stride 1] [--frames-per-stop 2]
+
+Per build and seed: every scene of the preset is built by radcal.sim.scene with that build, the
+lidar is cast from each stop's true pose (`--frames-per-stop` static frames, independent noise),
+the sweeps in the scene frame are merged into a map like the pipeline's (0.2 m voxels per sweep,
+then 0.1 m) and radcal.frontend.targets.find_targets runs on it with the default config. Stops and
+maps are not under test (bench_frontend covers them). Prints one JSON object. The split of the
+builds into tuned-on and held-out is BENCHMARKS.md's, fixed before tuning.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from typing import Any
+
+import numpy as np
+from _common import machine_info
+
+BUILDS: dict[str, tuple[str, dict[str, Any]]] = {
+    # name: (set, overrides of the simulator config)
+    "default": ("tuned", {}),
+    "no_foam": ("tuned", {"targets": {"build": "no_foam"}}),
+    "small_offset": ("tuned", {"targets": {"build": "foam_small_offset"}, "scene": {"circumradius_m": 0.25},
+                               "lidar": {"range_noise_m": 0.02}}),
+    "tripod": ("tuned", {"targets": {"build": "tripod"}, "lidar": {"range_noise_m": 0.01, "range_noise_weak_m": 0.02}}),
+    "specular": ("tuned", {"targets": {"specular_plates": True}}),
+    "three_small": ("held_out", {"targets": {"build": "foam_three"}, "scene": {"circumradius_m": 0.15},
+                                 "lidar": {"range_noise_m": 0.03, "range_noise_weak_m": 0.04}}),
+    "large_noisy": ("held_out", {"targets": {"build": "foam_one_large_tripod"}, "scene": {"circumradius_m": 0.3},
+                                 "lidar": {"range_noise_m": 0.04, "range_noise_weak_m": 0.04}}),
+    "issue16": ("held_out", {"targets": {"build": "foam_two_other_tripod"}, "lidar": {"range_noise_m": 0.02}}),
+    "specular_offset": ("held_out", {"targets": {"build": "foam_small_offset", "specular_plates": True},
+                                     "lidar": {"range_noise_m": 0.02}}),
+}  # fmt: skip
+MATCH_M = 0.1  # a fit within this of a true centre found that target
+
+
+def _voxel(points: np.ndarray, size_m: float) -> np.ndarray:
+    import open3d as o3d
+
+    pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points.astype(np.float64)))
+    return np.asarray(pcd.voxel_down_sample(size_m).points)
+
+
+def symmetric_angle_deg(R_fit: np.ndarray, R_true: np.ndarray) -> float:
+    """Rotation error modulo the 24 cube rotations (the plates and the radar lobes look the same under them)."""
+    from scipy.spatial.transform import Rotation
+
+    from radcal.geometry import rotation_angle_deg
+
+    cube = Rotation.create_group("O").as_matrix()
+    return min(rotation_angle_deg(R_fit, R_true @ g) for g in cube)
+
+
+def run_scene(cfg, name: str, seed: int, k: int, frames_per_stop: int):
+    from radcal.config import TargetDetectConfig
+    from radcal.frontend.targets import find_targets
+    from radcal.geometry import transform_points
+    from radcal.sim.lidar import LidarSimulator
+    from radcal.sim.scene import build_scene
+
+    rng = np.random.default_rng([seed, k])
+    scene = build_scene(cfg, name, rng)
+    lidar = LidarSimulator(scene, cfg.lidar)
+    sweeps = []
+    for t0, t1 in scene.trajectory.stops_s:
+        T = scene.trajectory.T_scene_lidar(np.array([0.5 * (t0 + t1)]))[0]
+        for _ in range(frames_per_stop):
+            frame = lidar.frame(np.broadcast_to(T, (cfg.lidar.columns, 4, 4)), 0, rng)
+            sweeps.append((transform_points(T, frame.xyz), T[:3, 3]))
+    map_points = _voxel(np.concatenate([_voxel(s, 0.2) for s, _ in sweeps]), 0.1)
+    found = find_targets(name, map_points, sweeps, cfg.scene.circumradius_m, cfg.scene.targets, TargetDetectConfig())
+    return scene, found
+
+
+def evaluate(scene, found) -> dict[str, Any]:
+    truth = scene.T_scene_target
+    fits = [t.T_scene_target for t in found.targets]
+    centre_err, rot_err, matched = [], [], set()
+    for T in truth:
+        d = [np.linalg.norm(F[:3, 3] - T[:3, 3]) for F in fits]
+        if d and min(d) < MATCH_M:
+            j = int(np.argmin(d))
+            matched.add(j)
+            centre_err.append(float(d[j]))
+            rot_err.append(symmetric_angle_deg(fits[j][:3, :3], T[:3, :3]))
+    return {"expected": len(truth), "found": len(centre_err), "false": len(fits) - len(matched),
+            "centre_err_m": centre_err, "rot_err_deg": rot_err, "warnings": list(found.warnings)}  # fmt: skip
+
+
+def bench_build(name: str, args) -> dict[str, Any]:
+    from radcal.sim.presets import make_config
+
+    overrides = json.loads(json.dumps(BUILDS[name][1]))
+    overrides.setdefault("lidar", {}).update({"columns": args.columns, "beam_stride": args.beam_stride})
+    if args.scenes:
+        overrides.setdefault("scene", {})["scenes"] = args.scenes
+    cfg = make_config(args.preset, overrides)
+    rows = []
+    t0 = time.process_time()
+    for seed in range(args.seeds):
+        for k in range(cfg.scene.scenes):
+            scene, found = run_scene(cfg, f"scene_{k:02d}", seed, k, args.frames_per_stop)
+            rows.append(evaluate(scene, found))
+    ce = np.array([e for r in rows for e in r["centre_err_m"]]) * 1000
+    re = np.array([e for r in rows for e in r["rot_err_deg"]])
+    expected = sum(r["expected"] for r in rows)
+    return {
+        "set": BUILDS[name][0], "overrides": BUILDS[name][1], "scenes": len(rows),
+        "found_pct": round(100.0 * sum(r["found"] for r in rows) / expected, 1), "expected": expected,
+        "false_targets": sum(r["false"] for r in rows),
+        "centre_median_mm": round(float(np.median(ce)), 2) if len(ce) else None,
+        "centre_worst_mm": round(float(ce.max()), 2) if len(ce) else None,
+        "orientation_median_deg": round(float(np.median(re)), 3) if len(re) else None,
+        "orientation_worst_deg": round(float(re.max()), 3) if len(re) else None,
+        "cpu_s": round(time.process_time() - t0, 1),
+        "warnings": [w for r in rows for w in r["warnings"]][:12],
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--set", default="tuned", help="tuned, held_out, all, or build names separated by commas")
+    ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--preset", default="paper")
+    ap.add_argument("--scenes", type=int, default=0, help="scenes per seed (0: the preset's)")
+    ap.add_argument("--columns", type=int, default=2048)
+    ap.add_argument("--beam-stride", type=int, default=1)
+    ap.add_argument("--frames-per-stop", type=int, default=2)
+    args = ap.parse_args()
+    if args.set in ("tuned", "held_out"):
+        names = [n for n, (s, _) in BUILDS.items() if s == args.set]
+    elif args.set == "all":
+        names = list(BUILDS)
+    else:
+        names = args.set.split(",")
+    report = {"benchmark": "targets", "preset": args.preset, "seeds": args.seeds, "columns": args.columns,
+              "beam_stride": args.beam_stride, "frames_per_stop": args.frames_per_stop, "machine": machine_info(), "builds": {}}  # fmt: skip
+    for name in names:
+        report["builds"][name] = bench_build(name, args)
+        print(json.dumps({name: report["builds"][name]}), file=sys.stderr, flush=True)
+    json.dump(report, sys.stdout, indent=1)
+    print()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,298 @@
+"""Fit a corner reflector's plates, not its foam: the apex of three orthogonal plates (the radar phase centre).
+
+Why this design: the radar sees only the metal, and the only part every reflector shares is its
+three orthogonal square plates of known circumradius (radcal.reflector); foam blocks, masts,
+tripods and tape differ from one build to the next. So the model is the plates alone, and
+whatever the lidar sees off them (foam faces, stands) is an outlier by construction: a robust
+point-to-plate fit (Tukey weights, so points beyond `plate_inlier_m` weigh nothing, not "a
+little") over the target's points gathered from all its sightings. The plates' intersection is
+the model's origin, so the fit returns the apex directly. The plates look the same under the 24
+rotations of a cube (and so do the radar's eight trihedral lobes), so the orientation is found
+up to that symmetry, which nothing downstream can tell apart.
+
+Residual of a point q (target frame): its signed distance to the nearest plate whose square
+footprint (|u| + |v| <= a in the plate's plane) contains q's projection; a point over no plate is
+an outlier. Gates are measured on the plates only (see PlateFit).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from scipy.spatial.transform import Rotation
+
+from radcal.config import TargetDetectConfig
+from radcal.geometry import invert_transform, make_transform
+from radcal.reflector import catch_rain_rotation, yaw_matrix
+
+FloatArray = NDArray[np.float64]
+
+# Plate k lies in the plane coordinate _NORMAL_AXIS[k] = 0 (the order of radcal.reflector.PLATE_NORMALS).
+_NORMAL_AXIS = np.array([2, 0, 1])
+_IN_PLANE = np.array([[0, 1], [1, 2], [0, 2]])
+BEHIND_CAP = 3.0  # x cap: the truncation of residuals behind a plate (as its sensor sees it)
+BEHIND_NOISE = 0.5  # x cap: behind a plate by less than this is range noise, costed as in front
+BEHIND_WEIGHT = 8.0  # beyond that, the cost grows this much faster: the metal cannot be seen through
+SEEN_THROUGH_COST = 9.0  # x cap^2: a passing ray (it ended far beyond the target) that crosses a plate
+
+
+@dataclass(frozen=True)
+class PlateFit:
+    """The fitted T_scene_target and its figures on the plates: the RMS of the inlier residuals,
+    the share of points on a plate (within the inlier distance), and the inliers per plate."""
+
+    T_scene_target: FloatArray
+    plate_rmse_m: float
+    inlier_fraction: float
+    plate_inliers: tuple[int, int, int]
+    num_points: int
+
+
+def plate_residuals(q: FloatArray, circumradius_m: float, margin_m: float) -> tuple[FloatArray, NDArray[np.int64], NDArray[np.bool_]]:
+    """(signed residual (N,), plate index (N,), valid (N,)) of target-frame points q (N, 3)."""
+    w = q[:, _NORMAL_AXIS]  # (N, 3): signed distance to each plate's plane
+    l1 = np.abs(q[:, _IN_PLANE[:, 0]]) + np.abs(q[:, _IN_PLANE[:, 1]])  # (N, 3): in-plane L1 norm
+    d = np.where(l1 <= circumradius_m + margin_m, np.abs(w), np.inf)
+    k = np.argmin(d, axis=1)
+    r = w[np.arange(len(q)), k]
+    return r, k, np.isfinite(d[np.arange(len(q)), k])
+
+
+def seen_through(q: FloatArray, s: FloatArray, circumradius_m: float, margin_m: float) -> NDArray[np.bool_]:
+    """(...,) True where the point q lies more than margin_m beyond the first plate that the ray from
+    its sensor origin s crosses (target frame, (..., 3) each): the lidar cannot see through metal.
+    False where s is NaN (origin unknown)."""
+    d = q - s
+    rho = np.linalg.norm(d, axis=-1)
+    d = d / np.maximum(rho, 1e-12)[..., None]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = -s[..., _NORMAL_AXIS] / d[..., _NORMAL_AXIS]  # (..., 3): ray parameter at each plate's plane
+        x = s[..., None, :] + t[..., None] * d[..., None, :]  # (..., 3 plates, 3)
+        l1 = np.abs(np.take_along_axis(x, np.broadcast_to(_IN_PLANE[:, :1], x.shape[:-1] + (1,)), -1)[..., 0])
+        l1 = l1 + np.abs(np.take_along_axis(x, np.broadcast_to(_IN_PLANE[:, 1:], x.shape[:-1] + (1,)), -1)[..., 0])
+        first = np.where((t > 0) & (l1 <= circumradius_m), t, np.inf).min(axis=-1)
+        return rho > first + margin_m
+
+
+def _pose_cost(T_ts: FloatArray, rays: _Rays, a: float, cap_m: float) -> float:
+    """_truncated_cost of the rays' points at T_target_scene, plus SEEN_THROUGH_COST cap^2 for every
+    passing ray (one that ended far beyond the target) that crosses a plate, per target point."""
+    R, t = T_ts[:3, :3], T_ts[:3, 3]
+    s = None if rays.origins is None else rays.origins @ R.T + t
+    total = float(_truncated_cost(rays.points @ R.T + t, s, a, cap_m)) * len(rays.points)
+    if len(rays.passing_points):
+        crossed = seen_through(rays.passing_points @ R.T + t, rays.passing_origins @ R.T + t, a, 0.0)
+        total += SEEN_THROUGH_COST * cap_m**2 * float(crossed.sum())
+    return total / max(len(rays.points), 1)
+
+
+@dataclass(frozen=True)
+class _Rays:
+    points: FloatArray
+    origins: FloatArray | None
+    passing_points: FloatArray
+    passing_origins: FloatArray
+
+    def subsample(self, n: int, m: int, seed: int) -> _Rays:
+        rng = np.random.default_rng(seed)
+        i = rng.choice(len(self.points), min(len(self.points), n), replace=False)
+        j = rng.choice(len(self.passing_points), min(len(self.passing_points), m), replace=False)
+        return _Rays(self.points[i], None if self.origins is None else self.origins[i], self.passing_points[j], self.passing_origins[j])
+
+
+def sided_residuals(q: FloatArray, s: FloatArray | None, a: float, margin_m: float) -> tuple[FloatArray, NDArray[np.int64], NDArray[np.bool_]]:
+    """plate_residuals signed by what the sensor can see: where the ray from a point's sensor s to
+    it (target frame) crosses a plate first, the point lies behind metal, which hides everything:
+    its residual is minus its distance from that plate's plane, and that plate is its plate. Every
+    other point gets its unsigned distance to the nearest plate. Points with unknown s (NaN rows,
+    or s None) are unsigned."""
+    r, k, valid = plate_residuals(q, a, margin_m)
+    r = np.abs(r)
+    if s is None:
+        return r, k, valid
+    i = np.arange(len(q))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        sm, qm = s[:, _NORMAL_AXIS], q[:, _NORMAL_AXIS]  # (N, 3)
+        f = sm / (sm - qm)  # where the ray crosses each plate's plane, as a fraction of the way to q
+        x = s[:, None, :] + f[:, :, None] * (q - s)[:, None, :]  # (N, 3 plates, 3)
+        l1 = sum(np.abs(x[:, [0, 1, 2], _IN_PLANE[:, j]]) for j in (0, 1))  # (N, 3) in-plane L1 norm at the crossing
+        crossed = (f > 0) & (f < 1) & (l1 <= a)
+    first = np.argmin(np.where(crossed, f, np.inf), axis=1)
+    blocked = crossed[i, first]
+    r = np.where(blocked, -np.abs(qm[i, first]), r)
+    return r, np.where(blocked, first, k), valid | blocked
+
+
+def _point_costs(q: FloatArray, s: FloatArray | None, a: float, cap_m: float) -> FloatArray:
+    """(N,) cost of target-frame points q (N, 3) seen from s (sided_residuals): in front of the
+    plates min(r^2, cap^2) (foam and stands stand in front of the metal, so they weigh no more than
+    cap^2), behind a plate min(r^2, (BEHIND_CAP cap)^2), over no plate cap^2."""
+    r, _, valid = sided_residuals(q, s, a, 0.5 * cap_m)
+    behind = r**2 + BEHIND_WEIGHT * np.maximum(-r - BEHIND_NOISE * cap_m, 0.0) ** 2
+    c = np.where(r >= 0, np.minimum(r**2, cap_m**2), np.minimum(behind, _behind_max(cap_m)))
+    return np.where(valid, c, cap_m**2)
+
+
+def _behind_max(cap_m: float) -> float:
+    """The most a point behind a plate costs (at BEHIND_CAP cap behind it)."""
+    return float(BEHIND_CAP**2 + BEHIND_WEIGHT * (BEHIND_CAP - BEHIND_NOISE) ** 2) * cap_m**2
+
+
+def _truncated_cost(q: FloatArray, s: FloatArray | None, a: float, cap_m: float) -> FloatArray:
+    """Mean of _point_costs over the last-but-one axis of q (..., N, 3) (s alike, or None)."""
+    flat = _point_costs(q.reshape(-1, 3), None if s is None else s.reshape(-1, 3), a, cap_m)
+    return flat.reshape(q.shape[:-1]).mean(axis=-1)
+
+
+def _descend(rays: _Rays, T_ts: FloatArray, a: float, cap_m: float, up_scene: FloatArray | None, iterations: int = 25) -> FloatArray:
+    """Minimise _pose_cost from T_target_scene: Gauss-Newton steps with the weights of _point_costs
+    (Tukey in front of the plates, steeper behind them), each accepted only where the cost falls
+    (halved up to three times): the sided residuals switch plates as the pose moves, which plain
+    Gauss-Newton overshoots. up_scene: only the yaw about it and the apex are free (catch-rain)."""
+    cost = _pose_cost(T_ts, rays, a, cap_m)
+    for _ in range(iterations):
+        up_target = None if up_scene is None else T_ts[:3, :3] @ up_scene
+        q = rays.points @ T_ts[:3, :3].T + T_ts[:3, 3]
+        s = None if rays.origins is None else rays.origins @ T_ts[:3, :3].T + T_ts[:3, 3]
+        rs, k, valid = sided_residuals(q, s, a, 0.5 * cap_m)
+        keep = valid & (rs < cap_m) & (rs > -BEHIND_CAP * cap_m)
+        if keep.sum() < 10:
+            break
+        q, rs, axis = q[keep], rs[keep], _NORMAL_AXIS[k[keep]]
+        r, n = q[np.arange(len(q)), axis], np.eye(3)[axis]  # the signed coordinate along the plate's normal
+        excess = np.maximum(-rs - BEHIND_NOISE * cap_m, 0.0)  # behind: the IRLS weight of r^2 + W (|r| - m)^2
+        w = np.where(rs >= 0, (1.0 - (rs / cap_m) ** 2) ** 2, 1.0 + BEHIND_WEIGHT * excess / np.maximum(-rs, 1e-9))
+        qxn = np.cross(q, n)
+        J = np.c_[qxn @ up_target, n] if up_target is not None else np.c_[qxn, n]
+        x = -np.linalg.solve(J.T @ (J * w[:, None]) + 1e-9 * np.eye(J.shape[1]), J.T @ (w * r))
+        for scale in (1.0, 0.5, 0.25, 0.125):
+            omega = scale * (x[0] * up_target if up_target is not None else x[:3])
+            T_new = make_transform(Rotation.from_rotvec(omega).as_matrix(), scale * x[-3:]) @ T_ts
+            c_new = _pose_cost(T_new, rays, a, cap_m)
+            if c_new < cost:
+                break
+        else:
+            break
+        T_ts, cost = T_new, c_new
+        if np.linalg.norm(scale * x[-3:]) < 1e-5 and np.linalg.norm(omega) < 1e-5:
+            break
+    return T_ts
+
+
+def rotation_z_to(up: FloatArray) -> FloatArray:
+    """The smallest rotation taking +z onto the unit vector `up`."""
+    up = np.asarray(up, float) / np.linalg.norm(up)
+    axis = np.cross([0.0, 0.0, 1.0], up)
+    angle = np.arctan2(np.linalg.norm(axis), up[2])
+    if np.linalg.norm(axis) < 1e-12:
+        return np.eye(3)
+    return Rotation.from_rotvec(axis / np.linalg.norm(axis) * angle).as_matrix()
+
+
+def _costs(R: FloatArray, t: FloatArray, rays: _Rays, a: float, cap_m: float) -> FloatArray:
+    """_pose_cost of C poses at once: R (C, 3, 3) R_scene_target, t (C, 3) apex in the scene frame."""
+
+    def local(x: FloatArray) -> FloatArray:
+        return np.einsum("cnj,cjk->cnk", x[None] - t[:, None], R)
+
+    s = None if rays.origins is None else local(rays.origins)
+    cost = _truncated_cost(local(rays.points), s, a, cap_m)
+    if len(rays.passing_points):
+        crossed = seen_through(local(rays.passing_points), local(rays.passing_origins), a, 0.0).sum(axis=-1)
+        cost = cost + SEEN_THROUGH_COST * cap_m**2 * crossed / max(len(rays.points), 1)
+    return cost
+
+
+def _hung_starts(rays: _Rays, up_scene: FloatArray, a: float, cap_m: float, keep: int) -> list[FloatArray]:
+    """Best T_target_scene starts of a reflector hung catch-rain: yaw every 5 deg of the 120 that
+    the plates repeat in, the apex on a 7^3 grid (5 cm) around the points' centroid (foam pulls the
+    centroid off the apex by up to ~15 cm)."""
+    R_up = rotation_z_to(up_scene)
+    C = catch_rain_rotation()
+    g = np.arange(-3, 4) * 0.05
+    t = rays.points.mean(axis=0) + np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+    sub = rays.subsample(400, 600, seed=0)
+    scored = []
+    for yaw in np.radians(np.arange(0.0, 120.0, 5.0)):
+        R = R_up @ yaw_matrix(yaw) @ C  # R_scene_target
+        cost = _costs(np.broadcast_to(R, (len(t), 3, 3)), t, sub, a, 2 * cap_m)
+        for o in np.argsort(cost)[:3]:
+            scored.append((float(cost[o]), invert_transform(make_transform(R, t[o]))))
+    scored.sort(key=lambda s: s[0])
+    return [T for _, T in scored[:keep]]
+
+
+def _free_starts(rays: _Rays, a: float, cap_m: float, keep: int) -> list[FloatArray]:
+    """Starts for any mounting: 500 random orientations (the plates repeat under 24 of them, so
+    that is ~12000 samples of the orientation group) about the centroid."""
+    Rs = Rotation.random(500, random_state=0).as_matrix()
+    t = np.broadcast_to(rays.points.mean(axis=0), (len(Rs), 3))
+    cost = _costs(Rs, t, rays.subsample(150, 300, seed=0), a, 2 * cap_m)
+    return [invert_transform(make_transform(Rs[c], t[c])) for c in np.argsort(cost)[:keep]]
+
+
+def fit_plates(
+    points_scene: FloatArray, up_scene: FloatArray | None, circumradius_m: float, config: TargetDetectConfig,
+    origins_scene: FloatArray | None = None, passing: tuple[FloatArray, FloatArray] | None = None,
+) -> PlateFit:
+    """Fit the three plates to a target's points: catch-rain (only yaw and apex free) when
+    up_scene is given, else any orientation. origins_scene (N, 3): each point's sensor origin
+    (NaN rows where unknown), and `passing` (points, origins): rays that ended far beyond the
+    target; a pose putting a plate in front of a seen point, or across a passing ray, loses."""
+    pts = np.asarray(points_scene, dtype=np.float64)
+    origins = None if origins_scene is None or np.isnan(origins_scene).all() else np.asarray(origins_scene, float)
+    pp, po = passing if passing is not None else (np.zeros((0, 3)), np.zeros((0, 3)))
+    rays = _Rays(pts, origins, np.asarray(pp, float), np.asarray(po, float))
+    a, cap = float(circumradius_m), config.plate_inlier_m
+    up = None if up_scene is None else np.asarray(up_scene, float) / np.linalg.norm(up_scene)
+    starts = _hung_starts(rays, up, a, cap, config.num_icp_starts) if up is not None else _free_starts(rays, a, cap, config.num_icp_starts)
+    fit = rays.subsample(config.max_fit_points, 2 * config.max_fit_points, seed=1)
+    best: tuple[float, FloatArray] | None = None
+    for T0 in starts:
+        T = _descend(fit, T0, a, cap, up)
+        cost = _pose_cost(T, fit, a, cap)
+        if best is None or cost < best[0]:
+            best = (cost, T)
+    assert best is not None
+    return _figures(pts, best[1], a, cap)
+
+
+def _polish(rays: _Rays, T_ts: FloatArray, a: float, cap: float, up: FloatArray | None) -> tuple[FloatArray, float]:
+    """Minimise the cost itself, seen-through points and passing rays included (Nelder-Mead: the
+    cost has steps where points cross a plate's edge or a ray a plate, which Gauss-Newton does not see)."""
+    from scipy.optimize import minimize
+
+    axis = None if up is None else T_ts[:3, :3] @ up
+
+    def pose(x: FloatArray) -> FloatArray:
+        omega = x[0] * axis if axis is not None else x[:3]
+        return make_transform(Rotation.from_rotvec(omega).as_matrix(), x[-3:]) @ T_ts
+
+    n = 4 if axis is not None else 6
+    simplex = np.vstack([np.zeros(n), np.diag(np.r_[np.full(n - 3, 0.03), np.full(3, 0.01)])])
+    res = minimize(lambda x: _pose_cost(pose(x), rays, a, cap), np.zeros(n), method="Nelder-Mead",
+                   options={"initial_simplex": simplex, "xatol": 2e-4, "fatol": 1e-9, "maxfev": 600})  # fmt: skip
+    return pose(res.x), float(res.fun)
+
+
+def _figures(pts: FloatArray, T_ts: FloatArray, a: float, cap: float) -> PlateFit:
+    r, k, valid = plate_residuals(pts @ T_ts[:3, :3].T + T_ts[:3, 3], a, 0.5 * cap)
+    inlier = valid & (np.abs(r) < cap)
+    counts = np.bincount(k[inlier], minlength=3)
+    rmse = float(np.sqrt(np.mean(r[inlier] ** 2))) if inlier.any() else float("inf")
+    per_plate = (int(counts[0]), int(counts[1]), int(counts[2]))
+    return PlateFit(invert_transform(T_ts), rmse, float(inlier.mean()), per_plate, len(pts))
+
+
+def gate_failure(fit: PlateFit, config: TargetDetectConfig) -> str | None:
+    """Why a plate fit is not a reflector (which gate, which figure), or None when it passes."""
+    if fit.plate_rmse_m > config.max_fit_rmse_m:
+        return f"plate RMSE {fit.plate_rmse_m:.3f} m over max_fit_rmse_m {config.max_fit_rmse_m}"
+    if fit.inlier_fraction < config.min_plate_inlier_fraction:
+        return f"{fit.inlier_fraction:.0%} of {fit.num_points} points on the plates, under min_plate_inlier_fraction {config.min_plate_inlier_fraction}"
+    seen = sum(c >= config.min_plate_points for c in fit.plate_inliers)
+    if seen < 3:
+        return f"plates seen {seen} of 3 (inliers per plate {list(fit.plate_inliers)}, min_plate_points {config.min_plate_points})"
+    return None

@@ -1,0 +1,51 @@
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from radcal.config import TargetDetectConfig
+from radcal.frontend.plate_fit import fit_plates, gate_failure
+from radcal.frontend.targets import find_targets
+from radcal.geometry import rotation_angle_deg, transform_points
+from radcal.reflector import (
+    plate_mesh,
+    reflector_mesh,
+    sample_mesh_surface,
+    target_transform,
+)
+
+A = 0.2
+
+
+def _symmetric_angle_deg(R_fit, R_true) -> float:
+    return min(rotation_angle_deg(R_fit, R_true @ g) for g in Rotation.create_group("O").as_matrix())
+
+
+def _points(T, rng, foam=(), noise=0.01, n=2500):
+    v, t, _ = reflector_mesh(A, foam)
+    p, _, _ = sample_mesh_surface(v, t, 0.004, seed=1)
+    p = p[rng.choice(len(p), n)]
+    return transform_points(T, p) + rng.normal(0, noise, p.shape)
+
+
+def test_plate_fit_finds_the_apex_of_plates_alone(rng):
+    for _ in range(3):
+        T = target_transform(np.array([rng.uniform(-5, 5), rng.uniform(-5, 5), 1.0]), rng.uniform(-np.pi, np.pi))
+        fit = fit_plates(_points(T, rng), np.array([0.0, 0.0, 1.0]), A, TargetDetectConfig(fit_model="plates"))
+        assert np.linalg.norm(fit.T_scene_target[:3, 3] - T[:3, 3]) < 0.004
+        assert _symmetric_angle_deg(fit.T_scene_target[:3, :3], T[:3, :3]) < 1.0
+        assert gate_failure(fit, TargetDetectConfig()) is None and fit.plate_rmse_m < 0.012
+
+
+def test_a_box_on_a_mast_is_named_with_the_gate_it_failed(rng):
+    ground = np.column_stack([rng.uniform(-6, 6, 20000), rng.uniform(-6, 6, 20000), rng.normal(0, 0.01, 20000)])
+    _, t = plate_mesh(A)
+    box_v, box_t, _ = reflector_mesh(A, [((-1.0, -1.0, -1.0), (1.0, 1.0, 1.0))])
+    box, _, which = sample_mesh_surface(box_v, box_t, 0.01)
+    box = box[which >= len(t)] + [2.0, 1.0, 1.2] + rng.normal(0, 0.005, (int((which >= len(t)).sum()), 3))
+    mast = np.column_stack([np.full(40, 2.0), np.full(40, 1.0), np.linspace(0, 1.0, 40)])
+    cloud = np.concatenate([ground, box, mast])
+    found = find_targets("yard", cloud, [cloud], A, expected=1, config=TargetDetectConfig(fit_model="plates"))
+    assert found.targets == ()
+    assert any("candidate at (2.00, 1.00" in w and "not fitted" in w and ("min_plate_inlier_fraction" in w or "max_fit_rmse_m" in w or "plates seen" in w) for w in found.warnings)
+    assert found.warnings[-1] == "yard: found 0 of 1 targets (1 candidates passed the shape gates)"

@@ -1,0 +1,42 @@
+from __future__ import annotations
+
+import typing
+
+import numpy as np
+
+from radcal.sim.presets import TargetBuildSpec, make_config
+from radcal.sim.scene import MATERIAL_NAMES, _add_target
+from radcal.sim.targets import TARGET_BUILDS, target_transform
+
+
+def test_every_build_is_a_preset_choice_and_back():
+    names = typing.get_args(TargetBuildSpec.model_fields["build"].annotation)
+    assert set(names) == set(TARGET_BUILDS)
+    assert make_config("quick", {"targets": {"build": "foam_three"}}).targets.build == "foam_three"
+
+
+def _target_meshes(build: str, specular: bool = False):
+    meshes: list = []
+
+    class _Sink:
+        def add(self, *args, **kwargs) -> None:
+            pass
+
+    T = target_transform(np.array([2.0, 1.0, 1.2]), 0.3)
+    _add_target(meshes, _Sink(), T, 0.2, True, TargetBuildSpec(build=build, specular_plates=specular))
+    return meshes
+
+
+def test_no_foam_is_metal_only_and_three_blocks_have_36_foam_triangles():
+    foam = MATERIAL_NAMES.index("foam")
+    assert not np.any(_target_meshes("no_foam")[0].material == foam)
+    assert (_target_meshes("foam_three")[0].material == foam).sum() == 36
+    assert np.all(_target_meshes("default", specular=True)[0].material[:12] == MATERIAL_NAMES.index("metal_specular"))
+
+
+def test_tripod_has_three_legs_reaching_the_ground_0p4_m_out():
+    mast, tripod = _target_meshes("default"), _target_meshes("tripod")
+    assert len(mast) == 2 and len(tripod) == 5
+    feet = [m.vertices[m.vertices[:, 2] < 1e-9].mean(axis=0) for m in tripod[2:]]
+    assert np.allclose([np.hypot(f[0] - 2.0, f[1] - 1.0) for f in feet], 0.4, atol=0.02)
+    assert tripod[1].vertices[:, 2].min() > 0.4  # the mast starts at the hub, half way up
