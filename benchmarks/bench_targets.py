@@ -58,7 +58,7 @@ def symmetric_angle_deg(R_fit: np.ndarray, R_true: np.ndarray) -> float:
     return min(rotation_angle_deg(R_fit, R_true @ g) for g in cube)
 
 
-def run_scene(cfg, name: str, seed: int, k: int, frames_per_stop: int):
+def run_scene(cfg, name: str, seed: int, k: int, frames_per_stop: int, fit_model: str):
     from radcal.config import TargetDetectConfig
     from radcal.frontend.targets import find_targets
     from radcal.geometry import transform_points
@@ -75,7 +75,7 @@ def run_scene(cfg, name: str, seed: int, k: int, frames_per_stop: int):
             frame = lidar.frame(np.broadcast_to(T, (cfg.lidar.columns, 4, 4)), 0, rng)
             sweeps.append((transform_points(T, frame.xyz), T[:3, 3]))
     map_points = _voxel(np.concatenate([_voxel(s, 0.2) for s, _ in sweeps]), 0.1)
-    found = find_targets(name, map_points, sweeps, cfg.scene.circumradius_m, cfg.scene.targets, TargetDetectConfig())
+    found = find_targets(name, map_points, sweeps, cfg.scene.circumradius_m, cfg.scene.targets, TargetDetectConfig(fit_model=fit_model))
     return scene, found
 
 
@@ -106,7 +106,7 @@ def bench_build(name: str, args) -> dict[str, Any]:
     t0 = time.process_time()
     for seed in range(args.seeds):
         for k in range(cfg.scene.scenes):
-            scene, found = run_scene(cfg, f"scene_{k:02d}", seed, k, args.frames_per_stop)
+            scene, found = run_scene(cfg, f"scene_{k:02d}", seed, k, args.frames_per_stop, args.fit_model)
             rows.append(evaluate(scene, found))
     ce = np.array([e for r in rows for e in r["centre_err_m"]]) * 1000
     re = np.array([e for r in rows for e in r["rot_err_deg"]])
@@ -133,6 +133,7 @@ def main() -> None:
     ap.add_argument("--columns", type=int, default=2048)
     ap.add_argument("--beam-stride", type=int, default=1)
     ap.add_argument("--frames-per-stop", type=int, default=2)
+    ap.add_argument("--fit-model", default="mesh", choices=("mesh", "plates"), help="TargetDetectConfig.fit_model")
     args = ap.parse_args()
     if args.set in ("tuned", "held_out"):
         names = [n for n, (s, _) in BUILDS.items() if s == args.set]
@@ -141,7 +142,7 @@ def main() -> None:
     else:
         names = args.set.split(",")
     report = {"benchmark": "targets", "preset": args.preset, "seeds": args.seeds, "columns": args.columns,
-              "beam_stride": args.beam_stride, "frames_per_stop": args.frames_per_stop, "machine": machine_info(), "builds": {}}  # fmt: skip
+              "beam_stride": args.beam_stride, "frames_per_stop": args.frames_per_stop, "fit_model": args.fit_model, "machine": machine_info(), "builds": {}}  # fmt: skip
     for name in names:
         report["builds"][name] = bench_build(name, args)
         print(json.dumps({name: report["builds"][name]}), file=sys.stderr, flush=True)

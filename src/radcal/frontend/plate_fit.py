@@ -146,10 +146,10 @@ def _truncated_cost(q: FloatArray, s: FloatArray | None, a: float, cap_m: float)
     return flat.reshape(q.shape[:-1]).mean(axis=-1)
 
 
-def _descend(rays: _Rays, T_ts: FloatArray, a: float, cap_m: float, up_scene: FloatArray | None, iterations: int = 25) -> FloatArray:
+def _descend(rays: _Rays, T_ts: FloatArray, a: float, cap_m: float, up_scene: FloatArray | None, iterations: int = 40) -> FloatArray:
     """Minimise _pose_cost from T_target_scene: Gauss-Newton steps with the weights of _point_costs
     (Tukey in front of the plates, steeper behind them), each accepted only where the cost falls
-    (halved up to three times): the sided residuals switch plates as the pose moves, which plain
+    (halved up to six times): the sided residuals switch plates as the pose moves, which plain
     Gauss-Newton overshoots. up_scene: only the yaw about it and the apex are free (catch-rain)."""
     cost = _pose_cost(T_ts, rays, a, cap_m)
     for _ in range(iterations):
@@ -167,7 +167,7 @@ def _descend(rays: _Rays, T_ts: FloatArray, a: float, cap_m: float, up_scene: Fl
         qxn = np.cross(q, n)
         J = np.c_[qxn @ up_target, n] if up_target is not None else np.c_[qxn, n]
         x = -np.linalg.solve(J.T @ (J * w[:, None]) + 1e-9 * np.eye(J.shape[1]), J.T @ (w * r))
-        for scale in (1.0, 0.5, 0.25, 0.125):
+        for scale in 0.5 ** np.arange(7):
             omega = scale * (x[0] * up_target if up_target is not None else x[:3])
             T_new = make_transform(Rotation.from_rotvec(omega).as_matrix(), scale * x[-3:]) @ T_ts
             c_new = _pose_cost(T_new, rays, a, cap_m)
@@ -256,25 +256,8 @@ def fit_plates(
         if best is None or cost < best[0]:
             best = (cost, T)
     assert best is not None
-    return _figures(pts, best[1], a, cap)
-
-
-def _polish(rays: _Rays, T_ts: FloatArray, a: float, cap: float, up: FloatArray | None) -> tuple[FloatArray, float]:
-    """Minimise the cost itself, seen-through points and passing rays included (Nelder-Mead: the
-    cost has steps where points cross a plate's edge or a ray a plate, which Gauss-Newton does not see)."""
-    from scipy.optimize import minimize
-
-    axis = None if up is None else T_ts[:3, :3] @ up
-
-    def pose(x: FloatArray) -> FloatArray:
-        omega = x[0] * axis if axis is not None else x[:3]
-        return make_transform(Rotation.from_rotvec(omega).as_matrix(), x[-3:]) @ T_ts
-
-    n = 4 if axis is not None else 6
-    simplex = np.vstack([np.zeros(n), np.diag(np.r_[np.full(n - 3, 0.03), np.full(3, 0.01)])])
-    res = minimize(lambda x: _pose_cost(pose(x), rays, a, cap), np.zeros(n), method="Nelder-Mead",
-                   options={"initial_simplex": simplex, "xatol": 2e-4, "fatol": 1e-9, "maxfev": 600})  # fmt: skip
-    return pose(res.x), float(res.fun)
+    final = rays.subsample(4 * config.max_fit_points, 4 * config.max_fit_points, seed=2)  # the best start on more points
+    return _figures(pts, _descend(final, best[1], a, cap, up), a, cap)
 
 
 def _figures(pts: FloatArray, T_ts: FloatArray, a: float, cap: float) -> PlateFit:
