@@ -40,3 +40,19 @@ def test_tripod_has_three_legs_reaching_the_ground_0p4_m_out():
     feet = [m.vertices[m.vertices[:, 2] < 1e-9].mean(axis=0) for m in tripod[2:]]
     assert np.allclose([np.hypot(f[0] - 2.0, f[1] - 1.0) for f in feet], 0.4, atol=0.02)
     assert tripod[1].vertices[:, 2].min() > 0.4  # the mast starts at the hub, half way up
+
+
+def test_specular_plates_return_far_fewer_lidar_points():
+    from radcal.sim.lidar import LidarSimulator
+    from radcal.sim.presets import LidarModelSpec
+    from radcal.sim.scene import Scene
+
+    counts = []
+    for specular in (False, True):
+        scene = Scene("s", _target_meshes("no_foam", specular), None, np.zeros((0, 4, 4)), None, 0.2)  # type: ignore[arg-type]
+        lidar = LidarSimulator(scene, LidarModelSpec(columns=1024, dropout=0.0, weak_dropout=0.0))
+        T = np.broadcast_to(np.eye(4) @ np.diag([1.0, 1, 1, 1]), (1024, 4, 4)).copy()
+        T[:, 2, 3] = 1.0
+        frame = lidar.frame(T, 0, np.random.default_rng(0))
+        counts.append(len(frame.xyz))
+    assert counts[0] > 100 and counts[1] < 0.4 * counts[0]

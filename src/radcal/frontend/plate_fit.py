@@ -33,8 +33,8 @@ FloatArray = NDArray[np.float64]
 _NORMAL_AXIS = np.array([2, 0, 1])
 _IN_PLANE = np.array([[0, 1], [1, 2], [0, 2]])
 BEHIND_CAP = 3.0  # x cap: the truncation of residuals behind a plate (as its sensor sees it)
-BEHIND_NOISE = 0.5  # x cap: behind a plate by less than this is range noise, costed as in front
-BEHIND_WEIGHT = 8.0  # beyond that, the cost grows this much faster: the metal cannot be seen through
+BEHIND_NOISE = 0.6  # x cap: behind a plate by less than this is range noise, costed as in front
+BEHIND_WEIGHT = 2.0  # beyond that, the cost grows this much faster: the metal cannot be seen through
 SEEN_THROUGH_COST = 9.0  # x cap^2: a passing ray (it ended far beyond the target) that crosses a plate
 
 

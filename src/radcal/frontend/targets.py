@@ -6,10 +6,13 @@ thin mast (or on nothing), unlike poles (thin and tall), bushes (wide down to th
 walls and vehicles (large). The fit runs on the raw points of every stop's sweep near the head,
 so the map's voxel size does not limit the accuracy.
 
-The model is the reflector's geometry (radcal.reflector.reflector_mesh: three orthogonal
-plates plus the default two foam blocks); the plates alone are symmetric under the 24 rotations of a cube,
-the foam makes the orientation unique. The fit is point-to-plane ICP of the data onto the model
-surface from many starting orientations, scored by the truncated data-to-model distance.
+Two fits (TargetDetectConfig.fit_model). `mesh` (the default): the reflector with the default
+two foam blocks (radcal.reflector.reflector_mesh) by point-to-plane ICP from many starting
+orientations, scored by the truncated data-to-model distance; the foam makes the orientation
+unique, and a reflector whose foam differs fails it (issue 16). `plates`: the plates alone,
+robust to whatever else is on the target (radcal.frontend.plate_fit); it stays an option until
+it matches `mesh` on the default build (BENCHMARKS.md, target builds).
+A candidate that is not fitted is named in the warnings with the gate and the figure.
 """
 
 from __future__ import annotations
