@@ -133,7 +133,7 @@ def main() -> None:
     ap.add_argument("--columns", type=int, default=2048)
     ap.add_argument("--beam-stride", type=int, default=1)
     ap.add_argument("--frames-per-stop", type=int, default=2)
-    ap.add_argument("--fit-model", default="mesh", choices=("mesh", "plates"), help="TargetDetectConfig.fit_model")
+    ap.add_argument("--fit-model", default="both", choices=("mesh", "plates", "both"), help="TargetDetectConfig.fit_model")
     args = ap.parse_args()
     if args.set in ("tuned", "held_out"):
         names = [n for n, (s, _) in BUILDS.items() if s == args.set]

@@ -212,8 +212,11 @@ class TargetDetectConfig(StrictModel):
     num_yaw_starts: int = Field(24, ge=1, description='Fit: yaw angles tried as starting orientations.')
     num_icp_starts: int = Field(8, ge=1, description='Fit: best-scoring starts refined by ICP.')
     # mesh: the plates and the default foam blocks (radcal.reflector.reflector_mesh) by ICP; plates:
-    # the plates alone, robust to unmodelled foam and stands (radcal.frontend.plate_fit; issue 16).
-    fit_model: Literal["mesh", "plates"] = Field("mesh", description='Target model fitted: the plates with the default foam, or the plates alone.')
+    # the plates alone, robust to unmodelled foam and stands (radcal.frontend.plate_fit; issue 16);
+    # both: each, and the pose the plates' cost prefers (radcal.frontend.targets._fit_candidate).
+    fit_model: Literal["mesh", "plates", "both"] = Field(
+        "mesh", description='Target model fitted: the plates with the default foam, the plates alone, or both and the better on the plates.'
+    )
     max_mesh_rmse_m: float = Field(0.025, gt=0)  # mesh gate: true targets fit to 0.010-0.022 m, clutter that passed the gates 0.027-0.04 m
     # The plate fit (radcal.frontend.plate_fit): gates measured on the plates only.
     plate_inlier_m: float = Field(0.05, gt=0, description='Plate fit: points farther than this from every plate (foam, stands) weigh nothing.')

@@ -260,6 +260,23 @@ def fit_plates(
     return _figures(pts, _descend(final, best[1], a, cap, up), a, cap)
 
 
+def plate_cost(
+    T_scene_target: FloatArray, points_scene: FloatArray, origins_scene: FloatArray | None,
+    passing: tuple[FloatArray, FloatArray] | None, circumradius_m: float, config: TargetDetectConfig,
+) -> float:
+    """The cost that fit_plates minimises, of a given pose (e.g. another fit's, to choose between them)."""
+    origins = None if origins_scene is None or np.isnan(origins_scene).all() else np.asarray(origins_scene, float)
+    pp, po = passing if passing is not None else (np.zeros((0, 3)), np.zeros((0, 3)))
+    rays = _Rays(np.asarray(points_scene, float), origins, np.asarray(pp, float), np.asarray(po, float))
+    final = rays.subsample(4 * config.max_fit_points, 4 * config.max_fit_points, seed=2)
+    return _pose_cost(invert_transform(T_scene_target), final, float(circumradius_m), config.plate_inlier_m)
+
+
+def plate_figures(T_scene_target: FloatArray, points_scene: FloatArray, circumradius_m: float, config: TargetDetectConfig) -> PlateFit:
+    """The plate figures (RMSE, inlier share, inliers per plate) of a given pose."""
+    return _figures(np.asarray(points_scene, float), invert_transform(T_scene_target), float(circumradius_m), config.plate_inlier_m)
+
+
 def _figures(pts: FloatArray, T_ts: FloatArray, a: float, cap: float) -> PlateFit:
     r, k, valid = plate_residuals(pts @ T_ts[:3, :3].T + T_ts[:3, 3], a, 0.5 * cap)
     inlier = valid & (np.abs(r) < cap)

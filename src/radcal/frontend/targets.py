@@ -27,7 +27,7 @@ from scipy.spatial import cKDTree
 from scipy.spatial.transform import Rotation
 
 from radcal.config import TargetDetectConfig
-from radcal.frontend.plate_fit import fit_plates, gate_failure
+from radcal.frontend.plate_fit import fit_plates, gate_failure, plate_cost
 from radcal.frontend.plate_fit import rotation_z_to as _rotation_z_to
 from radcal.geometry import invert_transform, make_transform, transform_points
 from radcal.reflector import catch_rain_rotation, reflector_mesh, sample_mesh_surface
@@ -306,6 +306,42 @@ def gather_points(sweeps_scene: Iterable[Sweep], centres: FloatArray, radius_m: 
     return out
 
 
+def _fit_candidate(
+    pts: FloatArray, origins: FloatArray, passing: tuple[FloatArray, FloatArray], plane: FloatArray,
+    circumradius_m: float, config: TargetDetectConfig, seed: int,
+) -> tuple[FloatArray, float] | str:
+    """(T_scene_target, fit RMSE) of one candidate, or why it is not a reflector (gate and figure).
+
+    `both`: the mesh fit and the plate fit, and of the two poses the one the plate cost prefers
+    (radcal.frontend.plate_fit: the plates' cost knows nothing of the foam, so the mesh pose wins
+    only where it explains the plates better); the winner passes its own fit's gates.
+    """
+    up = plane[:3] if config.mounting == "catch_rain" else None
+    mesh: tuple[FloatArray, float] | None = None
+    if config.fit_model in ("mesh", "both"):
+        if up is not None:
+            mesh = fit_target_hung(pts, up, circumradius_m, config)
+        else:
+            mesh = fit_target(pts, None, circumradius_m, config, seed=seed)
+    plates = None
+    if config.fit_model in ("plates", "both"):
+        plates = fit_plates(pts, up, circumradius_m, config, origins_scene=origins, passing=passing)
+    if mesh is not None and plates is not None:
+        cost_mesh = plate_cost(mesh[0], pts, origins, passing, circumradius_m, config)
+        cost_plates = plate_cost(plates.T_scene_target, pts, origins, passing, circumradius_m, config)
+        if cost_mesh <= cost_plates:
+            plates = None
+        else:
+            mesh = None
+    if mesh is not None:
+        if mesh[1] > config.max_mesh_rmse_m:
+            return f"reflector-and-foam RMSE {mesh[1]:.3f} m over max_mesh_rmse_m {config.max_mesh_rmse_m}"
+        return mesh
+    assert plates is not None
+    failure = gate_failure(plates, config)
+    return failure if failure is not None else (plates.T_scene_target, plates.plate_rmse_m)
+
+
 def find_targets(
     scene: str,
     map_points: FloatArray,
@@ -336,23 +372,11 @@ def find_targets(
         if len(pts) < config.min_points:
             warnings.append(f"{where}: {len(pts)} points, under min_points {config.min_points}")
             continue
-        if config.fit_model == "mesh":
-            if config.mounting == "catch_rain":
-                T, rmse = fit_target_hung(pts, plane[:3], circumradius_m, config)
-            else:
-                T, rmse = fit_target(pts, None, circumradius_m, config, seed=k)
-            if rmse > config.max_mesh_rmse_m:
-                warnings.append(f"{where}: reflector-and-foam RMSE {rmse:.3f} m over max_mesh_rmse_m {config.max_mesh_rmse_m}")
-                continue
-            fits.append((rmse, T, len(pts)))
+        fit = _fit_candidate(pts, origins, (got.passing_points, got.passing_origins), plane, circumradius_m, config, seed=k)
+        if isinstance(fit, str):
+            warnings.append(f"{where}: {fit}")
             continue
-        up = plane[:3] if config.mounting == "catch_rain" else None
-        fit = fit_plates(pts, up, circumradius_m, config, origins_scene=origins, passing=(got.passing_points, got.passing_origins))
-        failure = gate_failure(fit, config)
-        if failure is not None:
-            warnings.append(f"{where}: {failure}")
-            continue
-        fits.append((fit.plate_rmse_m, fit.T_scene_target, len(pts)))
+        fits.append((fit[1], fit[0], len(pts)))
     fits.sort(key=lambda f: f[0])
     if len(fits) > expected:
         warnings.append(f"{scene}: {len(fits)} reflector-like objects found, kept the {expected} best fits")
