@@ -16,9 +16,7 @@ UPPER = ("commands", "pipeline", "evaluate")
 
 # Imports that break the rule today, as (importer, imported) module prefixes, and what removes each.
 # Delete a line when its branch lands: test_every_allowed_exception_still_exists then says so.
-ALLOWED: dict[tuple[str, str], str] = {
-    ("radcal.frontend.targets", "radcal.sim.targets"): "branch s21-geom: the reflector geometry gets radcal/reflector.py",
-}
+ALLOWED: dict[tuple[str, str], str] = {}  # none left since issue 21's branches landed
 
 
 def _allowed(violation: tuple[str, str], rule: tuple[str, str]) -> bool:
