@@ -201,6 +201,7 @@ class CalibrationProblem:
     elevation_beamwidth_deg: float = 1.8
     azimuth_beamwidth_deg: float = 1.8
     range_resolution_m: float = 0.0438
+    azimuths_per_turn: int | None = None  # rows per radar turn (None: inferred from the samples)
     sample_obs_index: IntArray | None = None  # (M,) row index into the observations (not obs_id)
     sample_xyz_radar: FloatArray | None = None  # (M, 3)
     sample_energy: FloatArray | None = None  # (M,)
@@ -243,6 +244,7 @@ class CalibrationProblem:
             elevation_beamwidth_deg=self.elevation_beamwidth_deg,
             azimuth_beamwidth_deg=self.azimuth_beamwidth_deg,
             range_resolution_m=self.range_resolution_m,
+            azimuths_per_turn=self.azimuths_per_turn,
             T_radar_lidar_true=self.T_radar_lidar_true,
             metadata=dict(self.metadata),
             **kw,

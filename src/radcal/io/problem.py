@@ -4,7 +4,8 @@
 PROBLEM/
   problem.yaml       format: radcal-problem/1; initial_guess {xyz_m, rpy_deg};
                      targets {circumradius_m}; radar {elevation_beamwidth_deg,
-                     azimuth_beamwidth_deg, range_resolution_m}; optional ground_truth
+                     azimuth_beamwidth_deg, range_resolution_m, azimuths_per_turn};
+                     optional ground_truth
                      {xyz_m, rpy_deg} (simulated problems); optional metadata (free mapping)
   observations.csv   obs_id,scene,stop,target,lidar_x,lidar_y,lidar_z,
                      lidar_qx,lidar_qy,lidar_qz,lidar_qw,radar_range_m,radar_azimuth_rad
@@ -41,6 +42,12 @@ from radcal.geometry import (
 from radcal.io.atomic import prepare_output_dir, write_text_atomic
 from radcal.io.jsonio import plain
 from radcal.io.plausibility import MAX_LEVER_ARM_M, extrinsic_problem, non_finite_key
+from radcal.scan_geometry import (
+    MAX_AZIMUTHS_PER_TURN,
+    MIN_AZIMUTHS_PER_TURN,
+    infer_azimuths_per_turn,
+    infer_range_resolution,
+)
 from radcal.types import CalibrationProblem
 
 log = logging.getLogger(__name__)
@@ -71,6 +78,8 @@ class ProblemRadar(StrictModel):
     elevation_beamwidth_deg: float = Field(1.8, gt=0, lt=90)
     azimuth_beamwidth_deg: float = Field(1.8, gt=0, lt=90)
     range_resolution_m: float = Field(0.0438, gt=0)
+    # rows per turn (encoder_size / encoder step); optional: an old problem.yaml lacks it
+    azimuths_per_turn: int | None = Field(None, ge=MIN_AZIMUTHS_PER_TURN, le=MAX_AZIMUTHS_PER_TURN)
 
 
 class ProblemGroundTruth(StrictModel):
@@ -116,6 +125,8 @@ def problem_yaml_text(problem: CalibrationProblem) -> str:
             "range_resolution_m": float(problem.range_resolution_m),
         },
     }
+    if problem.azimuths_per_turn is not None:
+        doc["radar"]["azimuths_per_turn"] = int(problem.azimuths_per_turn)
     if problem.T_radar_lidar_true is not None:
         gxyz, grpy = _xyz_rpy(problem.T_radar_lidar_true)
         doc["ground_truth"] = {"xyz_m": gxyz, "rpy_deg": grpy}
@@ -378,17 +389,43 @@ def read_problem(folder: str | Path) -> CalibrationProblem:
         truth = transform_from_xyz_rpy(doc.ground_truth.xyz_m, doc.ground_truth.rpy_deg)
     for warning in azimuth_warnings(obs, doc.initial_guess.as_matrix()):
         log.warning("%s: %s", folder / OBSERVATIONS_CSV, warning)
+    azimuths_per_turn, resolution = _scan_geometry(doc.radar, samples, folder / PROBLEM_YAML)
     return CalibrationProblem(
         **obs,
         T_radar_lidar_initial=doc.initial_guess.as_matrix(),
         circumradius_m=doc.targets.circumradius_m,
         elevation_beamwidth_deg=doc.radar.elevation_beamwidth_deg,
         azimuth_beamwidth_deg=doc.radar.azimuth_beamwidth_deg,
-        range_resolution_m=doc.radar.range_resolution_m,
+        range_resolution_m=resolution,
+        azimuths_per_turn=azimuths_per_turn,
         T_radar_lidar_true=truth,
         metadata=dict(doc.metadata),
         **samples,
     )
+
+
+def _scan_geometry(radar: ProblemRadar, samples: dict[str, Any], path: Path) -> tuple[int | None, float]:
+    """(azimuths_per_turn, range_resolution_m): as declared, else (an old problem.yaml) inferred from
+    the samples with a logged note; without samples an undeclared grid matters to nothing but the
+    range check, which keeps the default bin size."""
+    declared = radar.model_fields_set
+    n, res = radar.azimuths_per_turn, radar.range_resolution_m
+    if not samples or ("azimuths_per_turn" in declared and "range_resolution_m" in declared):
+        return n, res
+    xyz, obs = samples["sample_xyz_radar"], samples["sample_obs_index"]
+    az = np.arctan2(xyz[:, 1], xyz[:, 0])
+    if n is None:
+        n = infer_azimuths_per_turn(az, obs)
+        log.info("%s: radar.azimuths_per_turn not declared; %s from the samples' azimuths (declare it: "
+                 "docs/formats.md)", path, "none could be inferred" if n is None else f"inferred {n}")
+    if "range_resolution_m" not in declared:
+        inferred = infer_range_resolution(np.linalg.norm(xyz[:, :2], axis=1), az, obs, n)
+        if inferred is not None:
+            res = inferred
+        log.info("%s: radar.range_resolution_m not declared; %s (declare it: docs/formats.md)", path,
+                 f"inferred {res:.6g} m from the samples' ranges" if inferred is not None
+                 else f"the default {res:g} m (none could be inferred)")
+    return n, res
 
 
 def azimuth_warnings(obs: dict[str, Any], T_radar_lidar_initial: np.ndarray) -> list[str]:

@@ -118,6 +118,7 @@ class _Sightings:
         self.samples_xyz: list[np.ndarray] = []
         self.samples_e: list[np.ndarray] = []
         self.samples_obs: list[np.ndarray] = []
+        self.azimuths_per_turn: int | None = None  # of the scans the samples come from
 
 
 def stage_radar(dataset: Any, stops: dict[str, StopsResult], maps: dict[str, SceneMap], targets: dict[str, SceneTargets],
@@ -145,6 +146,7 @@ def _sight(seen: _Sightings, scene: str, stop: int, target: int, T_lidar_target:
     """One target at one stop: its detections.json row and, when the radar sees it, its observation and samples."""
     from radcal.frontend.radar_detect import RadarReturn, detect_in_scans, predict_polar
     from radcal.frontend.sampling import cells_near
+    from radcal.scan_geometry import scan_azimuths_per_turn
 
     r_pred, az_pred, el_pred = predict_polar(T_guess, T_lidar_target)
     found, agree, rejected = detect_in_scans(scans, r_pred, az_pred, config.radar)
@@ -158,6 +160,7 @@ def _sight(seen: _Sightings, scene: str, stop: int, target: int, T_lidar_target:
         seen.obs.append({"scene": scene, "stop": stop, "target": target, "T": T_lidar_target, "r": found.range_m, "az": found.azimuth_rad})
         # Samples from the strongest scan alone: scans of a stop are repeats, not new cells.
         scan = _scan_of(scans, max(agree, key=lambda f: f.snr_db))
+        seen.azimuths_per_turn = seen.azimuths_per_turn or scan_azimuths_per_turn(scan.encoder, scan.encoder_size)
         xyz, e = cells_near(scan, found.range_m, found.azimuth_rad, config.radar.sample_radius_m)
         seen.samples_xyz.append(xyz)
         seen.samples_e.append(e)
@@ -180,6 +183,7 @@ def _problem(dataset: Any, seen: _Sightings, T_guess: np.ndarray) -> Calibration
         elevation_beamwidth_deg=dcfg.radar.elevation_beamwidth_deg,
         azimuth_beamwidth_deg=dcfg.radar.azimuth_beamwidth_deg,
         range_resolution_m=dcfg.radar.range_resolution_m,
+        azimuths_per_turn=seen.azimuths_per_turn,
         sample_obs_index=np.concatenate(seen.samples_obs),
         sample_xyz_radar=np.concatenate(seen.samples_xyz),
         sample_energy=np.concatenate(seen.samples_e),

@@ -315,7 +315,7 @@ def simulate_problem(
         circumradius_m=cfg.scene.circumradius_m,
         elevation_beamwidth_deg=cfg.radar.elevation_pattern.beamwidth_deg,
         azimuth_beamwidth_deg=cfg.radar.azimuth_pattern.beamwidth_deg,
-        range_resolution_m=cfg.radar.range_resolution_m,
+        range_resolution_m=cfg.radar.range_resolution_m, azimuths_per_turn=int(cfg.radar.num_azimuths),
         sample_obs_index=np.concatenate(samples_obs).astype(np.int64) if samples_obs else None,
         sample_xyz_radar=np.concatenate(samples_xyz) if samples_xyz else None,
         sample_energy=np.concatenate(samples_e) if samples_e else None,

@@ -4,6 +4,10 @@ The peak is read from the cells nearest the measured centre (not the whole sampl
 other scatterers may be stronger) and refined by a parabola in dB over the neighbouring azimuth
 rows and range bins: the grid samples a 1.8 degree beam every 0.9 degree, which alone loses up to
 1.5 dB at random; the parabola is exact for a Gaussian response in dB.
+
+Rows and bins are the scan's own integers (radcal.scan_geometry), from the problem's declared
+azimuths per turn and bin size, so that how many decimals the samples were written with does not
+change which cells are neighbours (samples at 4 decimals once broke this: issue 17).
 """
 
 from __future__ import annotations
@@ -13,7 +17,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from radcal.config import EnergyConfig
+from radcal.scan_geometry import ScanGrid, infer_azimuths_per_turn, scan_grid
 from radcal.types import CalibrationProblem
+
+DEFAULT_AZIMUTHS_PER_TURN = 400  # Navtech's: the grid when neither declared nor inferable
 
 
 @dataclass(frozen=True)
@@ -36,6 +43,23 @@ def _parabola_offset(left: float, mid: float, right: float) -> float:
     return float(min(mid - 0.25 * (left - right) * x - mid, 3.0))
 
 
+def problem_grid(problem: CalibrationProblem) -> ScanGrid:
+    """The scan grid of the problem's samples: declared azimuths per turn (else inferred from the
+    samples, else DEFAULT_AZIMUTHS_PER_TURN) and bin size, phases read from the samples."""
+    assert problem.sample_xyz_radar is not None and problem.sample_obs_index is not None
+    xyz = problem.sample_xyz_radar
+    n = problem.azimuths_per_turn
+    if n is None:
+        n = infer_azimuths_per_turn(np.arctan2(xyz[:, 1], xyz[:, 0]), problem.sample_obs_index)
+    return scan_grid(xyz, n or DEFAULT_AZIMUTHS_PER_TURN, float(problem.range_resolution_m))
+
+
+def _relative_rows(grid: ScanGrid, azimuth_rad: np.ndarray, centre_rad: float) -> np.ndarray:
+    """Rows relative to the row nearest centre_rad, across the wrap of the turn."""
+    n = grid.azimuths_per_turn
+    return (grid.rows(azimuth_rad) - grid.rows(np.array([centre_rad]))[0] + n // 2) % n - n // 2
+
+
 def extract_peaks(problem: CalibrationProblem, cfg: EnergyConfig) -> PeakEnergies:
     """Peak power (dB) of every observation from its cells near the measured centre."""
     K = problem.num_observations
@@ -51,7 +75,7 @@ def extract_peaks(problem: CalibrationProblem, cfg: EnergyConfig) -> PeakEnergie
     xyz = problem.sample_xyz_radar
     rng_all = np.linalg.norm(xyz[:, :2], axis=1)
     az_all = np.arctan2(xyz[:, 1], xyz[:, 0])
-    res = float(problem.range_resolution_m)
+    grid = problem_grid(problem)
     order = np.argsort(problem.sample_obs_index, kind="stable")
     counts = np.bincount(problem.sample_obs_index, minlength=K)
     starts = np.concatenate([[0], np.cumsum(counts)[:-1]])
@@ -61,12 +85,9 @@ def extract_peaks(problem: CalibrationProblem, cfg: EnergyConfig) -> PeakEnergie
             continue
         e_db = problem.sample_energy[idx] * cfg.db_per_unit
         noise[k] = float(np.percentile(e_db, 25))
-        bins = np.rint(rng_all[idx] / res - 0.5).astype(np.int64)
-        az = az_all[idx]
-        ua = np.unique(np.round(az, 6))
-        step = float(np.median(np.diff(ua))) if len(ua) > 1 else np.radians(0.9)
-        rows = np.rint(np.angle(np.exp(1j * (az - problem.radar_azimuth_rad[k]))) / step).astype(np.int64)
-        b0 = int(np.rint(problem.radar_range_m[k] / res - 0.5))
+        bins = grid.bins(rng_all[idx])
+        rows = _relative_rows(grid, az_all[idx], float(problem.radar_azimuth_rad[k]))
+        b0 = int(grid.bins(np.array([problem.radar_range_m[k]]))[0])
         near = (np.abs(rows) <= 1) & (np.abs(bins - b0) <= 3)
         if not near.any():
             continue
