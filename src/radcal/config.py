@@ -289,6 +289,7 @@ class CalibConfig(StrictModel):
     num_layers: int = Field(4, ge=2, description='MLP depth (paper: 4).')
     num_frequencies: int = Field(1, ge=0)  # measured: radcal.calib.model says why
     estimate_range_offset: bool = Field(False, description='Fit a radar range offset jointly with the extrinsic.')
+    beam_constraint: bool = Field(True, description="energy: keep every target the radar sees through its main lobe within the declared elevation half-beam plus its angular radius of the radar plane (all targets when the problem has no usable samples); docs/method.md.")
     seed: int = Field(0, description='Seed of the MLP initialisation and sample draws.')
     # Where the paper is silent (radcal.calib.optimize explains each choice and its measurement):
     rep_warmup_iterations: int = Field(300, ge=0)  # energy configs: reprojection alone first

@@ -147,12 +147,6 @@ def test_range_offset_is_estimated_and_kept_out_of_the_translation():
     assert np.abs(joint[3:5]).max() < 0.01
 
 
-def test_range_offset_with_a_configuration_that_cannot_fit_it_is_refused():
-    problem = make_problem(7, num_observations=12, with_samples=False)
-    with pytest.raises(ConfigError, match="estimate_range_offset is not supported by the energy configuration"):
-        calibrate(problem, CalibConfig(loss="energy", estimate_range_offset=True))
-
-
 def test_curvature_warns_about_barely_constrained_parameters(paper_size):
     r = calibrate(paper_size[0], CalibConfig(loss="rep", iterations=300))
     u = r.uncertainty

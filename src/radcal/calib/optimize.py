@@ -376,10 +376,6 @@ def calibrate(
 
     config = config or CalibConfig()
     if config.loss in SOLVERS:  # a configuration with its own solver (radcal.calib.solvers)
-        if config.estimate_range_offset:  # refuse rather than silently ignore it
-            raise ConfigError(f"estimate_range_offset is not supported by the {config.loss} configuration yet; "
-                              "use --loss rep (or mlp, mlp+ray, rep+ray) with --estimate-range-offset")
-
         return SOLVERS[config.loss](problem, config, progress)
     fit = optimise_batch(problem, config, np.ones((1, problem.num_observations), dtype=bool), [config.seed],
                          progress=progress, regression_without_pe=True)

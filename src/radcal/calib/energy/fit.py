@@ -18,7 +18,8 @@ from radcal.calib.energy.model import (
     Weights,
     make_energy_data,
 )
-from radcal.calib.energy.peaks import extract_peaks
+from radcal.calib.energy.constraints import ConstrainedModel, beam_rows, beam_summary, solve_within_beam
+from radcal.calib.energy.peaks import PeakEnergies, extract_peaks
 from radcal.calib.energy.solver import (
     Robust,
     covariance6,
@@ -49,6 +50,8 @@ class EnergyFit:
     data: EnergyData | None = None
     nfev: int = 0
     info: dict = field(default_factory=dict)
+    range_offset_m: float | None = None  # estimated (calib.estimate_range_offset), else None
+    beam_constraint: dict = field(default_factory=dict)  # constraints.beam_summary
 
 
 def robust_losses(cfg: EnergyConfig, first: bool = False) -> Robust:
@@ -60,22 +63,64 @@ def robust_losses(cfg: EnergyConfig, first: bool = False) -> Robust:
     return {"rep": ("huber" if first else "cauchy", cfg.rep_robust_scale), "energy": ("cauchy", cfg.robust_scale)}
 
 
-def _fit_rep(problem: CalibrationProblem, data: EnergyData, cfg: EnergyConfig, layout: EnergyLayout
-             ) -> tuple[np.ndarray, Weights, np.ndarray]:
+@dataclass
+class Plumbing:
+    """What the solve adds to the model (radcal.calib.energy.constraints): the beam constraint's
+    rows (None: off) and whether the range offset is theta's last entry."""
+
+    rows: np.ndarray | None
+    offset: bool
+
+    def size(self, layout: EnergyLayout) -> int:
+        return layout.size + int(self.offset)
+
+    def model(self, layout: EnergyLayout, data: EnergyData, cfg: EnergyConfig) -> ConstrainedModel:
+        return ConstrainedModel(layout, data, cfg, self.rows, self.offset)
+
+
+def _plumbing(problem: CalibrationProblem, peaks: PeakEnergies, config: CalibConfig) -> Plumbing:
+    rows = None
+    if config.beam_constraint:
+        usable = peaks if peaks.valid.sum() >= config.energy.min_mainlobe_observations else \
+            PeakEnergies(peaks.peak_db, peaks.noise_db, np.zeros_like(peaks.valid), peaks.group, peaks.num_groups)
+        rows = beam_rows(usable, problem.radar_range_m, config.energy)
+    return Plumbing(rows, bool(config.estimate_range_offset))
+
+
+def _solve(theta: np.ndarray, layout: EnergyLayout, data: EnergyData, cfg: EnergyConfig, w: Weights,
+           free: np.ndarray, plumbing: Plumbing, **kw) -> tuple[np.ndarray, dict]:
+    """solve() on the constrained model, the beam hinge tightened until the solution keeps to it."""
+    model = plumbing.model(layout, data, cfg)
+    theta, out = solve_within_beam(lambda th, m: solve(th, layout, data, cfg, w, free, model=m, **kw), theta, model)
+    out["model"] = model
+    return theta, out
+
+
+def _covariance(out: dict) -> np.ndarray:
+    """covariance6 without the beam hinge's rows: a bound is no measurement, and its stiff rows
+    would claim the constrained direction known to the hinge's scale."""
+    n = len(out["residuals"].get("beam", ()))
+    end = len(out["fun"]) - n
+    return covariance6(out["jac"][:end], out["weights"][:end])
+
+
+def _fit_rep(problem: CalibrationProblem, data: EnergyData, cfg: EnergyConfig, layout: EnergyLayout,
+             plumbing: Plumbing) -> tuple[np.ndarray, Weights, np.ndarray]:
     """Reprojection alone, three times (noise levels from the previous fit's residuals)."""
-    theta = np.zeros(layout.size)
+    theta = np.zeros(plumbing.size(layout))
     theta[:6] = theta_of(problem.T_radar_lidar_initial)
     w = Weights(0.05, math.radians(0.2), 2.0, energy=False)
-    free = np.zeros(layout.size, dtype=bool)
+    free = np.zeros(len(theta), dtype=bool)
     free[:6] = True
+    free[layout.size:] = True  # the range offset
     K = problem.num_observations
     for i in range(3):
-        theta, out = solve(theta, layout, data, cfg, w, free, robust=robust_losses(cfg, first=i == 0))
+        theta, out = _solve(theta, layout, data, cfg, w, free, plumbing, robust=robust_losses(cfg, first=i == 0))
         rep = out["residuals"]["rep"]
         w = Weights(max(mad(rep[:K]) * w.sigma_range_m, 1e-3), max(mad(rep[K:]) * w.sigma_azimuth_rad, 1e-5), 2.0,
                     energy=False)
-    _, out = solve(theta, layout, data, cfg, w, free, robust=robust_losses(cfg), max_nfev=1)
-    return theta, w, covariance6(out["jac"], out["weights"])
+    _, out = _solve(theta, layout, data, cfg, w, free, plumbing, robust=robust_losses(cfg), max_nfev=1)
+    return theta, w, _covariance(out)
 
 
 def init_beam(theta: np.ndarray, layout: EnergyLayout, data: EnergyData, cfg: EnergyConfig, beamwidth_deg: float
@@ -140,7 +185,7 @@ def _layout(num_groups: int, cfg: EnergyConfig) -> EnergyLayout:
 
 
 def _joint_passes(problem: CalibrationProblem, layout: EnergyLayout, data: EnergyData, cfg: EnergyConfig,
-                  theta: np.ndarray, w: Weights, free: np.ndarray) -> tuple[np.ndarray, Weights, int]:
+                  theta: np.ndarray, w: Weights, free: np.ndarray, plumbing: Plumbing) -> tuple[np.ndarray, Weights, int]:
     """cfg.passes joint fits, the noise levels (and the ray hinge's observations) re-estimated after
     each; the last pass is refitted with the hinge on. Returns theta, the final weights and nfev."""
     nfev = 0
@@ -150,7 +195,7 @@ def _joint_passes(problem: CalibrationProblem, layout: EnergyLayout, data: Energ
     K = problem.num_observations
     for p in range(cfg.passes):
         first = stiff if p == 0 and cfg.stiff_first_pass else cfg
-        theta, out = solve(theta, layout, data, first, w, free, robust=robust_losses(cfg))
+        theta, out = _solve(theta, layout, data, first, w, free, plumbing, robust=robust_losses(cfg))
         nfev += out["nfev"]
         res = out["residuals"]
         s_e = max(mad(res["energy"]) * w.sigma_energy_db, 0.3)
@@ -159,7 +204,7 @@ def _joint_passes(problem: CalibrationProblem, layout: EnergyLayout, data: Energ
         ray = _gain_at_observations(theta, layout, data, cfg) >= -cfg.mainlobe_db if cfg.beam_ray else None
         w = Weights(s_r, s_a, s_e, energy=True, ray=ray, floor=cfg.beam_floor)
         if p == cfg.passes - 1 and ray is not None and ray.any():
-            theta, out = solve(theta, layout, data, cfg, w, free, robust=robust_losses(cfg))
+            theta, out = _solve(theta, layout, data, cfg, w, free, plumbing, robust=robust_losses(cfg))
             nfev += out["nfev"]
     return theta, w, nfev
 
@@ -196,14 +241,20 @@ def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None) -
     cfg = config.energy
     peaks = extract_peaks(problem, cfg)
     layout = _layout(peaks.num_groups, cfg)
+    plumbing = _plumbing(problem, peaks, config)
     data = make_energy_data(problem, peaks, problem.T_radar_lidar_initial)
-    theta_rep, w_rep, cov_rep = _fit_rep(problem, data, cfg, layout)
+    theta_rep, w_rep, cov_rep = _fit_rep(problem, data, cfg, layout, plumbing)
     T_rep = transform_of(theta_rep)
     sigmas = {"range_m": w_rep.sigma_range_m, "azimuth_deg": math.degrees(w_rep.sigma_azimuth_rad)}
 
+    def finish(fit: EnergyFit, theta: np.ndarray) -> EnergyFit:
+        fit.range_offset_m = float(theta[-1]) if plumbing.offset else None
+        fit.beam_constraint = beam_summary(plumbing.model(layout, data, cfg), theta, config.beam_constraint)
+        return fit
+
     def fallback(reason: str, **info) -> EnergyFit:
-        return EnergyFit(T_rep, T_rep, False, reason, to_reporting_units(cov_rep), to_reporting_units(cov_rep), sigmas,
-                         info=info)
+        return finish(EnergyFit(T_rep, T_rep, False, reason, to_reporting_units(cov_rep), to_reporting_units(cov_rep),
+                                sigmas, info=info), theta_rep)
 
     if not problem.has_samples:
         return fallback("the problem has no radar samples (samples.csv)")
@@ -211,20 +262,20 @@ def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None) -
         return fallback(f"only {int(peaks.valid.sum())} observations have a usable peak")
 
     data = make_energy_data(problem, peaks, T_rep)  # aspects seen from the reprojection fit
-    theta = theta_rep.copy() if cfg.rep_first else np.zeros(layout.size)
+    theta = theta_rep.copy() if cfg.rep_first else np.zeros(plumbing.size(layout))
     if not cfg.rep_first:
         theta[:6] = theta_of(problem.T_radar_lidar_initial)
     theta = init_beam(theta, layout, data, cfg, float(problem.elevation_beamwidth_deg))
     w = Weights(w_rep.sigma_range_m, w_rep.sigma_azimuth_rad, 2.0, energy=True, floor=cfg.beam_floor)
     # a reflector without a usable peak (a Monte Carlo subset can drop all of its observations)
     # has no information on its amplitude: held, or the scaled trust region steps to infinity
-    free = np.ones(layout.size, dtype=bool)
+    free = np.ones(plumbing.size(layout), dtype=bool)
     seen = np.bincount(peaks.group[peaks.valid], minlength=layout.num_groups) > 0
     free[layout.slices()["amplitude"]] = seen
-    theta, w, nfev = _joint_passes(problem, layout, data, cfg, theta, w, free)
+    theta, w, nfev = _joint_passes(problem, layout, data, cfg, theta, w, free, plumbing)
     # final curvature with the final weights
-    _, out = solve(theta, layout, data, cfg, w, free, robust=robust_losses(cfg), max_nfev=1)
-    cov = covariance6(out["jac"], out["weights"])
+    _, out = _solve(theta, layout, data, cfg, w, free, plumbing, robust=robust_losses(cfg), max_nfev=1)
+    cov = _covariance(out)
     sigmas.update(range_m=w.sigma_range_m, azimuth_deg=math.degrees(w.sigma_azimuth_rad), energy_db=w.sigma_energy_db)
     G = _gain_at_observations(theta, layout, data, cfg)
     mainlobe = int((peaks.valid & (G >= -cfg.mainlobe_db)).sum())
@@ -232,10 +283,10 @@ def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None) -
                     theta, layout, data, nfev, info={"mainlobe_observations": mainlobe,
                                                      "valid_peaks": int(peaks.valid.sum())})
     if not cfg.guard:
-        return fit
+        return finish(fit, theta)
     reason = _guard_reason(fit, theta_rep, cov, cov_rep, mainlobe, cfg)
     if reason is not None:
         fb = fallback(reason, **fit.info)
         fb.theta, fb.layout, fb.data, fb.nfev = theta, layout, data, nfev
         return fb
-    return fit
+    return finish(fit, theta)

@@ -77,7 +77,7 @@ def rep_residuals(problem: CalibrationProblem, fit: EnergyFit) -> tuple[np.ndarr
     """(K,) range (m) and azimuth (rad) residuals, measured minus predicted, of every observation."""
     T = fit.T_radar_lidar
     p = problem.T_lidar_target[:, :3, 3] @ T[:3, :3].T + T[:3, 3]  # as `geometry`: slant range
-    dr = problem.radar_range_m - np.linalg.norm(p, axis=1)
+    dr = problem.radar_range_m - np.linalg.norm(p, axis=1) - (fit.range_offset_m or 0.0)
     return dr, np.angle(np.exp(1j * (problem.radar_azimuth_rad - np.arctan2(p[:, 1], p[:, 0]))))
 
 
@@ -187,6 +187,8 @@ def _calibrate_energy(problem: CalibrationProblem, config: CalibConfig | None,
         "rejected_observations": rejection.observations,
         "energy": _energy_info(fit),
         "T_radar_lidar_rep": fit.T_rep.tolist(),
+        "range_offset_m": fit.range_offset_m,
+        "beam_constraint": fit.beam_constraint,
         "uncertainties": {"curvature": unc},
         "config": config.model_dump(mode="json"),
     }

@@ -1,0 +1,113 @@
+"""What the `energy` solve adds to the energy model (issue 17): the declared elevation beam as a
+constraint of the least squares, and a radar range offset as one more parameter.
+
+Beam constraint: a target the radar sees through its main lobe has its centre within the half-beam
+plus its own angular radius of the radar plane, |el_k| <= bw/2 + asin(r_c / range_k). It is a
+hinge residual (zero inside, linear beyond) whose scale is tightened until the solution satisfies
+the bound (`solve_within_beam`), so it is a constraint of the solve, not a clip of its answer.
+Which observations it binds is `beam_rows`' choice (docs/method.md).
+
+Range offset: the radar reports range_m = |p| + offset; when estimated, it is the last entry of
+theta (after the model's layout) and enters the range residuals only.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+
+import numpy as np
+
+from radcal.calib.energy.model import EnergyData, EnergyLayout, EnergyModel, Weights
+from radcal.calib.energy.peaks import PeakEnergies
+from radcal.config import EnergyConfig
+
+BEAM_MARGIN_DEG = 0.01  # the hinge starts this far inside the bound, so the solution lies within it
+BEAM_SCALES_DEG = (0.01, 1e-3, 1e-4, 1e-5)  # the hinge's scale, tightened while the bound is broken
+
+
+def beam_bound_deg(half_beam_deg: float, circumradius_m: float, range_m: np.ndarray) -> np.ndarray:
+    """(K,) the farthest a seen target's centre can lie from the radar plane (deg)."""
+    return half_beam_deg + np.degrees(np.arcsin(np.clip(circumradius_m / np.asarray(range_m), 0.0, 1.0)))
+
+
+def beam_rows(peaks: PeakEnergies, range_m: np.ndarray, cfg: EnergyConfig, min_per_reflector: int = 3) -> np.ndarray:
+    """Observations the beam constraint binds. Without usable peaks, all of them: the declared beam
+    is all there is. With peaks, those within cfg.mainlobe_db of their reflector's strongest
+    range-corrected peak (reflectors with min_per_reflector usable peaks): a strong reflector is
+    also seen through sidelobes (the simulator: 56 of 101 observations outside the declared beam),
+    and the bound must not reject the truth."""
+    K = len(range_m)
+    if peaks.valid.sum() == 0:
+        return np.arange(K)
+    y = np.where(peaks.valid, peaks.peak_db + 10.0 * cfg.range_exponent * np.log10(range_m), -np.inf)
+    best = np.full(peaks.num_groups, -np.inf)
+    np.maximum.at(best, peaks.group, y)
+    count = np.bincount(peaks.group[peaks.valid], minlength=peaks.num_groups)
+    keep = peaks.valid & (y >= best[peaks.group] - cfg.mainlobe_db) & (count[peaks.group] >= min_per_reflector)
+    return np.flatnonzero(keep)
+
+
+class ConstrainedModel(EnergyModel):
+    """EnergyModel with the beam hinge ("beam" residuals) on `rows` and, with `offset`, the range
+    offset as theta's last entry."""
+
+    def __init__(self, layout: EnergyLayout, data: EnergyData, cfg: EnergyConfig, rows: np.ndarray | None,
+                 offset: bool, scale_deg: float = BEAM_SCALES_DEG[0]) -> None:
+        super().__init__(layout, data, cfg)
+        self.rows = None if rows is None or len(rows) == 0 else np.asarray(rows, dtype=np.int64)
+        self.offset = offset
+        self.scale_deg = scale_deg
+        self.bound = beam_bound_deg(self.half_beam, self.rc, self.r_meas)
+
+    def __call__(self, theta: np.ndarray, w: Weights) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+        res, jac = super().__call__(theta, w)
+        if self.offset:
+            K = len(self.r_meas)
+            res["rep"][:K] -= theta[-1] / w.sigma_range_m
+            jac["rep"][:K, -1] = -1.0 / w.sigma_range_m
+        if self.rows is not None:
+            res["beam"], jac["beam"] = self.beam_hinge(theta)
+        return res, jac
+
+    def beam_hinge(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        g = self.geometry(theta)
+        el, d_el = g["el"][self.rows], g["d_el"][self.rows]
+        over = np.abs(el) - (self.bound[self.rows] - BEAM_MARGIN_DEG)
+        on = over > 0
+        J = np.zeros((len(self.rows), len(theta)))
+        J[:, :6] = (np.sign(el) * on / self.scale_deg)[:, None] * d_el
+        return np.where(on, over, 0.0) / self.scale_deg, J
+
+    def excess_deg(self, theta: np.ndarray) -> float:
+        """The most any bound row's |elevation| exceeds its bound (<= 0: all within)."""
+        if self.rows is None:
+            return -math.inf
+        el = self.geometry(theta)["el"][self.rows]
+        return float(np.max(np.abs(el) - self.bound[self.rows]))
+
+
+Solve = Callable[[np.ndarray, ConstrainedModel], tuple[np.ndarray, dict]]
+
+
+def solve_within_beam(solve: Solve, theta: np.ndarray, model: ConstrainedModel) -> tuple[np.ndarray, dict]:
+    """solve(theta, model), the hinge's scale tightened (BEAM_SCALES_DEG) while a bound row lies
+    outside its bound; returns the last solve's (theta, out)."""
+    for scale in BEAM_SCALES_DEG:
+        model.scale_deg = scale
+        theta, out = solve(theta, model)
+        if model.excess_deg(theta[: len(theta)]) <= 0.0:
+            break
+    return theta, out
+
+
+def beam_summary(model: ConstrainedModel | None, theta: np.ndarray | None, enabled: bool) -> dict[str, object]:
+    """extras["beam_constraint"]: whether it is on, which observations it binds and how many lie at it."""
+    if not enabled or model is None or theta is None:
+        return {"enabled": enabled, "bound_observations": 0, "at_bound_observations": 0}
+    rows = model.rows if model.rows is not None else np.zeros(0, dtype=np.int64)
+    el = model.geometry(theta)["el"]
+    at = np.abs(el[rows]) >= model.bound[rows] - BEAM_MARGIN_DEG - 0.01 if len(rows) else np.zeros(0, bool)
+    return {"enabled": True, "half_beam_deg": float(model.half_beam), "bound_observations": int(len(rows)),
+            "at_bound_observations": int(at.sum()),
+            "max_abs_elevation_deg": float(np.max(np.abs(el[rows]))) if len(rows) else None}
