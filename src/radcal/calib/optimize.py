@@ -29,6 +29,7 @@ from radcal.calib.losses import (
     LossState,
     mlp_features,
     needs_samples,
+    predicted_centres,
     reprojection_residuals,
     samples_in_target_frame,
 )
@@ -186,11 +187,23 @@ def _stage_optimizer(what: str, state: LossState, config: CalibConfig) -> torch.
     groups = []
     if what in ("extrinsic", "all"):
         groups.append({"params": [extrinsic.rotation], "lr": config.lr_rotation})
-        trans = [extrinsic.translation] + ([extrinsic.range_offset] if config.estimate_range_offset else [])
-        groups.append({"params": trans, "lr": config.lr_translation})
+        groups.append({"params": [extrinsic.translation], "lr": config.lr_translation})
     if what in ("network", "all") and mlp is not None:
         groups.append({"params": list(mlp.parameters()), "lr": config.lr_network})
     return torch.optim.Adam(groups)
+
+
+def _profile_range_offset(state: LossState, inputs: LossInputs) -> None:
+    """Set each run's range offset to the median of its range residuals: the exact minimiser of
+    the L1 range term for the current extrinsic. Adam moves a parameter about one learning rate a
+    step, so an offset of decimetres took the whole budget (with a -0.2 m bias `rep` ended at
+    -0.17 m and pitch 6.5 deg off, issue 17); profiled out, the extrinsic follows the profile."""
+    ext = state.extrinsic
+    with torch.no_grad():
+        p = predicted_centres(state, inputs)
+        dr = inputs.range_m - torch.linalg.norm(p, dim=-1)
+        dr = torch.where(inputs.obs_mask > 0, dr, torch.full_like(dr, float("nan")))
+        ext.range_offset.copy_(torch.nanmedian(dr, dim=-1).values)
 
 
 def _run_stage(what: str, terms: Sequence[str], n_iter: int, state: LossState, inputs: LossInputs,
@@ -205,6 +218,9 @@ def _run_stage(what: str, terms: Sequence[str], n_iter: int, state: LossState, i
             state.frozen_features = mlp_features(state, inputs)
     base_lrs = [g["lr"] for g in opt.param_groups]
     snapshot = None
+    profile = config.estimate_range_offset and what != "network"
+    if profile:
+        _profile_range_offset(state, inputs)
     for i in range(n_iter):
         if i == int(0.9 * n_iter):
             snapshot = _extrinsic_vector(extrinsic)
@@ -213,6 +229,8 @@ def _run_stage(what: str, terms: Sequence[str], n_iter: int, state: LossState, i
         total = sum(weights[t] * values[t] for t in terms)
         total.sum().backward()
         opt.step()
+        if profile:
+            _profile_range_offset(state, inputs)
         scale = _cosine(i + 1, n_iter, config.lr_final_fraction)
         for g, lr0 in zip(opt.param_groups, base_lrs):
             g["lr"] = lr0 * scale

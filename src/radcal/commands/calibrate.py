@@ -148,6 +148,11 @@ def register(app: typer.Typer) -> None:
         if all_losses:
             write_calibration_summary(out, problem_dir, results)
         _table(console, results, problem.T_radar_lidar_true)
+        for name, r in results.items():
+            if "beam_constraint" in r.extras:
+                from radcal.calib.energy.constraints import beam_constraint_line
+
+                console.print(f"{name}: {beam_constraint_line(r.extras['beam_constraint'])}", markup=False)
         for r in results.values():
             for w in r.warnings:
                 err_console.print(f"radcal: warning: {w}", markup=False, highlight=False)

@@ -5,7 +5,10 @@ Beam constraint: a target the radar sees through its main lobe has its centre wi
 plus its own angular radius of the radar plane, |el_k| <= bw/2 + asin(r_c / range_k). It is a
 hinge residual (zero inside, linear beyond) whose scale is tightened until the solution satisfies
 the bound (`solve_within_beam`), so it is a constraint of the solve, not a clip of its answer.
-Which observations it binds is `beam_rows`' choice (docs/method.md).
+It binds every observation when the fit has no energy to go by (no samples, or the energy fit
+rejected), and otherwise the observations the learnt beam puts in its main lobe: a strong
+reflector is also seen through sidelobes (the simulator: 56 of 101 observations outside the
+declared beam), and a bound on those would reject the truth (docs/method.md).
 
 Range offset: the radar reports range_m = |p| + offset; when estimated, it is the last entry of
 theta (after the model's layout) and enters the range residuals only.
@@ -19,33 +22,16 @@ from collections.abc import Callable
 import numpy as np
 
 from radcal.calib.energy.model import EnergyData, EnergyLayout, EnergyModel, Weights
-from radcal.calib.energy.peaks import PeakEnergies
 from radcal.config import EnergyConfig
 
 BEAM_MARGIN_DEG = 0.01  # the hinge starts this far inside the bound, so the solution lies within it
 BEAM_SCALES_DEG = (0.01, 1e-3, 1e-4, 1e-5)  # the hinge's scale, tightened while the bound is broken
+MAX_BEAM_COST_RATIO = 1.5  # keeping to the beam may cost reprojection this much, or the data contradict it
 
 
 def beam_bound_deg(half_beam_deg: float, circumradius_m: float, range_m: np.ndarray) -> np.ndarray:
     """(K,) the farthest a seen target's centre can lie from the radar plane (deg)."""
     return half_beam_deg + np.degrees(np.arcsin(np.clip(circumradius_m / np.asarray(range_m), 0.0, 1.0)))
-
-
-def beam_rows(peaks: PeakEnergies, range_m: np.ndarray, cfg: EnergyConfig, min_per_reflector: int = 3) -> np.ndarray:
-    """Observations the beam constraint binds. Without usable peaks, all of them: the declared beam
-    is all there is. With peaks, those within cfg.mainlobe_db of their reflector's strongest
-    range-corrected peak (reflectors with min_per_reflector usable peaks): a strong reflector is
-    also seen through sidelobes (the simulator: 56 of 101 observations outside the declared beam),
-    and the bound must not reject the truth."""
-    K = len(range_m)
-    if peaks.valid.sum() == 0:
-        return np.arange(K)
-    y = np.where(peaks.valid, peaks.peak_db + 10.0 * cfg.range_exponent * np.log10(range_m), -np.inf)
-    best = np.full(peaks.num_groups, -np.inf)
-    np.maximum.at(best, peaks.group, y)
-    count = np.bincount(peaks.group[peaks.valid], minlength=peaks.num_groups)
-    keep = peaks.valid & (y >= best[peaks.group] - cfg.mainlobe_db) & (count[peaks.group] >= min_per_reflector)
-    return np.flatnonzero(keep)
 
 
 class ConstrainedModel(EnergyModel):
@@ -101,13 +87,31 @@ def solve_within_beam(solve: Solve, theta: np.ndarray, model: ConstrainedModel) 
     return theta, out
 
 
-def beam_summary(model: ConstrainedModel | None, theta: np.ndarray | None, enabled: bool) -> dict[str, object]:
-    """extras["beam_constraint"]: whether it is on, which observations it binds and how many lie at it."""
-    if not enabled or model is None or theta is None:
-        return {"enabled": enabled, "bound_observations": 0, "at_bound_observations": 0}
-    rows = model.rows if model.rows is not None else np.zeros(0, dtype=np.int64)
-    el = model.geometry(theta)["el"]
-    at = np.abs(el[rows]) >= model.bound[rows] - BEAM_MARGIN_DEG - 0.01 if len(rows) else np.zeros(0, bool)
-    return {"enabled": True, "half_beam_deg": float(model.half_beam), "bound_observations": int(len(rows)),
-            "at_bound_observations": int(at.sum()),
-            "max_abs_elevation_deg": float(np.max(np.abs(el[rows]))) if len(rows) else None}
+def beam_summary(model: ConstrainedModel, theta: np.ndarray, enabled: bool, applied_to: str,
+                 note: str | None = None) -> dict[str, object]:
+    """extras["beam_constraint"]: whether it is on, which observations it binds, how many lie at
+    its bound, and why it was not applied where it was not."""
+    out: dict[str, object] = {"enabled": enabled, "active": False, "bound_observations": 0,
+                              "at_bound_observations": 0, "half_beam_deg": float(model.half_beam), "note": note}
+    if not enabled:
+        out["note"] = "off (calib.beam_constraint: false)"
+        return out
+    if model.rows is None:
+        return out
+    el = np.abs(model.geometry(theta)["el"][model.rows])
+    at = el >= model.bound[model.rows] - BEAM_MARGIN_DEG - 0.01
+    out.update(active=True, applied_to=applied_to, bound_observations=int(len(model.rows)),
+               at_bound_observations=int(at.sum()), max_abs_elevation_deg=float(el.max()))
+    return out
+
+
+def beam_constraint_line(info: dict[str, object]) -> str:
+    """One line for the calibrate summary: whether the beam constraint was active, on what."""
+    if not info.get("enabled"):
+        return "beam constraint: off (calib.beam_constraint: false)"
+    if not info.get("active"):
+        return f"beam constraint: on, {info.get('note') or 'not applied: no observation to bind'}"
+    beam = 2 * float(info["half_beam_deg"])  # type: ignore[arg-type]
+    return (f"beam constraint: active on {info['bound_observations']} observations ({info.get('applied_to')}), kept "
+            f"within the declared {beam:g} deg elevation beam plus their angular radius; "
+            f"{info['at_bound_observations']} at the bound")

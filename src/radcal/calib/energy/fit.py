@@ -18,8 +18,13 @@ from radcal.calib.energy.model import (
     Weights,
     make_energy_data,
 )
-from radcal.calib.energy.constraints import ConstrainedModel, beam_rows, beam_summary, solve_within_beam
-from radcal.calib.energy.peaks import PeakEnergies, extract_peaks
+from radcal.calib.energy.constraints import (
+    MAX_BEAM_COST_RATIO,
+    ConstrainedModel,
+    beam_summary,
+    solve_within_beam,
+)
+from radcal.calib.energy.peaks import extract_peaks
 from radcal.calib.energy.solver import (
     Robust,
     covariance6,
@@ -65,11 +70,13 @@ def robust_losses(cfg: EnergyConfig, first: bool = False) -> Robust:
 
 @dataclass
 class Plumbing:
-    """What the solve adds to the model (radcal.calib.energy.constraints): the beam constraint's
-    rows (None: off) and whether the range offset is theta's last entry."""
+    """What the solve adds to the model (radcal.calib.energy.constraints): the observations the
+    beam constraint binds (None: none), whether it is on at all, and whether the range offset is
+    theta's last entry."""
 
     rows: np.ndarray | None
     offset: bool
+    beam: bool = False
 
     def size(self, layout: EnergyLayout) -> int:
         return layout.size + int(self.offset)
@@ -77,14 +84,8 @@ class Plumbing:
     def model(self, layout: EnergyLayout, data: EnergyData, cfg: EnergyConfig) -> ConstrainedModel:
         return ConstrainedModel(layout, data, cfg, self.rows, self.offset)
 
-
-def _plumbing(problem: CalibrationProblem, peaks: PeakEnergies, config: CalibConfig) -> Plumbing:
-    rows = None
-    if config.beam_constraint:
-        usable = peaks if peaks.valid.sum() >= config.energy.min_mainlobe_observations else \
-            PeakEnergies(peaks.peak_db, peaks.noise_db, np.zeros_like(peaks.valid), peaks.group, peaks.num_groups)
-        rows = beam_rows(usable, problem.radar_range_m, config.energy)
-    return Plumbing(rows, bool(config.estimate_range_offset))
+    def binding(self, rows: np.ndarray | None) -> Plumbing:
+        return Plumbing(rows if self.beam else None, self.offset, self.beam)
 
 
 def _solve(theta: np.ndarray, layout: EnergyLayout, data: EnergyData, cfg: EnergyConfig, w: Weights,
@@ -102,6 +103,31 @@ def _covariance(out: dict) -> np.ndarray:
     n = len(out["residuals"].get("beam", ()))
     end = len(out["fun"]) - n
     return covariance6(out["jac"][:end], out["weights"][:end])
+
+
+def _rep_cost(theta: np.ndarray, layout: EnergyLayout, data: EnergyData, cfg: EnergyConfig, w: Weights,
+              plumbing: Plumbing) -> float:
+    """Sum of squared whitened range and azimuth residuals (no robust loss)."""
+    res, _ = plumbing.binding(None).model(layout, data, cfg)(theta, w)
+    return float(np.sum(res["rep"] ** 2))
+
+
+def _rep_within_beam(problem: CalibrationProblem, data: EnergyData, cfg: EnergyConfig, layout: EnergyLayout,
+                     plumbing: Plumbing, free_fit: tuple[np.ndarray, Weights, np.ndarray]
+                     ) -> tuple[tuple[np.ndarray, Weights, np.ndarray], str | None]:
+    """Reprojection alone with every observation kept within the declared beam, or the free fit and
+    why not: when keeping to the beam costs more than MAX_BEAM_COST_RATIO times the free fit's
+    reprojection cost, the detections contradict the declared beam (sidelobe detections, a wrong
+    beamwidth) and a constrained answer would be a confident wrong one."""
+    bound = plumbing.binding(np.arange(problem.num_observations))
+    fit = _fit_rep(problem, data, cfg, layout, bound)
+    free_cost = _rep_cost(free_fit[0], layout, data, cfg, free_fit[1], plumbing)
+    cost = _rep_cost(fit[0], layout, data, cfg, free_fit[1], plumbing)
+    if cost > MAX_BEAM_COST_RATIO * max(free_cost, 1e-12):
+        return free_fit, (f"not applied: keeping every target within the declared {2 * data.half_beam_deg:g} deg beam "
+                          f"costs {cost / max(free_cost, 1e-12):.1f}x the reprojection cost (more than "
+                          f"{MAX_BEAM_COST_RATIO:g}x): detections through sidelobes, or a wrong elevation_beamwidth_deg")
+    return fit, None
 
 
 def _fit_rep(problem: CalibrationProblem, data: EnergyData, cfg: EnergyConfig, layout: EnergyLayout,
@@ -201,7 +227,12 @@ def _joint_passes(problem: CalibrationProblem, layout: EnergyLayout, data: Energ
         s_e = max(mad(res["energy"]) * w.sigma_energy_db, 0.3)
         s_r = max(mad(res["rep"][:K]) * w.sigma_range_m, 1e-3)
         s_a = max(mad(res["rep"][K:]) * w.sigma_azimuth_rad, 1e-5)
-        ray = _gain_at_observations(theta, layout, data, cfg) >= -cfg.mainlobe_db if cfg.beam_ray else None
+        mainlobe = _gain_at_observations(theta, layout, data, cfg) >= -cfg.mainlobe_db
+        ray = mainlobe if cfg.beam_ray else None
+        # the beam constraint binds the observations with a peak the learnt beam puts in its main lobe
+        valid = np.zeros(K, dtype=bool)
+        valid[data.valid.numpy()] = True
+        plumbing = plumbing.binding(np.flatnonzero(mainlobe & valid))
         w = Weights(s_r, s_a, s_e, energy=True, ray=ray, floor=cfg.beam_floor)
         if p == cfg.passes - 1 and ray is not None and ray.any():
             theta, out = _solve(theta, layout, data, cfg, w, free, plumbing, robust=robust_losses(cfg))
@@ -241,20 +272,30 @@ def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None) -
     cfg = config.energy
     peaks = extract_peaks(problem, cfg)
     layout = _layout(peaks.num_groups, cfg)
-    plumbing = _plumbing(problem, peaks, config)
+    plumbing = Plumbing(None, bool(config.estimate_range_offset), bool(config.beam_constraint))
     data = make_energy_data(problem, peaks, problem.T_radar_lidar_initial)
-    theta_rep, w_rep, cov_rep = _fit_rep(problem, data, cfg, layout, plumbing)
+    theta_rep, w_rep, cov_rep = _fit_rep(problem, data, cfg, layout, plumbing)  # the joint fit's start
     T_rep = transform_of(theta_rep)
     sigmas = {"range_m": w_rep.sigma_range_m, "azimuth_deg": math.degrees(w_rep.sigma_azimuth_rad)}
 
-    def finish(fit: EnergyFit, theta: np.ndarray) -> EnergyFit:
+    def finish(fit: EnergyFit, theta: np.ndarray, rows: np.ndarray | None, how: str, note: str | None = None
+               ) -> EnergyFit:
         fit.range_offset_m = float(theta[-1]) if plumbing.offset else None
-        fit.beam_constraint = beam_summary(plumbing.model(layout, data, cfg), theta, config.beam_constraint)
+        fit.beam_constraint = beam_summary(plumbing.binding(rows).model(layout, data, cfg), theta, plumbing.beam,
+                                           how, note)
         return fit
 
     def fallback(reason: str, **info) -> EnergyFit:
-        return finish(EnergyFit(T_rep, T_rep, False, reason, to_reporting_units(cov_rep), to_reporting_units(cov_rep),
-                                sigmas, info=info), theta_rep)
+        """Reprojection alone, within the declared beam where the detections allow it."""
+        theta_f, w_f, cov_f, note, rows = theta_rep, w_rep, cov_rep, None, None
+        if plumbing.beam:
+            (theta_f, w_f, cov_f), note = _rep_within_beam(problem, data, cfg, layout, plumbing,
+                                                           (theta_rep, w_rep, cov_rep))
+            rows = None if note else np.arange(problem.num_observations)
+        T_f = transform_of(theta_f)
+        s_f = {"range_m": w_f.sigma_range_m, "azimuth_deg": math.degrees(w_f.sigma_azimuth_rad)}
+        return finish(EnergyFit(T_f, T_f, False, reason, to_reporting_units(cov_f), to_reporting_units(cov_f), s_f,
+                                info=info), theta_f, rows, "every observation", note)
 
     if not problem.has_samples:
         return fallback("the problem has no radar samples (samples.csv)")
@@ -282,11 +323,13 @@ def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None) -
     fit = EnergyFit(transform_of(theta), T_rep, True, None, to_reporting_units(cov), to_reporting_units(cov_rep), sigmas,
                     theta, layout, data, nfev, info={"mainlobe_observations": mainlobe,
                                                      "valid_peaks": int(peaks.valid.sum())})
+    ml_rows = np.flatnonzero(peaks.valid & (G >= -cfg.mainlobe_db))
+    how = "the observations the learnt beam puts in its main lobe"
     if not cfg.guard:
-        return finish(fit, theta)
+        return finish(fit, theta, ml_rows, how)
     reason = _guard_reason(fit, theta_rep, cov, cov_rep, mainlobe, cfg)
     if reason is not None:
         fb = fallback(reason, **fit.info)
         fb.theta, fb.layout, fb.data, fb.nfev = theta, layout, data, nfev
         return fb
-    return finish(fit, theta)
+    return finish(fit, theta, ml_rows, how)

@@ -138,6 +138,9 @@ def _warnings(problem: CalibrationProblem, fit: EnergyFit, rejection: Rejection,
     warnings = []
     if fit.reason is not None:
         warnings.append(f"energy: fell back to reprojection only: {fit.reason}")
+    beam_note = fit.beam_constraint.get("note")
+    if fit.beam_constraint.get("enabled") and beam_note:
+        warnings.append(f"energy: beam constraint {beam_note}")
     if rejection.warning:
         warnings.append(f"energy: {rejection.warning}")
     if rejection.observations:
