@@ -59,7 +59,7 @@ class ConstrainedModel(EnergyModel):
     def beam_hinge(self, theta: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         g = self.geometry(theta)
         el, d_el = g["el"][self.rows], g["d_el"][self.rows]
-        over = np.abs(el) - (self.bound[self.rows] - BEAM_MARGIN_DEG)
+        over = np.abs(el) - (self.bound_at(theta)[self.rows] - BEAM_MARGIN_DEG)
         on = over > 0
         J = np.zeros((len(self.rows), len(theta)))
         J[:, :6] = (np.sign(el) * on / self.scale_deg)[:, None] * d_el
@@ -70,7 +70,13 @@ class ConstrainedModel(EnergyModel):
         if self.rows is None:
             return -math.inf
         el = self.geometry(theta)["el"][self.rows]
-        return float(np.max(np.abs(el) - self.bound[self.rows]))
+        return float(np.max(np.abs(el) - self.bound_at(theta)[self.rows]))
+
+    def bound_at(self, theta: np.ndarray) -> np.ndarray:
+        """The bound at the true ranges (measured less the offset, when estimated)."""
+        if not self.offset:
+            return self.bound
+        return beam_bound_deg(self.half_beam, self.rc, np.maximum(self.r_meas - theta[-1], self.rc))
 
 
 Solve = Callable[[np.ndarray, ConstrainedModel], tuple[np.ndarray, dict]]
@@ -99,7 +105,7 @@ def beam_summary(model: ConstrainedModel, theta: np.ndarray, enabled: bool, appl
     if model.rows is None:
         return out
     el = np.abs(model.geometry(theta)["el"][model.rows])
-    at = el >= model.bound[model.rows] - BEAM_MARGIN_DEG - 0.01
+    at = el >= model.bound_at(theta)[model.rows] - BEAM_MARGIN_DEG - 0.01
     out.update(active=True, applied_to=applied_to, bound_observations=int(len(model.rows)),
                at_bound_observations=int(at.sum()), max_abs_elevation_deg=float(el.max()))
     return out

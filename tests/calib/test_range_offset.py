@@ -1,0 +1,68 @@
+"""--estimate-range-offset for the default `energy` and the paper's `rep` (issue 17).
+
+A range bias b is simulated by shifting the radar's measured ranges and every sample's range by b
+(the cells a radar with that offset reports; azimuths unchanged). Check: from the paper's initial
+guess, the offset within 1 cm of b and the extrinsic errors within 1.5x those of the unbiased
+problem (plus 0.001 deg / 0.1 mm, for components the unbiased fit gets all but exactly)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from problem_factory import make_problem
+
+from radcal.calib import calibrate
+from radcal.config import CalibConfig
+from radcal.geometry import transform_to_xyz_rpy
+from radcal.sim import simulate_problem
+
+BIASES_M = (-0.3, 0.3)
+
+
+def shifted(problem, bias_m: float):
+    """The problem as a radar with range offset bias_m reports it."""
+    kw = {"radar_range_m": problem.radar_range_m + bias_m}
+    if problem.has_samples:
+        xyz = problem.sample_xyz_radar.copy()
+        r = np.linalg.norm(xyz[:, :2], axis=1, keepdims=True)
+        xyz[:, :2] *= (r + bias_m) / r
+        kw["sample_xyz_radar"] = xyz
+    return dataclasses.replace(problem, **kw)
+
+
+def _errors(result, problem) -> np.ndarray:
+    (xyz, rpy), (xyz0, rpy0) = transform_to_xyz_rpy(result.T_radar_lidar), transform_to_xyz_rpy(problem.T_radar_lidar_true)
+    return np.abs(np.concatenate([rpy - rpy0, xyz - xyz0]))
+
+
+def _check(problem, config: CalibConfig, bias_m: float, reference: np.ndarray) -> None:
+    r = calibrate(shifted(problem, bias_m), config.model_copy(update={"estimate_range_offset": True}))
+    assert abs(r.extras["range_offset_m"] - bias_m) < 0.01
+    slack = np.array([1e-3] * 3 + [1e-4] * 3)
+    err = _errors(r, problem)
+    assert np.all(err <= 1.5 * reference + slack), (err, reference)
+
+
+@pytest.fixture(scope="module")
+def sim_problem():
+    return simulate_problem(None, "paper", 0, scene={"scenes": 3, "stops": 12})
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("loss", ["energy", "rep"])
+@pytest.mark.parametrize("bias_m", BIASES_M)
+def test_the_offset_is_recovered_at_the_unbiased_accuracy(sim_problem, loss, bias_m):
+    """The issue's check: against the unbiased problem calibrated without an offset."""
+    config = CalibConfig(loss=loss)
+    _check(sim_problem, config, bias_m, _errors(calibrate(sim_problem, config), sim_problem))
+
+
+@pytest.mark.parametrize("loss", ["energy", "rep"])
+def test_the_estimate_does_not_depend_on_the_bias(loss):
+    """No samples, few observations: estimating the offset costs accuracy (it is correlated with
+    x, z and pitch), but a bias of -0.3 m is then recovered as well as none."""
+    problem = make_problem(7, num_observations=60, with_samples=False)
+    config = CalibConfig(loss=loss, estimate_range_offset=True)
+    _check(problem, config, -0.3, _errors(calibrate(problem, config), problem))
