@@ -10,7 +10,7 @@ from radcal.calib import LOSS_CONFIGS, calibrate, calibrate_all
 from radcal.calib.montecarlo import monte_carlo, monte_carlo_sequential
 from radcal.calib.optimize import WITHOUT_PE_ITERATIONS, check_loss, select_samples
 from radcal.config import CalibConfig, MonteCarloConfig
-from radcal.errors import ConfigError, ProblemError
+from radcal.errors import ProblemError
 from radcal.geometry import transform_to_xyz_rpy
 from radcal.types import LOSS_NAMES
 

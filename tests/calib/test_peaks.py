@@ -15,7 +15,7 @@ from radcal.calib.energy import extract_peaks
 from radcal.config import CalibConfig, EnergyConfig
 from radcal.geometry import transform_to_xyz_rpy
 from radcal.io.problem import read_problem, write_problem
-from radcal.scan_geometry import infer_azimuths_per_turn, infer_range_resolution
+from radcal.io.scan_grid import infer_azimuths_per_turn, infer_range_resolution
 from radcal.sim import simulate_problem
 
 DECIMALS = (3, 4, 6)

@@ -42,7 +42,7 @@ from radcal.geometry import (
 from radcal.io.atomic import prepare_output_dir, write_text_atomic
 from radcal.io.jsonio import plain
 from radcal.io.plausibility import MAX_LEVER_ARM_M, extrinsic_problem, non_finite_key
-from radcal.scan_geometry import (
+from radcal.io.scan_grid import (
     MAX_AZIMUTHS_PER_TURN,
     MIN_AZIMUTHS_PER_TURN,
     infer_azimuths_per_turn,

@@ -146,7 +146,7 @@ def _sight(seen: _Sightings, scene: str, stop: int, target: int, T_lidar_target:
     """One target at one stop: its detections.json row and, when the radar sees it, its observation and samples."""
     from radcal.frontend.radar_detect import RadarReturn, detect_in_scans, predict_polar
     from radcal.frontend.sampling import cells_near
-    from radcal.scan_geometry import scan_azimuths_per_turn
+    from radcal.io.scan_grid import scan_azimuths_per_turn
 
     r_pred, az_pred, el_pred = predict_polar(T_guess, T_lidar_target)
     found, agree, rejected = detect_in_scans(scans, r_pred, az_pred, config.radar)

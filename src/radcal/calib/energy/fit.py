@@ -9,6 +9,12 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from radcal.calib.energy.constraints import (
+    MAX_BEAM_COST_RATIO,
+    ConstrainedModel,
+    beam_summary,
+    solve_within_beam,
+)
 from radcal.calib.energy.model import (
     FLOOR_INIT_DB,
     KNOT_INIT_MIN_DB,
@@ -17,12 +23,6 @@ from radcal.calib.energy.model import (
     EnergyLayout,
     Weights,
     make_energy_data,
-)
-from radcal.calib.energy.constraints import (
-    MAX_BEAM_COST_RATIO,
-    ConstrainedModel,
-    beam_summary,
-    solve_within_beam,
 )
 from radcal.calib.energy.peaks import extract_peaks
 from radcal.calib.energy.solver import (

@@ -5,7 +5,7 @@ other scatterers may be stronger) and refined by a parabola in dB over the neigh
 rows and range bins: the grid samples a 1.8 degree beam every 0.9 degree, which alone loses up to
 1.5 dB at random; the parabola is exact for a Gaussian response in dB.
 
-Rows and bins are the scan's own integers (radcal.scan_geometry), from the problem's declared
+Rows and bins are the scan's own integers (radcal.io.scan_grid), from the problem's declared
 azimuths per turn and bin size, so that how many decimals the samples were written with does not
 change which cells are neighbours (samples at 4 decimals once broke this: issue 17).
 """
@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from radcal.config import EnergyConfig
-from radcal.scan_geometry import ScanGrid, infer_azimuths_per_turn, scan_grid
+from radcal.io.scan_grid import ScanGrid, infer_azimuths_per_turn, scan_grid
 from radcal.types import CalibrationProblem
 
 DEFAULT_AZIMUTHS_PER_TURN = 400  # Navtech's: the grid when neither declared nor inferable
