@@ -63,3 +63,11 @@ def test_a_bad_azimuths_per_turn_names_the_key(tmp_path, problem):
     path.write_text(path.read_text().replace("azimuths_per_turn: 400", "azimuths_per_turn: 2"))
     with pytest.raises(ProblemError, match="azimuths_per_turn"):
         read_problem(tmp_path / "p")
+
+
+def test_a_scans_azimuths_per_turn_comes_from_its_encoder_steps():
+    from radcal.io.scan_grid import scan_azimuths_per_turn
+
+    encoder = (np.arange(400) * 14 + 5000) % 5600  # a Navtech turn starting anywhere, wrapping
+    assert scan_azimuths_per_turn(encoder, 5600) == 400
+    assert scan_azimuths_per_turn(np.array([7]), 5600) is None
