@@ -81,3 +81,29 @@ def test_other_board_problems_stay_within_the_beam(seed):
     problem = make_board_problem(seed, **GUESS)
     el, bound = _elevation_and_bound(problem, calibrate(problem, CalibConfig()).T_radar_lidar)
     assert np.all(np.abs(el) <= bound)
+
+
+def test_calibrate_says_the_constraint_was_active_and_result_json_holds_it(board, tmp_path, capsys):
+    import json
+
+    from radcal.cli import main
+    from radcal.io.problem import write_problem
+
+    write_problem(board, tmp_path / "p")
+    assert main(["calibrate", str(tmp_path / "p"), "--out", str(tmp_path / "out")]) == 0
+    out = capsys.readouterr().out
+    assert ("energy: beam constraint: active on 29 observations (every observation), kept within the declared "
+            "18 deg elevation beam plus their angular radius; 1 at the bound") in " ".join(out.split())
+    doc = json.loads((tmp_path / "out" / "result.json").read_text())
+    assert doc["extras"]["beam_constraint"]["active"] is True
+
+
+def test_the_constraint_is_dropped_with_a_warning_when_the_detections_contradict_the_beam():
+    """A beam declared far too narrow (0.5 deg for boards seen up to a few degrees off the plane)."""
+    problem = make_board_problem(SEED, beamwidth_deg=0.5, guess_rpy_deg=(0.0, 0.0, 0.0), guess_xyz_m=(0.0, 0.0, 0.0))
+    problem = type(problem)(**{**problem.__dict__, "circumradius_m": 0.01})
+    r = calibrate(problem, CalibConfig())
+    info = r.extras["beam_constraint"]
+    assert info["enabled"] and not info["active"]
+    assert any(w.startswith("energy: beam constraint not applied: keeping every target within the declared 0.5 deg "
+                            "beam costs") for w in r.warnings), r.warnings
