@@ -10,7 +10,7 @@ from radcal.calib import LOSS_CONFIGS, calibrate, calibrate_all
 from radcal.calib.montecarlo import monte_carlo, monte_carlo_sequential
 from radcal.calib.optimize import WITHOUT_PE_ITERATIONS, check_loss, select_samples
 from radcal.config import CalibConfig, MonteCarloConfig
-from radcal.errors import ConfigError, ProblemError
+from radcal.errors import ProblemError
 from radcal.geometry import transform_to_xyz_rpy
 from radcal.types import LOSS_NAMES
 
@@ -145,12 +145,6 @@ def test_range_offset_is_estimated_and_kept_out_of_the_translation():
     assert np.abs(plain[3:5]).max() > 0.05  # unmodelled, the offset leaks into x and y
     assert abs(joint_result.extras["range_offset_m"] + 0.31) < 0.01
     assert np.abs(joint[3:5]).max() < 0.01
-
-
-def test_range_offset_with_a_configuration_that_cannot_fit_it_is_refused():
-    problem = make_problem(7, num_observations=12, with_samples=False)
-    with pytest.raises(ConfigError, match="estimate_range_offset is not supported by the energy configuration"):
-        calibrate(problem, CalibConfig(loss="energy", estimate_range_offset=True))
 
 
 def test_curvature_warns_about_barely_constrained_parameters(paper_size):

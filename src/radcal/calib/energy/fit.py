@@ -9,6 +9,12 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from radcal.calib.energy.constraints import (
+    MAX_BEAM_COST_RATIO,
+    ConstrainedModel,
+    beam_summary,
+    solve_within_beam,
+)
 from radcal.calib.energy.model import (
     FLOOR_INIT_DB,
     KNOT_INIT_MIN_DB,
@@ -49,6 +55,8 @@ class EnergyFit:
     data: EnergyData | None = None
     nfev: int = 0
     info: dict = field(default_factory=dict)
+    range_offset_m: float | None = None  # estimated (calib.estimate_range_offset), else None
+    beam_constraint: dict = field(default_factory=dict)  # constraints.beam_summary
 
 
 def robust_losses(cfg: EnergyConfig, first: bool = False) -> Robust:
@@ -60,22 +68,85 @@ def robust_losses(cfg: EnergyConfig, first: bool = False) -> Robust:
     return {"rep": ("huber" if first else "cauchy", cfg.rep_robust_scale), "energy": ("cauchy", cfg.robust_scale)}
 
 
-def _fit_rep(problem: CalibrationProblem, data: EnergyData, cfg: EnergyConfig, layout: EnergyLayout
-             ) -> tuple[np.ndarray, Weights, np.ndarray]:
+@dataclass
+class Plumbing:
+    """What the solve adds to the model (radcal.calib.energy.constraints): the observations the
+    beam constraint binds (None: none), whether it is on at all, and whether the range offset is
+    theta's last entry."""
+
+    rows: np.ndarray | None
+    offset: bool
+    beam: bool = False
+
+    def size(self, layout: EnergyLayout) -> int:
+        return layout.size + int(self.offset)
+
+    def model(self, layout: EnergyLayout, data: EnergyData, cfg: EnergyConfig) -> ConstrainedModel:
+        return ConstrainedModel(layout, data, cfg, self.rows, self.offset)
+
+    def binding(self, rows: np.ndarray | None) -> Plumbing:
+        return Plumbing(rows if self.beam else None, self.offset, self.beam)
+
+
+def _solve(theta: np.ndarray, layout: EnergyLayout, data: EnergyData, cfg: EnergyConfig, w: Weights,
+           free: np.ndarray, plumbing: Plumbing, **kw) -> tuple[np.ndarray, dict]:
+    """solve() on the constrained model, the beam hinge tightened until the solution keeps to it."""
+    model = plumbing.model(layout, data, cfg)
+    theta, out = solve_within_beam(lambda th, m: solve(th, layout, data, cfg, w, free, model=m, **kw), theta, model)
+    out["model"] = model
+    return theta, out
+
+
+def _covariance(out: dict) -> np.ndarray:
+    """covariance6 without the beam hinge's rows: a bound is no measurement, and its stiff rows
+    would claim the constrained direction known to the hinge's scale."""
+    n = len(out["residuals"].get("beam", ()))
+    end = len(out["fun"]) - n
+    return covariance6(out["jac"][:end], out["weights"][:end])
+
+
+def _rep_cost(theta: np.ndarray, layout: EnergyLayout, data: EnergyData, cfg: EnergyConfig, w: Weights,
+              plumbing: Plumbing) -> float:
+    """Sum of squared whitened range and azimuth residuals (no robust loss)."""
+    res, _ = plumbing.binding(None).model(layout, data, cfg)(theta, w)
+    return float(np.sum(res["rep"] ** 2))
+
+
+def _rep_within_beam(problem: CalibrationProblem, data: EnergyData, cfg: EnergyConfig, layout: EnergyLayout,
+                     plumbing: Plumbing, free_fit: tuple[np.ndarray, Weights, np.ndarray]
+                     ) -> tuple[tuple[np.ndarray, Weights, np.ndarray], str | None]:
+    """Reprojection alone with every observation kept within the declared beam, or the free fit and
+    why not: when keeping to the beam costs more than MAX_BEAM_COST_RATIO times the free fit's
+    reprojection cost, the detections contradict the declared beam (sidelobe detections, a wrong
+    beamwidth) and a constrained answer would be a confident wrong one."""
+    bound = plumbing.binding(np.arange(problem.num_observations))
+    fit = _fit_rep(problem, data, cfg, layout, bound)
+    free_cost = _rep_cost(free_fit[0], layout, data, cfg, free_fit[1], plumbing)
+    cost = _rep_cost(fit[0], layout, data, cfg, free_fit[1], plumbing)
+    if cost > MAX_BEAM_COST_RATIO * max(free_cost, 1e-12):
+        return free_fit, (f"not applied: keeping every target within the declared {2 * data.half_beam_deg:g} deg beam "
+                          f"costs {cost / max(free_cost, 1e-12):.1f}x the reprojection cost (more than "
+                          f"{MAX_BEAM_COST_RATIO:g}x): detections through sidelobes, or a wrong elevation_beamwidth_deg")
+    return fit, None
+
+
+def _fit_rep(problem: CalibrationProblem, data: EnergyData, cfg: EnergyConfig, layout: EnergyLayout,
+             plumbing: Plumbing) -> tuple[np.ndarray, Weights, np.ndarray]:
     """Reprojection alone, three times (noise levels from the previous fit's residuals)."""
-    theta = np.zeros(layout.size)
+    theta = np.zeros(plumbing.size(layout))
     theta[:6] = theta_of(problem.T_radar_lidar_initial)
     w = Weights(0.05, math.radians(0.2), 2.0, energy=False)
-    free = np.zeros(layout.size, dtype=bool)
+    free = np.zeros(len(theta), dtype=bool)
     free[:6] = True
+    free[layout.size:] = True  # the range offset
     K = problem.num_observations
     for i in range(3):
-        theta, out = solve(theta, layout, data, cfg, w, free, robust=robust_losses(cfg, first=i == 0))
+        theta, out = _solve(theta, layout, data, cfg, w, free, plumbing, robust=robust_losses(cfg, first=i == 0))
         rep = out["residuals"]["rep"]
         w = Weights(max(mad(rep[:K]) * w.sigma_range_m, 1e-3), max(mad(rep[K:]) * w.sigma_azimuth_rad, 1e-5), 2.0,
                     energy=False)
-    _, out = solve(theta, layout, data, cfg, w, free, robust=robust_losses(cfg), max_nfev=1)
-    return theta, w, covariance6(out["jac"], out["weights"])
+    _, out = _solve(theta, layout, data, cfg, w, free, plumbing, robust=robust_losses(cfg), max_nfev=1)
+    return theta, w, _covariance(out)
 
 
 def init_beam(theta: np.ndarray, layout: EnergyLayout, data: EnergyData, cfg: EnergyConfig, beamwidth_deg: float
@@ -140,7 +211,7 @@ def _layout(num_groups: int, cfg: EnergyConfig) -> EnergyLayout:
 
 
 def _joint_passes(problem: CalibrationProblem, layout: EnergyLayout, data: EnergyData, cfg: EnergyConfig,
-                  theta: np.ndarray, w: Weights, free: np.ndarray) -> tuple[np.ndarray, Weights, int]:
+                  theta: np.ndarray, w: Weights, free: np.ndarray, plumbing: Plumbing) -> tuple[np.ndarray, Weights, int]:
     """cfg.passes joint fits, the noise levels (and the ray hinge's observations) re-estimated after
     each; the last pass is refitted with the hinge on. Returns theta, the final weights and nfev."""
     nfev = 0
@@ -150,16 +221,21 @@ def _joint_passes(problem: CalibrationProblem, layout: EnergyLayout, data: Energ
     K = problem.num_observations
     for p in range(cfg.passes):
         first = stiff if p == 0 and cfg.stiff_first_pass else cfg
-        theta, out = solve(theta, layout, data, first, w, free, robust=robust_losses(cfg))
+        theta, out = _solve(theta, layout, data, first, w, free, plumbing, robust=robust_losses(cfg))
         nfev += out["nfev"]
         res = out["residuals"]
         s_e = max(mad(res["energy"]) * w.sigma_energy_db, 0.3)
         s_r = max(mad(res["rep"][:K]) * w.sigma_range_m, 1e-3)
         s_a = max(mad(res["rep"][K:]) * w.sigma_azimuth_rad, 1e-5)
-        ray = _gain_at_observations(theta, layout, data, cfg) >= -cfg.mainlobe_db if cfg.beam_ray else None
+        mainlobe = _gain_at_observations(theta, layout, data, cfg) >= -cfg.mainlobe_db
+        ray = mainlobe if cfg.beam_ray else None
+        # the beam constraint binds the observations with a peak the learnt beam puts in its main lobe
+        valid = np.zeros(K, dtype=bool)
+        valid[data.valid.numpy()] = True
+        plumbing = plumbing.binding(np.flatnonzero(mainlobe & valid))
         w = Weights(s_r, s_a, s_e, energy=True, ray=ray, floor=cfg.beam_floor)
         if p == cfg.passes - 1 and ray is not None and ray.any():
-            theta, out = solve(theta, layout, data, cfg, w, free, robust=robust_losses(cfg))
+            theta, out = _solve(theta, layout, data, cfg, w, free, plumbing, robust=robust_losses(cfg))
             nfev += out["nfev"]
     return theta, w, nfev
 
@@ -196,14 +272,30 @@ def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None) -
     cfg = config.energy
     peaks = extract_peaks(problem, cfg)
     layout = _layout(peaks.num_groups, cfg)
+    plumbing = Plumbing(None, bool(config.estimate_range_offset), bool(config.beam_constraint))
     data = make_energy_data(problem, peaks, problem.T_radar_lidar_initial)
-    theta_rep, w_rep, cov_rep = _fit_rep(problem, data, cfg, layout)
+    theta_rep, w_rep, cov_rep = _fit_rep(problem, data, cfg, layout, plumbing)  # the joint fit's start
     T_rep = transform_of(theta_rep)
     sigmas = {"range_m": w_rep.sigma_range_m, "azimuth_deg": math.degrees(w_rep.sigma_azimuth_rad)}
 
+    def finish(fit: EnergyFit, theta: np.ndarray, rows: np.ndarray | None, how: str, note: str | None = None
+               ) -> EnergyFit:
+        fit.range_offset_m = float(theta[-1]) if plumbing.offset else None
+        fit.beam_constraint = beam_summary(plumbing.binding(rows).model(layout, data, cfg), theta, plumbing.beam,
+                                           how, note)
+        return fit
+
     def fallback(reason: str, **info) -> EnergyFit:
-        return EnergyFit(T_rep, T_rep, False, reason, to_reporting_units(cov_rep), to_reporting_units(cov_rep), sigmas,
-                         info=info)
+        """Reprojection alone, within the declared beam where the detections allow it."""
+        theta_f, w_f, cov_f, note, rows = theta_rep, w_rep, cov_rep, None, None
+        if plumbing.beam:
+            (theta_f, w_f, cov_f), note = _rep_within_beam(problem, data, cfg, layout, plumbing,
+                                                           (theta_rep, w_rep, cov_rep))
+            rows = None if note else np.arange(problem.num_observations)
+        T_f = transform_of(theta_f)
+        s_f = {"range_m": w_f.sigma_range_m, "azimuth_deg": math.degrees(w_f.sigma_azimuth_rad)}
+        return finish(EnergyFit(T_f, T_f, False, reason, to_reporting_units(cov_f), to_reporting_units(cov_f), s_f,
+                                info=info), theta_f, rows, "every observation", note)
 
     if not problem.has_samples:
         return fallback("the problem has no radar samples (samples.csv)")
@@ -211,31 +303,33 @@ def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None) -
         return fallback(f"only {int(peaks.valid.sum())} observations have a usable peak")
 
     data = make_energy_data(problem, peaks, T_rep)  # aspects seen from the reprojection fit
-    theta = theta_rep.copy() if cfg.rep_first else np.zeros(layout.size)
+    theta = theta_rep.copy() if cfg.rep_first else np.zeros(plumbing.size(layout))
     if not cfg.rep_first:
         theta[:6] = theta_of(problem.T_radar_lidar_initial)
     theta = init_beam(theta, layout, data, cfg, float(problem.elevation_beamwidth_deg))
     w = Weights(w_rep.sigma_range_m, w_rep.sigma_azimuth_rad, 2.0, energy=True, floor=cfg.beam_floor)
     # a reflector without a usable peak (a Monte Carlo subset can drop all of its observations)
     # has no information on its amplitude: held, or the scaled trust region steps to infinity
-    free = np.ones(layout.size, dtype=bool)
+    free = np.ones(plumbing.size(layout), dtype=bool)
     seen = np.bincount(peaks.group[peaks.valid], minlength=layout.num_groups) > 0
     free[layout.slices()["amplitude"]] = seen
-    theta, w, nfev = _joint_passes(problem, layout, data, cfg, theta, w, free)
+    theta, w, nfev = _joint_passes(problem, layout, data, cfg, theta, w, free, plumbing)
     # final curvature with the final weights
-    _, out = solve(theta, layout, data, cfg, w, free, robust=robust_losses(cfg), max_nfev=1)
-    cov = covariance6(out["jac"], out["weights"])
+    _, out = _solve(theta, layout, data, cfg, w, free, plumbing, robust=robust_losses(cfg), max_nfev=1)
+    cov = _covariance(out)
     sigmas.update(range_m=w.sigma_range_m, azimuth_deg=math.degrees(w.sigma_azimuth_rad), energy_db=w.sigma_energy_db)
     G = _gain_at_observations(theta, layout, data, cfg)
     mainlobe = int((peaks.valid & (G >= -cfg.mainlobe_db)).sum())
     fit = EnergyFit(transform_of(theta), T_rep, True, None, to_reporting_units(cov), to_reporting_units(cov_rep), sigmas,
                     theta, layout, data, nfev, info={"mainlobe_observations": mainlobe,
                                                      "valid_peaks": int(peaks.valid.sum())})
+    ml_rows = np.flatnonzero(peaks.valid & (G >= -cfg.mainlobe_db))
+    how = "the observations the learnt beam puts in its main lobe"
     if not cfg.guard:
-        return fit
+        return finish(fit, theta, ml_rows, how)
     reason = _guard_reason(fit, theta_rep, cov, cov_rep, mainlobe, cfg)
     if reason is not None:
         fb = fallback(reason, **fit.info)
         fb.theta, fb.layout, fb.data, fb.nfev = theta, layout, data, nfev
         return fb
-    return fit
+    return finish(fit, theta, ml_rows, how)
