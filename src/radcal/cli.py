@@ -53,10 +53,66 @@ from radcal import commands as _commands  # noqa: E402  (registers the commands)
 _commands.register(app)
 
 
+# What an interrupted command says: its results are atomic, so the line can say what is kept.
+_STAGE_COMMANDS = ("run", "stops", "map", "targets", "radar")
+INTERRUPTED = {**{c: "interrupted; finished stages are saved" for c in _STAGE_COMMANDS},
+               "calibrate": "interrupted; nothing written"}
+EXIT_INTERRUPTED = 130
+
+
+def _command_of(argv: list[str]) -> str:
+    """The command name in argv (the first word that is not an option), or ""."""
+    return next((a for a in argv if not a.startswith("-")), "")
+
+
+def _raise_interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt  # SIGTERM ends a command as Ctrl-C does: the same cleanup, line and code
+
+
+def _note_handler() -> logging.Handler:
+    """Notes of radcal.io.outputs (a --force into a folder without manifest) as one 'radcal: note:' line."""
+    handler = logging.StreamHandler(sys.stderr)
+    handler.setFormatter(logging.Formatter("radcal: note: %(message)s"))
+    return handler
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Console-script entry point: run the app, mapping RadcalError to one line and exit code 2."""
+    """Console-script entry point: run the app, mapping RadcalError to one line and exit code 2,
+    and Ctrl-C (SIGINT) or SIGTERM to one line and exit code 130."""
+    import signal
+
+    from radcal.io.outputs import flush_manifests
+
+    args = list(sys.argv[1:] if argv is None else argv)
+    notes = logging.getLogger("radcal.io.outputs")
+    handler = _note_handler()
+    notes.addHandler(handler)
+    notes.propagate = False
     try:
-        app(args=argv, standalone_mode=False)
+        previous = signal.signal(signal.SIGTERM, _raise_interrupt)
+    except ValueError:  # not the main thread (an embedding program): leave SIGTERM alone
+        previous = None
+    interrupted = False
+    try:
+        code = _run(args)
+    except KeyboardInterrupt:  # outside typer's invoke (typer turns it into exit code 130 inside)
+        code = EXIT_INTERRUPTED
+        interrupted = True
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+        notes.removeHandler(handler)
+        notes.propagate = True
+        flush_manifests()
+    if code == EXIT_INTERRUPTED or interrupted:
+        line = INTERRUPTED.get(_command_of(args), "interrupted")
+        err_console.print(f"radcal: {line}", markup=False, highlight=False)
+    return code
+
+
+def _run(args: list[str]) -> int:
+    try:
+        code = app(args=args, standalone_mode=False)
     except RadcalError as exc:
         err_console.print(f"radcal: error: {exc}", markup=False, highlight=False, soft_wrap=True)
         return EXIT_USER_ERROR
@@ -64,16 +120,14 @@ def main(argv: list[str] | None = None) -> int:
         return int(exc.exit_code or 0)
     except typer.Abort:
         err_console.print("radcal: aborted", markup=False)
-        return 130
-    except KeyboardInterrupt:
-        err_console.print("radcal: interrupted; finished stages are saved, run again to resume", markup=False)
-        return 130
+        return EXIT_INTERRUPTED
     except Exception as exc:
         if _is_click_exception(exc):  # a usage error: unknown command, bad option, missing file
             exc.show()  # type: ignore[attr-defined]
             return EXIT_USER_ERROR
         raise
-    return 0
+    # typer returns an exit code (130 for a KeyboardInterrupt) instead of raising in this mode
+    return code if isinstance(code, int) else 0
 
 
 def _is_click_exception(exc: BaseException) -> bool:

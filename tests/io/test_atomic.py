@@ -28,8 +28,9 @@ def test_a_failed_write_leaves_neither_file_nor_temporary(tmp_path):
 def test_output_folder_is_not_overwritten_without_force(tmp_path):
     out = tmp_path / "run"
     prepare_output_dir(out, force=False)
-    (out / "result.json").write_text("{}")
+    write_text_atomic(out / "result.json", "{}")  # radcal's: on the manifest
+    (out / "notes.txt").write_text("mine")  # the user's: never removed
     with pytest.raises(OutputExistsError, match="pass --force to overwrite it"):
         prepare_output_dir(out, force=False)
     prepare_output_dir(out, force=True)
-    assert list(out.iterdir()) == []
+    assert sorted(p.name for p in out.iterdir()) == [".radcal-manifest.json", "notes.txt"]

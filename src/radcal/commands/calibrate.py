@@ -122,12 +122,14 @@ def register(app: typer.Typer) -> None:
         from radcal.calib.summary import result_folder_name, write_calibration_summary
         from radcal.cli import console, err_console
         from radcal.errors import ConfigError
-        from radcal.io.atomic import prepare_output_dir
+        from radcal.io.outputs import check_output_dir, prepare_output_dir
         from radcal.io.problem import read_problem
         from radcal.io.result import write_result
 
         if loss is not None and all_losses:
             raise ConfigError("give --loss NAME or --all-losses, not both")
+        inputs = {"problem folder": problem_dir}
+        check_output_dir(out, force, "calibration output folder", inputs=inputs)  # before any work
         calib, mc = load_calib_configs(config_file)
         if estimate_range_offset:
             calib = calib.model_copy(update={"estimate_range_offset": True})
@@ -137,13 +139,13 @@ def register(app: typer.Typer) -> None:
         names = _loss_names(problem, loss, all_losses, calib.loss)
         for name in names:
             check_loss(problem, name)  # a refusal is one line, before any file is written
-        prepare_output_dir(out, force, what="calibration output folder")
         results = _calibrate_with_bar(problem, names, calib, mc)
+        prepare_output_dir(out, force, "calibration output folder", inputs=inputs)  # after the work: Ctrl-C leaves --out as it was
 
         folders = {}
         for name, result in results.items():
             folder = out / result_folder_name(name) if all_losses else out
-            write_result(result, folder)
+            write_result(result, folder, problem_dir=problem_dir)
             folders[name] = folder
         if all_losses:
             write_calibration_summary(out, problem_dir, results)

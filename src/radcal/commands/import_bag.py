@@ -165,6 +165,9 @@ def register(app: typer.Typer) -> None:  # long only by its typer option declara
             azimuth_direction=azimuth_direction, scene_gap_s=scene_gap,
         )
         overrides = _dataset_keys(dataset_config, flag_keys)
+        from radcal.io.outputs import check_output_dir
+
+        check_output_dir(out, force, "dataset folder", inputs=[("bag", b) for b in bags])  # before any work
         with _progress("checking bags") as progress:
             summary = import_bags(bags, out, options, force=force, dataset_overrides=overrides or None, progress=progress)
         _print_summary(summary, f"{len(bags)} bag(s)")
@@ -186,7 +189,9 @@ def register(app: typer.Typer) -> None:  # long only by its typer option declara
     ) -> None:
         """Import a Boreas, Oxford Radar RobotCar or RADIATE sequence, or an Ouster capture."""
         from radcal.io.importers import import_dataset
+        from radcal.io.outputs import check_output_dir
 
+        check_output_dir(out, force, "dataset folder", inputs={"sequence": path, "--calib file": calib, "--meta file": meta})
         kind = kind.lower()
         options: dict[str, Any] = {"force": force, "dataset_keys": _given_keys(initial_xyz, initial_rpy, circumradius)}
         _check_finite(start, "--start")

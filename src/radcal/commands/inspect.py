@@ -69,11 +69,11 @@ def inspect_path(
     force: bool = False,
 ) -> list[str]:
     """The summary lines for `path`, drawing `plot` when asked (refusing to overwrite unless force)."""
-    from radcal.errors import OutputExistsError
     from radcal.io import summary as s
+    from radcal.io.outputs import check_output_file
 
-    if plot is not None and plot.exists() and not force:
-        raise OutputExistsError("plot file exists; pass --force to overwrite it", plot)
+    if plot is not None:
+        check_output_file(plot, force, "plot file", inputs={"input": path})
     kind = s.file_kind(path)
     if kind == "radar":
         scan = s.read_radar_file(path, layout=layout, range_resolution_m=range_resolution_m)

@@ -14,26 +14,28 @@ def register(app: typer.Typer) -> None:
         out: Path | None = typer.Option(None, "--out", "-o", help="HTML file to write (default RUN/report.html)."),
         config: str | None = typer.Option(None, "--config", help="Configuration the verdict speaks of (default: energy, else mlp+ray, mlp, rep+ray, rep)."),
         force: bool = typer.Option(False, "--force", help="Overwrite an existing report."),
+        problem: Path | None = typer.Option(None, "--problem", help="Problem folder the results were computed on, when it moved (default: the one result.json records)."),
     ) -> None:
         """Write one self-contained HTML report of a calibration run, with report.csv and report.json beside it."""
         from radcal.cli import console
 
-        paths = write_run_report(run, out, config=config, force=force)
+        paths = write_run_report(run, out, config=config, force=force, problem_dir=problem)
         console.print(f"report: {paths['html']}  (tables: {paths['csv'].name}, {paths['json'].name})")
 
 
 def write_run_report(run: Path, out: Path | None = None, *, config: str | None = None,
-                     force: bool = False, notes: list[str] | None = None) -> dict[str, Path]:
+                     force: bool = False, notes: list[str] | None = None, problem_dir: Path | None = None) -> dict[str, Path]:
     """Load the run, build the report and write it; an existing report is kept unless force."""
     from radcal.cli import console
-    from radcal.errors import ConfigError, OutputExistsError
+    from radcal.errors import ConfigError
     from radcal.evaluate.report import build_report, write_report
-    from radcal.evaluate.run_folder import load_run
+    from radcal.evaluate.run_folder import check_report_output, load_run
+    from radcal.io.outputs import check_output_file
 
     html_path = Path(out) if out is not None else Path(run) / "report.html"
-    if html_path.exists() and not force:
-        raise OutputExistsError("report already exists; pass --force to overwrite it", html_path)
-    inp = load_run(run)
+    check_output_file(html_path, force, "report")
+    inp = load_run(run, problem_dir=problem_dir)
+    check_report_output(html_path, inp)
     if config is not None and config not in inp.results:
         raise ConfigError(f"--config {config}: no such configuration in this run (have: {', '.join(inp.results)})", run)
     inp.primary = config

@@ -6,7 +6,8 @@ so the report works on a pipeline run, on a bare `radcal calibrate --out DIR`, a
 
 - ``**/result.json``: one CalibrationResult each (its ``loss`` names the configuration), or a
   mapping ``{"results": {name: result, ...}}`` of several;
-- ``**/problem.yaml``: the problem (problem format v1) the results were computed on;
+- the problem (problem format v1) the results were computed on: the folder `--problem` names,
+  else the one a result.json records (``problem_folder``), else a ``**/problem.yaml`` under it;
 - ground truth: the problem's ``ground_truth`` entry, else a ``ground_truth.yaml`` in the run
   folder or in the dataset that a ``run.yaml``/``run.json`` names as ``dataset``.
 """
@@ -35,6 +36,41 @@ def _find(run_dir: Path, name: str) -> list[Path]:
         if len(rel.parts) <= MAX_DEPTH and not any(p.startswith(".") for p in rel.parts):
             found.append(path)
     return sorted(found, key=lambda p: (len(p.relative_to(run_dir).parts), str(p)))
+
+
+def recorded_problem_folders(run_dir: Path, files: Mapping[str, str]) -> list[Path]:
+    """The problem folders the run's result.json files record (radcal.io.result), in order, once each."""
+    from radcal.io.result import problem_folder_of
+
+    found: list[Path] = []
+    for rel in dict.fromkeys(files.values()):
+        path = run_dir / rel
+        try:
+            doc = json.loads(path.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+            continue
+        folder = problem_folder_of(doc, path) if isinstance(doc, Mapping) else None
+        if folder is not None and folder not in found:
+            found.append(folder)
+    return found
+
+
+def _problem_folder(run_dir: Path, files: Mapping[str, str], problem_dir: Path | None) -> tuple[Path | None, list[str]]:
+    """Which problem folder the report reads, and the notes that say so (or why there is none)."""
+    if problem_dir is not None:
+        if not (Path(problem_dir) / "problem.yaml").is_file():
+            raise PipelineError("--problem: no problem.yaml in this folder", problem_dir)
+        return Path(problem_dir), []
+    notes = []
+    recorded = recorded_problem_folders(run_dir, files)
+    for folder in recorded:
+        if (folder / "problem.yaml").is_file():
+            return folder, notes
+    if recorded:
+        notes.append(f"the problem folder result.json records ({recorded[0]}) is not there any more; "
+                     "pass --problem DIR to `radcal report` where it moved")
+    problems = _find(run_dir, "problem.yaml")
+    return (problems[0].parent if problems else None), notes
 
 
 def load_results(run_dir: Path) -> tuple[dict[str, CalibrationResult], dict[str, str]]:
@@ -100,8 +136,10 @@ def _dataset_of_run(run_dir: Path) -> Path | None:
     return None
 
 
-def load_run(run_dir: str | Path, *, title: str = "radcal calibration report", primary: str | None = None) -> ReportInput:
-    """A ReportInput from a run folder; a folder without any result.json is a PipelineError naming it."""
+def load_run(run_dir: str | Path, *, title: str = "radcal calibration report", primary: str | None = None,
+             problem_dir: str | Path | None = None) -> ReportInput:
+    """A ReportInput from a run folder; a folder without any result.json is a PipelineError naming it.
+    `problem_dir` overrides the problem folder the results record (it moved)."""
     run_dir = Path(run_dir)
     if not run_dir.is_dir():
         raise PipelineError("run folder not found", run_dir)
@@ -109,13 +147,14 @@ def load_run(run_dir: str | Path, *, title: str = "radcal calibration report", p
     if not results:
         raise PipelineError("no result.json in this run folder: run `radcal calibrate` or `radcal run` first", run_dir)
     problem: CalibrationProblem | None = None
-    notes: list[str] = []
-    problems = _find(run_dir, "problem.yaml")
-    if problems:
+    folder, notes = _problem_folder(run_dir, files, None if problem_dir is None else Path(problem_dir))
+    if folder is not None:
         from radcal.io.problem import read_problem
 
-        problem = read_problem(problems[0].parent)
-        notes.append(f"problem: {problems[0].parent.relative_to(run_dir) or '.'} "
+        problem = read_problem(folder)
+        r, f = run_dir.resolve(), folder.resolve()
+        shown = f.relative_to(r) if f == r or r in f.parents else folder
+        notes.append(f"problem: {shown} "
                      f"({problem.num_observations} observations, "
                      f"{0 if problem.sample_energy is None else len(problem.sample_energy)} energy samples)")
     else:
@@ -134,5 +173,18 @@ def load_run(run_dir: str | Path, *, title: str = "radcal calibration report", p
                     break
     overlay = load_overlay_scene(run_dir, problem)
     return ReportInput(results=results, problem=problem, T_radar_lidar_true=truth, primary=primary,
-                       title=title, source=str(run_dir), notes=notes, result_files=files, overlay_scene=overlay)
+                       title=title, source=str(run_dir), notes=notes, result_files=files, overlay_scene=overlay,
+                       problem_folder=folder)
+
+
+def check_report_output(html_path: Path, inp: ReportInput) -> None:
+    """The report's three files (html, csv, json) must not land on what the report reads: a
+    result.json (`--out RUN/result.html` would replace RUN/result.json) or the problem's files."""
+    from radcal.io.outputs import check_outside_inputs
+
+    inputs = [("result", Path(inp.source) / rel) for rel in inp.result_files.values()]
+    if inp.problem_folder is not None:
+        inputs += [("problem file", inp.problem_folder / name) for name in ("problem.yaml", "observations.csv", "samples.csv")]
+    for path in (html_path, html_path.with_suffix(".csv"), html_path.with_suffix(".json")):
+        check_outside_inputs(path, inputs)
 

@@ -1,15 +1,17 @@
-"""Atomic writes and the no-overwrite rule shared by every output of radcal."""
+"""Atomic writes shared by every output of radcal; each write is recorded in its output folder's
+manifest, and output folders are prepared by radcal.io.outputs.prepare_output_dir (re-exported)."""
 
 from __future__ import annotations
 
 import os
-import shutil
 import tempfile
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-from radcal.errors import OutputExistsError
+from radcal.io.outputs import prepare_output_dir, record_written
+
+__all__ = ["atomic_path", "write_bytes_atomic", "write_text_atomic", "write_with_atomic", "prepare_output_dir"]
 
 _UMASK = os.umask(0)
 os.umask(_UMASK)
@@ -27,6 +29,7 @@ def atomic_path(path: str | Path) -> Iterator[Path]:
     try:
         yield tmp_path
         os.replace(tmp_path, path)
+        record_written(path)  # into the manifest of the output folder it is in (radcal.io.outputs)
     finally:
         if tmp_path.exists():
             tmp_path.unlink()
@@ -50,16 +53,3 @@ def write_with_atomic(path: str | Path, writer: Callable[[Path], None]) -> Path:
     with atomic_path(path) as tmp:
         writer(tmp)
     return Path(path)
-
-
-def prepare_output_dir(path: str | Path, force: bool, what: str = "output folder") -> Path:
-    """Create `path` for a new result; refuse a non-empty one unless force (then empty it first)."""
-    path = Path(path)
-    if path.exists() and not path.is_dir():
-        raise OutputExistsError(f"{what} exists and is not a folder", path)
-    if path.exists() and any(path.iterdir()):
-        if not force:
-            raise OutputExistsError(f"{what} already holds results; pass --force to overwrite it", path)
-        shutil.rmtree(path)
-    path.mkdir(parents=True, exist_ok=True)
-    return path

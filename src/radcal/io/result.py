@@ -21,12 +21,42 @@ from radcal.io.jsonio import plain, uncertainty_to_dict
 from radcal.types import PARAMETER_NAMES, CalibrationResult, Uncertainty
 
 __all__ = ["RESULT_FORMAT", "plain", "uncertainty_to_dict", "result_to_dict", "result_from_dict",
-           "write_result", "read_result", "read_results_json", "matrix_from_json"]
+           "write_result", "read_result", "read_results_json", "matrix_from_json", "problem_folder_entry",
+           "problem_folder_of"]
 
 RESULT_FORMAT = "radcal-result/1"
 
 
-def result_to_dict(result: CalibrationResult) -> dict[str, Any]:
+def problem_folder_entry(problem_dir: str | Path, folder: str | Path) -> dict[str, str]:
+    """result.json's "problem_folder": the problem folder relative to the result's folder where the two
+    share a root (so the pair can move together), and absolute (a fallback when only the result moved)."""
+    import os
+
+    problem_abs, folder_abs = Path(problem_dir).resolve(), Path(folder).resolve()
+    try:
+        rel = os.path.relpath(problem_abs, folder_abs)
+    except ValueError:  # another drive (Windows): no relative path
+        rel = str(problem_abs)
+    return {"path": Path(rel).as_posix(), "absolute": str(problem_abs)}
+
+
+def problem_folder_of(doc: Mapping[str, Any], result_path: Path) -> Path | None:
+    """The problem folder a result.json records, resolved against its own folder: the relative path
+    if it still leads to a problem.yaml, else the absolute one if that does, else the relative one."""
+    entry = doc.get("problem_folder")
+    if isinstance(entry, str):
+        entry = {"path": entry}
+    if not isinstance(entry, Mapping) or not entry.get("path"):
+        return None
+    rel = Path(str(entry["path"]))
+    candidates = [rel if rel.is_absolute() else result_path.parent / rel]
+    if entry.get("absolute"):
+        candidates.append(Path(str(entry["absolute"])))
+    return next((c for c in candidates if (c / "problem.yaml").is_file()), candidates[0])
+
+
+def result_to_dict(result: CalibrationResult, problem_dir: str | Path | None = None,
+                   folder: str | Path | None = None) -> dict[str, Any]:
     extras = dict(result.extras)
     uncertainties = extras.pop("uncertainties", {})
     mc = extras.pop("monte_carlo_info", None)
@@ -49,14 +79,18 @@ def result_to_dict(result: CalibrationResult) -> dict[str, Any]:
         "monte_carlo": None if result.monte_carlo is None else {"runs": result.monte_carlo, **(mc or {})},
         "loss_curves": result.loss_curves,
         "extras": extras,
+        "problem_folder": None if problem_dir is None else problem_folder_entry(problem_dir, folder or "."),
     })
 
 
-def write_result(result: CalibrationResult, folder: str | Path, *, exports: bool = True, force: bool = True) -> Path:
-    """folder/result.json (atomically), and the exports of radcal.io.exports beside it."""
+def write_result(result: CalibrationResult, folder: str | Path, *, exports: bool = True, force: bool = True,
+                 problem_dir: str | Path | None = None) -> Path:
+    """folder/result.json (atomically), and the exports of radcal.io.exports beside it; `problem_dir`
+    (the problem the result was computed on) is recorded for `radcal report`."""
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
-    path = write_text_atomic(folder / "result.json", json.dumps(result_to_dict(result), indent=1) + "\n")
+    doc = result_to_dict(result, problem_dir, folder)
+    path = write_text_atomic(folder / "result.json", json.dumps(doc, indent=1) + "\n")
     if exports:
         from radcal.io.exports import write_exports
 

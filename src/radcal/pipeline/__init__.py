@@ -10,13 +10,13 @@ reports what is going on. The run folder's layout is in docs/formats.md.
 
 from __future__ import annotations
 
-import shutil
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 from radcal.config import RunConfig, read_yaml, validate_config
 from radcal.errors import OutputExistsError, PipelineError
+from radcal.io.outputs import MANIFEST, check_outside_inputs, check_writable, flush_manifests, prepare_output_dir
 from radcal.io.run_artefacts import (  # noqa: F401  (load_*: the run folder's readers, also from here)
     RUN_YAML,
     STAGE_FILE,
@@ -69,11 +69,13 @@ def run_pipeline(
     on_stage = on_stage or (lambda stage, what: None)
     _check_stage_names(from_stage, to_stage)
     run_dir, dataset_root = Path(run_dir), Path(dataset_root)
+    check_outside_inputs(run_dir, {"dataset": dataset_root})  # before anything is read or removed
     dataset = open_dataset(dataset_root)
     prepare_run_dir(run_dir, dataset_root, config, force)
     ctx = StageContext(dataset, run_dir, config, progress or noop)
     res = PipelineResult(run_dir, [], [], {}, [])
-    first_forced = STAGES.index(from_stage) if from_stage else len(STAGES)
+    # --force recomputes every stage: a folder without a manifest keeps its old stage files
+    first_forced = 0 if force else STAGES.index(from_stage) if from_stage else len(STAGES)
     last = STAGES.index(to_stage) if to_stage else len(STAGES) - 1
     stale = False  # once a stage runs, every later stage runs too
     for k, stage in enumerate(STAGE_TABLE[: last + 1]):
@@ -123,6 +125,7 @@ def _run_stage(ctx: StageContext, stage: Stage, res: PipelineResult) -> None:
     res.summaries[stage.name] = summary
     res.warnings += summary.stage_warnings
     res.ran.append(stage.name)
+    flush_manifests()  # a finished stage is on the run folder's manifest even if the run is killed next
 
 
 def _remove_temporaries(folder: Path) -> None:
@@ -134,15 +137,19 @@ def _remove_temporaries(folder: Path) -> None:
 
 
 def prepare_run_dir(run_dir: Path, dataset_root: Path, config: RunConfig, force: bool) -> None:
-    """A new run folder, or the same dataset's earlier run (resumed); any other folder is refused."""
-    if run_dir.exists() and any(run_dir.iterdir()):
-        if force:
-            shutil.rmtree(run_dir)
-        elif not (run_dir / RUN_YAML).is_file():
+    """A new run folder, or the same dataset's earlier run (resumed); any other folder is refused.
+    With force, what radcal wrote there goes (radcal.io.outputs), the user's files stay."""
+    inputs = {"dataset": dataset_root}
+    check_outside_inputs(run_dir, inputs)
+    check_writable(run_dir, "run folder")
+    resume = False
+    if not force and run_dir.is_dir() and any(p.name != MANIFEST for p in run_dir.iterdir()):
+        if not (run_dir / RUN_YAML).is_file():
             raise OutputExistsError("folder holds files but no run.yaml: not a radcal run; pass --force to replace it", run_dir)
-        elif Path(str(run_dataset(run_dir) or "")).resolve() != dataset_root.resolve():
+        if Path(str(run_dataset(run_dir) or "")).resolve() != dataset_root.resolve():
             raise OutputExistsError(f"this run folder belongs to dataset {run_dataset(run_dir)}; pass --force to replace it", run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
+        resume = True
+    prepare_output_dir(run_dir, force, "run folder", inputs=inputs, resume=resume)
     write_run_yaml(run_dir, dataset_root, config.model_dump(mode="json"))
 
 

@@ -117,7 +117,7 @@ def _radar_summary(ctx: StageContext, r: RadarStageResult) -> RadarSummary:
 def _save_result(ctx: StageContext, result: Any) -> Any:
     from radcal.io.result import write_result
 
-    write_result(result, ctx.folder("calibrate"))
+    write_result(result, ctx.folder("calibrate"), problem_dir=ctx.run_dir / "problem")
     return result
 
 
