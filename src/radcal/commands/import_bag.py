@@ -152,6 +152,9 @@ def register(app: typer.Typer) -> None:  # long only by its typer option declara
             return
         if out is None:
             raise ConfigError("give the dataset folder to write with --out DATASET")
+        from radcal.io.outputs import check_output_dir
+
+        check_output_dir(out, force, "dataset folder", inputs=[("bag", b) for b in bags])  # before any work
         if azimuth_direction not in ("cw", "ccw"):
             raise ConfigError(f"--azimuth-direction must be cw or ccw, not '{azimuth_direction}'")
         _check_positive(scene_gap, "--scene-gap", "seconds")
@@ -165,9 +168,6 @@ def register(app: typer.Typer) -> None:  # long only by its typer option declara
             azimuth_direction=azimuth_direction, scene_gap_s=scene_gap,
         )
         overrides = _dataset_keys(dataset_config, flag_keys)
-        from radcal.io.outputs import check_output_dir
-
-        check_output_dir(out, force, "dataset folder", inputs=[("bag", b) for b in bags])  # before any work
         with _progress("checking bags") as progress:
             summary = import_bags(bags, out, options, force=force, dataset_overrides=overrides or None, progress=progress)
         _print_summary(summary, f"{len(bags)} bag(s)")

@@ -8,8 +8,9 @@
 3. refuses a folder holding files unless force; with force removes only what radcal's manifest
    there lists (and the empty folders radcal made), never anything else;
 4. writes a fresh manifest, MANIFEST, and keeps it open: every file written into the folder
-   through radcal.io.atomic is added to it (flushed at most every FLUSH_S seconds, after each
-   pipeline stage, and when the process ends), so that a later --force knows what is radcal's.
+   through radcal.io.atomic is added to it (on disk at once while it is small, else at most
+   FLUSH_S seconds later, after each pipeline stage and when the process ends), so that a later
+   --force knows what is radcal's.
 
 Library code: no printing. A folder without a manifest that --force writes into is reported on
 the "radcal.io.outputs" logger (the CLI prints it as one line).
@@ -29,6 +30,9 @@ from radcal.errors import OutputExistsError, RadcalError
 
 MANIFEST = ".radcal-manifest.json"
 MANIFEST_FORMAT = "radcal-manifest/1"
+# A manifest is rewritten after every write while it is small; a big one (a dataset's thousands of
+# frames) at most every FLUSH_S seconds, so that its cost stays linear.
+EAGER_FILES = 200
 FLUSH_S = 0.5
 log = logging.getLogger(__name__)
 
@@ -59,7 +63,7 @@ class _Manifest:
             self.dirs.add(parent)
             parent = os.path.dirname(parent)
         self.dirty = True
-        if time.monotonic() - self.flushed_at > FLUSH_S:
+        if len(self.files) <= EAGER_FILES or time.monotonic() - self.flushed_at > FLUSH_S:
             self.flush()
 
     def flush(self) -> None:

@@ -70,6 +70,7 @@ def run_pipeline(
     _check_stage_names(from_stage, to_stage)
     run_dir, dataset_root = Path(run_dir), Path(dataset_root)
     check_outside_inputs(run_dir, {"dataset": dataset_root})  # before anything is read or removed
+    check_writable(run_dir, "run folder")
     dataset = open_dataset(dataset_root)
     prepare_run_dir(run_dir, dataset_root, config, force)
     ctx = StageContext(dataset, run_dir, config, progress or noop)
