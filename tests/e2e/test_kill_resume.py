@@ -80,3 +80,79 @@ def test_fewer_targets_found_than_declared_is_a_warning_naming_the_scene(quick_d
     assert out.returncode == 0, out.stderr
     found = re.findall(r"warning: (scene_0[01]): found (\d) of 4 targets \(\d+ candidates passed the shape gates\)", out.stdout)
     assert [s for s, _ in found] == ["scene_00", "scene_01"] and all(int(n) <= 3 for _, n in found)
+
+
+# --- Ctrl-C and SIGTERM (issue 19): exit 130 and one line that says what is kept ------------------
+
+
+def _hashes(folder: Path) -> dict[str, str]:
+    import hashlib
+
+    return {str(p.relative_to(folder)): hashlib.sha256(p.read_bytes()).hexdigest()
+            for p in sorted(folder.rglob("*")) if p.is_file()}
+
+
+def _interrupt_when(proc: subprocess.Popen, ready, sig: int, timeout_s: float = 120) -> tuple[str, str]:
+    """Send `sig` once ready() holds (polled), then collect the output; fails rather than hangs."""
+    deadline = time.monotonic() + timeout_s
+    while not ready() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.02)
+    assert proc.poll() is None, "the command ended before it could be interrupted"
+    assert ready(), "the command never got to the point to interrupt"
+    proc.send_signal(sig)
+    out, err = proc.communicate(timeout=60)
+    return out, err
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_an_interrupted_run_exits_130_saying_the_finished_stages_are_saved(quick_dataset, tmp_path, sig):
+    from radcal.io.outputs import read_manifest
+
+    run = tmp_path / "run"
+    before = _hashes(quick_dataset)
+    proc = subprocess.Popen(_cmd(quick_dataset, run), env=_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    _, err = _interrupt_when(proc, (run / "stops" / "stage.json").exists, sig)
+    assert proc.returncode == 130, err
+    assert err.strip().splitlines()[-1] == "radcal: interrupted; finished stages are saved"
+    assert "Traceback" not in err
+    assert (run / "stops" / "stage.json").is_file() and not (run / "radar" / "stage.json").exists()
+    assert "stops/stage.json" in read_manifest(run)["files"]  # the next --force knows the stage is radcal's
+    assert _hashes(quick_dataset) == before
+
+
+def _stdout_shows(proc: subprocess.Popen, text: str):
+    """A ready() that reads the child's stdout without blocking until `text` has appeared."""
+    os.set_blocking(proc.stdout.fileno(), False)
+    seen = []
+
+    def ready() -> bool:
+        chunk = proc.stdout.read()  # bytes, or None while nothing is there
+        if chunk:
+            seen.append(chunk)
+        return text.encode() in b"".join(seen)
+
+    return ready
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_an_interrupted_calibrate_exits_130_having_written_nothing(tmp_path, sig):
+    from radcal.io.problem import write_problem
+    from radcal.sim import simulate_problem
+
+    problem = tmp_path / "p"
+    write_problem(simulate_problem(None, "quick", 0), problem)
+    before = _hashes(problem)
+    out = tmp_path / "cal"
+    # TTY_COMPATIBLE: rich draws its progress bar into the pipe, the line to wait for
+    env = {**_env(), "TTY_COMPATIBLE": "1"}
+    cmd = [sys.executable, "-m", "radcal.cli", "calibrate", str(problem), "--out", str(out), "--loss", "rep",
+           "--monte-carlo", "5000"]  # minutes of work: the signal lands in it
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    _, err_bytes = _interrupt_when(proc, _stdout_shows(proc, "rep: "), sig)
+    err = err_bytes.decode()
+    assert proc.returncode == 130, err
+    assert err.strip().splitlines() == ["radcal: interrupted; nothing written"]
+    assert not out.exists()
+    assert _hashes(problem) == before
