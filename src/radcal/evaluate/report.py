@@ -612,9 +612,12 @@ def _generic_table(table_id: str, rows: list[dict[str, Any]], columns: list[tupl
     return "\n".join(out)
 
 
-def _img(figures: Mapping[str, bytes], key: str, alt: str) -> str:
+def _img(figures: Mapping[str, bytes], key: str, alt: str, status: Mapping[str, str] | None = None) -> str:
+    """The figure, and below it in words why it is empty when its data does not apply to this run."""
     data = base64.b64encode(figures[key]).decode("ascii")
-    return f'<img class="figure" id="img-{key}" alt="{html.escape(alt)}" src="data:image/png;base64,{data}">'
+    why = (status or {}).get(key, "drawn")
+    note = "" if why == "drawn" else f'<p class="muted" id="why-{key}">Not drawn: {html.escape(why)}.</p>'
+    return f'<img class="figure" id="img-{key}" alt="{html.escape(alt)}" src="data:image/png;base64,{data}">{note}'
 
 
 def _section(sid: str, title: str, body: str) -> str:
@@ -700,7 +703,7 @@ def _html(inp: ReportInput, primary: str, t: Mapping[str, Any], figs: Mapping[st
     rep_cols = [("config", "configuration", -1), ("count", "n", 0), ("mean_cm", "mean (cm)", 2),
                 ("median_cm", "median (cm)", 2), ("rms_cm", "RMS (cm)", 2), ("p95_cm", "95% (cm)", 2),
                 ("max_cm", "max (cm)", 2)]
-    f6 = _img(figs, "fig-6", "Fig. 6 reprojection error histograms")
+    f6 = _img(figs, "fig-6", "Fig. 6 reprojection error histograms", t["figures"])
     if t["reprojection"]:
         f6 += _generic_table("reprojection-stats", t["reprojection"], rep_cols)
     parts.append(_section("fig-6", "Fig. 6: reprojection error in the radar frame", f6))
@@ -708,7 +711,7 @@ def _html(inp: ReportInput, primary: str, t: Mapping[str, Any], figs: Mapping[st
     f7 = ("<p>Lidar target centres taken into the radar frame by each extrinsic. The radar can only have seen a "
           "target whose sphere (circumradius r) the beam reaches: red dashed, the paper's bound for a zero-width ray, "
           "|elevation| ≤ asin(r/R); orange dotted, the beam-aware bound with half the elevation beamwidth added.</p>")
-    f7 += _img(figs, "fig-7", "Fig. 7 elevation against range")
+    f7 += _img(figs, "fig-7", "Fig. 7 elevation against range", t["figures"])
     if t["reprojection"]:
         f7 += _generic_table("elevation-counts", t["reprojection"],
                              [("config", "configuration", -1), ("count", "n", 0),
@@ -718,9 +721,9 @@ def _html(inp: ReportInput, primary: str, t: Mapping[str, Any], figs: Mapping[st
     parts.append(_section("fig-8", "Fig. 8: Monte Carlo over subsamples",
                           "<p>Each box: the parameter over the Monte Carlo runs of one configuration (random subsamples "
                           "of the observations, same initial guess); black line the ground truth where known.</p>"
-                          + _img(figs, "fig-8", "Fig. 8 Monte Carlo boxplots")))
+                          + _img(figs, "fig-8", "Fig. 8 Monte Carlo boxplots", t["figures"])))
     parts.append(_section("fig-9", "Fig. 9: MLP regression of radar energy around the targets",
-                          _img(figs, "fig-9", "Fig. 9 MLP regression examples")))
+                          _img(figs, "fig-9", "Fig. 9 MLP regression examples", t["figures"])))
     parts.append(_section("fig-10", "Fig. 10: regression error with and without positional encoding",
                           "<p>Per energy sample the regression used, |predicted − measured| energy of the calibration's "
                           "MLP (the paper's positional encoding) and of a second MLP of the same size fitted to the same "
@@ -729,20 +732,20 @@ def _html(inp: ReportInput, primary: str, t: Mapping[str, Any], figs: Mapping[st
                           "frequency a raw network given as many iterations fits as well (measured: "
                           "radcal.calib.optimize.WITHOUT_PE_ITERATIONS), so the gap shows how much faster the "
                           "encoding fits.</p>"
-                          + _img(figs, "fig-10", "Fig. 10 regression error histograms")))
+                          + _img(figs, "fig-10", "Fig. 10 regression error histograms", t["figures"])))
     parts.append(_section("elevation-pattern", "Radar elevation pattern: learnt vs true",
                           "<p>The two-way elevation pattern of the radar (dB, peak 0) that the <code>energy</code> "
                           "configuration fitted beside the extrinsic; dashed, the simulator's true pattern when the "
                           "problem is simulated; grey dots, each observation's peak energy corrected for range and "
                           "amplitude, placed at its elevation under the estimate. Good: the learnt curve follows the dots "
                           "and (simulated) the true curve in the main lobe.</p>"
-                          + _img(figs, "elevation-pattern", "radar elevation pattern, learnt and true")))
-    parts.append(_section("loss-curves", "Loss curves", _img(figs, "loss-curves", "loss curves")))
+                          + _img(figs, "elevation-pattern", "radar elevation pattern, learnt and true", t["figures"])))
+    parts.append(_section("loss-curves", "Loss curves", _img(figs, "loss-curves", "loss curves", t["figures"])))
     parts.append(_section("overlay", "Radar over lidar: initial guess against the calibration",
                           "<p>Radar cells around every target (colour: energy) and the radar's target centres (red rings) "
                           "taken into the lidar frame, with the lidar target spheres (black). Bird's-eye view above, side view (horizontal distance "
                           "against height) below: with a good extrinsic the returns sit on the targets in both.</p>"
-                          + _img(figs, "overlay", "radar over lidar overlay")))
+                          + _img(figs, "overlay", "radar over lidar overlay", t["figures"])))
     res_cols = [("rank", "#", 0), ("obs_id", "obs", 0), ("scene", "scene", -1), ("stop", "stop", 0),
                 ("target", "target", 0), ("range_m", "range (m)", 2), ("azimuth_deg", "azimuth (deg)", 2),
                 ("range_residual_cm", "range res. (cm)", 2), ("azimuth_residual_deg", "azimuth res. (deg)", 3),

@@ -73,6 +73,17 @@ def _problem_folder(run_dir: Path, files: Mapping[str, str], problem_dir: Path |
     return (problems[0].parent if problems else None), notes
 
 
+def _computed_elsewhere(results: Mapping[str, CalibrationResult], problem: CalibrationProblem) -> str:
+    """Why the results cannot have been computed on `problem` (their observation ids are not its), or ""."""
+    ids = set(np.asarray(problem.obs_id).tolist())
+    for name, res in results.items():
+        missing = [i for i in np.asarray(res.obs_id).tolist() if i not in ids]
+        if missing:
+            return (f"{name} was computed on other observations ({len(missing)} of its {len(res.obs_id)} "
+                    f"observation ids are not in this problem); figures drawn from it would be wrong")
+    return ""
+
+
 def load_results(run_dir: Path) -> tuple[dict[str, CalibrationResult], dict[str, str]]:
     """Every result under run_dir by configuration name.
 
@@ -147,11 +158,19 @@ def load_run(run_dir: str | Path, *, title: str = "radcal calibration report", p
     if not results:
         raise PipelineError("no result.json in this run folder: run `radcal calibrate` or `radcal run` first", run_dir)
     problem: CalibrationProblem | None = None
+    stranger = ""
     folder, notes = _problem_folder(run_dir, files, None if problem_dir is None else Path(problem_dir))
     if folder is not None:
         from radcal.io.problem import read_problem
 
         problem = read_problem(folder)
+        stranger = _computed_elsewhere(results, problem)
+        if stranger and problem_dir is not None:
+            raise PipelineError(f"--problem: {stranger}", problem_dir)
+    if stranger:  # a problem found by its name, not the one these results were computed on
+        notes.append(f"problem {folder} not used: {stranger}")
+        problem, folder = None, None
+    if problem is not None and folder is not None:
         r, f = run_dir.resolve(), folder.resolve()
         shown = f.relative_to(r) if f == r or r in f.parents else folder
         notes.append(f"problem: {shown} "
