@@ -210,3 +210,46 @@ def test_run_gives_a_result_or_one_line(dataset_dir, tmp_path, capsys, key, valu
 
         shutil.rmtree(run)
     _cli(["run", str(root), "--out", str(run), "--to", "stops"], capsys)
+
+
+# --- --force never removes a file radcal did not write --------------------------------------------
+
+NAME = st.text(alphabet="abcxyz_-.0123", min_size=1, max_size=10).filter(lambda s: s not in (".", ".."))
+USER_FILES = st.lists(st.tuples(st.sampled_from(["", "rep", "rep_ray", "plots"]), NAME, st.binary(max_size=64)),
+                      min_size=1, max_size=8)
+
+
+@pytest.fixture(scope="module")
+def earlier_output(problem_dir, tmp_path_factory) -> Path:
+    """What `radcal calibrate --all-losses` wrote (rep/, rep_ray/, summary.json and its manifest)."""
+    from radcal.cli import main
+
+    out = tmp_path_factory.mktemp("prop") / "cal"
+    no_samples = _copy(problem_dir, tmp_path_factory.mktemp("prop") / "p")
+    (no_samples / "samples.csv").unlink()  # rep and rep+ray: fast
+    assert main(["calibrate", str(no_samples), "--out", str(out), "--all-losses"]) == 0
+    return out
+
+
+@CLI
+@given(files=USER_FILES)
+def test_force_never_removes_a_file_radcal_did_not_write(earlier_output, problem_dir, tmp_path, capsys, files):
+    import hashlib
+
+    from radcal.io.outputs import MANIFEST, read_manifest
+
+    out = _copy(earlier_output, tmp_path / "cal")
+    radcals = set(read_manifest(out)["files"]) | {MANIFEST}
+    placed: dict[str, str] = {}
+    for folder, name, data in files:
+        rel = f"{folder}/{name}" if folder else name
+        if rel in radcals or rel in placed or (out / rel).is_dir():
+            continue  # radcal's own name, or taken: not a user file
+        (out / rel).parent.mkdir(parents=True, exist_ok=True)
+        (out / rel).write_bytes(data)
+        placed[rel] = hashlib.sha256(data).hexdigest()
+    no_samples = _copy(problem_dir, tmp_path / "p")
+    (no_samples / "samples.csv").unlink()
+    assert _cli(["calibrate", str(no_samples), "--out", str(out), "--loss", "rep", "--force"], capsys) == 0
+    assert {rel: hashlib.sha256((out / rel).read_bytes()).hexdigest() for rel in placed if (out / rel).is_file()} == placed
+    assert (out / "result.json").is_file() and not (out / "summary.json").exists()  # radcal's stale file went
