@@ -118,9 +118,9 @@ def _run(args: list[str]) -> int:
         return EXIT_USER_ERROR
     except typer.Exit as exc:
         return int(exc.exit_code or 0)
-    except typer.Abort:
+    except typer.Abort:  # end of input at a prompt (radcal has none): not an interrupt
         err_console.print("radcal: aborted", markup=False)
-        return EXIT_INTERRUPTED
+        return 1
     except Exception as exc:
         if _is_click_exception(exc):  # a usage error: unknown command, bad option, missing file
             exc.show()  # type: ignore[attr-defined]

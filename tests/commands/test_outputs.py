@@ -12,6 +12,7 @@ from __future__ import annotations
 import hashlib
 import json
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -258,3 +259,28 @@ def test_the_manifest_is_hidden_from_the_report_and_never_lists_itself(problem_d
     out = tmp_path / "cal"
     assert _calibrate(problem_dir, out) == 0
     assert (out / MANIFEST).is_file() and MANIFEST not in read_manifest(out)["files"]
+
+
+# --- interrupts, in-process (the subprocess cases are in tests/e2e/test_kill_resume.py) --------------
+
+
+@pytest.mark.parametrize("how", ["KeyboardInterrupt", "SIGTERM"])
+def test_an_interrupted_calibrate_is_exit_130_and_one_line(problem_dir, tmp_path, monkeypatch, capsys, how):
+    import os
+    import signal
+
+    import radcal.calib
+
+    def interrupted(*args, **kwargs):
+        if how == "SIGTERM":
+            os.kill(os.getpid(), signal.SIGTERM)  # cli.main's handler turns it into a KeyboardInterrupt
+            time.sleep(5)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(radcal.calib, "calibrate_with_uncertainty", interrupted)
+    before = _hashes(problem_dir)
+    assert _calibrate(problem_dir, tmp_path / "cal") == 130
+    assert capsys.readouterr().err == "radcal: interrupted; nothing written\n"
+    assert not (tmp_path / "cal").exists()
+    assert _hashes(problem_dir) == before
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_DFL  # the handler is the CLI's only while it runs

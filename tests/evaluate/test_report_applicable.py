@@ -21,9 +21,10 @@ FALLBACK = "energy fell back to reprojection (the problem has no radar samples (
 @pytest.fixture(scope="module")
 def fallen_back():
     """A real energy result that fell back: the problem has no samples.csv."""
+    from run_factory import make_problem
+
     from radcal.calib import calibrate
     from radcal.config import CalibConfig
-    from run_factory import make_problem
 
     problem = make_problem(seed=3, num_observations=24, with_samples=False)
     result = calibrate(problem, CalibConfig(loss="energy"))

@@ -190,7 +190,9 @@ def load_run(run_dir: str | Path, *, title: str = "radcal calibration report", p
                 if truth is not None:
                     notes.append(f"ground truth from {c}")
                     break
-    overlay = load_overlay_scene(run_dir, problem)
+    # a run's lidar maps belong to the problem its radar stage wrote (inside it), not to one from elsewhere
+    inside = folder is not None and (folder.resolve() == run_dir.resolve() or run_dir.resolve() in folder.resolve().parents)
+    overlay = load_overlay_scene(run_dir, problem) if inside else None
     return ReportInput(results=results, problem=problem, T_radar_lidar_true=truth, primary=primary,
                        title=title, source=str(run_dir), notes=notes, result_files=files, overlay_scene=overlay,
                        problem_folder=folder)

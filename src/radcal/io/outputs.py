@@ -94,8 +94,12 @@ def record_written(path: str | Path) -> None:
 
 
 def flush_manifests() -> None:
-    """Write every open manifest that changed (after a pipeline stage; at the end of a command)."""
-    for manifest in list(_ACTIVE.values()):
+    """Write every open manifest that changed (after a pipeline stage; at the end of a command);
+    forget those whose folder is gone."""
+    for key, manifest in list(_ACTIVE.items()):
+        if not os.path.isdir(manifest.abs):
+            del _ACTIVE[key]
+            continue
         try:
             manifest.flush()
         except OSError as exc:  # a folder made read-only or removed under us: nothing to save it into
@@ -215,7 +219,7 @@ def _remove_listed(folder: Path, manifest: Mapping[str, list[str]]) -> None:
             p.unlink()
     for rel in sorted(dirs, key=lambda d: -len(Path(d).parts)):
         p = folder / rel
-        if p.is_dir() and not p.is_symlink() and not any(p.iterdir()):
+        if p.is_dir() and not p.is_symlink() and root in p.resolve().parents and not any(p.iterdir()):
             p.rmdir()
 
 
