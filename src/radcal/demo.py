@@ -86,14 +86,15 @@ def _demo_full(out: Path, seed: int, mc_runs: int, say: Say) -> list[str]:
     steps = []
     say("simulating a paper-like dataset")
     t = time.perf_counter()
-    dataset = simulate_dataset(out / "dataset", preset=DEMO_PRESET, seed=seed, **DEMO_SIM_OVERRIDES)
+    # force: demo() has prepared `out` (a user's file left in a sub-folder must not stop the demo)
+    dataset = simulate_dataset(out / "dataset", preset=DEMO_PRESET, seed=seed, force=True, **DEMO_SIM_OVERRIDES)
     steps.append(f"simulated dataset '{DEMO_PRESET}' (seed {seed}, lidar {DEMO_SIM_OVERRIDES['lidar']}) "
                  f"in {time.perf_counter() - t:.0f} s: {dataset}")
     config = RunConfig()
     config.monte_carlo.runs = mc_runs
     say("running the pipeline (stops, maps, targets, radar, calibrate)")
     t = time.perf_counter()
-    run_pipeline(dataset, out / "run", config)
+    run_pipeline(dataset, out / "run", config, force=True)
     steps.append(f"ran the full pipeline on it in {time.perf_counter() - t:.0f} s: {out / 'run'}")
     steps += _calibrate_configs(read_problem(out / "run" / "problem"), out / "run" / "configs", seed, mc_runs, say)
     return steps
@@ -107,7 +108,7 @@ def _demo_problem(out: Path, seed: int, mc_runs: int, say: Say) -> list[str]:
     say("simulating a paper-like calibration problem")
     t = time.perf_counter()
     problem = simulate_problem(None, DEMO_PRESET, seed, **DEMO_PROBLEM_OVERRIDES)
-    write_problem(problem, out / "problem")
+    write_problem(problem, out / "problem", force=True)
     steps.append(f"simulated the '{DEMO_PRESET}' preset's calibration problem directly (seed {seed}, "
                  f"{DEMO_PROBLEM_OVERRIDES['scene']['stops']} stops per scene, "
                  f"{problem.num_observations} observations) in {time.perf_counter() - t:.0f} s, without the "

@@ -93,6 +93,19 @@ def record_written(path: str | Path) -> None:
             manifest.add(p)
 
 
+def record_dir(path: str | Path) -> None:
+    """Note that `path` is a folder of radcal's own (a pipeline stage's), even if it was there before
+    (a killed run made it): a later --force removes it once empty."""
+    p = os.path.abspath(path)
+    for root, manifest in list(_ACTIVE.items()):
+        if p.startswith(root + os.sep):
+            rel = os.path.relpath(p, root)
+            manifest.existing_dirs.discard(rel)
+            if rel not in manifest.dirs:
+                manifest.dirs.add(rel)
+                manifest.dirty = True
+
+
 def flush_manifests() -> None:
     """Write every open manifest that changed (after a pipeline stage; at the end of a command);
     forget those whose folder is gone."""

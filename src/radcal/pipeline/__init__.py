@@ -16,7 +16,14 @@ from pathlib import Path
 
 from radcal.config import RunConfig, read_yaml, validate_config
 from radcal.errors import OutputExistsError, PipelineError
-from radcal.io.outputs import MANIFEST, check_outside_inputs, check_writable, flush_manifests, prepare_output_dir
+from radcal.io.outputs import (
+    MANIFEST,
+    check_outside_inputs,
+    check_writable,
+    flush_manifests,
+    prepare_output_dir,
+    record_dir,
+)
 from radcal.io.run_artefacts import (  # noqa: F401  (load_*: the run folder's readers, also from here)
     RUN_YAML,
     STAGE_FILE,
@@ -118,6 +125,7 @@ def _run_stage(ctx: StageContext, stage: Stage, res: PipelineResult) -> None:
     (folder / STAGE_FILE).unlink(missing_ok=True)
     _remove_temporaries(folder)
     folder.mkdir(parents=True, exist_ok=True)
+    record_dir(folder)
     ctx.artefacts[stage.name] = artefact = stage.save(ctx, stage.run(ctx))
     summary = stage.summary(ctx, artefact)
     summary.elapsed_s = round(time.perf_counter() - t0, 3)
