@@ -150,9 +150,9 @@ def table_one(inp: ReportInput) -> dict[str, list[dict[str, Any]]]:
         std, lo, hi, source = _std_of(inp.results[n])
         if std is None:
             continue
-        poorly = set(inp.results[n].uncertainty.poorly_constrained) if inp.results[n].uncertainty else set()
+        poorly = set(inp.results[n].uncertainty.poorly_constrained) if inp.results[n].uncertainty else set()  # type: ignore[union-attr]  # checked in the same line
         uncertainty.append({"config": n, "source": source, **_param_dict(std),
-                            "ci95_low": _param_dict(lo), "ci95_high": _param_dict(hi),
+                            "ci95_low": _param_dict(lo), "ci95_high": _param_dict(hi),  # type: ignore[arg-type]  # lo and hi are set where std is
                             "poorly_constrained": sorted(poorly)})
         # the other estimates the result keeps (curvature beside Monte Carlo), so they can be compared
         for key, other in (inp.results[n].extras.get("uncertainties") or {}).items():
@@ -205,7 +205,7 @@ def residual_table(inp: ReportInput, name: str, limit: int = WORST_ROWS) -> list
     check = metrics.elevation_check(inp.problem, res.T_radar_lidar)
     order = np.argsort(-err, kind="stable")[:limit]
     rejected = {int(r["obs_id"]) for r in rejected_table(inp, name)}
-    out = []
+    out: list[dict[str, Any]] = []
     for j in order:
         k = int(rows[j])
         out.append({
@@ -397,8 +397,8 @@ def _figures(inp: ReportInput, primary: str) -> dict[str, bytes]:
     # the energy configuration's learnt elevation pattern (the true one where the problem is simulated)
     pat_name, why_not = _learnt_pattern(inp, primary)
     fig, ax = plots.new_figure(1, 1, 7.5, 4.0)
-    if why_not is not None:
-        plots.not_available(ax[0, 0], "Radar elevation pattern: learnt vs true", why_not)
+    if why_not is not None or pat_name is None:
+        plots.not_available(ax[0, 0], "Radar elevation pattern: learnt vs true", why_not or "not available for this run")
     else:
         plots.plot_elevation_pattern(ax[0, 0], inp.results[pat_name].extras["elevation_pattern"],
                                      title=f"Radar elevation pattern: learnt vs true [{pat_name}]")

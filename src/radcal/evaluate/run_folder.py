@@ -61,7 +61,7 @@ def _problem_folder(run_dir: Path, files: Mapping[str, str], problem_dir: Path |
         if not (Path(problem_dir) / "problem.yaml").is_file():
             raise PipelineError("--problem: no problem.yaml in this folder", problem_dir)
         return Path(problem_dir), []
-    notes = []
+    notes: list[str] = []
     recorded = recorded_problem_folders(run_dir, files)
     for folder in recorded:
         if (folder / "problem.yaml").is_file():

@@ -40,7 +40,7 @@ def plain(value: Any, *, nonfinite_as_none: bool = True) -> Any:
     return value
 
 
-def uncertainty_to_dict(u: Uncertainty) -> dict[str, Any]:
+def uncertainty_to_dict(u: Uncertainty) -> dict[str, object]:
     """An Uncertainty as result.json holds it: each 6-vector by parameter name."""
     return plain({
         "source": u.source,
@@ -53,7 +53,7 @@ def uncertainty_to_dict(u: Uncertainty) -> dict[str, Any]:
     })  # fmt: skip
 
 
-def dump_json(path: Path, doc: Any) -> None:
+def dump_json(path: Path, doc: object) -> None:
     """An artefact's JSON (indent 1, no trailing newline), atomically."""
     write_text_atomic(path, json.dumps(doc, indent=1))
 

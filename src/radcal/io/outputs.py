@@ -222,22 +222,23 @@ def _remove_listed(folder: Path, manifest: Mapping[str, list[str]]) -> None:
         sub = nested.parent
         inner = read_manifest(sub) if sub != folder else None
         if inner is not None:
-            rel = sub.relative_to(folder)
-            files |= {str(rel / f) for f in inner["files"]} | {str(rel / MANIFEST)}
-            dirs |= {str(rel / d) for d in inner["dirs"]}
+            sub_rel = sub.relative_to(folder)
+            files |= {str(sub_rel / f) for f in inner["files"]} | {str(sub_rel / MANIFEST)}
+            dirs |= {str(sub_rel / d) for d in inner["dirs"]}
     root = folder.resolve()
-    for rel in files:
-        p = folder / rel
+    for name in files:
+        p = folder / name
         if root in p.resolve().parents and (p.is_file() or p.is_symlink()):
             p.unlink()
-    for rel in sorted(dirs, key=lambda d: -len(Path(d).parts)):
-        p = folder / rel
+    for name in sorted(dirs, key=lambda d: -len(Path(d).parts)):
+        p = folder / name
         if p.is_dir() and not p.is_symlink() and root in p.resolve().parents and not any(p.iterdir()):
             p.rmdir()
 
 
 def _open(folder: Path, old: Mapping[str, list[str]] | None, existing_dirs: Iterable[str]) -> _Manifest:
-    manifest = _Manifest(folder, *(() if old is None else (old["files"], old["dirs"])), existing_dirs=existing_dirs)
+    files, dirs = ([], []) if old is None else (old["files"], old["dirs"])
+    manifest = _Manifest(folder, files, dirs, existing_dirs=existing_dirs)
     _ACTIVE[manifest.abs] = manifest
     try:
         manifest.flush()

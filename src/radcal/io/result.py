@@ -56,7 +56,7 @@ def problem_folder_of(doc: Mapping[str, Any], result_path: Path) -> Path | None:
 
 
 def result_to_dict(result: CalibrationResult, problem_dir: str | Path | None = None,
-                   folder: str | Path | None = None) -> dict[str, Any]:
+                   folder: str | Path | None = None) -> dict[str, object]:
     extras = dict(result.extras)
     uncertainties = extras.pop("uncertainties", {})
     mc = extras.pop("monte_carlo_info", None)
@@ -98,7 +98,7 @@ def write_result(result: CalibrationResult, folder: str | Path, *, exports: bool
     return path
 
 
-def matrix_from_json(value: Any, what: str, path: Path) -> np.ndarray:
+def matrix_from_json(value: object, what: str, path: Path) -> np.ndarray:
     if isinstance(value, Mapping) and "xyz_m" in value and "rpy_deg" in value:
         return transform_from_xyz_rpy(value["xyz_m"], value["rpy_deg"])
     T = np.asarray(value, dtype=float)
