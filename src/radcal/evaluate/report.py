@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from radcal.evaluate import metrics
+from radcal.evaluate.applicable import figure_status, learnt_pattern, mlp_with
 from radcal.io.atomic import write_text_atomic
 from radcal.io.jsonio import plain
 from radcal.types import LOSS_NAMES, PARAMETER_NAMES, CalibrationProblem, CalibrationResult, FloatArray, Uncertainty
@@ -380,13 +381,13 @@ def _figures(inp: ReportInput, primary: str) -> dict[str, bytes]:
     figs["fig-8"] = plots.figure_png(fig)
 
     # Fig. 9 and 10 from the MLP configurations' extras
-    mlp_name = _mlp_with(inp, primary, "regression_examples")
+    mlp_name = mlp_with(inp, primary, "regression_examples")
     fig, ax = plots.new_figure(1, 1, 8.0, 4.0)
     plots.plot_regression_examples(ax[0, 0], inp.results[mlp_name].extras["regression_examples"] if mlp_name else None)
     if mlp_name:
         ax[0, 0].set_title(ax[0, 0].get_title() + f" [{mlp_name}]", fontsize=10)
     figs["fig-9"] = plots.figure_png(fig)
-    err_name = _mlp_with(inp, primary, "regression_error")
+    err_name = mlp_with(inp, primary, "regression_error")
     fig, ax = plots.new_figure(1, 1, 7.5, 4.0)
     plots.plot_regression_error_histograms(ax[0, 0], inp.results[err_name].extras["regression_error"] if err_name else None,
                                            iterations=inp.results[err_name].extras.get("regression_iterations") if err_name else None)
@@ -395,7 +396,7 @@ def _figures(inp: ReportInput, primary: str) -> dict[str, bytes]:
     figs["fig-10"] = plots.figure_png(fig)
 
     # the energy configuration's learnt elevation pattern (the true one where the problem is simulated)
-    pat_name, why_not = _learnt_pattern(inp, primary)
+    pat_name, why_not = learnt_pattern(inp, primary)
     fig, ax = plots.new_figure(1, 1, 7.5, 4.0)
     if why_not is not None or pat_name is None:
         plots.not_available(ax[0, 0], "Radar elevation pattern: learnt vs true", why_not or "not available for this run")
@@ -417,54 +418,6 @@ def _figures(inp: ReportInput, primary: str) -> dict[str, bytes]:
     # overlay: initial guess against the primary configuration
     figs["overlay"] = _overlay_figure(inp, primary, init_T)
     return figs
-
-
-def _mlp_with(inp: ReportInput, primary: str, key: str) -> str | None:
-    """The configuration whose extras carry `key` (an MLP's regression data): the primary, else mlp+ray, mlp."""
-    return next((n for n in (primary, "mlp+ray", "mlp", *_ordered_names(inp.results))
-                 if n in inp.results and inp.results[n].extras.get(key)), None)
-
-
-def _learnt_pattern(inp: ReportInput, primary: str) -> tuple[str | None, str | None]:
-    """(configuration whose learnt elevation pattern to draw, None) or (None, why there is none to draw).
-
-    A fit that fell back to reprojection learnt no pattern: the beam parameters it carries are its
-    start values or a rejected fit, and drawing them would look like a result."""
-    names = [n for n in (primary, "energy", *_ordered_names(inp.results)) if n in inp.results]
-    energy = [n for n in dict.fromkeys(names) if inp.results[n].loss == "energy"
-              or {"energy", "elevation_pattern"} & set(inp.results[n].extras)]
-    if not energy:
-        return None, "not available for this run\n(no energy configuration in it)"
-    for n in energy:
-        info = inp.results[n].extras.get("energy") or {}
-        if info.get("used_energy", True) and inp.results[n].extras.get("elevation_pattern"):
-            return n, None
-    info = inp.results[energy[0]].extras.get("energy") or {}
-    if info.get("used_energy", True) is False:
-        reason = info.get("fallback_reason") or "no reason recorded"
-        return None, f"{energy[0]} fell back to reprojection ({reason});\nno elevation pattern was learnt"
-    return None, f"not available for this run\n({energy[0]}'s result carries no elevation pattern)"
-
-
-def figure_status(inp: ReportInput, primary: str) -> dict[str, str]:
-    """Per figure, "drawn" or the reason its place says it is not (report.json's "figures")."""
-    no_problem = "no problem (observations) in this run: pass --problem DIR"
-    status = {k: "drawn" for k in ("fig-6", "fig-7", "fig-8", "fig-9", "fig-10", "elevation-pattern",
-                                   "loss-curves", "overlay")}
-    if inp.problem is None:
-        status.update({"fig-6": no_problem, "fig-7": no_problem, "overlay": no_problem})
-    if not any(r.monte_carlo is not None and len(r.monte_carlo) for r in inp.results.values()):
-        status["fig-8"] = "no Monte Carlo runs in this run (radcal calibrate --monte-carlo K)"
-    if _mlp_with(inp, primary, "regression_examples") is None:
-        status["fig-9"] = "no MLP configuration (mlp, mlp+ray) in this run"
-    if _mlp_with(inp, primary, "regression_error") is None:
-        status["fig-10"] = "no MLP configuration (mlp, mlp+ray) in this run"
-    _, why_not = _learnt_pattern(inp, primary)
-    if why_not is not None:
-        status["elevation-pattern"] = why_not.replace("\n", " ")
-    if not any(len(np.asarray(v)) for r in inp.results.values() for v in r.loss_curves.values()):
-        status["loss-curves"] = "no loss curves in any result"
-    return status
 
 
 def overlay_data(inp: ReportInput, T_radar_lidar: FloatArray) -> dict[str, Any]:
