@@ -156,3 +156,21 @@ def test_an_interrupted_calibrate_exits_130_having_written_nothing(tmp_path, sig
     assert err.strip().splitlines() == ["radcal: interrupted; nothing written"]
     assert not out.exists()
     assert _hashes(problem) == before
+
+
+@pytest.mark.slow
+def test_run_force_recomputes_and_keeps_the_users_notes(quick_dataset, tmp_path):
+    from radcal.io.outputs import read_manifest
+
+    run = tmp_path / "run"
+    cmd = [sys.executable, "-m", "radcal.cli", "run", str(quick_dataset), "--out", str(run), "--to", "stops"]
+    subprocess.run(cmd, env=_env(), check=True, capture_output=True)
+    (run / "notes.txt").write_text("my notes\n")
+    (run / "stops" / "mine.csv").write_text("1,2\n")
+    before = _hashes(quick_dataset)
+    again = subprocess.run([*cmd, "--force"], env=_env(), capture_output=True, text=True)
+    assert again.returncode == 0, again.stderr
+    assert "ran stops" in again.stdout  # --force recomputes, it does not load the cache
+    assert (run / "notes.txt").read_text() == "my notes\n" and (run / "stops" / "mine.csv").read_text() == "1,2\n"
+    assert "notes.txt" not in read_manifest(run)["files"] and "stops/stops.json" in read_manifest(run)["files"]
+    assert _hashes(quick_dataset) == before
