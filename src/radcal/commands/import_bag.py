@@ -152,6 +152,9 @@ def register(app: typer.Typer) -> None:  # long only by its typer option declara
             return
         if out is None:
             raise ConfigError("give the dataset folder to write with --out DATASET")
+        from radcal.io.outputs import check_output_dir
+
+        check_output_dir(out, force, "dataset folder", inputs=[("bag", b) for b in bags])  # before any work
         if azimuth_direction not in ("cw", "ccw"):
             raise ConfigError(f"--azimuth-direction must be cw or ccw, not '{azimuth_direction}'")
         _check_positive(scene_gap, "--scene-gap", "seconds")
@@ -186,7 +189,9 @@ def register(app: typer.Typer) -> None:  # long only by its typer option declara
     ) -> None:
         """Import a Boreas, Oxford Radar RobotCar or RADIATE sequence, or an Ouster capture."""
         from radcal.io.importers import import_dataset
+        from radcal.io.outputs import check_output_dir
 
+        check_output_dir(out, force, "dataset folder", inputs={"sequence": path, "--calib file": calib, "--meta file": meta})
         kind = kind.lower()
         options: dict[str, Any] = {"force": force, "dataset_keys": _given_keys(initial_xyz, initial_rpy, circumradius)}
         _check_finite(start, "--start")

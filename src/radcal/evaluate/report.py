@@ -29,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from radcal.evaluate import metrics
+from radcal.evaluate.applicable import figure_status, learnt_pattern, mlp_with
 from radcal.io.atomic import write_text_atomic
 from radcal.io.jsonio import plain
 from radcal.types import LOSS_NAMES, PARAMETER_NAMES, CalibrationProblem, CalibrationResult, FloatArray, Uncertainty
@@ -75,6 +76,7 @@ class ReportInput:
     notes: list[str] = field(default_factory=list)
     overlay_scene: OverlayScene | None = None
     result_files: dict[str, str] = field(default_factory=dict)
+    problem_folder: Path | None = None  # where the problem was read (the report never writes there)
 
 
 @dataclass
@@ -379,15 +381,13 @@ def _figures(inp: ReportInput, primary: str) -> dict[str, bytes]:
     figs["fig-8"] = plots.figure_png(fig)
 
     # Fig. 9 and 10 from the MLP configurations' extras
-    mlp_name = next((n for n in (primary, "mlp+ray", "mlp", *names)
-                     if n in inp.results and inp.results[n].extras.get("regression_examples")), None)
+    mlp_name = mlp_with(inp, primary, "regression_examples")
     fig, ax = plots.new_figure(1, 1, 8.0, 4.0)
     plots.plot_regression_examples(ax[0, 0], inp.results[mlp_name].extras["regression_examples"] if mlp_name else None)
     if mlp_name:
         ax[0, 0].set_title(ax[0, 0].get_title() + f" [{mlp_name}]", fontsize=10)
     figs["fig-9"] = plots.figure_png(fig)
-    err_name = next((n for n in (primary, "mlp+ray", "mlp", *names)
-                     if n in inp.results and inp.results[n].extras.get("regression_error")), None)
+    err_name = mlp_with(inp, primary, "regression_error")
     fig, ax = plots.new_figure(1, 1, 7.5, 4.0)
     plots.plot_regression_error_histograms(ax[0, 0], inp.results[err_name].extras["regression_error"] if err_name else None,
                                            iterations=inp.results[err_name].extras.get("regression_iterations") if err_name else None)
@@ -396,11 +396,13 @@ def _figures(inp: ReportInput, primary: str) -> dict[str, bytes]:
     figs["fig-10"] = plots.figure_png(fig)
 
     # the energy configuration's learnt elevation pattern (the true one where the problem is simulated)
-    pat_name = next((n for n in (primary, "energy", *names)
-                     if n in inp.results and inp.results[n].extras.get("elevation_pattern")), None)
+    pat_name, why_not = learnt_pattern(inp, primary)
     fig, ax = plots.new_figure(1, 1, 7.5, 4.0)
-    plots.plot_elevation_pattern(ax[0, 0], inp.results[pat_name].extras["elevation_pattern"] if pat_name else None,
-                                 title=f"Radar elevation pattern: learnt vs true [{pat_name}]" if pat_name else "")
+    if why_not is not None or pat_name is None:
+        plots.not_available(ax[0, 0], "Radar elevation pattern: learnt vs true", why_not or "not available for this run")
+    else:
+        plots.plot_elevation_pattern(ax[0, 0], inp.results[pat_name].extras["elevation_pattern"],
+                                     title=f"Radar elevation pattern: learnt vs true [{pat_name}]")
     figs["elevation-pattern"] = plots.figure_png(fig)
 
     # loss curves
@@ -563,9 +565,12 @@ def _generic_table(table_id: str, rows: list[dict[str, Any]], columns: list[tupl
     return "\n".join(out)
 
 
-def _img(figures: Mapping[str, bytes], key: str, alt: str) -> str:
+def _img(figures: Mapping[str, bytes], key: str, alt: str, status: Mapping[str, str] | None = None) -> str:
+    """The figure, and below it in words why it is empty when its data does not apply to this run."""
     data = base64.b64encode(figures[key]).decode("ascii")
-    return f'<img class="figure" id="img-{key}" alt="{html.escape(alt)}" src="data:image/png;base64,{data}">'
+    why = (status or {}).get(key, "drawn")
+    note = "" if why == "drawn" else f'<p class="muted" id="why-{key}">Not drawn: {html.escape(why)}.</p>'
+    return f'<img class="figure" id="img-{key}" alt="{html.escape(alt)}" src="data:image/png;base64,{data}">{note}'
 
 
 def _section(sid: str, title: str, body: str) -> str:
@@ -606,6 +611,7 @@ def build_report(inp: ReportInput) -> Report:
                           "elapsed_s": float(r.elapsed_s), "final_losses": dict(r.final_losses),
                           "monte_carlo_runs": 0 if r.monte_carlo is None else int(len(r.monte_carlo)),
                           "warnings": list(r.warnings)} for n, r in inp.results.items()}
+    tables["figures"] = figure_status(inp, primary)
     figures = _figures(inp, primary)
     page = _html(inp, primary, tables, figures)
     return Report(html=page, tables=tables, figures=figures, csv_text=_csv(tables))
@@ -650,7 +656,7 @@ def _html(inp: ReportInput, primary: str, t: Mapping[str, Any], figs: Mapping[st
     rep_cols = [("config", "configuration", -1), ("count", "n", 0), ("mean_cm", "mean (cm)", 2),
                 ("median_cm", "median (cm)", 2), ("rms_cm", "RMS (cm)", 2), ("p95_cm", "95% (cm)", 2),
                 ("max_cm", "max (cm)", 2)]
-    f6 = _img(figs, "fig-6", "Fig. 6 reprojection error histograms")
+    f6 = _img(figs, "fig-6", "Fig. 6 reprojection error histograms", t["figures"])
     if t["reprojection"]:
         f6 += _generic_table("reprojection-stats", t["reprojection"], rep_cols)
     parts.append(_section("fig-6", "Fig. 6: reprojection error in the radar frame", f6))
@@ -658,7 +664,7 @@ def _html(inp: ReportInput, primary: str, t: Mapping[str, Any], figs: Mapping[st
     f7 = ("<p>Lidar target centres taken into the radar frame by each extrinsic. The radar can only have seen a "
           "target whose sphere (circumradius r) the beam reaches: red dashed, the paper's bound for a zero-width ray, "
           "|elevation| ≤ asin(r/R); orange dotted, the beam-aware bound with half the elevation beamwidth added.</p>")
-    f7 += _img(figs, "fig-7", "Fig. 7 elevation against range")
+    f7 += _img(figs, "fig-7", "Fig. 7 elevation against range", t["figures"])
     if t["reprojection"]:
         f7 += _generic_table("elevation-counts", t["reprojection"],
                              [("config", "configuration", -1), ("count", "n", 0),
@@ -668,9 +674,9 @@ def _html(inp: ReportInput, primary: str, t: Mapping[str, Any], figs: Mapping[st
     parts.append(_section("fig-8", "Fig. 8: Monte Carlo over subsamples",
                           "<p>Each box: the parameter over the Monte Carlo runs of one configuration (random subsamples "
                           "of the observations, same initial guess); black line the ground truth where known.</p>"
-                          + _img(figs, "fig-8", "Fig. 8 Monte Carlo boxplots")))
+                          + _img(figs, "fig-8", "Fig. 8 Monte Carlo boxplots", t["figures"])))
     parts.append(_section("fig-9", "Fig. 9: MLP regression of radar energy around the targets",
-                          _img(figs, "fig-9", "Fig. 9 MLP regression examples")))
+                          _img(figs, "fig-9", "Fig. 9 MLP regression examples", t["figures"])))
     parts.append(_section("fig-10", "Fig. 10: regression error with and without positional encoding",
                           "<p>Per energy sample the regression used, |predicted − measured| energy of the calibration's "
                           "MLP (the paper's positional encoding) and of a second MLP of the same size fitted to the same "
@@ -679,20 +685,20 @@ def _html(inp: ReportInput, primary: str, t: Mapping[str, Any], figs: Mapping[st
                           "frequency a raw network given as many iterations fits as well (measured: "
                           "radcal.calib.optimize.WITHOUT_PE_ITERATIONS), so the gap shows how much faster the "
                           "encoding fits.</p>"
-                          + _img(figs, "fig-10", "Fig. 10 regression error histograms")))
+                          + _img(figs, "fig-10", "Fig. 10 regression error histograms", t["figures"])))
     parts.append(_section("elevation-pattern", "Radar elevation pattern: learnt vs true",
                           "<p>The two-way elevation pattern of the radar (dB, peak 0) that the <code>energy</code> "
                           "configuration fitted beside the extrinsic; dashed, the simulator's true pattern when the "
                           "problem is simulated; grey dots, each observation's peak energy corrected for range and "
                           "amplitude, placed at its elevation under the estimate. Good: the learnt curve follows the dots "
                           "and (simulated) the true curve in the main lobe.</p>"
-                          + _img(figs, "elevation-pattern", "radar elevation pattern, learnt and true")))
-    parts.append(_section("loss-curves", "Loss curves", _img(figs, "loss-curves", "loss curves")))
+                          + _img(figs, "elevation-pattern", "radar elevation pattern, learnt and true", t["figures"])))
+    parts.append(_section("loss-curves", "Loss curves", _img(figs, "loss-curves", "loss curves", t["figures"])))
     parts.append(_section("overlay", "Radar over lidar: initial guess against the calibration",
                           "<p>Radar cells around every target (colour: energy) and the radar's target centres (red rings) "
                           "taken into the lidar frame, with the lidar target spheres (black). Bird's-eye view above, side view (horizontal distance "
                           "against height) below: with a good extrinsic the returns sit on the targets in both.</p>"
-                          + _img(figs, "overlay", "radar over lidar overlay")))
+                          + _img(figs, "overlay", "radar over lidar overlay", t["figures"])))
     res_cols = [("rank", "#", 0), ("obs_id", "obs", 0), ("scene", "scene", -1), ("stop", "stop", 0),
                 ("target", "target", 0), ("range_m", "range (m)", 2), ("azimuth_deg", "azimuth (deg)", 2),
                 ("range_residual_cm", "range res. (cm)", 2), ("azimuth_residual_deg", "azimuth res. (deg)", 3),
@@ -744,7 +750,10 @@ def write_report(report: Report, html_path: str | Path) -> dict[str, Path]:
 
     The HTML goes last, so a report.html next to its CSV and JSON means all three are complete.
     """
+    from radcal.io.outputs import open_output_file
+
     html_path = Path(html_path)
+    open_output_file(html_path)  # the report's files go on its folder's manifest (radcal.io.outputs)
     paths = {"html": html_path, "csv": html_path.with_suffix(".csv"), "json": html_path.with_suffix(".json")}
     write_text_atomic(paths["csv"], report.csv_text)
     write_text_atomic(paths["json"], report.json_text)
