@@ -7,23 +7,33 @@ shows progress with rich, and prints a short summary.
 from __future__ import annotations
 
 import logging
+import os
 import sys
 
 import typer
 from rich.console import Console
 
 from radcal import __version__
+from radcal.commands.help import RadcalApp
 from radcal.errors import RadcalError
 
-app = typer.Typer(
+app = RadcalApp(
     name="radcal",
     help="Calibrate a spinning radar (Navtech polar scans) to a 3D lidar from corner reflectors.",
+    epilog="Start with `radcal demo`; `radcal COMMAND --help` shows each command's examples. "
+    "Tab completion: `radcal --install-completion` (bash, zsh, fish, PowerShell).",
     no_args_is_help=True,
-    add_completion=False,
+    add_completion=True,
     pretty_exceptions_enable=False,
 )
-console = Console(stderr=False)
-err_console = Console(stderr=True)
+# Results go to stdout, progress and warnings to stderr. soft_wrap: a line is never broken to fit
+# 80 columns when piped; rich itself drops colour and spinners when the stream is not a terminal.
+console = Console(stderr=False, soft_wrap=True)
+if not sys.stdout.isatty() and not os.environ.get("TERMINAL_WIDTH"):
+    import typer.rich_utils
+
+    typer.rich_utils.MAX_WIDTH = 100  # piped help: 80 columns would cut the longest option names
+err_console = Console(stderr=True, soft_wrap=True)
 
 EXIT_USER_ERROR = 2
 
@@ -37,7 +47,8 @@ def _version_callback(value: bool) -> None:
 @app.callback()
 def _main(
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Log debug messages."),
-    version: bool | None = typer.Option(None, "--version", callback=_version_callback, is_eager=True),
+    version: bool | None = typer.Option(None, "--version", callback=_version_callback, is_eager=True,
+                                         help="Print radcal's version and exit."),
 ) -> None:
     logging.basicConfig(
         level=logging.DEBUG if verbose else logging.WARNING,

@@ -6,6 +6,7 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "calib"))
@@ -59,7 +60,45 @@ def test_without_samples_all_losses_runs_rep_and_rep_ray_and_mlp_is_refused(tmp_
     assert not (tmp_path / "o2").exists()
 
 
-def test_unknown_loss_is_one_line(tmp_path, capsys):
-    write_problem(make_problem(2, num_observations=6, with_samples=False), tmp_path / "p")
+def test_unknown_loss_is_one_line_before_the_problem_is_read(tmp_path, capsys):
+    # the problem folder does not exist: the choice is refused before anything is read
     assert main(["calibrate", str(tmp_path / "p"), "--out", str(tmp_path / "o"), "--loss", "nerf"]) == 2
-    assert "unknown loss configuration 'nerf'" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1, err
+    assert "Invalid value for '--loss': 'nerf' is not one of 'rep', 'mlp', 'mlp+ray', 'rep+ray', 'energy'" in err
+    assert not (tmp_path / "o").exists()
+
+
+def test_loss_is_case_insensitive_and_frames_reach_every_export(tmp_path, fast_config, capsys):
+    import xml.etree.ElementTree as ET
+
+    import yaml
+
+    from radcal.io.exports import read_transform
+
+    write_problem(make_problem(2, num_observations=12, with_samples=False), tmp_path / "p")
+    out = tmp_path / "out"
+    argv = ["calibrate", str(tmp_path / "p"), "-o", str(out), "--loss", "REP", "--config", str(fast_config),
+            "--radar-frame", "navtech", "--lidar-frame", "os_sensor", "--json"]
+    assert main(argv) == 0
+    captured = capsys.readouterr()
+    doc = json.loads(captured.out)  # the whole of stdout is one JSON object
+    assert doc["results"]["rep"]["loss"] == "rep"
+    assert set(doc["results"]["rep"]["parameters"]) == {"roll", "pitch", "yaw", "x", "y", "z"}
+    joint = ET.parse(out / "urdf_joint.xml").getroot()
+    assert joint.find("parent").get("link") == "navtech" and joint.find("child").get("link") == "os_sensor"
+    ros2 = (out / "static_transform_ros2.sh").read_text()
+    assert "--frame-id navtech --child-frame-id os_sensor" in ros2
+    assert ros2.rstrip().endswith("--frame-id navtech --child-frame-id os_sensor")
+    assert "tf2_ros static_transform_publisher" in (out / "static_transform_ros1.sh").read_text()
+    assert (out / "static_transform_ros1.sh").read_text().rstrip().endswith(" navtech os_sensor")
+    cal = yaml.safe_load((out / "calibration.yaml").read_text())
+    assert cal["frames"] == {"radar": "navtech", "lidar": "os_sensor", "parent": "navtech", "child": "os_sensor"}
+    T = np.asarray(doc["results"]["rep"]["T_radar_lidar"])
+    np.testing.assert_array_equal(read_transform(out / "calibration.yaml"), T)
+
+
+def test_a_bad_frame_name_is_refused_before_any_work(tmp_path, capsys):
+    assert main(["calibrate", str(tmp_path / "p"), "-o", str(tmp_path / "o"), "--lidar-frame", "os sensor"]) == 2
+    err = capsys.readouterr().err
+    assert err.strip() == "radcal: error: --lidar-frame 'os sensor' must be non-empty, without spaces, quotes or shell characters"

@@ -83,5 +83,6 @@ def test_demo_writes_run_and_report_and_prints_the_headline(stand_ins, tmp_path,
 
 def test_demo_rejects_an_unknown_path(tmp_path, capsys):
     assert main(["demo", "--out", str(tmp_path / "d"), "--path", "fast"]) == 2
-    assert "--path must be auto, full or problem, not 'fast'" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Invalid value for '--path': 'fast' is not one of 'auto', 'full', 'problem'" in err
     assert not (tmp_path / "d").exists()

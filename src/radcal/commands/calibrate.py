@@ -1,5 +1,5 @@
-"""`radcal calibrate PROBLEM --out DIR [--loss NAME | --all-losses] [--monte-carlo K] [--config FILE]
-[--estimate-range-offset] [--force]`.
+"""`radcal calibrate PROBLEM -o DIR [--loss NAME | --all-losses] [--monte-carlo K] [--config FILE]
+[--estimate-range-offset] [--force] [--radar-frame NAME] [--lidar-frame NAME] [--parent radar|lidar] [--json]`.
 
 Reads a problem (format v1), calibrates it, and writes result.json and the exports (calibration
 yaml/json, URDF joint, ROS static transforms, Boreas txt) into DIR; with --all-losses one
@@ -13,6 +13,19 @@ from pathlib import Path
 from typing import Any
 
 import typer
+
+from radcal.commands.choices import Loss, Parent, value
+from radcal.commands.help import examples
+from radcal.commands.outputs import (
+    JSON_HELP,
+    export_frames,
+    lidar_frame_option,
+    parent_option,
+    print_json,
+    radar_frame_option,
+    result_summary,
+    write_frame_exports,
+)
 
 
 def load_calib_configs(path: Path | None) -> tuple[Any, Any]:
@@ -57,11 +70,11 @@ def _calibrate_with_bar(problem: Any, names: list[str], calib: Any, mc: Any) -> 
     )
 
     from radcal.calib import calibrate_with_uncertainty
-    from radcal.cli import console
+    from radcal.cli import err_console
 
     results = {}
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-                  console=console, transient=True) as bar:
+                  console=err_console, transient=True, disable=not err_console.is_terminal) as bar:
         for name in names:
             cfg = calib.model_copy(update={"loss": name})
             task = bar.add_task(f"{name}: optimising", total=None)
@@ -105,17 +118,28 @@ def _table(console: Any, results: dict[str, Any], truth: Any) -> None:
     console.print(table)
 
 
+EXAMPLES = examples(
+    "radcal calibrate runs/p -o runs/cal --loss rep",
+    "radcal calibrate runs/p -o runs/cal --all-losses --monte-carlo 20 --radar-frame navtech --lidar-frame os_sensor",
+    "radcal calibrate runs/p -o runs/cal --json | jq .results.energy.parameters",
+)
+
+
 def register(app: typer.Typer) -> None:
-    @app.command("calibrate")
+    @app.command("calibrate", epilog=EXAMPLES)
     def calibrate_cmd(
         problem_dir: Path = typer.Argument(..., metavar="PROBLEM", help="Problem folder (format v1: problem.yaml, observations.csv, samples.csv)."),
-        out: Path = typer.Option(..., "--out", help="Folder to write result.json and the exports into."),
-        loss: str | None = typer.Option(None, "--loss", help="Loss configuration: the paper's rep, mlp, mlp+ray, rep+ray, or radcal's energy (default: the config's)."),
+        out: Path = typer.Option(..., "--out", "-o", metavar="DIR", help="Folder to write result.json and the exports into."),
+        loss: Loss | None = typer.Option(None, "--loss", case_sensitive=False, help="Loss configuration (default: the config's calib.loss, energy); rep, mlp, mlp+ray and rep+ray are the paper's."),
         all_losses: bool = typer.Option(False, "--all-losses", help="Run the paper's four configurations."),
-        monte_carlo_runs: int | None = typer.Option(None, "--monte-carlo", min=0, help="K Monte Carlo runs on random 50% subsamples (default: none)."),
-        config_file: Path | None = typer.Option(None, "--config", help="YAML with calib: and monte_carlo: sections."),
+        monte_carlo_runs: int | None = typer.Option(None, "--monte-carlo", min=0, metavar="K", help="K Monte Carlo runs on random 50% subsamples, K >= 0 (default: none)."),
+        config_file: Path | None = typer.Option(None, "--config", metavar="FILE", help="YAML with calib: and monte_carlo: sections (start one with `radcal config`)."),
         estimate_range_offset: bool = typer.Option(False, "--estimate-range-offset", help="Fit a radar range offset jointly."),
         force: bool = typer.Option(False, "--force", help="Replace what is in --out."),
+        radar_frame: str = radar_frame_option(),
+        lidar_frame: str = lidar_frame_option(),
+        parent: Parent = parent_option(),
+        as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
         """Calibrate T_radar_lidar from a problem folder and write result.json and the exports."""
         from radcal.calib import check_loss
@@ -126,6 +150,8 @@ def register(app: typer.Typer) -> None:
         from radcal.io.problem import read_problem
         from radcal.io.result import write_result
 
+        loss = value(loss)
+        frames = export_frames(radar_frame, lidar_frame, parent)
         if loss is not None and all_losses:
             raise ConfigError("give --loss NAME or --all-losses, not both")
         calib, mc = load_calib_configs(config_file)
@@ -144,11 +170,22 @@ def register(app: typer.Typer) -> None:
         for name, result in results.items():
             folder = out / result_folder_name(name) if all_losses else out
             write_result(result, folder)
+            write_frame_exports(result, folder, frames)
             folders[name] = folder
         if all_losses:
             write_calibration_summary(out, problem_dir, results)
-        _table(console, results, problem.T_radar_lidar_true)
         for r in results.values():
             for w in r.warnings:
                 err_console.print(f"radcal: warning: {w}", markup=False, highlight=False)
+        if as_json:
+            print_json(_json_summary(results, folders, problem.T_radar_lidar_true))
+            return
+        _table(console, results, problem.T_radar_lidar_true)
         console.print(f"wrote {', '.join(str(f / 'result.json') for f in folders.values())}", markup=False)
+
+
+def _json_summary(results: dict[str, Any], folders: dict[str, Path], truth: Any) -> dict[str, Any]:
+    doc: dict[str, Any] = {"results": {n: result_summary(r, folders[n]) for n, r in results.items()}}
+    if truth is not None:
+        doc["T_radar_lidar_true"] = [[float(v) for v in row] for row in truth]
+    return doc

@@ -10,32 +10,36 @@ from typing import TYPE_CHECKING, Any
 
 import typer
 
+from radcal.commands.choices import DemoPath
+from radcal.commands.help import examples
 from radcal.demo import DEMO_MC_RUNS
 
 if TYPE_CHECKING:
     from radcal.demo import DemoResult
 
 
+EXAMPLES = examples(
+    "radcal demo                          # runs/demo/report.html, about 2.5 minutes",
+    "radcal demo -o runs/demo2 --path problem --mc-runs 3 --force",
+)
+
+
 def register(app: typer.Typer) -> None:
-    @app.command("demo")
+    @app.command("demo", epilog=EXAMPLES)
     def demo(
-        out: Path = typer.Option(Path("runs/demo"), "--out", "-o", help="Folder for the dataset, the run and the report."),
+        out: Path = typer.Option(Path("runs/demo"), "--out", "-o", metavar="DIR", help="Folder for the dataset, the run and the report."),
         force: bool = typer.Option(False, "--force", help="Replace an earlier demo in that folder."),
-        seed: int = typer.Option(0, "--seed", help="Seed of the simulation."),
-        mc_runs: int = typer.Option(DEMO_MC_RUNS, "--mc-runs", help="Monte Carlo runs per configuration (paper: 100)."),
-        path: str = typer.Option("auto", "--path", help="auto | full | problem: which end-to-end path to run."),
+        seed: int = typer.Option(0, "--seed", metavar="N", help="Seed of the simulation."),
+        mc_runs: int = typer.Option(DEMO_MC_RUNS, "--mc-runs", metavar="K", help="Monte Carlo runs per configuration (paper: 100)."),
+        path: DemoPath = typer.Option(DemoPath.auto, "--path", case_sensitive=False, help="Which end-to-end path: full (simulated recording through the front end), problem (a simulated problem straight to the calibration) or auto (today: full)."),
     ) -> None:
         """Simulate a paper-like dataset with known truth, calibrate it end to end, and write the report."""
-        from radcal.cli import console
-        from radcal.demo import DEMO_PATHS
+        from radcal.cli import console, err_console
         from radcal.demo import demo as run_demo
-        from radcal.errors import ConfigError
 
-        if path not in DEMO_PATHS:
-            raise ConfigError(f"--path must be auto, full or problem, not '{path}'")
         t0 = time.perf_counter()
-        with console.status("radcal demo") as status:
-            result = run_demo(out, force=force, seed=seed, mc_runs=mc_runs, path=path,
+        with err_console.status("radcal demo") as status:
+            result = run_demo(out, force=force, seed=seed, mc_runs=mc_runs, path=path.value,
                               say=lambda text: status.update(f"radcal demo: {text}"))
         _print_summary(console, result, time.perf_counter() - t0)
 

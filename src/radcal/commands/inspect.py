@@ -2,15 +2,36 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
+from typing import Any
 
 import typer
+
+from radcal.commands.choices import Layout
+from radcal.commands.help import examples
+from radcal.commands.outputs import JSON_HELP, print_json
+
+# What to do with a file inspect does not read, by suffix: the command that imports it.
+_IMPORT_HINTS = {
+    ".pcap": "an Ouster capture: import it with `radcal import-dataset ouster {path} -o DATASET`, then inspect DATASET",
+    ".osf": "an Ouster capture: import it with `radcal import-dataset ouster {path} -o DATASET`, then inspect DATASET",
+    ".bag": "a ROS bag: list its topics with `radcal import-bag {path} --list`, import it with `radcal import-bag {path} -o DATASET`",
+    ".db3": "a ROS 2 bag: list its topics with `radcal import-bag {path} --list`, import it with `radcal import-bag {path} -o DATASET`",
+    ".mcap": "a ROS 2 bag: list its topics with `radcal import-bag {path} --list`, import it with `radcal import-bag {path} -o DATASET`",
+}
 
 
 def _fmt_span(span: tuple[int, int] | None) -> str:
     if span is None:
         return "-"
     return f"{(span[1] - span[0]) * 1e-6:.3f} s ({span[0]} .. {span[1]} us)"
+
+
+def _sweep_line(summary: Any) -> str:
+    if summary.first_timestamp_us == summary.last_timestamp_us:  # RADIATE's PNGs carry no azimuth times
+        return f"  sweep        not recorded ({summary.layout} layout: no per-azimuth timestamps)"
+    return f"  sweep        {summary.sweep_s:.4f} s ({summary.first_timestamp_us} .. {summary.last_timestamp_us} us)"
 
 
 def radar_lines(summary) -> list[str]:
@@ -20,7 +41,7 @@ def radar_lines(summary) -> list[str]:
         f"  layout       {summary.layout} (encoder {summary.encoder_min}..{summary.encoder_max} of {summary.encoder_size}, {summary.azimuth_direction})",
         f"  azimuths     {summary.num_azimuths} ({summary.num_valid} valid)",
         f"  range bins   {summary.num_bins} x {summary.range_resolution_m:g} m, max range {summary.max_range_m:.2f} m",
-        f"  sweep        {summary.sweep_s:.4f} s ({summary.first_timestamp_us} .. {summary.last_timestamp_us} us)",
+        _sweep_line(summary),
         f"  power        {pct}  max {summary.power_max:g}",
     ]
 
@@ -67,17 +88,25 @@ def inspect_path(
     range_resolution_m: float | None = None,
     fields: list[str] | None = None,
     force: bool = False,
+    summary_out: dict[str, Any] | None = None,
 ) -> list[str]:
-    """The summary lines for `path`, drawing `plot` when asked (refusing to overwrite unless force)."""
+    """The summary lines for `path`, drawing `plot` when asked (refusing to overwrite unless force);
+    summary_out, when given, receives {"kind": ..., "summary": ...} as JSON values."""
     from radcal.errors import OutputExistsError
     from radcal.io import summary as s
 
     if plot is not None and plot.exists() and not force:
         raise OutputExistsError("plot file exists; pass --force to overwrite it", plot)
+    hint = _IMPORT_HINTS.get(path.suffix.lower())
+    if hint is not None and path.is_file():
+        from radcal.errors import SensorFileError
+
+        raise SensorFileError(f"cannot inspect {hint.format(path=path)}", path)
     kind = s.file_kind(path)
     if kind == "radar":
         scan = s.read_radar_file(path, layout=layout, range_resolution_m=range_resolution_m)
-        lines = radar_lines(s.summarize_radar_scan(scan, path, layout))
+        summary = s.summarize_radar_scan(scan, path, layout)
+        lines = radar_lines(summary)
         if plot is not None:
             from radcal.evaluate.plots_sensors import new_figure, plot_radar_cartesian, save_figure
 
@@ -87,7 +116,8 @@ def inspect_path(
             save_figure(fig, plot)
     elif kind == "lidar":
         frame = s.read_lidar(path, fields=fields)
-        lines = lidar_lines(s.summarize_lidar_frame(frame, path))
+        summary = s.summarize_lidar_frame(frame, path)
+        lines = lidar_lines(summary)
         if plot is not None:
             from radcal.evaluate.plots_sensors import new_figure, plot_lidar_bev, save_figure
 
@@ -99,7 +129,8 @@ def inspect_path(
         from radcal.io.dataset import open_dataset
 
         ds = open_dataset(path)
-        lines = dataset_lines(s.summarize_dataset(ds))
+        summary = s.summarize_dataset(ds)
+        lines = dataset_lines(summary)
         if plot is not None:
             from radcal.evaluate.plots_sensors import new_figure, plot_dataset_timeline, save_figure
 
@@ -119,26 +150,57 @@ def inspect_path(
             save_figure(fig, plot)
     if plot is not None:
         lines.append(f"plot written to {plot}")
+    if summary_out is not None:
+        summary_out.update(kind=kind, summary=_plain(summary), plot=None if plot is None else str(plot))
     return lines
 
 
+EXAMPLES = examples(
+    "radcal inspect ../shared/realdata/oxford_radar_1547131046353776.png --plot radar.png",
+    "radcal inspect scan.png --layout radiate",
+    "radcal inspect data/quick --json",
+)
+
+
 def register(app: typer.Typer) -> None:
-    @app.command("inspect")
+    @app.command("inspect", epilog=EXAMPLES)
     def inspect_command(
-        path: Path = typer.Argument(..., help="A radar .png, a lidar file (.bin .pcd .ply .npy .csv) or a dataset folder."),
-        plot: Path | None = typer.Option(None, "--plot", help="Also draw it into this image (radar: Cartesian image; lidar: bird's-eye view by height; dataset: frame timeline)."),
-        layout: str = typer.Option("oxford", "--layout", help="Radar PNG layout: oxford (Oxford/Boreas, with metadata columns) or radiate."),
-        range_resolution: float | None = typer.Option(None, "--range-resolution", help="Radar metres per range bin [default: 0.0438 for oxford, 0.173611 for radiate]."),
-        fields: str | None = typer.Option(None, "--fields", help="Lidar .bin/.npy/.csv columns, comma-separated [default: x,y,z,intensity]; e.g. x,y,z,intensity,ring,time for Boreas."),
+        path: Path = typer.Argument(..., metavar="PATH", help="A radar .png, a lidar file (.bin .pcd .ply .npy .csv) or a dataset folder."),
+        plot: Path | None = typer.Option(None, "--plot", metavar="FILE", help="Also draw it into this image (radar: Cartesian image; lidar: bird's-eye view by height; dataset: frame timeline)."),
+        layout: Layout = typer.Option(Layout.oxford, "--layout", case_sensitive=False, help="Radar PNG layout: oxford (Oxford/Boreas, with metadata columns) or radiate."),
+        range_resolution: float | None = typer.Option(None, "--range-resolution", metavar="M", help="Radar metres per range bin (default: 0.0438 for oxford, 0.173611 for radiate)."),
+        fields: str | None = typer.Option(None, "--fields", metavar="NAMES", help="Lidar .bin/.npy/.csv columns, comma-separated (default: x,y,z,intensity); e.g. x,y,z,intensity,ring,time for Boreas."),
         force: bool = typer.Option(False, "--force", help="Overwrite an existing plot file."),
+        as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
         """Summarise a radar scan, a lidar frame or a dataset folder; optionally draw it."""
         from radcal.errors import ConfigError
 
-        if layout not in ("oxford", "radiate"):
-            raise ConfigError(f"--layout must be oxford or radiate, got '{layout}'")
         if range_resolution is not None and not range_resolution > 0:
             raise ConfigError(f"--range-resolution must be positive, got {range_resolution}")
         field_list = [f.strip() for f in fields.split(",") if f.strip()] if fields else None
-        for line in inspect_path(path, plot, layout, range_resolution, field_list, force):
+        summary: dict[str, Any] = {}
+        lines = inspect_path(path, plot, layout.value, range_resolution, field_list, force, summary_out=summary)
+        if as_json:
+            print_json(summary)
+            return
+        for line in lines:
             typer.echo(line)
+
+
+def _plain(value: Any) -> Any:
+    """A summary dataclass as JSON values (paths as strings, tuples as lists, numpy scalars as numbers)."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        out = {f.name: _plain(getattr(value, f.name)) for f in dataclasses.fields(value)}
+        if hasattr(value, "sweep_s"):
+            out["sweep_s"] = value.sweep_s if value.first_timestamp_us != value.last_timestamp_us else None
+        return out
+    if isinstance(value, dict):
+        return {str(k): _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    if isinstance(value, Path):
+        return str(value)
+    if hasattr(value, "item"):
+        return value.item()
+    return value

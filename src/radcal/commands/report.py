@@ -6,13 +6,21 @@ from pathlib import Path
 
 import typer
 
+from radcal.commands.help import examples
+
+
+EXAMPLES = examples(
+    "radcal report runs/cal                        # runs/cal/report.html",
+    "radcal report runs/quick -o quick.html --config rep --force",
+)
+
 
 def register(app: typer.Typer) -> None:
-    @app.command("report")
+    @app.command("report", epilog=EXAMPLES)
     def report(
-        run: Path = typer.Argument(..., help="Run folder (radcal run / calibrate / demo output) holding result.json files."),
-        out: Path | None = typer.Option(None, "--out", "-o", help="HTML file to write (default RUN/report.html)."),
-        config: str | None = typer.Option(None, "--config", help="Configuration the verdict speaks of (default: energy, else mlp+ray, mlp, rep+ray, rep)."),
+        run: Path = typer.Argument(..., metavar="RUN", help="Run folder (radcal run / calibrate / demo output) holding result.json files."),
+        out: Path | None = typer.Option(None, "--out", "-o", metavar="FILE", help="HTML file to write (default RUN/report.html)."),
+        config: str | None = typer.Option(None, "--config", metavar="NAME", help="Configuration the verdict speaks of (default: energy, else mlp+ray, mlp, rep+ray, rep)."),
         force: bool = typer.Option(False, "--force", help="Overwrite an existing report."),
     ) -> None:
         """Write one self-contained HTML report of a calibration run, with report.csv and report.json beside it."""
@@ -25,7 +33,7 @@ def register(app: typer.Typer) -> None:
 def write_run_report(run: Path, out: Path | None = None, *, config: str | None = None,
                      force: bool = False, notes: list[str] | None = None) -> dict[str, Path]:
     """Load the run, build the report and write it; an existing report is kept unless force."""
-    from radcal.cli import console
+    from radcal.cli import err_console
     from radcal.errors import ConfigError, OutputExistsError
     from radcal.evaluate.report import build_report, write_report
     from radcal.evaluate.run_folder import load_run
@@ -39,6 +47,6 @@ def write_run_report(run: Path, out: Path | None = None, *, config: str | None =
     inp.primary = config
     if notes:
         inp.notes = list(notes) + inp.notes
-    with console.status("building the report"):
+    with err_console.status("building the report"):
         report = build_report(inp)
     return write_report(report, html_path)

@@ -1,4 +1,5 @@
-"""`radcal run DATASET --out RUN [--from STAGE] [--to STAGE] [--config FILE] [--force]`, and one
+"""`radcal run DATASET -o RUN [--from STAGE] [--to STAGE] [--config FILE] [--force] [--json]` (and the
+ROS frame options of the exports), and one
 command per front-end stage (`radcal stops|map|targets|radar DATASET --out RUN`: the run up to
 that stage). Finished stages are kept in RUN and reused; a changed config re-runs what it affects.
 """
@@ -6,10 +7,25 @@ that stage). Finished stages are kept in RUN and reused; a changed config re-run
 from __future__ import annotations
 
 import time
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import typer
+
+from radcal.commands.choices import Parent, Stage, value
+from radcal.commands.help import examples
+from radcal.commands.outputs import (
+    JSON_HELP,
+    export_frames,
+    lidar_frame_option,
+    parent_option,
+    print_json,
+    radar_frame_option,
+    result_summary,
+    write_frame_exports,
+)
 
 if TYPE_CHECKING:
     from radcal.types import StageSummary
@@ -37,17 +53,38 @@ def _summary_line(stage: str, s: StageSummary) -> str:
     return stage
 
 
-def run_command(dataset: Path, out: Path, from_stage: str | None, to_stage: str | None, config_file: Path | None, force: bool) -> None:
-    from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
-
-    from radcal.cli import console
+def run_command(dataset: Path, out: Path, from_stage: str | None, to_stage: str | None, config_file: Path | None,
+                force: bool, frames: dict[str, str] | None = None, as_json: bool = False) -> None:
+    from radcal.cli import console, err_console
     from radcal.config import RunConfig
     from radcal.pipeline import load_run_config, run_pipeline
 
     config = load_run_config(config_file) if config_file is not None else RunConfig()
     t0 = time.perf_counter()
+    with _stage_progress(err_console) as (progress, on_stage):
+        result = run_pipeline(dataset, out, config, from_stage=from_stage, to_stage=to_stage, force=force,
+                              progress=progress, on_stage=on_stage)  # fmt: skip
+    if frames is not None and result.result is not None:
+        write_frame_exports(result.result, out / "calibrate", frames)
+    for w in result.warnings:
+        err_console.print(f"radcal: warning: {w}", markup=False, highlight=False)
+    elapsed_s = time.perf_counter() - t0
+    if as_json:
+        print_json(_json_summary(out, result, elapsed_s))
+        return
+    for stage, summary in result.summaries.items():
+        tag = "cached" if stage in result.loaded else f"{summary.elapsed_s:.1f} s"
+        console.print(f"  {_summary_line(stage, summary)}  [{tag}]", markup=False, highlight=False)
+    console.print(f"run {out}: ran {', '.join(result.ran) or 'nothing'} in {elapsed_s:.1f} s", markup=False)
+
+
+@contextmanager
+def _stage_progress(err_console: Any) -> Iterator[tuple[Callable[[str, str], None], Callable[[str, str], None]]]:
+    """run_pipeline's progress and on_stage callbacks, drawing one line per stage on a terminal's stderr."""
+    from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
+
     columns = (SpinnerColumn(finished_text="-"), TextColumn("{task.description}"), TimeElapsedColumn())
-    with Progress(*columns, console=console, transient=False) as bar:
+    with Progress(*columns, console=err_console, transient=False, disable=not err_console.is_terminal) as bar:
         tasks: dict[str, Any] = {}
 
         def on_stage(stage: str, what: str) -> None:
@@ -62,28 +99,49 @@ def run_command(dataset: Path, out: Path, from_stage: str | None, to_stage: str 
             if stage in tasks:
                 bar.update(tasks[stage], description=f"{stage}: {text}")
 
-        result = run_pipeline(dataset, out, config, from_stage=from_stage, to_stage=to_stage, force=force,
-                              progress=progress, on_stage=on_stage)  # fmt: skip
-    for stage, summary in result.summaries.items():
-        tag = "cached" if stage in result.loaded else f"{summary.elapsed_s:.1f} s"
-        console.print(f"  {_summary_line(stage, summary)}  [{tag}]", markup=False, highlight=False)
-    for w in result.warnings:
-        console.print(f"  warning: {w}", markup=False, highlight=False)
-    console.print(f"run {out}: ran {', '.join(result.ran) or 'nothing'} in {time.perf_counter() - t0:.1f} s", markup=False)
+        yield progress, on_stage
+
+
+def _json_summary(out: Path, result: Any, elapsed_s: float) -> dict[str, Any]:
+    doc: dict[str, Any] = {
+        "run": str(out),
+        "ran": list(result.ran),
+        "cached": list(result.loaded),
+        "elapsed_s": elapsed_s,
+        "stages": {stage: _summary_line(stage, s) for stage, s in result.summaries.items()},
+        "warnings": list(result.warnings),
+    }
+    if result.result is not None:
+        doc["calibration"] = result_summary(result.result, out / "calibrate")
+    if result.report is not None:
+        doc["report"] = str(result.report)
+    return doc
+
+
+EXAMPLES = examples(
+    "radcal run data/quick -o runs/quick",
+    "radcal run data/quick -o runs/quick --from radar --config my.yaml --lidar-frame os_sensor",
+)
+_STAGE_HELP = "stops, map, targets, radar, calibrate or evaluate"
 
 
 def register(app: typer.Typer) -> None:
-    @app.command("run")
+    @app.command("run", epilog=EXAMPLES)
     def run(
-        dataset: Path = typer.Argument(..., help="Dataset folder (format v1)."),
-        out: Path = typer.Option(..., "--out", "-o", help="Run folder: artefacts of every stage; an earlier run of the same dataset is resumed."),
-        from_stage: str | None = typer.Option(None, "--from", help="Re-run from this stage: stops, map, targets, radar, calibrate, evaluate."),
-        to_stage: str | None = typer.Option(None, "--to", help="Stop after this stage."),
-        config: Path | None = typer.Option(None, "--config", help="RunConfig YAML (sections stops, map, targets, radar, calib, ...)."),
+        dataset: Path = typer.Argument(..., metavar="DATASET", help="Dataset folder (format v1)."),
+        out: Path = typer.Option(..., "--out", "-o", metavar="DIR", help="Run folder: artefacts of every stage; an earlier run of the same dataset is resumed."),
+        from_stage: Stage | None = typer.Option(None, "--from", case_sensitive=False, metavar="STAGE", help=f"Re-run from this stage: {_STAGE_HELP}."),
+        to_stage: Stage | None = typer.Option(None, "--to", case_sensitive=False, metavar="STAGE", help=f"Stop after this stage: {_STAGE_HELP} (default: evaluate, the last)."),
+        config: Path | None = typer.Option(None, "--config", metavar="FILE", help="RunConfig YAML (sections stops, map, targets, radar, calib, ...; start one with `radcal config`)."),
         force: bool = typer.Option(False, "--force", help="Replace the run folder's contents."),
+        radar_frame: str = radar_frame_option(),
+        lidar_frame: str = lidar_frame_option(),
+        parent: Parent = parent_option(),
+        as_json: bool = typer.Option(False, "--json", help=JSON_HELP),
     ) -> None:
         """Dataset to calibration: stops, maps, targets, radar returns, calibrate, report (cached per stage)."""
-        run_command(dataset, out, from_stage, to_stage, config, force)
+        frames = export_frames(radar_frame, lidar_frame, parent)
+        run_command(dataset, out, value(from_stage), value(to_stage), config, force, frames, as_json)
 
     for stage in FRONTEND_STAGES:
         _register_stage(app, stage)
@@ -98,13 +156,13 @@ def _register_stage(app: typer.Typer, stage: str) -> None:
     }
 
     def command(
-        dataset: Path = typer.Argument(..., help="Dataset folder (format v1)."),
-        out: Path = typer.Option(..., "--out", "-o", help="Run folder (shared with radcal run)."),
-        config: Path | None = typer.Option(None, "--config", help="RunConfig YAML."),
+        dataset: Path = typer.Argument(..., metavar="DATASET", help="Dataset folder (format v1)."),
+        out: Path = typer.Option(..., "--out", "-o", metavar="DIR", help="Run folder (shared with radcal run)."),
+        config: Path | None = typer.Option(None, "--config", metavar="FILE", help="RunConfig YAML."),
         force: bool = typer.Option(False, "--force", help="Replace the run folder's contents."),
         rerun: bool = typer.Option(False, "--rerun", help=f"Re-run {stage} even when cached."),
     ) -> None:
         run_command(dataset, out, stage if rerun else None, stage, config, force)
 
     command.__doc__ = helps[stage]
-    app.command(stage)(command)
+    app.command(stage, epilog=examples(f"radcal {stage} data/quick -o runs/quick"))(command)

@@ -1,4 +1,6 @@
-"""`radcal simulate OUT --preset paper|quick --seed N [--problem] [--force] [--set KEY=VALUE ...]`.
+"""`radcal simulate OUT [--preset quick|paper] [--seed N] [--problem] [--force] [--set KEY=VALUE ...]`.
+
+The preset defaults to quick: a bare `radcal simulate OUT` takes seconds, the paper's experiment is asked for.
 
 Writes a simulated dataset (format v1, with ground_truth.yaml) or, with --problem, a calibration
 problem (format v1, with the true extrinsic in problem.yaml). `--set scene.stops=5` overrides any
@@ -12,6 +14,9 @@ from pathlib import Path
 from typing import Any
 
 import typer
+
+from radcal.commands.choices import Preset
+from radcal.commands.help import examples
 
 
 def parse_overrides(items: list[str]) -> dict[str, Any]:
@@ -38,20 +43,29 @@ def parse_overrides(items: list[str]) -> dict[str, Any]:
     return out
 
 
+EXAMPLES = examples(
+    "radcal simulate data/quick                     # the quick preset: 2 scenes, about 10 s",
+    "radcal simulate data/sim --preset paper --seed 1   # the paper's experiment: 5 scenes x 20 stops, minutes",
+    "radcal simulate runs/p --problem --set scene.stops=10",
+)
+
+
 def register(app: typer.Typer) -> None:
-    @app.command("simulate")
+    @app.command("simulate", epilog=EXAMPLES)
     def simulate(
-        out: Path = typer.Argument(..., help="Folder to write (refused when it holds files, unless --force)."),
-        preset: str = typer.Option("paper", "--preset", help="paper (the paper's experiment) or quick (seconds)."),
-        seed: int = typer.Option(0, "--seed", help="Seed: same seed, same bytes."),
+        out: Path = typer.Argument(..., metavar="OUT", help="Folder to write (refused when it holds files, unless --force)."),
+        preset_choice: Preset = typer.Option(Preset.quick, "--preset", case_sensitive=False, help="quick (2 scenes, seconds) or paper (the paper's experiment: 5 scenes x 20 stops, full-size OS1-128, minutes)."),
+        seed: int = typer.Option(0, "--seed", metavar="N", help="Seed: same seed, same bytes."),
         problem: bool = typer.Option(False, "--problem", help="Write a calibration problem instead of a dataset."),
         force: bool = typer.Option(False, "--force", help="Replace what is in OUT."),
-        set_: list[str] | None = typer.Option(None, "--set", help="Override a simulator parameter, e.g. scene.stops=5."),
+        set_: list[str] | None = typer.Option(None, "--set", metavar="KEY=VALUE", help="Override a simulator parameter (radcal.sim.presets), e.g. scene.stops=5; repeatable; the value is read as YAML."),
     ) -> None:
         """Simulate a radar-lidar-IMU recording of corner reflectors with known truth."""
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-        from radcal.cli import console
+        from radcal.cli import console, err_console
+
+        preset = preset_choice.value
         from radcal.io.atomic import prepare_output_dir
         from radcal.sim import make_config, simulate_dataset, simulate_problem
 
@@ -60,7 +74,7 @@ def register(app: typer.Typer) -> None:
         prepare_output_dir(out, force, what="simulation output folder")
         t0 = time.perf_counter()
         columns = (TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn())
-        with Progress(*columns, console=console, transient=True) as bar:
+        with Progress(*columns, console=err_console, transient=True, disable=not err_console.is_terminal) as bar:
             task = bar.add_task("simulating", total=None)
 
             def progress(what: str, done: int, total: int) -> None:

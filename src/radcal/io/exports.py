@@ -154,6 +154,12 @@ def boreas_txt(T_radar_lidar: NDArray[np.float64]) -> str:
     return "".join(" ".join(f"{v:.17g}" for v in row) + "\n" for row in T_radar_lidar)
 
 
+def check_frame_name(name: str, flag: str = "frame name") -> None:
+    """A tf frame name goes into XML, shell scripts and YAML: no spaces, quotes or shell characters."""
+    if not name or any(c.isspace() for c in name) or any(c in name for c in "\"'<>&;$`|\\"):
+        raise ConfigError(f"{flag} {name!r} must be non-empty, without spaces, quotes or shell characters")
+
+
 def write_exports(
     result_or_T: CalibrationResult | ArrayLike,
     folder: str | Path,
@@ -175,8 +181,7 @@ def write_exports(
     if uncertainty is None and result is not None:
         uncertainty = result.uncertainty
     for name in (parent_frame, child_frame):
-        if not name or any(c.isspace() for c in name) or any(c in name for c in "\"'<>&;$`"):
-            raise ConfigError(f"frame name {name!r} must be non-empty, without spaces or quotes")
+        check_frame_name(name)
     if parent not in ("radar", "lidar"):
         raise ConfigError(f"parent must be 'radar' or 'lidar', got {parent!r}")
     folder = Path(folder)
