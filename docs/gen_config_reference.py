@@ -20,6 +20,7 @@ from pydantic import BaseModel
 from pydantic_core import PydanticUndefined
 
 from radcal import config as cfg
+from radcal.io.dataset import REQUIRED_KEYS
 
 DOC_PATH = Path(__file__).with_name("config.md")
 
@@ -101,7 +102,11 @@ def _model_section(model: type[BaseModel], key: str, out: list[str], seen: set[t
             nested.append((name, sub))
             child = name if key == ROOT_KEY else f"{key}.{name}"
             text = text or f"section: see `{child}` below"
-        out.append(f"| `{name}` | {_type_name(info.annotation)} | {_default(info)} | {_bounds(info)} | "
+        default = _default(info)
+        if key.startswith("dataset.yaml.") and (key.removeprefix("dataset.yaml."), name) in REQUIRED_KEYS:
+            default = "required"  # the model's value is for code; a user's dataset.yaml must give it
+            text = f"{text} Required in dataset.yaml: no default is safe ({REQUIRED_KEYS[(key.removeprefix('dataset.yaml.'), name)]})."
+        out.append(f"| `{name}` | {_type_name(info.annotation)} | {default} | {_bounds(info)} | "
                    f"{text.replace('|', '/')} |")
     out.append("")
     for name, sub in nested:
@@ -128,6 +133,11 @@ def config_reference_markdown() -> str:
         "radar: {sample_radius_m: 0.5}",
         "monte_carlo: {runs: 20}",
         "```",
+        "",
+        "`radcal config` prints the whole run configuration with its defaults as YAML to start such a",
+        "file from (`radcal config --section calib`, one section; `radcal config --effective my.yaml`,",
+        "what a run with that file would use). dataset.yaml's keys marked *required* have no safe",
+        "default: a dataset that leaves one out is refused, naming the key.",
         "",
     ]
     for heading, model, _file in ROOTS:

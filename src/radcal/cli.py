@@ -11,7 +11,7 @@ import os
 import sys
 
 import typer
-from rich.console import Console
+from rich.console import Console, ConsoleDimensions
 
 from radcal import __version__
 from radcal.commands.help import RadcalApp
@@ -26,14 +26,29 @@ app = RadcalApp(
     add_completion=True,
     pretty_exceptions_enable=False,
 )
+
+
+class _UnboundedWhenPiped(Console):
+    """A piped stream has no width: rich's 80 (or $COLUMNS) columns would squeeze tables into '0…'."""
+
+    @property
+    def size(self) -> ConsoleDimensions:
+        size: ConsoleDimensions = Console.size.fget(self)  # type: ignore[attr-defined]
+        return size if self.is_terminal else ConsoleDimensions(10_000, size.height)
+
+    @size.setter
+    def size(self, new_size: tuple[int, int]) -> None:
+        Console.size.fset(self, new_size)  # type: ignore[attr-defined]
+
+
 # Results go to stdout, progress and warnings to stderr. soft_wrap: a line is never broken to fit
-# 80 columns when piped; rich itself drops colour and spinners when the stream is not a terminal.
-console = Console(stderr=False, soft_wrap=True)
+# the width when piped; rich itself drops colour and spinners when the stream is not a terminal.
+console = _UnboundedWhenPiped(stderr=False, soft_wrap=True)
+err_console = _UnboundedWhenPiped(stderr=True, soft_wrap=True)
 if not sys.stdout.isatty() and not os.environ.get("TERMINAL_WIDTH"):
     import typer.rich_utils
 
     typer.rich_utils.MAX_WIDTH = 100  # piped help: 80 columns would cut the longest option names
-err_console = Console(stderr=True, soft_wrap=True)
 
 EXIT_USER_ERROR = 2
 

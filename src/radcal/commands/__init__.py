@@ -1,7 +1,8 @@
 """CLI commands, one module each, so that work on one command never touches another's file.
 
 A module defines `register(app)` that adds its command(s) to the typer app. Add the module's
-name to COMMAND_MODULES to make it appear in `radcal --help`.
+name to COMMAND_MODULES to make it appear in `radcal --help`. help.py (how help reads), choices.py
+(the options' fixed values) and outputs.py (frames, --json) are shared by the commands.
 """
 
 from __future__ import annotations
@@ -18,6 +19,8 @@ COMMAND_MODULES: tuple[str, ...] = (
     "import_bag",
     "run",
     "calibrate",
+    "export",
+    "config",
     # "inspect", "simulate", "calibrate", ... : one line per command module
 )
 

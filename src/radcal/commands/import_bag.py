@@ -13,6 +13,9 @@ from typing import Any
 
 import typer
 
+from radcal.commands.choices import AzimuthDirection, DatasetKind, OxfordLidar
+from radcal.commands.help import examples
+
 _XYZ_HELP = "Initial guess of T_radar_lidar: the lidar origin in the radar frame, X Y Z in metres (required: no default is safe)."
 _RPY_HELP = "Initial guess of T_radar_lidar: ROLL PITCH YAW in degrees (R = Rz Ry Rx; required)."
 _SIZE_HELP = "Centre-to-tip distance of the octahedral reflectors in metres (docs/target.md; required)."
@@ -89,11 +92,11 @@ def _progress(description: str) -> Iterator[Callable[[int, str, int], None]]:
     """A rich progress bar as the importers' progress(advance, description, total) callback."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from radcal.cli import console
+    from radcal.cli import err_console
 
     with Progress(
         TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
-        console=console, transient=True, disable=not console.is_terminal,
+        console=err_console, transient=True, disable=not err_console.is_terminal,
     ) as progress:
         task = progress.add_task(description, total=None)
 
@@ -117,21 +120,31 @@ def _print_summary(summary: Any, what: str) -> None:
         console.print(f"  {note}", highlight=False, soft_wrap=True)
 
 
+BAG_EXAMPLES = examples(
+    "radcal import-bag drive.bag --list                 # the bag's topics and types",
+    "radcal import-bag yard1.bag yard2.bag -o data/yard --initial-xyz 0.5 -0.25 0.05 --initial-rpy 0 3 0 --circumradius 0.2",
+)
+DATASET_EXAMPLES = examples(
+    "radcal import-dataset boreas boreas-2021-01-26-10-59 -o data/boreas --circumradius 0.2",
+    "radcal import-dataset ouster capture.pcap -o data/ouster --initial-xyz 0 0 0.3 --initial-rpy 0 0 0 --circumradius 0.2",
+)
+
+
 def register(app: typer.Typer) -> None:  # long only by its typer option declarations (one per CLI option)
-    @app.command("import-bag")
+    @app.command("import-bag", epilog=BAG_EXAMPLES)
     def import_bag(
-        bags: list[Path] = typer.Argument(..., help="ROS 1 .bag, ROS 2 .db3/.mcap or ROS 2 bag folder; one scene each."),
-        out: Path | None = typer.Option(None, "--out", "-o", help="Dataset folder to write (format v1)."),
-        radar_topic: str | None = typer.Option(None, "--radar-topic", help="Radar topic (Image in the Oxford layout or navtech RadarBScanMsg)."),
-        lidar_topic: str | None = typer.Option(None, "--lidar-topic", help="Lidar topic (PointCloud2)."),
-        imu_topic: str | None = typer.Option(None, "--imu-topic", help="IMU topic (sensor_msgs/Imu)."),
-        odom_topic: str | None = typer.Option(None, "--odom-topic", help="Odometry topic (nav_msgs/Odometry)."),
-        range_resolution: float | None = typer.Option(None, "--range-resolution", help="Radar bin size in metres (default: the driver's configuration message)."),
-        range_offset: float | None = typer.Option(None, "--range-offset", help="Radar range offset in metres."),
-        encoder_size: int | None = typer.Option(None, "--encoder-size", help="Radar encoder counts per turn (default 5600)."),
-        azimuth_direction: str = typer.Option("cw", "--azimuth-direction", help="cw (Navtech) or ccw."),
-        scene_gap: float | None = typer.Option(None, "--scene-gap", help="Start a new scene where radar and lidar pause longer than this (s)."),
-        dataset_config: Path | None = typer.Option(None, "--dataset-config", help="YAML of dataset.yaml keys to set (targets, initial_guess, radar beamwidths, ...)."),
+        bags: list[Path] = typer.Argument(..., metavar="BAG", help="ROS 1 .bag, ROS 2 .db3/.mcap or ROS 2 bag folder; one scene each."),
+        out: Path | None = typer.Option(None, "--out", "-o", metavar="DIR", help="Dataset folder to write (format v1)."),
+        radar_topic: str | None = typer.Option(None, "--radar-topic", metavar="TOPIC", help="Radar topic (Image in the Oxford layout or navtech RadarBScanMsg)."),
+        lidar_topic: str | None = typer.Option(None, "--lidar-topic", metavar="TOPIC", help="Lidar topic (PointCloud2)."),
+        imu_topic: str | None = typer.Option(None, "--imu-topic", metavar="TOPIC", help="IMU topic (sensor_msgs/Imu)."),
+        odom_topic: str | None = typer.Option(None, "--odom-topic", metavar="TOPIC", help="Odometry topic (nav_msgs/Odometry)."),
+        range_resolution: float | None = typer.Option(None, "--range-resolution", metavar="M", help="Radar bin size in metres (default: the driver's configuration message)."),
+        range_offset: float | None = typer.Option(None, "--range-offset", metavar="M", help="Radar range offset in metres."),
+        encoder_size: int | None = typer.Option(None, "--encoder-size", metavar="N", help="Radar encoder counts per turn (default 5600)."),
+        azimuth_direction: AzimuthDirection = typer.Option(AzimuthDirection.cw, "--azimuth-direction", case_sensitive=False, help="cw (Navtech) or ccw."),
+        scene_gap: float | None = typer.Option(None, "--scene-gap", metavar="S", help="Start a new scene where radar and lidar pause longer than this (s)."),
+        dataset_config: Path | None = typer.Option(None, "--dataset-config", metavar="FILE", help="YAML of dataset.yaml keys to set (targets, initial_guess, radar beamwidths, ...)."),
         initial_xyz: tuple[float, float, float] | None = typer.Option(None, "--initial-xyz", metavar="X Y Z", help=_XYZ_HELP),
         initial_rpy: tuple[float, float, float] | None = typer.Option(None, "--initial-rpy", metavar="ROLL PITCH YAW", help=_RPY_HELP),
         circumradius: float | None = typer.Option(None, "--circumradius", metavar="M", help=_SIZE_HELP),
@@ -152,8 +165,6 @@ def register(app: typer.Typer) -> None:  # long only by its typer option declara
             return
         if out is None:
             raise ConfigError("give the dataset folder to write with --out DATASET")
-        if azimuth_direction not in ("cw", "ccw"):
-            raise ConfigError(f"--azimuth-direction must be cw or ccw, not '{azimuth_direction}'")
         _check_positive(scene_gap, "--scene-gap", "seconds")
         _check_positive(range_resolution, "--range-resolution", "metres")
         _check_positive(None if encoder_size is None else float(encoder_size), "--encoder-size", "counts per turn")
@@ -162,23 +173,23 @@ def register(app: typer.Typer) -> None:  # long only by its typer option declara
         options = BagReadOptions(
             radar_topic=radar_topic, lidar_topic=lidar_topic, imu_topic=imu_topic, odometry_topic=odom_topic,
             range_resolution_m=range_resolution, range_offset_m=range_offset, encoder_size=encoder_size,
-            azimuth_direction=azimuth_direction, scene_gap_s=scene_gap,
+            azimuth_direction=azimuth_direction.value, scene_gap_s=scene_gap,
         )
         overrides = _dataset_keys(dataset_config, flag_keys)
         with _progress("checking bags") as progress:
             summary = import_bags(bags, out, options, force=force, dataset_overrides=overrides or None, progress=progress)
         _print_summary(summary, f"{len(bags)} bag(s)")
 
-    @app.command("import-dataset")
+    @app.command("import-dataset", epilog=DATASET_EXAMPLES)
     def import_dataset_cmd(
-        kind: str = typer.Argument(..., help="boreas | oxford | radiate | ouster"),
-        path: Path = typer.Argument(..., help="Sequence folder (Boreas, Oxford, RADIATE) or Ouster .pcap/.osf."),
-        out: Path = typer.Option(..., "--out", "-o", help="Dataset folder to write (format v1)."),
-        calib: Path | None = typer.Option(None, "--calib", help="RADIATE calibration YAML (default: *calib*.yaml beside the sequence)."),
-        meta: Path | None = typer.Option(None, "--meta", help="Ouster sensor metadata .json (default: the one beside the .pcap)."),
-        lidar: str = typer.Option("velodyne_left", "--lidar", help="Oxford: velodyne_left or velodyne_right."),
-        start: float | None = typer.Option(None, "--start", help="Import from this time on (epoch seconds)."),
-        end: float | None = typer.Option(None, "--end", help="Import up to this time (epoch seconds)."),
+        kind_choice: DatasetKind = typer.Argument(..., metavar="KIND", case_sensitive=False, help="boreas, oxford, radiate or ouster."),
+        path: Path = typer.Argument(..., metavar="PATH", help="Sequence folder (Boreas, Oxford, RADIATE) or Ouster .pcap/.osf."),
+        out: Path = typer.Option(..., "--out", "-o", metavar="DIR", help="Dataset folder to write (format v1)."),
+        calib: Path | None = typer.Option(None, "--calib", metavar="FILE", help="RADIATE calibration YAML (default: *calib*.yaml beside the sequence)."),
+        meta: Path | None = typer.Option(None, "--meta", metavar="FILE", help="Ouster sensor metadata .json (default: the one beside the .pcap)."),
+        lidar_choice: OxfordLidar = typer.Option(OxfordLidar.velodyne_left, "--lidar", case_sensitive=False, metavar="NAME", help="Oxford: velodyne_left or velodyne_right."),
+        start: float | None = typer.Option(None, "--start", metavar="T", help="Import from this time on (epoch seconds)."),
+        end: float | None = typer.Option(None, "--end", metavar="T", help="Import up to this time (epoch seconds)."),
         initial_xyz: tuple[float, float, float] | None = typer.Option(None, "--initial-xyz", metavar="X Y Z", help=_XYZ_HELP + " Default for boreas, oxford, radiate: the dataset's own calibration."),
         initial_rpy: tuple[float, float, float] | None = typer.Option(None, "--initial-rpy", metavar="ROLL PITCH YAW", help=_RPY_HELP),
         circumradius: float | None = typer.Option(None, "--circumradius", metavar="M", help=_SIZE_HELP),
@@ -187,7 +198,7 @@ def register(app: typer.Typer) -> None:  # long only by its typer option declara
         """Import a Boreas, Oxford Radar RobotCar or RADIATE sequence, or an Ouster capture."""
         from radcal.io.importers import import_dataset
 
-        kind = kind.lower()
+        kind, lidar = kind_choice.value, lidar_choice.value
         options: dict[str, Any] = {"force": force, "dataset_keys": _given_keys(initial_xyz, initial_rpy, circumradius)}
         _check_finite(start, "--start")
         _check_finite(end, "--end")
