@@ -18,9 +18,9 @@ if TYPE_CHECKING:
 
 FRAMES_PANEL = "ROS frames of the exports"
 RADAR_FRAME_HELP = ("tf/URDF frame of the radar, as its driver stamps the scans (Navtech drivers: "
-                    "often `navtech` or `radar`; docs/formats.md, Frames).")
-LIDAR_FRAME_HELP = ("tf/URDF frame of the lidar: the frame_id of the PointCloud2 you recorded (ouster-ros: "
-                    "`os_sensor`; velodyne driver: `velodyne`).")
+                    "often `navtech` or `radar`; docs/running.md, ROS frames).")
+LIDAR_FRAME_HELP = ("tf/URDF frame of the lidar: the frame_id of the PointCloud2 you calibrated (ouster-ros: "
+                    "`os_lidar` unless point_cloud_frame says `os_sensor`; an imported .pcap: `os_sensor`; velodyne: `velodyne`).")
 PARENT_HELP = "Which sensor is the parent of the joint and of the static transform."
 JSON_HELP = "Print the summary as one JSON object on stdout (progress and warnings stay on stderr)."
 
