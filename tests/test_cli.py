@@ -205,3 +205,17 @@ def test_config_of_a_bad_file_is_one_line(tmp_path, capsys):
     assert main(["config", "--effective", str(bad)]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "unknown key 'radar.sample_radius'" in err
+
+
+@pytest.mark.parametrize("args, first_line", [
+    (["config", "--section", "calib"], "# radcal run configuration (docs/config.md); keep only the keys you change"),
+    (["inspect", "{realdata}/oxford_radar_1547131046353776.png"], "radar scan: {realdata}/oxford_radar_1547131046353776.png"),
+])
+def test_piped_results_are_whole_lines_without_ansi(args, first_line, tmp_path, request):
+    realdata = request.getfixturevalue("realdata") if any("{realdata}" in a for a in args) else None
+    proc = _radcal([a.format(realdata=realdata) for a in args], tmp_path)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr == "" and not ANSI.search(proc.stdout)
+    lines = proc.stdout.splitlines()
+    assert lines[0] == first_line.format(realdata=realdata)  # longer than the 40 columns, and whole
+    assert all(not line.endswith(" ") for line in lines)

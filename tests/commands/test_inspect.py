@@ -135,3 +135,38 @@ def test_dataset_errors_from_cli(tmp_path, rng, capsys):
     assert code == 2 and "no dataset.yaml here" in err
     code, _, err = _run(capsys, tmp_path / "ds" / "missing")
     assert code == 2 and "no such file or folder" in err
+
+
+def test_inspect_radiate_says_the_sweep_is_not_recorded(realdata, capsys):
+    code, out, err = _run(capsys, realdata / "radiate_navtech_polar_000001.png", "--layout", "RADIATE")  # any case
+    assert code == 0, err
+    assert "  sweep        not recorded (radiate layout: no per-azimuth timestamps)" in out.splitlines()
+    assert "0.0000 s" not in out
+
+
+@pytest.mark.parametrize("name, command", [
+    ("capture.pcap", "radcal import-dataset ouster {path} -o DATASET"),
+    ("capture.osf", "radcal import-dataset ouster {path} -o DATASET"),
+    ("drive.bag", "radcal import-bag {path} --list"),
+    ("drive.mcap", "radcal import-bag {path} --list"),
+])
+def test_inspect_points_a_capture_or_bag_to_its_importer(tmp_path, capsys, name, command):
+    path = tmp_path / name
+    path.write_bytes(b"\0" * 64)
+    code, out, err = _run(capsys, path)
+    assert code == 2 and out == ""
+    assert err.count("\n") == 1 and err.startswith(f"radcal: error: {path}: cannot inspect ")
+    assert f"`{command.format(path=path)}`" in err
+
+
+def test_inspect_json_is_one_object_of_the_summary(tmp_path, rng, capsys):
+    import json
+
+    root = _dataset(tmp_path, rng)
+    code, out, err = _run(capsys, root, "--json")
+    assert code == 0, err
+    doc = json.loads(out)
+    assert doc["kind"] == "dataset" and doc["plot"] is None
+    scenes = {s["name"]: s for s in doc["summary"]["scenes"]}
+    assert scenes["scene_00"]["num_radar"] == 3 and scenes["scene_00"]["radar_span_us"] == [1000000, 1500000]
+    assert scenes["scene_01"]["imu_samples"] is None
