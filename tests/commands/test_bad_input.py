@@ -242,7 +242,7 @@ def test_a_stop_whose_frames_do_not_register_is_dropped_with_a_warning(tmp_path,
     cfg = tmp_path / "run.yaml"
     cfg.write_text("stops:\n  verify_with_lidar: false\n")  # random sweeps never look still
     assert main(["run", str(root), "--out", str(tmp_path / "run"), "--to", "map", "--config", str(cfg)]) == 0
-    out = " ".join(capsys.readouterr().out.split())
+    out = " ".join("".join(capsys.readouterr()).split())  # results on stdout, the warning on stderr (issue 20)
     assert "warning: scene_00 stop 1: dropped, it does not register to any earlier stop (best fitness" in out
     assert "map: scene_00 1 registered" in out
 

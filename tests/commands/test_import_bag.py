@@ -78,7 +78,8 @@ def test_import_dataset_radiate_from_real_data(realdata: Path, tmp_path: Path, c
     assert "scene_00: 1 radar, 1 lidar" in capsys.readouterr().out
     assert open_dataset(tmp_path / "ds").config.initial_guess.xyz_m[1] == pytest.approx(-0.6003)
     assert main(["import-dataset", "nuscenes", str(seq), "--out", str(tmp_path / "x")]) == 2
-    assert "unknown dataset kind 'nuscenes'" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Invalid value for 'KIND': 'nuscenes' is not one of 'boreas', 'oxford', 'radiate', 'ouster'" in err
 
 
 @pytest.mark.skipif(importlib.util.find_spec("ouster") is None, reason="ouster-sdk is not installed (pip install 'radcal[ouster]')")

@@ -78,5 +78,5 @@ def test_fewer_targets_found_than_declared_is_a_warning_naming_the_scene(quick_d
     out = subprocess.run([sys.executable, "-m", "radcal.cli", "run", str(dataset), "--out", str(tmp_path / "run"),
                           "--to", "targets"], env=_env(), capture_output=True, text=True)
     assert out.returncode == 0, out.stderr
-    found = re.findall(r"warning: (scene_0[01]): found (\d) of 4 targets \(\d+ candidates passed the shape gates\)", out.stdout)
+    found = re.findall(r"warning: (scene_0[01]): found (\d) of 4 targets \(\d+ candidates passed the shape gates\)", out.stderr)
     assert [s for s, _ in found] == ["scene_00", "scene_01"] and all(int(n) <= 3 for _, n in found)

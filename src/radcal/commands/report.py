@@ -8,7 +8,6 @@ import typer
 
 from radcal.commands.help import examples
 
-
 EXAMPLES = examples(
     "radcal report runs/cal                        # runs/cal/report.html",
     "radcal report runs/quick -o quick.html --config rep --force",
