@@ -24,3 +24,15 @@ def test_simulate_problem_and_bad_override(tmp_path, capsys):
     assert main(["simulate", str(tmp_path / "x"), "--preset", "quick", "--set", "radar.beam=2"]) == 2
     assert "unknown key 'radar.beam'" in capsys.readouterr().err
     assert main(["simulate", str(tmp_path / "x"), "--set", "nonsense"]) == 2
+
+
+def test_simulate_without_a_preset_is_the_quick_one(tmp_path, capsys, monkeypatch):
+    import radcal.sim
+
+    asked = []
+    monkeypatch.setattr(radcal.sim, "simulate_problem", lambda out, preset, seed, **kw: asked.append(preset) or
+                        type("R", (), {"num_observations": 0, "sample_energy": None})())
+    assert main(["simulate", str(tmp_path / "p"), "--problem"]) == 0
+    assert asked == ["quick"] and "(quick, seed 0," in capsys.readouterr().out
+    assert main(["simulate", str(tmp_path / "q"), "--problem", "--preset", "PAPER"]) == 0
+    assert asked == ["quick", "paper"]
