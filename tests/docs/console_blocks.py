@@ -5,7 +5,7 @@ A block is checked against a fresh run unless the line before its fence says why
 `<!-- docs-test: skip REASON -->` (needs what the test does not have: a ROS bag, a public dataset,
 a tool that is not radcal), `<!-- docs-test: slow -->` (checked only by the slow test, e.g. the
 paper preset), or `<!-- docs-test: excerpt FILE -->` (lines quoted from a block of FILE, checked to
-be in it). In quoted output, `...` stands for any number of lines. Lines that start with
+be in it). In quoted output, `...` stands for any number of lines of the stream quoted just before it. Lines that start with
 `radcal: warning:` or `radcal: error:` are stderr's; the rest stdout's, each in order.
 """
 
@@ -26,6 +26,7 @@ MASKS: list[tuple[re.Pattern[str], str]] = [
     (re.compile(r"\b\d+(\.\d+)? s\b"), "T s"),
     (re.compile(r"(?<=\s)\d+\.\d(?=\s+(yes|NO)\s*$)"), "T"),
     (re.compile(r"(?<![\w.])/\S*?(?=runs/)"), "/.../"),
+    (re.compile(r"─+"), "─"),  # a table's rule is as wide as its columns, which the timing column sets
 ]
 
 
@@ -58,6 +59,7 @@ def parse_block(body: str) -> tuple[list[Command], list[str]]:
     commands: list[Command] = []
     loose: list[str] = []
     lines = body.splitlines()
+    last: list[str] | None = None
     i = 0
     while i < len(lines):
         line = lines[i]
@@ -67,9 +69,14 @@ def parse_block(body: str) -> tuple[list[Command], list[str]]:
                 i += 1
                 text = text[:-1].rstrip() + " " + lines[i].strip()
             commands.append(Command(text))
+            last = None
         elif commands:
-            target = commands[-1].stderr if line.startswith(STDERR_PREFIXES) else commands[-1].stdout
+            if line.strip() == "...":  # elides lines of the stream quoted just before it
+                target = last if last is not None else commands[-1].stdout
+            else:
+                target = commands[-1].stderr if line.startswith(STDERR_PREFIXES) else commands[-1].stdout
             target.append(line)
+            last = target
         elif line.strip():
             loose.append(line)
         i += 1

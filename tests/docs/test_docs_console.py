@@ -124,6 +124,9 @@ def test_the_checker_masks_timings_and_catches_a_changed_figure() -> None:
     changed = ["  radar: 16 observations of 15 target sightings, 4883 samples  [0.3 s]", fresh[1]]
     assert "16 observations" not in (mismatch(command.stdout, changed) or "") and mismatch(command.stdout, changed)
     assert mismatch(["a", "...", "d"], ["a", "b", "c", "d"]) is None
+    (elided,), _ = parse_block("$ radcal run x\nradcal: warning: one\n...\nradcal: warning: three\n  stops: 3\n")
+    assert elided.stderr == ["radcal: warning: one", "...", "radcal: warning: three"] and elided.stdout == ["  stops: 3"]
+    assert normalise(" ─────── ") == normalise("─────────")
     assert mismatch(["a", "d"], ["a", "b", "d"]) is not None
     assert normalise(" rep  -1.409  5.166   5.9    yes ") == "rep -1.409 5.166 T yes"
     assert normalise("report: /work/main/runs/demo/report.html") == "report: /.../runs/demo/report.html"
