@@ -17,7 +17,7 @@ from radcal.commands.choices import ConfigSection
 from radcal.commands.help import examples
 
 EXAMPLES = examples(
-    "radcal config > run.yaml                     # every key with its default; edit, then radcal run --config run.yaml",
+    "radcal config > run.yaml                     # every key and its default, to edit",
     "radcal config --section calib",
     "radcal config --effective my.yaml            # what a run with my.yaml uses",
 )
