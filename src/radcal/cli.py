@@ -7,23 +7,48 @@ shows progress with rich, and prints a short summary.
 from __future__ import annotations
 
 import logging
+import os
 import sys
 
 import typer
-from rich.console import Console
+from rich.console import Console, ConsoleDimensions
 
 from radcal import __version__
+from radcal.commands.help import RadcalApp
 from radcal.errors import RadcalError
 
-app = typer.Typer(
+app = RadcalApp(
     name="radcal",
     help="Calibrate a spinning radar (Navtech polar scans) to a 3D lidar from corner reflectors.",
+    epilog="Start with `radcal demo`; `radcal COMMAND --help` shows each command's examples. "
+    "Tab completion: `radcal --install-completion` (bash, zsh, fish, PowerShell).",
     no_args_is_help=True,
-    add_completion=False,
+    add_completion=True,
     pretty_exceptions_enable=False,
 )
-console = Console(stderr=False)
-err_console = Console(stderr=True)
+
+
+class _UnboundedWhenPiped(Console):
+    """A piped stream has no width: rich's 80 (or $COLUMNS) columns would squeeze tables into '0…'."""
+
+    @property
+    def size(self) -> ConsoleDimensions:
+        size: ConsoleDimensions = Console.size.fget(self)  # type: ignore[attr-defined]
+        return size if self.is_terminal else ConsoleDimensions(10_000, size.height)
+
+    @size.setter
+    def size(self, new_size: tuple[int, int]) -> None:
+        Console.size.fset(self, new_size)  # type: ignore[attr-defined]
+
+
+# Results go to stdout, progress and warnings to stderr. soft_wrap: a line is never broken to fit
+# the width when piped; rich itself drops colour and spinners when the stream is not a terminal.
+console = _UnboundedWhenPiped(stderr=False, soft_wrap=True)
+err_console = _UnboundedWhenPiped(stderr=True, soft_wrap=True)
+if not sys.stdout.isatty() and not os.environ.get("TERMINAL_WIDTH"):
+    import typer.rich_utils
+
+    typer.rich_utils.MAX_WIDTH = 100  # piped help: 80 columns would cut the longest option names
 
 EXIT_USER_ERROR = 2
 
@@ -37,7 +62,8 @@ def _version_callback(value: bool) -> None:
 @app.callback()
 def _main(
     verbose: bool = typer.Option(False, "--verbose", "-v", help="Log debug messages."),
-    version: bool | None = typer.Option(None, "--version", callback=_version_callback, is_eager=True),
+    version: bool | None = typer.Option(None, "--version", callback=_version_callback, is_eager=True,
+                                         help="Print radcal's version and exit."),
 ) -> None:
     logging.basicConfig(
         level=logging.DEBUG if verbose else logging.WARNING,
