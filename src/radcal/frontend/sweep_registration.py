@@ -18,7 +18,7 @@ from radcal.config import MapConfig
 from radcal.errors import MissingDependencyError
 from radcal.types import PairRegistration
 
-log = logging.getLogger(__name__)
+log = logging.getLogger("radcal.frontend.registration")  # why: the CLI prints the logger name; keep it as before the split
 
 FloatArray = NDArray[np.float64]
 
