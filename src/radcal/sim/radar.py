@@ -25,6 +25,7 @@ saturating at 127.5 dB. The real Oxford scans take exactly these values (0, 6, 9
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import cast
 
@@ -34,24 +35,13 @@ from numpy.typing import NDArray
 from radcal.antenna import pattern_gain
 from radcal.geometry import invert_transform, wrap_angle
 from radcal.sim.presets import RadarModelSpec
+from radcal.sim.radar_clutter import DistributedReturns
+from radcal.sim.radar_signal import navtech_decode_db, navtech_encode, range_psf  # noqa: F401  (public here before the split)
 from radcal.sim.scene import Scene
 from radcal.sim.targets import SPEED_OF_LIGHT_M_S, reflector_rcs_m2
 from radcal.types import RadarScan
 
 FloatArray = NDArray[np.float64]
-
-
-# --- antenna patterns (pluggable) ---------------------------------------------------------------
-
-
-def range_psf(x_native: NDArray[np.floating], window: str = "hann") -> FloatArray:
-    """Amplitude (1 at 0) of the range response at x native resolution cells (c / 2B) off the peak."""
-    x = np.asarray(x_native, dtype=float)
-    if window == "rect":
-        return np.sinc(x)
-    near_one = np.abs(np.abs(x) - 1.0) < 1e-6
-    denom = np.where(near_one, 1.0, 1.0 - x**2)
-    return np.where(near_one, 0.5, np.sinc(x) / denom)
 
 
 # --- the simulator -------------------------------------------------------------------------------
@@ -66,7 +56,7 @@ class PointReturns:
     amplitude: NDArray[np.complex128]
 
 
-class RadarSimulator:
+class RadarSimulator(DistributedReturns):
     """Simulates scans of one scene. T_lidar_radar is the true mount (inverse of T_radar_lidar)."""
 
     def __init__(
@@ -196,10 +186,8 @@ class RadarSimulator:
 
     def point_returns(self, T_rows: FloatArray, *, targets: bool = True) -> PointReturns:
         """Every coherent return of one scan (rows posed by T_rows)."""
-        spec = self.spec
         out_rows, out_range, out_amp = [], [], []
         min_power = self._min_power
-        lam = self.wavelength_m
 
         def emit(rows, range_m, power, phase):
             keep = power > min_power
@@ -209,54 +197,67 @@ class RadarSimulator:
 
         c = self.clutter
         if c is not None and len(c.xyz):
-            T_mid = invert_transform(T_rows[self.spec.num_azimuths // 2])
-            p_mid = c.xyz @ T_mid[:3, :3].T + T_mid[:3, 3]
-            r_mid = np.linalg.norm(p_mid, axis=1)
-            el_mid = np.arcsin(np.clip(p_mid[:, 2] / np.maximum(r_mid, 1e-9), -1, 1))
-            peak = self.k_counts * c.rcs_m2 * pattern_gain(spec.elevation_pattern, el_mid) ** 2 / np.maximum(r_mid - 0.5, 0.5) ** 4
-            rows, j = self._candidate_pairs(c.xyz, T_rows, peak * 1.5)
-            leg = self._legs(T_rows, rows, c.xyz[j])
-            facing = np.einsum("ni,ni->n", c.normal[j], leg["to_radar"])
-            omni = np.all(c.normal[j] == 0.0, axis=1)
-            rcs = c.rcs_m2[j] * np.where(omni, 1.0, np.clip(facing, 0.0, None) ** 2)
-            g2 = self.azimuth_two_way(leg["daz"]) * pattern_gain(spec.elevation_pattern, leg["el"]) ** 2
-            power = self.k_counts * rcs * g2 / np.maximum(leg["range"], 0.5) ** 4
-            if self._occlusion is not None:
-                power = power * self.occlusion_factor(T_rows, c.xyz)[j]
-            emit(rows, leg["range"], power, 4.0 * np.pi * leg["range"] / lam + c.phase_rad[j])
-
+            emit(*self._clutter_returns(T_rows))
         if targets and len(self.scene.T_scene_target) and self.held_out_physics:
             from radcal.sim.target_returns import target_returns
 
             for rows, range_m, power, phase in target_returns(self, T_rows):
                 emit(rows, range_m, power, phase)
         elif targets and len(self.scene.T_scene_target):
-            T_t = self.scene.T_scene_target
-            centres = T_t[:, :3, 3]
-            rows, k = self._candidate_pairs(centres, T_rows)
-            paths = [(centres, centres, 0)]
-            if spec.multipath:
-                image = centres * np.array([1.0, 1.0, -1.0])  # mirror in the ground z = 0
-                paths += [(centres, image, 1), (image, centres, 1), (image, image, 2)]
-            for out_pt, back_pt, bounces in paths:
-                l1 = self._legs(T_rows, rows, out_pt[k])
-                l2 = l1 if back_pt is out_pt else self._legs(T_rows, rows, back_pt[k])
-                # Aspect of the reflector: the direction it is lit from (the real radar, or its image).
-                view = np.einsum("nji,nj->ni", T_t[k, :3, :3], l1["to_radar"] * (np.array([1, 1, -1]) if out_pt is not centres else 1))
-                rcs = reflector_rcs_m2(view, self.scene.circumradius_m, spec.frequency_hz, spec.rcs_floor_db)
-                # both legs share the azimuth (the ground image lies under the target)
-                g_el = pattern_gain(spec.elevation_pattern, l1["el"]) * pattern_gain(spec.elevation_pattern, l2["el"])
-                g2 = self.azimuth_two_way(l1["daz"]) * g_el
-                power = self.k_counts * rcs * g2 / np.maximum(l1["range"] * l2["range"], 0.25) ** 2
-                power = power * spec.ground_reflection_coeff ** (2 * bounces)
-                path_m = l1["range"] + l2["range"]
-                emit(rows, path_m / 2.0, power, 2.0 * np.pi * path_m / lam + np.pi * bounces)
+            for rows, range_m, power, phase in self._home_target_returns(T_rows):
+                emit(rows, range_m, power, phase)
 
         return PointReturns(
             np.concatenate(out_rows) if out_rows else np.zeros(0, np.int64),
             np.concatenate(out_range) if out_range else np.zeros(0),
             np.concatenate(out_amp) if out_amp else np.zeros(0, np.complex128),
         )
+
+    def _clutter_returns(self, T_rows: FloatArray) -> tuple[NDArray[np.int64], FloatArray, FloatArray, FloatArray]:
+        """(rows, range_m, power, phase) of the point clutter (self.clutter, not empty)."""
+        spec = self.spec
+        c = self.clutter
+        assert c is not None
+        T_mid = invert_transform(T_rows[self.spec.num_azimuths // 2])
+        p_mid = c.xyz @ T_mid[:3, :3].T + T_mid[:3, 3]
+        r_mid = np.linalg.norm(p_mid, axis=1)
+        el_mid = np.arcsin(np.clip(p_mid[:, 2] / np.maximum(r_mid, 1e-9), -1, 1))
+        peak = self.k_counts * c.rcs_m2 * pattern_gain(spec.elevation_pattern, el_mid) ** 2 / np.maximum(r_mid - 0.5, 0.5) ** 4
+        rows, j = self._candidate_pairs(c.xyz, T_rows, peak * 1.5)
+        leg = self._legs(T_rows, rows, c.xyz[j])
+        facing = np.einsum("ni,ni->n", c.normal[j], leg["to_radar"])
+        omni = np.all(c.normal[j] == 0.0, axis=1)
+        rcs = c.rcs_m2[j] * np.where(omni, 1.0, np.clip(facing, 0.0, None) ** 2)
+        g2 = self.azimuth_two_way(leg["daz"]) * pattern_gain(spec.elevation_pattern, leg["el"]) ** 2
+        power = self.k_counts * rcs * g2 / np.maximum(leg["range"], 0.5) ** 4
+        if self._occlusion is not None:
+            power = power * self.occlusion_factor(T_rows, c.xyz)[j]
+        return rows, leg["range"], power, 4.0 * np.pi * leg["range"] / self.wavelength_m + c.phase_rad[j]
+
+    def _home_target_returns(self, T_rows: FloatArray) -> Iterator[tuple[NDArray[np.int64], FloatArray, FloatArray, FloatArray]]:
+        """(rows, range_m, power, phase) of the reflectors by the home model, one per path (direct, ground bounces)."""
+        spec = self.spec
+        lam = self.wavelength_m
+        T_t = self.scene.T_scene_target
+        centres = T_t[:, :3, 3]
+        rows, k = self._candidate_pairs(centres, T_rows)
+        paths = [(centres, centres, 0)]
+        if spec.multipath:
+            image = centres * np.array([1.0, 1.0, -1.0])  # mirror in the ground z = 0
+            paths += [(centres, image, 1), (image, centres, 1), (image, image, 2)]
+        for out_pt, back_pt, bounces in paths:
+            l1 = self._legs(T_rows, rows, out_pt[k])
+            l2 = l1 if back_pt is out_pt else self._legs(T_rows, rows, back_pt[k])
+            # Aspect of the reflector: the direction it is lit from (the real radar, or its image).
+            view = np.einsum("nji,nj->ni", T_t[k, :3, :3], l1["to_radar"] * (np.array([1, 1, -1]) if out_pt is not centres else 1))
+            rcs = reflector_rcs_m2(view, self.scene.circumradius_m, spec.frequency_hz, spec.rcs_floor_db)
+            # both legs share the azimuth (the ground image lies under the target)
+            g_el = pattern_gain(spec.elevation_pattern, l1["el"]) * pattern_gain(spec.elevation_pattern, l2["el"])
+            g2 = self.azimuth_two_way(l1["daz"]) * g_el
+            power = self.k_counts * rcs * g2 / np.maximum(l1["range"] * l2["range"], 0.25) ** 2
+            power = power * spec.ground_reflection_coeff ** (2 * bounces)
+            path_m = l1["range"] + l2["range"]
+            yield rows, path_m / 2.0, power, 2.0 * np.pi * path_m / lam + np.pi * bounces
 
     def occlusion_factor(self, T_rows: FloatArray, xyz: FloatArray) -> FloatArray:
         """(N,) power factor of points seen from the mid-scan radar: 1, or the occlusion loss."""
@@ -309,97 +310,6 @@ class RadarSimulator:
         i = np.minimum(np.rint(np.abs(x_native) * self._PSF_STEPS).astype(np.int64), len(self._psf_table) - 1)
         return self._psf_table[i]
 
-    # distributed returns ---------------------------------------------------------------------------
-
-    def _make_noise_kernel(self) -> FloatArray:
-        scale = self.spec.range_resolution_m / self.native_res_m
-        # The main lobe (+-2 native cells) is what correlates the noise; its sidelobes add nothing visible.
-        k = np.arange(-int(np.ceil(2.0 / scale)), int(np.ceil(2.0 / scale)) + 1)
-        h = range_psf(k * scale, self.spec.window)
-        return h / np.sqrt(np.sum(h**2))
-
-    def mean_clutter_power(self, T_rows: FloatArray) -> FloatArray:
-        """(A, B) expected power of noise, leakage and ground clutter, in counts."""
-        return self.spec.noise_mean_counts + self.static_clutter_power(T_rows)
-
-    def static_clutter_power(self, T_rows: FloatArray) -> FloatArray:
-        """(A, B) expected power of leakage and ground clutter (cached per pose set)."""
-        key = np.ascontiguousarray(T_rows).tobytes()
-        if self._mean_cache is not None and self._mean_cache[0] == key:
-            return self._mean_cache[1]
-        mean = self._mean_clutter_power(T_rows) - self.spec.noise_mean_counts
-        self._mean_cache = (key, mean)
-        return mean
-
-    def static_clutter_field(self, T_rows: FloatArray) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
-        """The complex field of leakage and ground clutter: its speckle depends on where the radar
-        is, not on when, so scans from one stop share it (a static radar sees static clutter)."""
-        import zlib
-
-        key = np.ascontiguousarray(T_rows).tobytes()
-        if self._static_field_cache is not None and self._static_field_cache[0] == key:
-            return self._static_field_cache[1]
-        rng = np.random.default_rng([self.static_seed, zlib.crc32(key)])
-        field = self.distributed_field(self.static_clutter_power(T_rows), rng)
-        self._static_field_cache = (key, field)
-        return field
-
-    def _elevation_two_way_lookup(self, el_rad: FloatArray) -> FloatArray:
-        """Two-way elevation gain by table (0.005 deg steps), for the big ground-clutter maps."""
-        if not hasattr(self, "_el_table"):
-            self._el_table = pattern_gain(self.spec.elevation_pattern, np.radians(np.arange(-18000, 18001) * 0.005)) ** 2
-        i = np.rint(np.degrees(el_rad) / 0.005).astype(np.int64) + 18000
-        return self._el_table[np.clip(i, 0, 36000)]
-
-    def _mean_clutter_power(self, T_rows: FloatArray) -> FloatArray:
-        spec = self.spec
-        r = self.range_m[None, :]
-        leak = spec.near_field_counts / (1.0 + (self.range_m / spec.near_field_range_m) ** 8)
-        mean = spec.noise_mean_counts + np.broadcast_to(leak, (spec.num_azimuths, spec.num_bins))
-        # Ground: the point of the ground at slant range r under each row's boresight; its
-        # elevation in the radar frame is the z row of R^T applied to the unit direction.
-        R = T_rows[:, :3, :3]
-        h = T_rows[:, 2, 3][:, None]
-        bs_x = R[:, 0, 0] * np.cos(self.row_azimuth) + R[:, 0, 1] * np.sin(self.row_azimuth)
-        bs_y = R[:, 1, 0] * np.cos(self.row_azimuth) + R[:, 1, 1] * np.sin(self.row_azimuth)
-        phi = np.arctan2(bs_y, bs_x)
-        on_ground = r > h + 0.05
-        rho = np.sqrt(np.clip(r**2 - h**2, 0.0, None))
-        dz = ((R[:, 0, 2] * np.cos(phi) + R[:, 1, 2] * np.sin(phi))[:, None] * rho - R[:, 2, 2][:, None] * h) / r
-        el = np.arcsin(np.clip(dz, -1.0, 1.0))
-        grazing_sin = np.clip(h / r, 0.0, 1.0)
-        sigma0 = 10.0 ** (spec.ground_gamma_db / 10.0) * grazing_sin
-        area = r * self._az_integral_rad * self._range_integral_m
-        ground = self.k_counts * sigma0 * area * self._elevation_two_way_lookup(el) / r**4
-        return mean + np.where(on_ground, ground, 0.0)
-
-    def distributed_field(
-        self, mean_power: float | NDArray[np.floating], rng: np.random.Generator
-    ) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
-        """Real and imaginary parts (A, B) of a complex Gaussian field with the given mean power.
-
-        White noise is filtered by the range window (as a real receiver's noise passes the same
-        FFT window) and by an AR(1) from row to row; float32 keeps it cheap.
-        """
-        from scipy.ndimage import convolve1d
-
-        mean_power = np.asarray(mean_power, dtype=np.float32)
-        A, B = self.spec.num_azimuths, self.spec.num_bins
-        w = rng.standard_normal((A, 2, B), dtype=np.float32)
-        w = convolve1d(w, self._noise_kernel.astype(np.float32), axis=2, mode="wrap")
-        a = self.spec.noise_azimuth_correlation
-        if a > 0:
-            # AR(1) along the turn, y_n = x_n + a y_(n-1), by the doubling scan (y += a^k y shifted
-            # by k, k = 1, 2, 4, 8): exact for the first 16 terms, a^16 is negligible; whole-array
-            # steps are far cheaper than a loop over rows or a strided filter.
-            k = 1
-            while k < 16:
-                w[k:] += np.float32(a**k) * w[:-k]
-                k *= 2
-            w *= np.float32(np.sqrt(1.0 - a * a))
-        scale = np.sqrt(np.float32(0.5) * mean_power)
-        return w[:, 0] * scale, w[:, 1] * scale
-
     # a whole scan ---------------------------------------------------------------------------------
 
     def power_counts(self, T_rows: FloatArray, rng: np.random.Generator, *, targets: bool = True) -> NDArray[np.float32]:
@@ -446,21 +356,3 @@ class RadarSimulator:
             times_us, self.encoder, power, range_resolution_m=spec.range_resolution_m,
             encoder_size=spec.encoder_size, azimuth_direction="cw",
         )  # fmt: skip
-
-
-_ENCODE_LUT = np.clip(np.rint(20.0 * np.log10(np.maximum(np.arange(65536), 1.0))), 0, 255).astype(np.float32)
-
-
-def navtech_encode(power_counts: NDArray[np.floating]) -> NDArray[np.float32]:
-    """uint8-valued power: round(20 log10(round(P))) clipped to 0..255 (half-dB steps of power)."""
-    n = np.rint(np.asarray(power_counts))
-    big = n >= 65535  # 96 dB and up: the table ends there, compute those few directly
-    v = _ENCODE_LUT[np.clip(n, 0, 65535).astype(np.int64)]
-    if np.any(big):
-        v[big] = np.clip(np.rint(20.0 * np.log10(n[big])), 0, 255)
-    return v
-
-
-def navtech_decode_db(value: FloatArray) -> FloatArray:
-    """Power in dB (of counts) of a Navtech uint8 value."""
-    return np.asarray(value, dtype=float) / 2.0
