@@ -313,31 +313,18 @@ def plot_overlay(ax: Axes, view: str, radar_xyz: ArrayLike | None, *, lidar_xyz:
     """
     if view not in ("bev", "side"):
         raise ValueError(f"view must be 'bev' or 'side', not {view!r}")
-
-    def project(p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        if view == "bev":
-            return p[:, 0], p[:, 1]
-        return np.hypot(p[:, 0], p[:, 1]), p[:, 2]
-
     if radar_xyz is None or len(np.asarray(radar_xyz)) == 0:
         return not_available(ax, title or "Radar over lidar", "no radar returns in this run")
     if lidar_xyz is not None and len(np.asarray(lidar_xyz)):
         pts = np.asarray(lidar_xyz, dtype=float)
         if len(pts) > max_lidar_points:  # a random subset draws the same picture at a fraction of the cost
             pts = pts[np.random.default_rng(seed).choice(len(pts), max_lidar_points, replace=False)]
-        u, v = project(pts)
+        u, v = _overlay_project(pts, view)
         ax.scatter(u, v, s=0.3, c="#b0b0b0", alpha=0.5, linewidths=0, rasterized=True, label="lidar")
     if target_centres is not None and len(np.asarray(target_centres)):
-        c = np.asarray(target_centres, dtype=float)
-        u, v = project(c)
-        if view == "bev":  # equal axes: the sphere's outline at its true size
-            for ui, vi in zip(u, v):
-                ax.add_patch(plt.Circle((ui, vi), circumradius_m, fill=False, color="k", lw=0.9))
-        else:  # unequal axes: the sphere's vertical extent, which is what the beam must reach
-            ax.vlines(u, v - circumradius_m, v + circumradius_m, color="k", lw=1.0)
-        ax.scatter(u, v, s=10, c="k", marker="+", label="lidar target centres")
+        _draw_overlay_targets(ax, view, np.asarray(target_centres, dtype=float), circumradius_m)
     r = np.asarray(radar_xyz, dtype=float)
-    u, v = project(r)
+    u, v = _overlay_project(r, view)
     energy = None if radar_energy is None else np.asarray(radar_energy, dtype=float)
     order = np.argsort(energy) if energy is not None else slice(None)
     sc = ax.scatter(u[order], v[order], s=3, c=None if energy is None else energy[order],
@@ -346,9 +333,34 @@ def plot_overlay(ax: Axes, view: str, radar_xyz: ArrayLike | None, *, lidar_xyz:
     if energy is not None:
         ax.figure.colorbar(sc, ax=ax, fraction=0.04, pad=0.01, label="radar energy")
     if radar_centres is not None and len(np.asarray(radar_centres)):
-        uc, vc = project(np.asarray(radar_centres, dtype=float))
+        uc, vc = _overlay_project(np.asarray(radar_centres, dtype=float), view)
         ax.scatter(uc, vc, s=14, facecolors="none", edgecolors="#d62728", linewidths=1.0,
                    label="radar target centres")
+    _overlay_axes(ax, view, target_centres, v, circumradius_m)
+    ax.set_title(title, fontsize=10)
+    ax.legend(fontsize=7, loc="upper right", markerscale=3)
+    return ax
+
+
+def _overlay_project(p: np.ndarray, view: str) -> tuple[np.ndarray, np.ndarray]:
+    """Plot coordinates of points: (x, y) for "bev", (horizontal distance, z) for "side"."""
+    if view == "bev":
+        return p[:, 0], p[:, 1]
+    return np.hypot(p[:, 0], p[:, 1]), p[:, 2]
+
+
+def _draw_overlay_targets(ax: Axes, view: str, centres: np.ndarray, circumradius_m: float) -> None:
+    u, v = _overlay_project(centres, view)
+    if view == "bev":  # equal axes: the sphere's outline at its true size
+        for ui, vi in zip(u, v):
+            ax.add_patch(plt.Circle((ui, vi), circumradius_m, fill=False, color="k", lw=0.9))
+    else:  # unequal axes: the sphere's vertical extent, which is what the beam must reach
+        ax.vlines(u, v - circumradius_m, v + circumradius_m, color="k", lw=1.0)
+    ax.scatter(u, v, s=10, c="k", marker="+", label="lidar target centres")
+
+
+def _overlay_axes(ax: Axes, view: str, target_centres: ArrayLike | None, radar_v: np.ndarray, circumradius_m: float) -> None:
+    """Labels and limits; the side view's height range spans the targets and the radar returns."""
     if view == "bev":
         ax.set_aspect("equal", adjustable="box")
         ax.set_xlabel("x (m)")
@@ -358,12 +370,9 @@ def plot_overlay(ax: Axes, view: str, radar_xyz: ArrayLike | None, *, lidar_xyz:
         ax.set_ylabel("z (m)")
         if target_centres is not None and len(np.asarray(target_centres)):
             zc = np.asarray(target_centres, dtype=float)[:, 2]
-            span = max(float(np.ptp(np.concatenate([zc, v]))), 4 * circumradius_m)
-            mid = 0.5 * (float(np.min(np.concatenate([zc, v]))) + float(np.max(np.concatenate([zc, v]))))
+            span = max(float(np.ptp(np.concatenate([zc, radar_v]))), 4 * circumradius_m)
+            mid = 0.5 * (float(np.min(np.concatenate([zc, radar_v]))) + float(np.max(np.concatenate([zc, radar_v]))))
             ax.set_ylim(mid - 0.65 * span, mid + 0.65 * span)
-    ax.set_title(title, fontsize=10)
-    ax.legend(fontsize=7, loc="upper right", markerscale=3)
-    return ax
 
 
 # --- figure helpers ---------------------------------------------------------------------------
