@@ -5,6 +5,9 @@ K observations, M samples). Frames and units follow docs/formats.md: metres, rad
 memory, integer microseconds for timestamps.
 """
 
+# why: about 400 lines of plain data definitions kept in one module on purpose: every layer (io
+# included, which may import only errors/config/geometry/types) finds all stage types in one place.
+
 from __future__ import annotations
 
 from dataclasses import dataclass, field
