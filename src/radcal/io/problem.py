@@ -236,7 +236,8 @@ def _to_int(text: str, column: str, line: int, path: Path) -> int:
 
 
 def _quaternion_matrix(q: np.ndarray, line: int, path: Path) -> np.ndarray:
-    norm = math.hypot(*q)  # a huge component gives a huge norm, not an overflow
+    with np.errstate(over="ignore"):  # a huge component gives an infinite norm: not unit, refused below
+        norm = float(np.linalg.norm(q))  # numpy's norm, not math.hypot: the same bits as before the check
     if abs(norm - 1.0) > _QUATERNION_TOL:
         raise ProblemError(
             f"line {line}: lidar quaternion (qx,qy,qz,qw) = {np.round(q, 6).tolist()} is not unit "
