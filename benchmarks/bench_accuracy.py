@@ -92,6 +92,25 @@ VARIANTS.update({  # the home physics under the other beams: the controls of the
     "beam_asymmetric": ("asymmetric tilted elevation beam (home physics)",
                         lambda c: {"radar": {"elevation_pattern": _BEAMS["asymmetric"]}}),
 })
+# Development variants of issue 17's energy model (fixed before any tuning on them, BENCHMARKS.md
+# "issue 17: energy under held-out physics"): the held-out physics with other parameters (concrete
+# and wet-soil grounds, wider gain spreads, other beam widths and tilts), run on seeds 100+ (--first-seed)
+_DEV_GROUND_CONCRETE = {"ground": {"kind": "two_ray", "permittivity": 5.5, "permittivity_imag": 0.6, "roughness_m": 0.002}}
+_DEV_GROUND_SOIL = {"ground": {"kind": "two_ray", "permittivity": 9.0, "permittivity_imag": 2.0, "roughness_m": 0.001}}
+DEV_VARIANTS: dict[str, tuple[str, Callable[[Any], dict]]] = {
+    "dev_po_concrete_sinc22": ("dev: PO + gains N(0, 3 dB) + two-ray concrete (eps 5.5-0.6j, 2 mm), sinc beam 2.2 deg",
+                               lambda c: {"radar": {**_PO, "target_gain_spread_db": 3.0, **_DEV_GROUND_CONCRETE,
+                                                    "elevation_pattern": {"kind": "sinc", "beamwidth_deg": 2.2, "floor_db": -28.0}}}),
+    "dev_po_soil_gauss15": ("dev: PO + gains N(0, 1.5 dB) + two-ray wet soil (eps 9-2j, 1 mm), Gaussian beam 1.5 deg",
+                            lambda c: {"radar": {**_PO, "target_gain_spread_db": 1.5, **_DEV_GROUND_SOIL,
+                                                 "elevation_pattern": {"kind": "gaussian_floor", "beamwidth_deg": 1.5, "floor_db": -32.0}}}),
+    "dev_po_cups_asym": ("dev: PO cups only + gains N(0, 2.5 dB), no ground, asymmetric beam tilted -0.4 deg (2.0 up, 1.4 down)",
+                         lambda c: {"radar": {**_PO, "rcs_bounces": [3], "target_gain_spread_db": 2.5,
+                                              "elevation_pattern": {"kind": "asymmetric", "beamwidth_deg": 1.7, "tilt_deg": -0.4,
+                                                                    "upper_beamwidth_deg": 2.0, "lower_beamwidth_deg": 1.4,
+                                                                    "floor_db": -30.0}}}),
+}  # fmt: skip
+VARIANTS.update(DEV_VARIANTS)
 VARIANTS.update(HELD_OUT_VARIANTS)
 HELD_OUT: frozenset[str] = frozenset(HELD_OUT_VARIANTS)
 """Variants nobody tunes on (issue 17): the summary marks them `held_out`."""
@@ -310,8 +329,9 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--preset", default="paper")
     ap.add_argument("--seeds", type=int, default=5)
-    ap.add_argument("--variants", default=",".join(v for v in VARIANTS if v not in HELD_OUT),
-                    help="comma-separated; 'held_out' stands for every held-out variant (default: the others)")
+    ap.add_argument("--first-seed", type=int, default=0, help="seeds first-seed .. first-seed + seeds - 1 (dev variants: 100)")
+    ap.add_argument("--variants", default=",".join(v for v in VARIANTS if v not in HELD_OUT and v not in DEV_VARIANTS),
+                    help="comma-separated; 'held_out' / 'dev' stand for every held-out / development variant (default: the others)")
     ap.add_argument("--methods", default=None, help="comma-separated (default: every one)")
     ap.add_argument("--mlp-variants", default=None,
                     help="run the MLP configurations (mlp, mlp+ray: the costly ones) only on these variants (default: all)")
@@ -320,7 +340,8 @@ def main() -> None:
     ap.add_argument("--set", dest="sets", action="append", default=[], help="calib.KEY=VALUE (YAML value)")
     ap.add_argument("--out", type=Path, default=None)
     args = ap.parse_args()
-    variants = [w for v in args.variants.split(",") if v for w in (sorted(HELD_OUT, key=list(VARIANTS).index) if v == "held_out" else [v])]
+    variants = [w for v in args.variants.split(",") if v for w in (sorted(HELD_OUT, key=list(VARIANTS).index) if v == "held_out"
+                                                          else list(DEV_VARIANTS) if v == "dev" else [v])]
     unknown = [v for v in variants if v not in VARIANTS]
     if unknown:
         ap.error(f"unknown variant(s) {', '.join(unknown)} (valid: {', '.join(VARIANTS)})")
@@ -332,7 +353,8 @@ def main() -> None:
         return [m for m in methods if v in mlp_variants or m not in ("mlp", "mlp+ray")]
 
     # the costliest tasks first, so that the pool's last task is a short one
-    tasks = [(args.preset, v, s, methods_of(v), args.sets, v in crb_variants) for v in variants for s in range(args.seeds)]
+    tasks = [(args.preset, v, s, methods_of(v), args.sets, v in crb_variants) for v in variants
+             for s in range(args.first_seed, args.first_seed + args.seeds)]
     tasks.sort(key=lambda t: -len(t[3]))
     t0 = time.perf_counter()
     rows: list[dict] = []
@@ -353,7 +375,7 @@ def main() -> None:
     machine = machine_info()
     machine.update(load_avg_end=round(os.getloadavg()[0], 1), jobs=args.jobs, torch_threads_per_job=1)
     report = {"benchmark": "accuracy", "preset": args.preset, "source": "radcal.sim.simulate_problem (direct problem)",
-              "seeds": args.seeds, "methods": methods,
+              "seeds": args.seeds, "first_seed": args.first_seed, "methods": methods,
               "mlp_variants": sorted(mlp_variants), "calib_overrides": args.sets, "machine": machine,
               "wall_s": round(time.perf_counter() - t0, 1), "summary": summary, "aims": aims(summary, rows), "runs": rows}  # fmt: skip
     text = json.dumps(report, indent=1)
