@@ -135,6 +135,8 @@ def torch_residuals(theta: torch.Tensor, layout: en.EnergyLayout, data: en.Energ
         prior.append(torch.relu(main[outer] - SIDELOBE_CAP_DB) / 0.1)
     if layout.rcs_order:
         prior.append(theta[sl["rcs"]] / cfg.rcs_prior_db)
+    if layout.rcs_elevation_size:
+        prior.append(theta[sl["rcs_el"]] / cfg.rcs_elevation_prior_db)
     prior.append((theta[sl["floor"]] + 45.0) / 15.0)  # a weak prior: floors are -30 to -60 dB two-way
     out["prior"] = torch.cat(prior)
     return out
@@ -145,12 +147,14 @@ def test_the_analytic_jacobian_matches_torch_autodiff():
     cfg = EnergyConfig()
     peaks = en.extract_peaks(problem, cfg)
     for gaussian in (False, True):
-        layout = en.EnergyLayout(peaks.num_groups, 57, 3, gaussian, -8.3, 0.3)
+        layout = en.EnergyLayout(peaks.num_groups, 57, 3, gaussian, -8.3, 0.3, rcs_elevation_order=2,
+                                 rcs_elevation_aspect_order=2)
         data = en.make_energy_data(problem, peaks, problem.T_radar_lidar_true)
         theta = np.zeros(layout.size)
         theta[:6] = en.theta_of(problem.T_radar_lidar_true) + 0.01
         theta = en.init_beam(theta, layout, data, cfg, 1.8)
         theta[layout.slices()["rcs"]] = np.random.default_rng(1).normal(0, 1, 6)
+        theta[layout.slices()["rcs_el"]] = np.random.default_rng(3).normal(0, 1, 6)
         w = en.Weights(0.02, 1e-3, 1.5, True, np.ones(problem.num_observations, dtype=bool))
         r_np, J_np = en.EnergyModel(layout, data, cfg)(theta, w)
 
@@ -171,12 +175,14 @@ def test_the_analytic_jacobian_matches_central_finite_differences():
     cfg = EnergyConfig()
     peaks = en.extract_peaks(problem, cfg)
     for gaussian in (False, True):
-        layout = en.EnergyLayout(peaks.num_groups, 57, 3, gaussian, -8.3, 0.3)
+        layout = en.EnergyLayout(peaks.num_groups, 57, 3, gaussian, -8.3, 0.3, rcs_elevation_order=1,
+                                 rcs_elevation_aspect_order=2)
         data = en.make_energy_data(problem, peaks, problem.T_radar_lidar_true)
         theta = np.zeros(layout.size)
         theta[:6] = en.theta_of(problem.T_radar_lidar_true) - 0.005
         theta = en.init_beam(theta, layout, data, cfg, 1.8)
         theta[layout.slices()["rcs"]] = np.random.default_rng(2).normal(0, 1, 6)
+        theta[layout.slices()["rcs_el"]] = np.random.default_rng(4).normal(0, 1, 5)
         w = en.Weights(0.02, 1e-3, 1.5, True, None)
         model = en.EnergyModel(layout, data, cfg)
         r0, J = model(theta, w)

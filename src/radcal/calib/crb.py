@@ -96,6 +96,8 @@ def _nuisance_prior(P: int, n_pre: int, nuis_energy: np.ndarray, sl: dict[str, s
     pos = {i: n_pre + j for j, i in enumerate(np.flatnonzero(nuis_energy))}
     rcs = [pos[i] for i in range(sl["rcs"].start, sl["rcs"].stop)]
     prior[rcs, rcs] += 1.0 / cfg.rcs_prior_db**2
+    rcs_el = [pos[i] for i in range(sl["rcs_el"].start, sl["rcs_el"].stop)]
+    prior[rcs_el, rcs_el] += 1.0 / cfg.rcs_elevation_prior_db**2
     if beam == "learnt":
         knots = [pos[i] for i in range(sl["knots"].start, sl["knots"].stop)]
         model_np = en.EnergyModel(layout, data, cfg)
@@ -118,6 +120,7 @@ def _nuisance_mask(layout: en.EnergyLayout, use_energy: bool, beam: str) -> np.n
     if use_energy:
         nuis_energy[sl["amplitude"]] = True
         nuis_energy[sl["rcs"]] = True
+        nuis_energy[sl["rcs_el"]] = True
         if beam == "learnt":
             nuis_energy[sl["knots"]] = True
             nuis_energy[sl["floor"]] = True

@@ -136,7 +136,9 @@ def _layout(num_groups: int, cfg: EnergyConfig) -> EnergyLayout:
     span = cfg.beam_half_width_deg
     n_knots = int(round(2 * span / cfg.beam_knot_spacing_deg)) + 3
     return EnergyLayout(num_groups, n_knots, cfg.rcs_order, cfg.beam_shape == "gaussian",
-                        knot_x0_deg=-span - cfg.beam_knot_spacing_deg, knot_h_deg=cfg.beam_knot_spacing_deg)
+                        knot_x0_deg=-span - cfg.beam_knot_spacing_deg, knot_h_deg=cfg.beam_knot_spacing_deg,
+                        rcs_elevation_order=cfg.rcs_elevation_order,
+                        rcs_elevation_aspect_order=cfg.rcs_elevation_aspect_order)
 
 
 def _joint_passes(problem: CalibrationProblem, layout: EnergyLayout, data: EnergyData, cfg: EnergyConfig,

@@ -27,6 +27,7 @@ SIDELOBE_CAP_DB = -6.0  # two-way: a uniform aperture's first sidelobe is -26.5 
 SIDELOBE_CAP_HALFWIDTHS = 3.0  # where the cap holds, independent of beam_stiff_halfwidths (the ablation turns that off)
 # Knots start no lower: one far under the floor has no gradient and stays there (docs/method.md)
 KNOT_INIT_MIN_DB = FLOOR_INIT_DB + 5.0
+RCS_ELEVATION_UNIT_DEG = 10.0  # the view elevation's scale in the RCS polynomial (targets are seen within +-15 deg)
 
 
 @dataclass
@@ -40,6 +41,12 @@ class EnergyLayout:
     gaussian: bool
     knot_x0_deg: float
     knot_h_deg: float
+    rcs_elevation_order: int = 0  # polynomial order of the RCS in the view's elevation (0: none)
+    rcs_elevation_aspect_order: int = 0  # Fourier order in aspect of the RCS's slope in that elevation
+
+    @property
+    def rcs_elevation_size(self) -> int:
+        return self.rcs_elevation_order + 2 * self.rcs_elevation_aspect_order
 
     @property
     def sizes(self) -> dict[str, int]:
@@ -50,6 +57,7 @@ class EnergyLayout:
             "gauss": 2 if self.gaussian else 0,
             "floor": 1,
             "rcs": 2 * self.rcs_order,
+            "rcs_el": self.rcs_elevation_size,
         }
 
     def slices(self) -> dict[str, slice]:
@@ -93,6 +101,7 @@ class EnergyData:
     aspect_rad: torch.Tensor  # (K,)
     circumradius_m: float
     half_beam_deg: float
+    view_elevation: torch.Tensor | None = None  # (K,) the view's elevation in the target frame, in RCS_ELEVATION_UNIT_DEG
 
 
 @dataclass
@@ -120,7 +129,32 @@ def make_energy_data(problem: CalibrationProblem, peaks: PeakEnergies, T_for_asp
         aspect_rad=torch.as_tensor(aspect_azimuth(problem, T_for_aspect), dtype=f64),
         circumradius_m=float(problem.circumradius_m),
         half_beam_deg=float(problem.elevation_beamwidth_deg) / 2.0,
+        view_elevation=torch.as_tensor(view_elevation_deg(problem, T_for_aspect) / RCS_ELEVATION_UNIT_DEG, dtype=f64),
     )
+
+
+def view_elevation_deg(problem: CalibrationProblem, T_radar_lidar: np.ndarray) -> np.ndarray:
+    """(K,) elevation (deg) of the direction towards the radar in each target's frame, above the
+    plane normal to the axis aspect_azimuth turns about (for reflectors hung alike: the target's
+    horizon): a reflector's RCS changes with it too (the cups' lit area, the flashes)."""
+    o_lidar = -T_radar_lidar[:3, :3].T @ T_radar_lidar[:3, 3]
+    d = o_lidar[None] - problem.T_lidar_target[:, :3, 3]
+    v = np.einsum("kji,kj->ki", problem.T_lidar_target[:, :3, :3], d)
+    v /= np.linalg.norm(v, axis=1, keepdims=True)
+    axis = np.linalg.eigh(v.T @ v)[1][:, 0]  # as aspect_azimuth's
+    axis *= np.sign(axis[np.argmax(np.abs(axis))])  # a fixed sign: the learnt slope's meaning
+    return np.degrees(np.arcsin(np.clip(v @ axis, -1.0, 1.0)))
+
+
+def rcs_elevation_features(view_elevation: np.ndarray, aspect_rad: np.ndarray, order: int, aspect_order: int
+                           ) -> np.ndarray:
+    """(K, order + 2 aspect_order) the RCS's terms in the view's elevation u (scaled): u, u^2, ...,
+    then u cos(m aspect), u sin(m aspect): a slope in u alone is a shift of the learnt beam, one
+    that changes with the aspect (each cup's lit area) is not."""
+    u = view_elevation[:, None]
+    m = np.arange(1, aspect_order + 1)
+    return np.concatenate([u ** np.arange(1, order + 1), u * np.cos(aspect_rad[:, None] * m),
+                           u * np.sin(aspect_rad[:, None] * m)], 1)
 
 
 def bspline_basis_np(x: np.ndarray, x0: float, h: float, n: int) -> tuple[np.ndarray, np.ndarray]:
@@ -187,6 +221,10 @@ class EnergyModel:
             self.outer = outer_grid(self.grid, self.half_beam)
         m = np.arange(1, layout.rcs_order + 1)
         self.rcs_features = np.concatenate([np.cos(self.aspect[:, None] * m), np.sin(self.aspect[:, None] * m)], 1)
+        if layout.rcs_elevation_size:
+            assert data.view_elevation is not None
+            self.rcs_el_features = rcs_elevation_features(data.view_elevation.numpy(), self.aspect,
+                                                          layout.rcs_elevation_order, layout.rcs_elevation_aspect_order)
 
     def geometry(self, theta: np.ndarray) -> dict[str, np.ndarray]:
         """Every target centre's predicted "range" (K,) m, "az" (K,) rad, "el" (K,) deg, and their
@@ -276,6 +314,8 @@ class EnergyModel:
         s = theta[sl["amplitude"]][self.group[v]] - 10 * cfg.range_exponent * np.log10(rng) + G
         if L.rcs_order:
             s = s + self.rcs_features[v] @ theta[sl["rcs"]]
+        if L.rcs_elevation_size:
+            s = s + self.rcs_el_features[v] @ theta[sl["rcs_el"]]
         N = self.N[v]
         b = expit((s - N) * LN10_10)
         pred = np.logaddexp(s * LN10_10, N * LN10_10) / LN10_10
@@ -287,6 +327,8 @@ class EnergyModel:
         ds[:, sl["floor"]] = dG_dbeam[:, -1:]
         if L.rcs_order:
             ds[:, sl["rcs"]] = self.rcs_features[v]
+        if L.rcs_elevation_size:
+            ds[:, sl["rcs_el"]] = self.rcs_el_features[v]
         return (self.y[v] - pred) / w.sigma_energy_db, -(b / w.sigma_energy_db)[:, None] * ds
 
     def _ray(self, theta: np.ndarray, g: dict[str, np.ndarray], ray: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -334,6 +376,11 @@ class EnergyModel:
             pr.append(theta[sl["rcs"]] / cfg.rcs_prior_db)
             J = np.zeros((2 * L.rcs_order, P))
             J[:, sl["rcs"]] = np.eye(2 * L.rcs_order) / cfg.rcs_prior_db
+            pj.append(J)
+        if L.rcs_elevation_size:
+            pr.append(theta[sl["rcs_el"]] / cfg.rcs_elevation_prior_db)
+            J = np.zeros((L.rcs_elevation_size, P))
+            J[:, sl["rcs_el"]] = np.eye(L.rcs_elevation_size) / cfg.rcs_elevation_prior_db
             pj.append(J)
         pr.append((theta[sl["floor"]] + 45.0) / 15.0)
         J = np.zeros((1, P))

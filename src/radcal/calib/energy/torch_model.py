@@ -68,6 +68,13 @@ def predicted_peak_db(theta: torch.Tensor, layout: EnergyLayout, data: EnergyDat
         ang = data.aspect_rad[:, None] * m
         c = theta[sl["rcs"]]
         s = s + torch.cos(ang) @ c[: layout.rcs_order] + torch.sin(ang) @ c[layout.rcs_order :]
+    if layout.rcs_elevation_size:
+        assert data.view_elevation is not None
+        u = data.view_elevation[:, None]
+        m = torch.arange(1, layout.rcs_elevation_aspect_order + 1, dtype=theta.dtype)
+        feats = torch.cat([u ** torch.arange(1, layout.rcs_elevation_order + 1, dtype=theta.dtype),
+                           u * torch.cos(data.aspect_rad[:, None] * m), u * torch.sin(data.aspect_rad[:, None] * m)], 1)
+        s = s + feats @ theta[sl["rcs_el"]]
     return torch.logaddexp(s * LN10_10, data.noise_db * LN10_10) / LN10_10
 
 
