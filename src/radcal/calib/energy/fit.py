@@ -49,6 +49,8 @@ class EnergyFit:
     data: EnergyData | None = None
     nfev: int = 0
     info: dict = field(default_factory=dict)
+    # the lack-of-fit guard's factor on each extrinsic std (radcal.calib.energy.guard; 1: none)
+    inflation: np.ndarray = field(default_factory=lambda: np.ones(6))
 
 
 def robust_losses(cfg: EnergyConfig, first: bool = False) -> Robust:
@@ -192,6 +194,19 @@ def _guard_reason(fit: EnergyFit, theta_rep: np.ndarray, cov: np.ndarray, cov_re
     return None
 
 
+def _apply_lack_of_fit(fit: EnergyFit, cfg: EnergyConfig) -> None:
+    """Records the lack-of-fit guard's figures and inflation in the fit (the covariance is left as
+    the curvature gave it: result.py widens it)."""
+    from radcal.calib.energy.guard import lack_of_fit
+
+    assert fit.theta is not None and fit.layout is not None and fit.data is not None
+    lof = lack_of_fit(fit.theta, fit.layout, fit.data, cfg)
+    fit.inflation = lof.inflation
+    fit.info["lack_of_fit"] = {"statistic": lof.statistic, "threshold": round(lof.threshold, 2),
+                               "inflation": round(float(lof.inflation.max()), 3), "flagged": list(lof.flagged),
+                               "reason": lof.reason}
+
+
 def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None) -> EnergyFit:
     """Staged fit of the `energy` configuration (docs/method.md); no printing, no exits."""
     config = config or CalibConfig()
@@ -233,6 +248,7 @@ def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None) -
     fit = EnergyFit(transform_of(theta), T_rep, True, None, to_reporting_units(cov), to_reporting_units(cov_rep), sigmas,
                     theta, layout, data, nfev, info={"mainlobe_observations": mainlobe,
                                                      "valid_peaks": int(peaks.valid.sum())})
+    _apply_lack_of_fit(fit, cfg)
     if not cfg.guard:
         return fit
     reason = _guard_reason(fit, theta_rep, cov, cov_rep, mainlobe, cfg)

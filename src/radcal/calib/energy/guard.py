@@ -7,12 +7,17 @@ The test: the main-lobe residuals (the observations that carry the geometry) in 
 each covariate; the bin means against the robust residual std give a reduced chi-square F per
 covariate (about 1 when the model explains the energy: the fit removes little of B bins' worth of
 structure). Observations of one reflector share its RCS error, so the bin means' variance is
-taken cluster-robust (per reflector) where that is larger. When the largest F exceeds its 99.9 %
-point (Bonferroni over the covariates), roll, pitch and z std are multiplied by sqrt(F), the
-Birge-ratio inflation of a fit whose residual structure says the noise model is too optimistic.
+taken cluster-robust (per reflector) where that is larger. Roll, pitch and z std are multiplied
+by sqrt(max(1, F)) of the largest F (the Birge-ratio inflation of a fit whose residual structure
+says its noise model is too optimistic: on the development variants the fit's z error reached
+2.3 of its std where F was 3, BENCHMARKS.md), and flagged when that F exceeds its 99.9 % point
+(Bonferroni over the covariates).
 
-`lack_of_fit` returns the figures and the inflation; it changes nothing. result.py applies it:
-    std, cov = std * lof.inflation, cov * np.outer(lof.inflation, lof.inflation)
+`lack_of_fit` returns the figures and the inflation and changes nothing; fit_energy keeps them
+(EnergyFit.inflation, info["lack_of_fit"]) and result.py applies them to the covariance in one line.
+A sandwich covariance clustered by reflector was tried as the inflation and measured at 1.0-1.15
+where the fit's z was 1.3-2.3 of its std off (BENCHMARKS.md): the shared RCS error is not what
+makes the fit overconfident, the structure the model cannot follow is.
 """
 
 from __future__ import annotations
@@ -23,13 +28,12 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.stats import chi2 as chi2_dist
 
-from radcal.calib.energy.fit import EnergyFit
-from radcal.calib.energy.model import EnergyModel, Weights, view_elevation_deg
+from radcal.calib.energy.model import RCS_ELEVATION_UNIT_DEG, EnergyData, EnergyLayout, EnergyModel, Weights
 from radcal.config import EnergyConfig
-from radcal.types import PARAMETER_NAMES, CalibrationProblem
+from radcal.types import PARAMETER_NAMES
 
-BINS = 5  # quantile bins per covariate: about 10 main-lobe observations each on a 50-observation fit
-MIN_PER_BIN = 6
+BINS = 5  # quantile bins per covariate: 5-10 main-lobe observations each on a small fit
+MIN_PER_BIN = 5
 P_FALSE_FLAG = 1e-3  # a model that explains the energy is flagged this rarely (per fit)
 GUARDED = (0, 1, 5)  # roll, pitch, z: what the energy determines
 
@@ -45,10 +49,12 @@ class LackOfFit:
     reason: str | None = None
 
 
-def _covariates(problem: CalibrationProblem, fit: EnergyFit, geometry: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+def _covariates(data: EnergyData, geometry: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
     rng, el = geometry["range"], geometry["el"]
-    return {"elevation": el, "range": rng, "height": rng * np.sin(np.radians(el)),
-            "view elevation": view_elevation_deg(problem, fit.T_radar_lidar)}
+    out = {"elevation": el, "range": rng, "height": rng * np.sin(np.radians(el))}
+    if data.view_elevation is not None:  # seen from the reprojection fit: what the data holds
+        out["view elevation"] = data.view_elevation.numpy() * RCS_ELEVATION_UNIT_DEG
+    return out
 
 
 def _binned_f(r: np.ndarray, x: np.ndarray, group: np.ndarray, bins: int) -> float:
@@ -70,33 +76,34 @@ def _binned_f(r: np.ndarray, x: np.ndarray, group: np.ndarray, bins: int) -> flo
     return float(np.sum(terms)) / (len(terms) - 1)
 
 
-def lack_of_fit(problem: CalibrationProblem, fit: EnergyFit, cfg: EnergyConfig) -> LackOfFit:
-    """The guard's figures and inflation for an energy fit (no inflation for a fallback)."""
-    if not fit.used_energy or fit.theta is None or fit.layout is None or fit.data is None:
-        return LackOfFit()
-    model = EnergyModel(fit.layout, fit.data, cfg)
+def lack_of_fit(theta: np.ndarray, layout: EnergyLayout, data: EnergyData, cfg: EnergyConfig) -> LackOfFit:
+    """The guard's figures and inflation for the energy fit theta (P,)."""
+    model = EnergyModel(layout, data, cfg)
     w = Weights(1.0, 1.0, 1.0, energy=True, floor=cfg.beam_floor)
-    r_db = model(fit.theta, w)[0]["energy"]
-    g = model.geometry(fit.theta)
+    r_db = model(theta, w)[0]["energy"]
+    g = model.geometry(theta)
     v = model.valid
-    G = model.beam(fit.theta, g["el"][v], cfg.beam_floor)[0]
+    G = model.beam(theta, g["el"][v], cfg.beam_floor)[0]
     main = G >= -cfg.mainlobe_db
     if main.sum() < BINS * MIN_PER_BIN:
         return LackOfFit()
     s = 1.4826 * float(np.median(np.abs(r_db - np.median(r_db))))
     r = (r_db[main] - np.median(r_db[main])) / max(s, 1e-6)
     group = model.group[v][main]
-    covs = {k: x[v][main] for k, x in _covariates(problem, fit, g).items()}
+    covs = {k: x[v][main] for k, x in _covariates(data, g).items()}
     stat = {k: round(_binned_f(r, x, group, BINS), 2) for k, x in covs.items()}
     dof = BINS - 1
     threshold = float(chi2_dist.ppf(1.0 - P_FALSE_FLAG / len(covs), dof) / dof)
     finite = {k: f for k, f in stat.items() if np.isfinite(f)}
-    if not finite or max(finite.values()) <= threshold:
+    if not finite:
         return LackOfFit(stat, threshold)
     worst = max(finite, key=finite.__getitem__)
     inflation = np.ones(6)
-    inflation[list(GUARDED)] = math.sqrt(finite[worst])
+    inflation[list(GUARDED)] = math.sqrt(max(1.0, finite[worst]))
+    if finite[worst] <= threshold:
+        return LackOfFit(stat, threshold, inflation)
     names = tuple(PARAMETER_NAMES[i] for i in GUARDED)
     reason = (f"the energy model leaves structure in its residuals against the {worst} (binned reduced chi-square "
               f"{finite[worst]:.1f} > {threshold:.1f}): {', '.join(names)} widened {inflation[GUARDED[0]]:.1f}x")
     return LackOfFit(stat, threshold, inflation, names, reason)
+

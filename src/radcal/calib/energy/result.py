@@ -43,7 +43,7 @@ def honest_covariance(fit: EnergyFit) -> tuple[np.ndarray, np.ndarray, dict[str,
     three widened to at least reprojection's std and the difference (the fit is coupled: wrong in
     one, suspect in all; docs/method.md has the measurements).
     Returns (cov, std, {parameter: why it was widened}, parameters to flag whatever their std)."""
-    cov = np.array(fit.covariance, dtype=float)
+    cov = np.array(fit.covariance, dtype=float) * np.outer(fit.inflation, fit.inflation)  # lack of fit (guard.py)
     std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     notes: dict[str, str] = {}
     if not fit.used_energy:
