@@ -7,7 +7,7 @@ The test: the main-lobe residuals (the observations that carry the geometry) in 
 each covariate; the bin means against the robust residual std give a reduced chi-square F per
 covariate (about 1 when the model explains the energy: the fit removes little of B bins' worth of
 structure). Observations of one reflector share its RCS error, so the bin means' variance is
-taken cluster-robust (per reflector) where that is larger. Roll, pitch and z std are multiplied
+taken cluster-robust (per reflector, about the bin mean) where that is larger. Roll, pitch and z std are multiplied
 by sqrt(max(1, F)) of the largest F (the Birge-ratio inflation of a fit whose residual structure
 says its noise model is too optimistic: on the development variants the fit's z error reached
 2.3 of its std where F was 3, BENCHMARKS.md), and flagged when that F exceeds its 99.9 % point
