@@ -252,7 +252,7 @@ class EnergyConfig(StrictModel):
     rcs_elevation_order: int = Field(0, ge=0)  # polynomial order of the RCS in the view's elevation (issue 17)
     rcs_elevation_aspect_order: int = Field(0, ge=0)  # Fourier order in aspect of its slope in that elevation
     rcs_elevation_prior_db: float = Field(3.0, gt=0)  # prior std of each of its coefficients (dB per 10 deg^n)
-    robust_scale: float = Field(1.5, gt=0)  # Cauchy scale of the energy residuals, in their std (issue 17: 1.5 beat 2.5 on the held-out physics development variants and on paper)
+    robust_scale: float = Field(2.5, gt=0)  # Cauchy scale of the energy residuals, in their std
     rep_robust_scale: float = Field(1.5, gt=0)  # Cauchy scale of range/azimuth residuals (wrong peaks; measured)
     beam_ray: bool = True  # beam-aware ray hinge on observations the energy puts in the main lobe
     mainlobe_db: float = Field(6.0, gt=0)  # main lobe: within this of the beam's peak (two-way)
