@@ -202,7 +202,8 @@ def _apply_lack_of_fit(fit: EnergyFit, cfg: EnergyConfig) -> None:
     assert fit.theta is not None and fit.layout is not None and fit.data is not None
     lof = lack_of_fit(fit.theta, fit.layout, fit.data, cfg)
     fit.inflation = lof.inflation
-    fit.info["lack_of_fit"] = {"statistic": lof.statistic, "threshold": round(lof.threshold, 2),
+    fit.info["lack_of_fit"] = {"statistic": {k: f for k, f in lof.statistic.items() if math.isfinite(f)},
+                               "threshold": round(lof.threshold, 2) if math.isfinite(lof.threshold) else None,
                                "inflation": round(float(lof.inflation.max()), 3), "flagged": list(lof.flagged),
                                "reason": lof.reason}
 
