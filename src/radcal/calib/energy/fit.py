@@ -57,6 +57,8 @@ class EnergyFit:
     info: dict = field(default_factory=dict)
     range_offset_m: float | None = None  # estimated (calib.estimate_range_offset), else None
     beam_constraint: dict = field(default_factory=dict)  # constraints.beam_summary
+    # the lack-of-fit guard's factor on each extrinsic std (radcal.calib.energy.guard; 1: none)
+    inflation: np.ndarray = field(default_factory=lambda: np.ones(6))
 
 
 def robust_losses(cfg: EnergyConfig, first: bool = False) -> Robust:
@@ -207,7 +209,9 @@ def _layout(num_groups: int, cfg: EnergyConfig) -> EnergyLayout:
     span = cfg.beam_half_width_deg
     n_knots = int(round(2 * span / cfg.beam_knot_spacing_deg)) + 3
     return EnergyLayout(num_groups, n_knots, cfg.rcs_order, cfg.beam_shape == "gaussian",
-                        knot_x0_deg=-span - cfg.beam_knot_spacing_deg, knot_h_deg=cfg.beam_knot_spacing_deg)
+                        knot_x0_deg=-span - cfg.beam_knot_spacing_deg, knot_h_deg=cfg.beam_knot_spacing_deg,
+                        rcs_elevation_order=cfg.rcs_elevation_order,
+                        rcs_elevation_aspect_order=cfg.rcs_elevation_aspect_order)
 
 
 def _joint_passes(problem: CalibrationProblem, layout: EnergyLayout, data: EnergyData, cfg: EnergyConfig,
@@ -264,6 +268,20 @@ def _guard_reason(fit: EnergyFit, theta_rep: np.ndarray, cov: np.ndarray, cov_re
     if gain < cfg.min_information_gain:
         return f"the energy adds too little information (roll/pitch/z std only {gain:.2f}x smaller than reprojection's)"
     return None
+
+
+def _apply_lack_of_fit(fit: EnergyFit, cfg: EnergyConfig) -> None:
+    """Records the lack-of-fit guard's figures and inflation in the fit (the covariance is left as
+    the curvature gave it: result.py widens it)."""
+    from radcal.calib.energy.guard import lack_of_fit
+
+    assert fit.theta is not None and fit.layout is not None and fit.data is not None
+    lof = lack_of_fit(fit.theta, fit.layout, fit.data, cfg)
+    fit.inflation = lof.inflation
+    fit.info["lack_of_fit"] = {"statistic": {k: f for k, f in lof.statistic.items() if math.isfinite(f)},
+                               "threshold": round(lof.threshold, 2) if math.isfinite(lof.threshold) else None,
+                               "inflation": round(float(lof.inflation.max()), 3), "flagged": list(lof.flagged),
+                               "reason": lof.reason}
 
 
 def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None) -> EnergyFit:
@@ -323,6 +341,7 @@ def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None) -
     fit = EnergyFit(transform_of(theta), T_rep, True, None, to_reporting_units(cov), to_reporting_units(cov_rep), sigmas,
                     theta, layout, data, nfev, info={"mainlobe_observations": mainlobe,
                                                      "valid_peaks": int(peaks.valid.sum())})
+    _apply_lack_of_fit(fit, cfg)
     ml_rows = np.flatnonzero(peaks.valid & (G >= -cfg.mainlobe_db))
     how = "the observations the learnt beam puts in its main lobe"
     if not cfg.guard:
