@@ -8,7 +8,12 @@ each chunk's activations small enough for the cache (100 MLPs in one bmm ran twi
 model than one: docs/method.md).
 
     calibrate_with_uncertainty(problem, config, mc) -> CalibrationResult   the use-case: calibrate,
-        then (mc.runs > 0) the Monte Carlo, attached by attach_monte_carlo
+        the jackknife over targets as the primary uncertainty (radcal.calib.robust_covariance), then
+        (mc.runs > 0) the Monte Carlo, attached by attach_monte_carlo as the robustness figure
+
+The Monte Carlo is the paper's robustness figure (Fig. 8): the spread of fits on half the data.
+It is not the full fit's uncertainty (a half-data fit is sqrt(2) noisier, and `energy` falls back
+to reprojection on some halves), so it is primary only for a result without a jackknife.
 """
 
 from __future__ import annotations
@@ -135,13 +140,16 @@ def monte_carlo_sequential(
 
 def attach_monte_carlo(result: CalibrationResult, mcr: MonteCarloResult, mc: MonteCarloConfig, *,
                        annotate: bool = True) -> CalibrationResult:
-    """The result with the Monte Carlo runs, and their uncertainty as the primary one.
+    """The result with the Monte Carlo runs, and their uncertainty as the primary one unless the
+    result's is a jackknife (module doc: the Monte Carlo is the robustness figure, not the verdict's).
 
     annotate (`radcal calibrate`): also extras["uncertainties"]["monte_carlo"], extras
     ["monte_carlo_info"] and a warning per poorly constrained parameter; `radcal demo` has always
     attached the runs and the uncertainty alone (annotate=False keeps its result.json as it was)."""
+    keep = result.uncertainty is not None and result.uncertainty.source == "jackknife"
+    primary = result.uncertainty if keep else mcr.uncertainty
     if not annotate:
-        return dataclasses.replace(result, monte_carlo=mcr.parameters, uncertainty=mcr.uncertainty)
+        return dataclasses.replace(result, monte_carlo=mcr.parameters, uncertainty=primary)
     extras = dict(result.extras)
     extras["uncertainties"] = {**extras.get("uncertainties", {}), "monte_carlo": mcr.uncertainty}
     extras["monte_carlo_info"] = {"fraction": mc.fraction, "seed": mc.seed, "elapsed_s": mcr.elapsed_s,
@@ -152,7 +160,9 @@ def attach_monte_carlo(result: CalibrationResult, mcr: MonteCarloResult, mc: Mon
         for i, name in enumerate(PARAMETER_NAMES)
         if name in mcr.uncertainty.poorly_constrained
     ]
-    return dataclasses.replace(result, monte_carlo=mcr.parameters, uncertainty=mcr.uncertainty,
+    if keep:  # the Monte Carlo's own flags are the robustness figure's, not the verdict's
+        warnings = list(result.warnings)
+    return dataclasses.replace(result, monte_carlo=mcr.parameters, uncertainty=primary,
                                warnings=tuple(dict.fromkeys(warnings)), extras=extras)
 
 
@@ -164,10 +174,16 @@ def calibrate_with_uncertainty(
     mc_progress: Progress | None = None,
     *,
     annotate: bool = True,
+    robust: bool = True,
 ) -> CalibrationResult:
-    """calibrate(problem, config), then, when mc.runs > 0, mc.runs Monte Carlo runs attached
-    (attach_monte_carlo). mc_progress(0, mc.runs) announces the Monte Carlo, then each chunk."""
+    """calibrate(problem, config); with robust, the jackknife over targets as the primary
+    uncertainty (radcal.calib.robust_covariance); then, when mc.runs > 0, mc.runs Monte Carlo runs
+    attached (attach_monte_carlo). mc_progress(0, mc.runs) announces the Monte Carlo, then each chunk."""
+    from radcal.calib.robust_covariance import with_robust_uncertainty
+
     result = calibrate(problem, config, progress=progress)
+    if robust:
+        result = with_robust_uncertainty(problem, config, result)
     if mc.runs <= 0:
         return result
     if mc_progress is not None:

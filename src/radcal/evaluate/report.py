@@ -44,11 +44,15 @@ calibration core's structured beam model) first: on the simulator's paper proble
 observations) it was 0.01-0.06 deg and 0.4 cm off the truth where mlp+ray was 0.4-1.7 deg and 6 cm.
 Then the paper's full method. A result whose extras say ``{"recommended": True}`` comes first."""
 
-# A parameter whose 1-sigma exceeds the "poor" limit is called poorly constrained; below "good"
-# well constrained. The limits are what matters for fusing radar with lidar at 20-50 m: 0.1 deg
-# is 3.5-9 cm there, 0.5 deg is 17-44 cm, i.e. a different radar cell.
-STD_GOOD = {"deg": 0.1, "m": 0.01}
-STD_POOR = {"deg": 0.5, "m": 0.03}
+# A parameter is called well constrained ("good") when its 95 % interval lies within +-LIMIT_GOOD of
+# the estimate, poorly constrained when it reaches beyond +-LIMIT_POOR or the fit flags it. The
+# limits are what matters for fusing radar with lidar at 20-50 m: 0.2 deg is 7-17 cm there, 1 deg
+# is 35-87 cm, i.e. a different radar cell. (They were 1-sigma limits of 0.1 / 0.5 deg and 1 / 3
+# cm: the same intervals at 1.96 sigma.)
+LIMIT_GOOD = {"deg": 0.2, "m": 0.02}
+LIMIT_POOR = {"deg": 1.0, "m": 0.06}
+STD_GOOD = {u: v / 1.96 for u, v in LIMIT_GOOD.items()}  # the same limits as 1-sigma, for older callers
+STD_POOR = {u: v / 1.96 for u, v in LIMIT_POOR.items()}
 
 WORST_ROWS = 15
 
@@ -246,47 +250,80 @@ def _fmt_std(v: float, unit: str) -> str:
     return f"{v:.3f} deg" if unit == "deg" else f"{v * 100:.2f} cm"
 
 
+def stated_limit(i: int) -> float:
+    """The error (deg or m) that a "good" on parameter i promises not to exceed (at 95 %)."""
+    return LIMIT_GOOD[_unit(i)]
+
+
+def parameter_level(i: int, half_width_95: float, flagged: bool) -> str:
+    """good / fair / poor of parameter i from the half-width of its 95 % interval."""
+    u = _unit(i)
+    if flagged or not np.isfinite(half_width_95) or half_width_95 > LIMIT_POOR[u]:
+        return "poor"
+    return "good" if half_width_95 <= LIMIT_GOOD[u] else "fair"
+
+
+# the verdict's sources, best first: the jackknife over targets was measured against the truth
+# (BENCHMARKS.md "Uncertainty"); the curvature was not (energy's is overconfident off its model);
+# the 50 % Monte Carlo is the paper's robustness figure (Fig. 8), a spread of half-data fits
+# (energy falls back on some halves), not the full fit's uncertainty: the last resort
+VERDICT_SOURCES = ("jackknife", "curvature", "monte_carlo")
+SOURCE_LIMITS = {
+    "jackknife": ("a jackknife over the targets (refits without 1/8 of them at a time); it cannot see an error "
+                  "shared by every target (a range offset, a beam model wrong the same way for all)"),
+    "curvature": ("the fit's curvature, which assumes its own model is right; on physics it was not built on the "
+                  "energy configuration's was 4x too narrow in z (`radcal calibrate` states a jackknife)"),
+    "monte_carlo": ("the 50 % subsample Monte Carlo (the paper's robustness figure): the spread of fits on half "
+                    "the data, wider than the full fit's uncertainty and not checked as one"),
+}
+
+
+def verdict_uncertainty(res: CalibrationResult) -> Uncertainty | None:
+    """The uncertainty the verdict speaks from (VERDICT_SOURCES order)."""
+    found: dict[str, Uncertainty] = {}
+    for u in [res.uncertainty, *(res.extras.get("uncertainties") or {}).values()]:
+        if isinstance(u, Uncertainty) and u.source in VERDICT_SOURCES:
+            found.setdefault(u.source, u)
+    if not found and res.monte_carlo is not None and len(res.monte_carlo) > 1:
+        s = metrics.monte_carlo_spread(res.monte_carlo)
+        found["monte_carlo"] = Uncertainty(std=s["std"], ci95_low=s["ci95_low"], ci95_high=s["ci95_high"],
+                                           source="monte_carlo")
+    return next((found[k] for k in VERDICT_SOURCES if k in found), None)
+
+
 def verdict(inp: ReportInput, name: str) -> dict[str, Any]:
     """Plain-language judgement of configuration `name`: which parameters to trust, what data to collect next."""
     res = inp.results[name]
-    std, _, _, source = _std_of(res)
-    flagged = set(res.uncertainty.poorly_constrained) if res.uncertainty else set()
+    unc = verdict_uncertainty(res)
     levels: dict[str, str] = {}
     lines: list[str] = []
-    if std is None:
+    if unc is None:
         lines.append(f"'{name}' carries no uncertainty (no Monte Carlo, no curvature), so this report cannot say "
                      "how far to trust it; run the Monte Carlo (monte_carlo.runs > 0).")
     else:
+        half = (np.asarray(unc.ci95_high, float) - np.asarray(unc.ci95_low, float)) / 2.0
+        flagged = set(unc.poorly_constrained)
         for i, p in enumerate(PARAMETER_NAMES):
-            u = _unit(i)
-            if p in flagged or not np.isfinite(std[i]) or std[i] > STD_POOR[u]:
-                levels[p] = "poor"
-            elif std[i] <= STD_GOOD[u]:
-                levels[p] = "good"
-            else:
-                levels[p] = "fair"
-        good = [p for p in PARAMETER_NAMES if levels[p] == "good"]
-        fair = [p for p in PARAMETER_NAMES if levels[p] == "fair"]
-        poor = [p for p in PARAMETER_NAMES if levels[p] == "poor"]
+            levels[p] = parameter_level(i, float(half[i]), p in flagged)
 
         def listing(ps: list[str]) -> str:
-            return ", ".join(f"{p} (1σ {_fmt_std(std[PARAMETER_NAMES.index(p)], _unit(PARAMETER_NAMES.index(p)))})"
+            return ", ".join(f"{p} (±{_fmt_std(half[PARAMETER_NAMES.index(p)], _unit(PARAMETER_NAMES.index(p)))})"
                              for p in ps)
 
-        if good:
-            lines.append(f"Well constrained: {listing(good)}.")
-        if fair:
-            lines.append(f"Moderately constrained: {listing(fair)}.")
-        if poor:
-            lines.append(f"Poorly constrained, do not rely on them: {listing(poor)}.")
-        lines.append(f"(Uncertainty from {source}; limits: well below {STD_GOOD['deg']} deg / "
-                     f"{STD_GOOD['m'] * 100:.0f} cm, poorly above {STD_POOR['deg']} deg / {STD_POOR['m'] * 100:.0f} cm.)")
+        for lvl, text in (("good", "Well constrained"), ("fair", "Moderately constrained"),
+                          ("poor", "Poorly constrained, do not rely on them")):
+            ps = [p for p in PARAMETER_NAMES if levels[p] == lvl]
+            if ps:
+                lines.append(f"{text}: {listing(ps)}.")
+        lines.append(f"(± is the 95 % interval, from {SOURCE_LIMITS.get(unc.source, unc.source)}. Well constrained: "
+                     f"within ±{LIMIT_GOOD['deg']} deg / ±{LIMIT_GOOD['m'] * 100:.0f} cm; poorly beyond "
+                     f"±{LIMIT_POOR['deg']} deg / ±{LIMIT_POOR['m'] * 100:.0f} cm.)")
     if inp.T_radar_lidar_true is not None:
         e = metrics.parameter_errors(res.T_radar_lidar, inp.T_radar_lidar_true)
         lines.append("Against the ground truth: " + ", ".join(
             f"{p} {v:+.3f} {u}" for p, u, v in zip(PARAMETER_NAMES, metrics.ERROR_UNITS, e.per_axis)) + ".")
     advice = _data_advice(inp, res, levels)
-    return {"config": name, "levels": levels, "lines": lines, "advice": advice,
+    return {"config": name, "levels": levels, "lines": lines, "advice": advice, "source": unc.source if unc else None,
             "warnings": list(res.warnings), "converged": bool(res.converged)}
 
 

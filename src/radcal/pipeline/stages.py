@@ -214,10 +214,15 @@ def _scan_of(scans: list[RadarScan], ret: Any) -> RadarScan:
 
 
 def stage_calibrate(problem: CalibrationProblem, config: RunConfig, progress: Progress = noop) -> CalibrationResult:
-    """The calibration of the problem (radcal.calib.calibrate with the run's calib section)."""
-    from radcal.calib import calibrate
+    """The calibration of the problem (radcal.calib.calibrate with the run's calib section); when
+    the run's config names a `monte_carlo` section, through calibrate_with_uncertainty, as `radcal
+    calibrate` does (commands/calibrate.py's rule: RunConfig's default of 100 runs alone runs none,
+    so a run without the section writes what it always did)."""
+    from radcal.calib import calibrate, calibrate_with_uncertainty
 
     progress("calibrate", f"{config.calib.loss}, {problem.num_observations} observations")
+    if "monte_carlo" in config.model_fields_set and config.monte_carlo.runs > 0:
+        return calibrate_with_uncertainty(problem, config.calib, config.monte_carlo)
     return calibrate(problem, config.calib)
 
 

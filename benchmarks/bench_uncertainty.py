@@ -1,0 +1,228 @@
+"""Is the stated uncertainty right? Coverage of the 95 % intervals, |error| / sigma, a calibration
+curve and the verdict's "good", over simulated problems with known truth (issue 18).
+
+    .venv/bin/python benchmarks/bench_uncertainty.py [--seeds 6] [--methods rep,energy]
+        [--variants tuned,held_out] [--jobs 2] [--cache DIR] [--plot docs/img/uncertainty_calibration.png]
+        [--out FILE]
+
+Problems: radcal.sim.simulate_problem on the `paper` preset with 7 stops per scene (~100
+observations, as the demo and issue 18's measurement), under the variants of bench_accuracy.py.
+Decided before any tuning (BENCHMARKS.md says the same): TUNED are the variants the uncertainty
+was developed on, HELD_OUT (bench_accuracy.HELD_OUT, the radar physics no model here was built
+on) are only measured, and the two are reported apart.
+
+Per (variant, seed), one task: every method's calibrate(), its curvature uncertainty, and the
+jackknife over targets (radcal.calib.robust_covariance) that is now the primary one; the task's
+figures are cached as JSON under --cache (a rerun only computes what is missing). Per group of
+variants, method and estimator: the share of 95 % intervals that hold the truth per axis (aim
+0.90-0.98), the median |error| / sigma per axis (aim 0.45-0.9), the observed coverage at the
+nominal 50/68/90/95/99 %, and the verdict's "good" (radcal.evaluate.report.parameter_level): the
+share of the parameters it calls good whose true error is within the stated limit (aim >= 0.9).
+Prints one JSON object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from multiprocessing import get_context
+from pathlib import Path
+
+import numpy as np
+
+from _common import machine_info
+from bench_accuracy import HELD_OUT, VARIANTS, _error, _init_worker, _params
+
+AXES = ("roll_deg", "pitch_deg", "yaw_deg", "x_cm", "y_cm", "z_cm")
+BASE_STOPS = 7
+# decided before tuning (issue 18): developed on these, the held-out physics only measured
+TUNED = ("paper", "half_stops", "flat_targets", "beam_gaussian")
+HELD = ("po_rcs", "po_rcs_gain_spread", "two_ray_ground", "po_two_ray_sinc", "po_two_ray_asymmetric",
+        "po_two_ray_artefacts")
+LEVELS = (0.50, 0.68, 0.90, 0.95, 0.99)
+
+
+def _deep_merge(a: dict, b: dict) -> dict:
+    out = dict(a)
+    for k, v in b.items():
+        out[k] = _deep_merge(out[k], v) if isinstance(v, dict) and isinstance(out.get(k), dict) else v
+    return out
+
+
+def overrides(preset: str, variant: str) -> dict:
+    """The simulator overrides of a variant on the BASE_STOPS-stop problem (half_stops halves those)."""
+    from radcal.sim import make_config
+
+    base = {"scene": {"stops": BASE_STOPS}}
+    return _deep_merge(base, VARIANTS[variant][1](make_config(preset, base)))
+
+
+def _estimator(unc, truth: np.ndarray, est: np.ndarray) -> dict:
+    """The interval's half-widths and quantile, so the coverage at any level can be recomputed."""
+    std = np.asarray(unc.std, float)
+    half95 = (np.asarray(unc.ci95_high, float) - np.asarray(unc.ci95_low, float)) / 2.0
+    return {"std": std.tolist(), "z95": (half95 / np.maximum(std, 1e-300)).tolist(),
+            "poorly_constrained": list(unc.poorly_constrained)}
+
+
+def run_task(preset: str, variant: str, seed: int, methods: list[str], cache: str | None) -> dict:
+    path = Path(cache) / f"{variant}_{seed}.json" if cache else None
+    row: dict = json.loads(path.read_text()) if path and path.exists() else {"variant": variant, "seed": seed, "methods": {}}
+    todo = [m for m in methods if m not in row["methods"]]
+    if not todo:
+        return row
+    from radcal.calib import calibrate
+    from radcal.calib.robust_covariance import jackknife_deviations, jackknife_uncertainty
+    from radcal.config import CalibConfig
+    from radcal.sim import simulate_problem
+
+    problem = simulate_problem(None, preset, seed, **overrides(preset, variant))
+    truth = _params(problem.T_radar_lidar_true)
+    row["observations"] = problem.num_observations
+    for name in todo:
+        config = CalibConfig(loss=name)
+        t0 = time.perf_counter()
+        try:
+            result = calibrate(problem, config)
+            t1 = time.perf_counter()
+            d = jackknife_deviations(problem, config, result)
+            jk = jackknife_uncertainty(problem, config, result, deviations=d)
+        except Exception as exc:  # one method failing must not hide the others' figures
+            row["methods"][name] = {"failed": f"{type(exc).__name__}: {exc}"}
+            continue
+        m = {"error": _error(result.parameters, truth).tolist(), "fit_s": round(t1 - t0, 2),
+             "jackknife_s": round(time.perf_counter() - t1, 2), "curvature": _estimator(result.uncertainty, truth, result.parameters),
+             "fell_back": bool(result.extras.get("energy", {}).get("used_energy") is False)}  # fmt: skip
+        if jk is not None:
+            m["jackknife"] = _estimator(jk, truth, result.parameters)
+            m["jackknife"]["deviations"] = np.round(d, 6).tolist()
+        row["methods"][name] = m
+    if path:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(row))
+    return row
+
+
+def _quantile_ratio(z95: np.ndarray, level: float) -> np.ndarray:
+    """The interval's half-width at `level` over its 95 % one: Student's t when z95 says so."""
+    from scipy.stats import norm, t
+
+    out = np.empty_like(z95)
+    for i, z in np.ndenumerate(z95):
+        if abs(z - norm.ppf(0.975)) < 1e-6:
+            out[i] = norm.ppf(0.5 + level / 2) / z
+        else:  # find the dof whose 97.5 % quantile is z
+            dof = next((d for d in range(1, 200) if abs(t.ppf(0.975, d) - z) < 1e-6), None)
+            out[i] = (t.ppf(0.5 + level / 2, dof) if dof else norm.ppf(0.5 + level / 2)) / z
+    return out
+
+
+def summarise_group(rows: list[dict], method: str, estimator: str) -> dict | None:
+    from radcal.evaluate.report import parameter_level, stated_limit
+
+    have = [r["methods"][method] for r in rows if estimator in r["methods"].get(method, {})]
+    if not have:
+        return None
+    E = np.abs(np.array([h["error"] for h in have]))
+    S = np.array([h[estimator]["std"] for h in have])
+    Z = np.array([h[estimator]["z95"] for h in have])
+    ratio = E / np.maximum(S, 1e-300)
+    curve = {}
+    for level in LEVELS:
+        half = Z * _quantile_ratio(Z, level) * S
+        curve[f"{level:.2f}"] = round(float((E <= half).mean()), 3)
+    cover95 = (E <= Z * S).mean(0)
+    good_hits, good_n = 0, 0
+    for h, e in zip(have, E):
+        for i in range(6):
+            flagged = ["roll", "pitch", "yaw", "x", "y", "z"][i] in h[estimator]["poorly_constrained"]
+            if parameter_level(i, h[estimator]["std"][i] * h[estimator]["z95"][i], flagged) == "good":
+                good_n += 1
+                good_hits += int(e[i] <= stated_limit(i))
+    return {"n": len(have), "coverage95": dict(zip(AXES, np.round(cover95, 3).tolist())),
+            "median_error_over_sigma": dict(zip(AXES, np.round(np.median(ratio, 0), 2).tolist())),
+            "calibration_curve": curve,
+            "verdict_good": {"said_good": good_n, "within_limit": good_hits,
+                             "share": round(good_hits / good_n, 3) if good_n else None},
+            "fell_back": int(sum(h.get("fell_back", False) for h in have))}
+
+
+def summarise(rows: list[dict], methods: list[str]) -> dict:
+    out: dict = {}
+    for group, names in (("tuned", TUNED), ("held_out", HELD)):
+        rs = [r for r in rows if r["variant"] in names]
+        out[group] = {"variants": [v for v in names if any(r["variant"] == v for r in rs)], "problems": len(rs),
+                      "methods": {m: {e: s for e in ("jackknife", "curvature") if (s := summarise_group(rs, m, e))}
+                                  for m in methods}}
+    return out
+
+
+def plot(summary: dict, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(9, 4), sharey=True)
+    for ax, group in zip(axes, ("tuned", "held_out")):
+        ax.plot([0, 1], [0, 1], color="0.6", lw=1, ls="--", label="ideal")
+        for m, ests in summary[group]["methods"].items():
+            for e, s in ests.items():
+                xs = [float(k) for k in s["calibration_curve"]]
+                ax.plot(xs, list(s["calibration_curve"].values()), marker="o" if e == "jackknife" else "x",
+                        ls="-" if e == "jackknife" else ":", label=f"{m} ({e})")
+        ax.set_title(f"{group.replace('_', '-')} variants ({summary[group]['problems']} problems)")
+        ax.set_xlabel("nominal coverage of the interval")
+        ax.set_xlim(0.45, 1.0)
+        ax.set_ylim(0.0, 1.02)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("observed share holding the truth (6 axes pooled)")
+    axes[1].legend(fontsize=8, loc="lower right")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--preset", default="paper")
+    ap.add_argument("--seeds", type=int, default=6)
+    ap.add_argument("--variants", default="tuned,held_out")
+    ap.add_argument("--methods", default="rep,energy")
+    ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
+    ap.add_argument("--cache", default=None, help="folder for each task's JSON (reruns reuse it)")
+    ap.add_argument("--plot", type=Path, default=None)
+    ap.add_argument("--out", type=Path, default=None)
+    args = ap.parse_args()
+    groups = {"tuned": TUNED, "held_out": HELD}
+    variants = [w for v in args.variants.split(",") if v for w in groups.get(v, (v,))]
+    methods = args.methods.split(",")
+    tasks = [(args.preset, v, s, methods, args.cache) for s in range(args.seeds) for v in variants]
+    t0 = time.perf_counter()
+    rows = []
+    with ProcessPoolExecutor(max(1, args.jobs), mp_context=get_context("spawn"), initializer=_init_worker) as pool:
+        futures = {pool.submit(run_task, *t): t for t in tasks}
+        for f in as_completed(futures):
+            rows.append(f.result())
+            print(json.dumps({"done": f"{futures[f][1]} seed {futures[f][2]}",
+                              "elapsed_s": round(time.perf_counter() - t0)}), file=sys.stderr, flush=True)
+    summary = summarise(rows, methods)
+    if args.plot:
+        plot(summary, args.plot)
+    machine = machine_info()
+    machine.update(load_avg_end=round(os.getloadavg()[0], 1), jobs=args.jobs)
+    report = {"benchmark": "uncertainty", "preset": args.preset, "stops_per_scene": BASE_STOPS, "seeds": args.seeds,
+              "methods": methods, "tuned": list(TUNED), "held_out": list(HELD), "machine": machine,
+              "wall_s": round(time.perf_counter() - t0, 1), "summary": summary, "runs": rows}  # fmt: skip
+    text = json.dumps(report, indent=1)
+    if args.out:
+        args.out.write_text(text + "\n")
+    print(text)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,131 @@
+"""The primary uncertainty of every configuration: a delete-a-group jackknife over the targets.
+
+Why a jackknife over targets, and not the fit's curvature (measured on simulated problems with
+known truth, BENCHMARKS.md "Uncertainty"): the curvature is right only when the model is, and it
+is not on data it was not built on. energy's curvature assumes independent peaks that follow its
+beam and reflector model; under the physical-optics RCS, reflectors that differ and a ground
+reflection, each target's peaks share an error the model does not know, and its 95 % interval
+held the truth in z 27 % of the time. rep's curvature is 5-10x too wide (the optimiser's path
+from the guess, not the loss's flat valley, sets where it ends in roll, pitch and z). Refitting
+without one group of targets at a time measures how far the estimate itself moves when the data
+changes, whatever the model, the solver or its guard: observations of one reflector are one
+cluster (they share its RCS, its aspect and its ground bounce), and the fit is taken as it
+comes, so a change of the energy model changes nothing here.
+
+    jackknife_uncertainty(problem, config, result, groups) -> Uncertainty   (source "jackknife")
+    with_robust_uncertainty(problem, config, result) -> CalibrationResult    (it as the primary)
+
+Intervals use Student's t with groups - 1 degrees of freedom: the variance comes from `groups`
+replicates, not from an infinite sample. What it cannot see: a bias common to every target (a
+wrong range offset, a beam model wrong the same way for all of them); docs/method.md says so.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from radcal.config import CalibConfig
+from radcal.geometry import transform_to_xyz_rpy
+from radcal.types import PARAMETER_NAMES, CalibrationProblem, CalibrationResult, Uncertainty
+
+# 8 groups: 7 degrees of freedom (a t quantile of 2.36 instead of 1.96) for 8 refits; fewer makes
+# the interval wide by chance, more costs a refit each (the energy fit takes seconds)
+JACKKNIFE_GROUPS = 8
+MIN_GROUPS = 4  # below this the variance has too few degrees of freedom to be worth stating
+
+
+def _t975(dof: int) -> float:
+    from scipy.stats import t
+
+    return float(t.ppf(0.975, dof))
+
+
+def target_clusters(problem: CalibrationProblem) -> np.ndarray:
+    """(K,) cluster index of every observation: one cluster per reflector of a scene."""
+    keys = [f"{s}\x00{t}" for s, t in zip(np.asarray(problem.scene).astype(str), np.asarray(problem.target).astype(str))]
+    _, idx = np.unique(np.array(keys), return_inverse=True)
+    return idx.astype(np.int64)
+
+
+def jackknife_folds(problem: CalibrationProblem, groups: int = JACKKNIFE_GROUPS, seed: int = 0) -> np.ndarray:
+    """(K,) fold of every observation: the clusters shuffled (seeded) and dealt into `groups` folds."""
+    clusters = target_clusters(problem)
+    n = int(clusters.max()) + 1 if len(clusters) else 0
+    order = np.random.default_rng(seed).permutation(n)
+    fold_of_cluster = np.empty(n, dtype=np.int64)
+    fold_of_cluster[order] = np.arange(n) % max(1, min(groups, n))
+    return fold_of_cluster[clusters]
+
+
+def _parameters(T: np.ndarray) -> np.ndarray:
+    xyz, rpy = transform_to_xyz_rpy(T)
+    return np.concatenate([rpy, xyz])
+
+
+def _wrap(d: np.ndarray) -> np.ndarray:
+    d = np.array(d, dtype=float)
+    d[..., :3] = (d[..., :3] + 180.0) % 360.0 - 180.0
+    return d
+
+
+def replicate_estimates(problem: CalibrationProblem, config: CalibConfig, folds: np.ndarray) -> np.ndarray:
+    """(G, 6) parameters of the fit without each fold, by the same calibrate() the full fit used
+    (the batched optimiser for the paper's losses: the replicates in one batch)."""
+    from radcal.calib.optimize import calibrate, optimise_batch
+    from radcal.calib.solvers import SOLVERS
+
+    G = int(folds.max()) + 1
+    keep = np.stack([folds != g for g in range(G)])
+    if config.loss in SOLVERS:
+        return np.stack([calibrate(problem.subset(np.flatnonzero(k)), config).parameters for k in keep])
+    fit = optimise_batch(problem, config, keep, [config.seed] * G)
+    return np.stack([_parameters(T) for T in fit.T_radar_lidar])
+
+
+def jackknife_deviations(problem: CalibrationProblem, config: CalibConfig, result: CalibrationResult,
+                         groups: int = JACKKNIFE_GROUPS) -> np.ndarray | None:
+    """(G, 6) each replicate's parameters minus result's (angles wrapped); None below MIN_GROUPS."""
+    folds = jackknife_folds(problem, groups, config.seed)
+    G = int(folds.max()) + 1 if len(folds) else 0
+    if G < MIN_GROUPS:
+        return None
+    return _wrap(replicate_estimates(problem, config, folds) - np.asarray(result.parameters, dtype=float))
+
+
+def jackknife_uncertainty(problem: CalibrationProblem, config: CalibConfig, result: CalibrationResult,
+                          groups: int = JACKKNIFE_GROUPS, deviations: np.ndarray | None = None) -> Uncertainty | None:
+    """The delete-a-group jackknife covariance of result's parameters (module doc); None when the
+    problem has fewer than MIN_GROUPS clusters. deviations: jackknife_deviations' when already at hand."""
+    from radcal.calib.uncertainty import weak_parameters
+
+    d = jackknife_deviations(problem, config, result, groups) if deviations is None else deviations
+    if d is None:
+        return None
+    G = len(d)
+    est = np.asarray(result.parameters, dtype=float)
+    d = d - d.mean(0)
+    cov = (G - 1) / G * d.T @ d
+    std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
+    half = _t975(G - 1) * std
+    flagged = set(weak_parameters(std, config))
+    if result.uncertainty is not None and len(result.obs_id) < 10:  # too few to say anything (energy's rule)
+        flagged |= set(result.uncertainty.poorly_constrained)
+    return Uncertainty(std=std, ci95_low=est - half, ci95_high=est + half, source="jackknife", covariance=cov,
+                       poorly_constrained=tuple(n for n in PARAMETER_NAMES if n in flagged))
+
+
+def with_robust_uncertainty(problem: CalibrationProblem, config: CalibConfig, result: CalibrationResult,
+                            groups: int = JACKKNIFE_GROUPS) -> CalibrationResult:
+    """result with the jackknife as its primary uncertainty, the curvature kept in
+    extras["uncertainties"]; unchanged (curvature primary) when there are too few targets."""
+    unc = jackknife_uncertainty(problem, config.model_copy(update={"loss": result.loss}), result, groups)
+    if unc is None:
+        return result
+    extras = dict(result.extras)
+    extras["uncertainties"] = {**extras.get("uncertainties", {}), "jackknife": unc}
+    warnings = [w for w in result.warnings if "is barely constrained by the data (curvature std" not in w]
+    warnings += [f"{n} is barely constrained by the data (jackknife std {unc.std[i]:.3g} {'deg' if i < 3 else 'm'})"
+                 for i, n in enumerate(PARAMETER_NAMES) if n in unc.poorly_constrained]
+    return dataclasses.replace(result, uncertainty=unc, warnings=tuple(warnings), extras=extras)
