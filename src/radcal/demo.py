@@ -119,6 +119,7 @@ def _demo_problem(out: Path, seed: int, mc_runs: int, say: Say) -> list[str]:
 def _calibrate_configs(problem: CalibrationProblem, folder: Path, seed: int, mc_runs: int, say: Say) -> list[str]:
     """The paper's four configurations, energy, and their Monte Carlo on `problem`, one result.json each under folder."""
     from radcal.calib import calibrate, calibrate_all
+    from radcal.calib.robust_covariance import with_robust_uncertainty
     from radcal.config import CalibConfig, MonteCarloConfig
     from radcal.io.result import write_result
 
@@ -133,6 +134,13 @@ def _calibrate_configs(problem: CalibrationProblem, folder: Path, seed: int, mc_
     t = time.perf_counter()
     results["energy"] = calibrate(problem, config.model_copy(update={"loss": "energy"}))
     steps.append(f"calibrated energy (radcal's structured beam and reflector model) in {time.perf_counter() - t:.0f} s")
+    # the verdict speaks of energy: its uncertainty from the jackknife over targets (radcal.calib.
+    # robust_covariance), not the 50 % Monte Carlo below (the robustness figure, Fig. 8)
+    say("jackknife of energy over the targets (its uncertainty)")
+    t = time.perf_counter()
+    results["energy"] = with_robust_uncertainty(problem, config.model_copy(update={"loss": "energy"}), results["energy"])
+    steps.append(f"energy's uncertainty: a jackknife over the targets ({results['energy'].uncertainty.source}) "
+                 f"in {time.perf_counter() - t:.0f} s")
     if mc_runs > 0:
         say(f"Monte Carlo, {mc_runs} runs per configuration")
         t = time.perf_counter()
@@ -147,7 +155,8 @@ def _calibrate_configs(problem: CalibrationProblem, folder: Path, seed: int, mc_
 
 def _with_monte_carlo(problem: CalibrationProblem, results: dict[str, CalibrationResult], config: CalibConfig,
                       mc: MonteCarloConfig, say: Say) -> dict[str, CalibrationResult]:
-    """Each result with its Monte Carlo runs and their uncertainty (no warnings or extras: as the demo always did)."""
+    """Each result with its Monte Carlo runs (no warnings or extras: as the demo always did); their
+    uncertainty becomes the primary one only where the result has no jackknife (attach_monte_carlo)."""
     from radcal.calib import attach_monte_carlo, monte_carlo
 
     out = {}
