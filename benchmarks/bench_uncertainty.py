@@ -121,15 +121,45 @@ def _quantile_ratio(z95: np.ndarray, level: float) -> np.ndarray:
     return out
 
 
+ESTIMATORS = ("jackknife", "curvature", "max", "jackknife_mad")
+"""What the summary compares: the jackknife and the curvature as stated; "max", per axis the wider
+of the two (the curvature where the estimate follows the guess, which no refit sees); "jackknife_mad",
+the jackknife's spread from the median absolute deviation of its replicates (a replicate that
+fell back to reprojection does not set it)."""
+
+
+def derive(h: dict, estimator: str) -> tuple[np.ndarray, np.ndarray, list[str]] | None:
+    """(std, 95 % quantile, flagged parameters) of one method's figures under an estimator."""
+    cur, jk = h.get("curvature"), h.get("jackknife")
+    if estimator == "curvature":
+        return np.array(cur["std"]), np.array(cur["z95"]), cur["poorly_constrained"]
+    if jk is None:
+        return None
+    if estimator == "jackknife":
+        return np.array(jk["std"]), np.array(jk["z95"]), jk["poorly_constrained"]
+    if estimator == "jackknife_mad":
+        d = np.array(jk["deviations"])
+        mad = 1.4826 * np.median(np.abs(d - np.median(d, 0)), 0)
+        return np.sqrt(len(d) - 1) * mad, np.array(jk["z95"]), jk["poorly_constrained"]
+    if estimator == "max":
+        sc, sj = np.array(cur["std"]), np.array(jk["std"])
+        hc, hj = sc * np.array(cur["z95"]), sj * np.array(jk["z95"])
+        use_j = hj >= hc
+        std = np.where(use_j, sj, sc)
+        return std, np.where(use_j, jk["z95"], cur["z95"]), jk["poorly_constrained"]
+    raise ValueError(estimator)
+
+
 def summarise_group(rows: list[dict], method: str, estimator: str) -> dict | None:
     from radcal.evaluate.report import parameter_level, stated_limit
 
-    have = [r["methods"][method] for r in rows if estimator in r["methods"].get(method, {})]
+    have = [(r["methods"][method], d) for r in rows if "error" in r["methods"].get(method, {})
+            if (d := derive(r["methods"][method], estimator)) is not None]
     if not have:
         return None
-    E = np.abs(np.array([h["error"] for h in have]))
-    S = np.array([h[estimator]["std"] for h in have])
-    Z = np.array([h[estimator]["z95"] for h in have])
+    E = np.abs(np.array([h["error"] for h, _ in have]))
+    S = np.array([d[0] for _, d in have])
+    Z = np.array([d[1] for _, d in have])
     ratio = E / np.maximum(S, 1e-300)
     curve = {}
     for level in LEVELS:
@@ -137,10 +167,10 @@ def summarise_group(rows: list[dict], method: str, estimator: str) -> dict | Non
         curve[f"{level:.2f}"] = round(float((E <= half).mean()), 3)
     cover95 = (E <= Z * S).mean(0)
     good_hits, good_n = 0, 0
-    for h, e in zip(have, E):
+    for (_, d), e in zip(have, E):
         for i in range(6):
-            flagged = ["roll", "pitch", "yaw", "x", "y", "z"][i] in h[estimator]["poorly_constrained"]
-            if parameter_level(i, h[estimator]["std"][i] * h[estimator]["z95"][i], flagged) == "good":
+            flagged = ["roll", "pitch", "yaw", "x", "y", "z"][i] in d[2]
+            if parameter_level(i, d[0][i] * d[1][i], flagged) == "good":
                 good_n += 1
                 good_hits += int(e[i] <= stated_limit(i))
     return {"n": len(have), "coverage95": dict(zip(AXES, np.round(cover95, 3).tolist())),
@@ -148,7 +178,7 @@ def summarise_group(rows: list[dict], method: str, estimator: str) -> dict | Non
             "calibration_curve": curve,
             "verdict_good": {"said_good": good_n, "within_limit": good_hits,
                              "share": round(good_hits / good_n, 3) if good_n else None},
-            "fell_back": int(sum(h.get("fell_back", False) for h in have))}
+            "fell_back": int(sum(h.get("fell_back", False) for h, _ in have))}
 
 
 def summarise(rows: list[dict], methods: list[str]) -> dict:
@@ -156,7 +186,7 @@ def summarise(rows: list[dict], methods: list[str]) -> dict:
     for group, names in (("tuned", TUNED), ("held_out", HELD)):
         rs = [r for r in rows if r["variant"] in names]
         out[group] = {"variants": [v for v in names if any(r["variant"] == v for r in rs)], "problems": len(rs),
-                      "methods": {m: {e: s for e in ("jackknife", "curvature") if (s := summarise_group(rs, m, e))}
+                      "methods": {m: {e: s for e in ESTIMATORS if (s := summarise_group(rs, m, e))}
                                   for m in methods}}
     return out
 
@@ -197,6 +227,7 @@ def main() -> None:
     ap.add_argument("--cache", default=None, help="folder for each task's JSON (reruns reuse it)")
     ap.add_argument("--plot", type=Path, default=None)
     ap.add_argument("--out", type=Path, default=None)
+    ap.add_argument("--from-cache", action="store_true", help="summarise what --cache holds, computing nothing")
     args = ap.parse_args()
     groups = {"tuned": TUNED, "held_out": HELD}
     variants = [w for v in args.variants.split(",") if v for w in groups.get(v, (v,))]
@@ -204,6 +235,10 @@ def main() -> None:
     tasks = [(args.preset, v, s, methods, args.cache) for s in range(args.seeds) for v in variants]
     t0 = time.perf_counter()
     rows = []
+    if args.from_cache:
+        rows = [json.loads(p.read_text()) for p in sorted(Path(args.cache).glob("*.json"))]
+        rows = [r for r in rows if r["variant"] in variants]
+        tasks = []
     with ProcessPoolExecutor(max(1, args.jobs), mp_context=get_context("spawn"), initializer=_init_worker) as pool:
         futures = {pool.submit(run_task, *t): t for t in tasks}
         for f in as_completed(futures):

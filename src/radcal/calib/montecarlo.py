@@ -84,7 +84,7 @@ def monte_carlo(
     progress(runs_done, runs) is called after each chunk."""
     mc = mc or MonteCarloConfig()
     if config.loss in SOLVERS:  # their own solvers are not batched: the runs one by one
-        return monte_carlo_sequential(problem, config, mc)
+        return monte_carlo_sequential(problem, config, mc, jobs=_jobs(mc.runs))
     t0 = time.perf_counter()
     rows = monte_carlo_subsets(problem.num_observations, mc)
     seeds = _seeds(config, mc.runs)
@@ -113,17 +113,46 @@ def monte_carlo(
     )
 
 
+def _jobs(runs: int) -> int:
+    """Worker processes for `runs` sequential runs: one per core (at most 2 below 8 runs: a worker
+    costs ~3 s of start-up, an energy run on half the data ~2 s)."""
+    import os
+
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return 1 if runs < 4 else max(1, min(cores, 2 if runs < 8 else cores))
+
+
+def _one_thread() -> None:
+    import torch
+    from threadpoolctl import threadpool_limits
+
+    torch.set_num_threads(1)
+    threadpool_limits(limits=1)  # one BLAS thread per worker: the workers fill the cores
+
+
+def _calibrate_one(args: tuple[CalibrationProblem, CalibConfig]) -> CalibrationResult:
+    return calibrate(*args)
+
+
 def monte_carlo_sequential(
-    problem: CalibrationProblem, config: CalibConfig, mc: MonteCarloConfig | None = None
+    problem: CalibrationProblem, config: CalibConfig, mc: MonteCarloConfig | None = None, jobs: int = 1
 ) -> MonteCarloResult:
-    """The reference: the same runs one after another through calibrate() on problem.subset()."""
+    """The reference: the same runs through calibrate() on problem.subset(), one after another, or
+    over `jobs` worker processes (what monte_carlo() does for the configurations with a solver of
+    their own: the same figures, as each run is deterministic)."""
     mc = mc or MonteCarloConfig()
     t0 = time.perf_counter()
     rows = monte_carlo_subsets(problem.num_observations, mc)
     seeds = _seeds(config, mc.runs)
-    results = [
-        calibrate(problem.subset(r), config.model_copy(update={"seed": int(s)})) for r, s in zip(rows, seeds)
-    ]
+    args = [(problem.subset(r), config.model_copy(update={"seed": int(s)})) for r, s in zip(rows, seeds)]
+    if jobs > 1:  # the runs are independent and deterministic: the same figures, over the cores
+        from concurrent.futures import ProcessPoolExecutor
+        from multiprocessing import get_context
+
+        with ProcessPoolExecutor(jobs, mp_context=get_context("spawn"), initializer=_one_thread) as pool:
+            results = list(pool.map(_calibrate_one, args, chunksize=max(1, len(args) // (4 * jobs))))
+    else:
+        results = [_calibrate_one(a) for a in args]
     T = np.stack([r.T_radar_lidar for r in results])
     params = _parameters(T)
     return MonteCarloResult(
