@@ -182,6 +182,24 @@ def render_registration(r: dict) -> str:
     return "\n".join(text)
 
 
+def render_uncertainty(r: dict) -> str:
+    out = [f"Source: radcal.sim.simulate_problem, preset `{r['preset']}` with {r['stops_per_scene']} stops per scene, "
+           f"{r['seeds']} seeds per variant. Tuned on: {', '.join(r['tuned'])}; held out: {', '.join(r['held_out'])}. "
+           "Cells: share of 95 % intervals holding the truth (aim 0.90-0.98) / median |error| / sigma (aim 0.45-0.9); "
+           "good: the share of parameters the verdict calls good whose error is within the stated limit (aim >= 0.9)."]
+    for group, g in r["summary"].items():
+        rows = []
+        for m, ests in g["methods"].items():
+            for e, s in ests.items():
+                vg = s["verdict_good"]
+                rows.append([m, e, s["n"], *[f"{_f(s['coverage95'][a], 2)} / {_f(s['median_error_over_sigma'][a], 2)}"
+                                             for a in AXES],
+                             f"{_f(vg['share'], 2)} ({vg['within_limit']}/{vg['said_good']})"])
+        out.append(f"\n**{group.replace('_', '-')}** ({g['problems']} problems):\n")
+        out.append(_table(["method", "estimator", "n", *AXIS_HEAD, "good"], rows))
+    return "\n".join(out)
+
+
 def render_throughput(r: dict) -> str:
     rows = []
     for key, label in (("monte_carlo_chunk", "Monte Carlo chunk"), ("single_run", "single run")):
@@ -213,6 +231,10 @@ BENCHES = (
            "--set", "rep_warmup_iterations=20", "--set", "network_warmup_iterations=10"), render_stages, uses_dataset=True),
     Bench("registration", "Registration back ends", "bench_registration.py", ("--pairs", "12"),
           ("--preset", "quick", "--pairs", "3"), render_registration, uses_dataset=True),
+    Bench("uncertainty", "Does the stated uncertainty hold? Coverage, |error| / sigma, the verdict's good (issue 18)",
+          "bench_uncertainty.py",
+          ("--seeds", "6", "--methods", "rep,energy", "--plot", "docs/img/uncertainty_calibration.png"),
+          ("--preset", "quick", "--seeds", "1", "--variants", "paper", "--methods", "rep"), render_uncertainty),
     Bench("throughput", "Optimiser throughput: batched vs plain loop", "bench_throughput.py", (),
           ("--reps", "3", "--samples", "2000", "--runs", "8"), render_throughput),
 )  # fmt: skip
