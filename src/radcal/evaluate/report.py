@@ -704,7 +704,9 @@ def _html(inp: ReportInput, primary: str, t: Mapping[str, Any], figs: Mapping[st
     parts.append(_section("fig-7", "Fig. 7: target centres against the elevation bounds", f7))
     parts.append(_section("fig-8", "Fig. 8: Monte Carlo over subsamples",
                           "<p>Each box: the parameter over the Monte Carlo runs of one configuration (random subsamples "
-                          "of the observations, same initial guess); black line the ground truth where known.</p>"
+                          "of the observations, same initial guess); black line the ground truth where known. The paper's "
+                          "robustness figure: the spread of fits on part of the data, not the full fit's uncertainty "
+                          "(the verdict's comes from the jackknife over targets).</p>"
                           + _img(figs, "fig-8", "Fig. 8 Monte Carlo boxplots")))
     parts.append(_section("fig-9", "Fig. 9: MLP regression of radar energy around the targets",
                           _img(figs, "fig-9", "Fig. 9 MLP regression examples")))
