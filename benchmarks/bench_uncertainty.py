@@ -128,6 +128,10 @@ the jackknife's spread from the median absolute deviation of its replicates (a r
 fell back to reprojection does not set it)."""
 
 
+PRIMARY = "max"  # what radcal states (robust_covariance.AT_LEAST_CURVATURE)
+PLOTTED = {"curvature": "curvature (stated before issue 18)", "max": "jackknife, at least the curvature (stated now)"}
+
+
 def derive(h: dict, estimator: str) -> tuple[np.ndarray, np.ndarray, list[str]] | None:
     """(std, 95 % quantile, flagged parameters) of one method's figures under an estimator."""
     cur, jk = h.get("curvature"), h.get("jackknife")
@@ -201,10 +205,13 @@ def plot(summary: dict, path: Path) -> None:
     for ax, group in zip(axes, ("tuned", "held_out")):
         ax.plot([0, 1], [0, 1], color="0.6", lw=1, ls="--", label="ideal")
         for m, ests in summary[group]["methods"].items():
-            for e, s in ests.items():
+            for e, label in PLOTTED.items():
+                if e not in ests:
+                    continue
+                s = ests[e]
                 xs = [float(k) for k in s["calibration_curve"]]
-                ax.plot(xs, list(s["calibration_curve"].values()), marker="o" if e == "jackknife" else "x",
-                        ls="-" if e == "jackknife" else ":", label=f"{m} ({e})")
+                ax.plot(xs, list(s["calibration_curve"].values()), marker="o" if e == PRIMARY else "x",
+                        ls="-" if e == PRIMARY else ":", label=f"{m}: {label}")
         ax.set_title(f"{group.replace('_', '-')} variants ({summary[group]['problems']} problems)")
         ax.set_xlabel("nominal coverage of the interval")
         ax.set_xlim(0.45, 1.0)

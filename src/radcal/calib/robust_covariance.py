@@ -33,6 +33,9 @@ from radcal.types import PARAMETER_NAMES, CalibrationProblem, CalibrationResult,
 # 8 groups: 7 degrees of freedom (a t quantile of 2.36 instead of 1.96) for 8 refits; fewer makes
 # the interval wide by chance, more costs a refit each (the energy fit takes seconds)
 JACKKNIFE_GROUPS = 8
+# the primary interval is at least the curvature's, axis by axis (at_least_curvature): chosen on
+# the tuned variants (BENCHMARKS.md "Does the stated uncertainty hold?")
+AT_LEAST_CURVATURE = True
 MIN_GROUPS = 4  # below this the variance has too few degrees of freedom to be worth stating
 
 
@@ -116,6 +119,24 @@ def jackknife_uncertainty(problem: CalibrationProblem, config: CalibConfig, resu
                        poorly_constrained=tuple(n for n in PARAMETER_NAMES if n in flagged))
 
 
+def at_least_curvature(jk: Uncertainty, curvature: Uncertainty | None) -> Uncertainty:
+    """jk widened, axis by axis, to the curvature's 95 % interval where that is wider: a parameter
+    that merely follows the initial guess (rep's roll, pitch and z: Adam from the guess barely moves
+    it) moves no more in the refits than in the full fit, and only the curvature says it is weak."""
+    if curvature is None or curvature.covariance is None:
+        return jk
+    est = (np.asarray(jk.ci95_low) + np.asarray(jk.ci95_high)) / 2.0
+    half_j = (np.asarray(jk.ci95_high) - np.asarray(jk.ci95_low)) / 2.0
+    half_c = (np.asarray(curvature.ci95_high) - np.asarray(curvature.ci95_low)) / 2.0
+    if not np.all(np.isfinite(half_c)):
+        half_c = np.where(np.isfinite(half_c), half_c, 0.0)
+    half = np.maximum(half_j, half_c)
+    scale = half / np.maximum(half_j, 1e-300)
+    cov = None if jk.covariance is None else np.asarray(jk.covariance) * scale[:, None] * scale[None, :]
+    return dataclasses.replace(jk, std=np.asarray(jk.std) * scale, ci95_low=est - half, ci95_high=est + half,
+                               covariance=cov)
+
+
 def with_robust_uncertainty(problem: CalibrationProblem, config: CalibConfig, result: CalibrationResult,
                             groups: int = JACKKNIFE_GROUPS) -> CalibrationResult:
     """result with the jackknife as its primary uncertainty, the curvature kept in
@@ -123,6 +144,8 @@ def with_robust_uncertainty(problem: CalibrationProblem, config: CalibConfig, re
     unc = jackknife_uncertainty(problem, config.model_copy(update={"loss": result.loss}), result, groups)
     if unc is None:
         return result
+    if AT_LEAST_CURVATURE:
+        unc = at_least_curvature(unc, result.uncertainty)
     extras = dict(result.extras)
     extras["uncertainties"] = {**extras.get("uncertainties", {}), "jackknife": unc}
     warnings = [w for w in result.warnings if "is barely constrained by the data (curvature std" not in w]
