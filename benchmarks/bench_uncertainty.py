@@ -43,6 +43,7 @@ BASE_STOPS = 7
 TUNED = ("paper", "half_stops", "flat_targets", "beam_gaussian")
 HELD = ("po_rcs", "po_rcs_gain_spread", "two_ray_ground", "po_two_ray_sinc", "po_two_ray_asymmetric",
         "po_two_ray_artefacts")
+assert set(HELD) <= HELD_OUT and not set(TUNED) & HELD_OUT  # bench_accuracy's held-out physics, none tuned on
 LEVELS = (0.50, 0.68, 0.90, 0.95, 0.99)
 
 
