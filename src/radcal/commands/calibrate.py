@@ -98,7 +98,7 @@ def _table(console: Any, results: dict[str, Any], truth: Any) -> None:
         p = r.parameters
         table.add_row(name, *[f"{v:.3f}" for v in p], f"{r.elapsed_s:.1f}", "yes" if r.converged else "NO")
         if r.uncertainty is not None:
-            src = "MC" if r.uncertainty.source == "monte_carlo" else "curv"
+            src = {"monte_carlo": "MC", "curvature": "curv", "jackknife": "jk"}.get(r.uncertainty.source, r.uncertainty.source)
             table.add_row(f"  std {src}", *[f"{v:.3f}" for v in r.uncertainty.std], "", "")
         if ref is not None:
             table.add_row("  error", *[f"{v:+.3f}" for v in p - ref], "", "")
