@@ -122,19 +122,24 @@ def _quantile_ratio(z95: np.ndarray, level: float) -> np.ndarray:
     return out
 
 
-ESTIMATORS = ("jackknife", "curvature", "max", "jackknife_mad")
-"""What the summary compares: the jackknife and the curvature as stated; "max", per axis the wider
+ESTIMATORS = ("stated", "jackknife", "curvature", "max", "jackknife_mad")
+"""What the summary compares: "stated", what radcal states now (with_robust_uncertainty: "max" for
+the paper's losses, "jackknife" for energy); the jackknife and the curvature as such; "max", per axis the wider
 of the two (the curvature where the estimate follows the guess, which no refit sees); "jackknife_mad",
 the jackknife's spread from the median absolute deviation of its replicates (a replicate that
 fell back to reprojection does not set it)."""
 
 
-PRIMARY = "max"  # what radcal states (robust_covariance.AT_LEAST_CURVATURE)
-PLOTTED = {"curvature": "curvature (stated before issue 18)", "max": "jackknife, at least the curvature (stated now)"}
+PRIMARY = "stated"
+PLOTTED = {"curvature": "curvature (stated before issue 18)", "stated": "jackknife (stated now)"}
 
 
-def derive(h: dict, estimator: str) -> tuple[np.ndarray, np.ndarray, list[str]] | None:
+def derive(h: dict, estimator: str, method: str) -> tuple[np.ndarray, np.ndarray, list[str]] | None:
     """(std, 95 % quantile, flagged parameters) of one method's figures under an estimator."""
+    from radcal.calib.robust_covariance import at_least_curvature_applies
+
+    if estimator == "stated":
+        estimator = "max" if at_least_curvature_applies(method) else "jackknife"
     cur, jk = h.get("curvature"), h.get("jackknife")
     if estimator == "curvature":
         return np.array(cur["std"]), np.array(cur["z95"]), cur["poorly_constrained"]
@@ -159,7 +164,7 @@ def summarise_group(rows: list[dict], method: str, estimator: str) -> dict | Non
     from radcal.evaluate.report import parameter_level, stated_limit
 
     have = [(r["methods"][method], d) for r in rows if "error" in r["methods"].get(method, {})
-            if (d := derive(r["methods"][method], estimator)) is not None]
+            if (d := derive(r["methods"][method], estimator, method)) is not None]
     if not have:
         return None
     E = np.abs(np.array([h["error"] for h, _ in have]))

@@ -33,9 +33,18 @@ from radcal.types import PARAMETER_NAMES, CalibrationProblem, CalibrationResult,
 # 8 groups: 7 degrees of freedom (a t quantile of 2.36 instead of 1.96) for 8 refits; fewer makes
 # the interval wide by chance, more costs a refit each (the energy fit takes seconds)
 JACKKNIFE_GROUPS = 8
-# the primary interval is at least the curvature's, axis by axis (at_least_curvature): chosen on
-# the tuned variants (BENCHMARKS.md "Does the stated uncertainty hold?")
-AT_LEAST_CURVATURE = True
+
+def at_least_curvature_applies(loss: str) -> bool:
+    """Whether the primary interval is widened to the curvature's (at_least_curvature): for the
+    paper's losses (Adam from the guess: roll, pitch, z follow it, rep's z held the truth in 0.50 of
+    its jackknife intervals, 0.88 widened), not for the configurations with a solver of their own
+    (energy: converged least squares whose curvature is already widened where energy and reprojection
+    disagree; widened again its roll was 8x too cautious). Measured on the tuned variants
+    (BENCHMARKS.md "Does the stated uncertainty hold?")."""
+    from radcal.calib.solvers import SOLVERS
+
+    return loss not in SOLVERS
+
 MIN_GROUPS = 4  # below this the variance has too few degrees of freedom to be worth stating
 
 
@@ -144,7 +153,7 @@ def with_robust_uncertainty(problem: CalibrationProblem, config: CalibConfig, re
     unc = jackknife_uncertainty(problem, config.model_copy(update={"loss": result.loss}), result, groups)
     if unc is None:
         return result
-    if AT_LEAST_CURVATURE:
+    if at_least_curvature_applies(result.loss):
         unc = at_least_curvature(unc, result.uncertainty)
     extras = dict(result.extras)
     extras["uncertainties"] = {**extras.get("uncertainties", {}), "jackknife": unc}
