@@ -64,7 +64,8 @@ def test_demo_writes_run_and_report_and_prints_the_headline(stand_ins, tmp_path,
     assert "radcal demo (problem path)" in text and "without the front end" in text
     assert "error vs ground truth:" in text and f"report: {(out / 'report.html').resolve()}" in text
     assert stand_ins["simulate"] == ("paper", 0)
-    assert stand_ins["calibrate_one"] == ["energy"]
+    # energy once, then its jackknife over the targets (the verdict's uncertainty, issue 18): refits of energy only
+    assert stand_ins["calibrate_one"][0] == "energy" and set(stand_ins["calibrate_one"]) == {"energy"}
     # every configuration gets the Monte Carlo
     assert sorted(stand_ins["monte_carlo"]) == ["energy", "mlp", "mlp+ray", "rep", "rep+ray"]
     for name in [*OFFSETS, "energy"]:
