@@ -8,7 +8,12 @@ each chunk's activations small enough for the cache (100 MLPs in one bmm ran twi
 model than one: docs/method.md).
 
     calibrate_with_uncertainty(problem, config, mc) -> CalibrationResult   the use-case: calibrate,
-        then (mc.runs > 0) the Monte Carlo, attached by attach_monte_carlo
+        the jackknife over targets as the primary uncertainty (radcal.calib.robust_covariance), then
+        (mc.runs > 0) the Monte Carlo, attached by attach_monte_carlo as the robustness figure
+
+The Monte Carlo is the paper's robustness figure (Fig. 8): the spread of fits on half the data.
+It is not the full fit's uncertainty (a half-data fit is sqrt(2) noisier, and `energy` falls back
+to reprojection on some halves), so it is primary only for a result without a jackknife.
 """
 
 from __future__ import annotations
@@ -79,7 +84,7 @@ def monte_carlo(
     progress(runs_done, runs) is called after each chunk."""
     mc = mc or MonteCarloConfig()
     if config.loss in SOLVERS:  # their own solvers are not batched: the runs one by one
-        return monte_carlo_sequential(problem, config, mc)
+        return monte_carlo_sequential(problem, config, mc, jobs=_jobs(mc.runs))
     t0 = time.perf_counter()
     rows = monte_carlo_subsets(problem.num_observations, mc)
     seeds = _seeds(config, mc.runs)
@@ -108,17 +113,46 @@ def monte_carlo(
     )
 
 
+def _jobs(runs: int) -> int:
+    """Worker processes for `runs` sequential runs: one per core (at most 2 below 8 runs: a worker
+    costs ~3 s of start-up, an energy run on half the data ~2 s)."""
+    import os
+
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return 1 if runs < 4 else max(1, min(cores, 2 if runs < 8 else cores))
+
+
+def _one_thread() -> None:
+    import torch
+    from threadpoolctl import threadpool_limits
+
+    torch.set_num_threads(1)
+    threadpool_limits(limits=1)  # one BLAS thread per worker: the workers fill the cores
+
+
+def _calibrate_one(args: tuple[CalibrationProblem, CalibConfig]) -> CalibrationResult:
+    return calibrate(*args)
+
+
 def monte_carlo_sequential(
-    problem: CalibrationProblem, config: CalibConfig, mc: MonteCarloConfig | None = None
+    problem: CalibrationProblem, config: CalibConfig, mc: MonteCarloConfig | None = None, jobs: int = 1
 ) -> MonteCarloResult:
-    """The reference: the same runs one after another through calibrate() on problem.subset()."""
+    """The reference: the same runs through calibrate() on problem.subset(), one after another, or
+    over `jobs` worker processes (what monte_carlo() does for the configurations with a solver of
+    their own: the same figures, as each run is deterministic)."""
     mc = mc or MonteCarloConfig()
     t0 = time.perf_counter()
     rows = monte_carlo_subsets(problem.num_observations, mc)
     seeds = _seeds(config, mc.runs)
-    results = [
-        calibrate(problem.subset(r), config.model_copy(update={"seed": int(s)})) for r, s in zip(rows, seeds)
-    ]
+    args = [(problem.subset(r), config.model_copy(update={"seed": int(s)})) for r, s in zip(rows, seeds)]
+    if jobs > 1:  # the runs are independent and deterministic: the same figures, over the cores
+        from concurrent.futures import ProcessPoolExecutor
+        from multiprocessing import get_context
+
+        with ProcessPoolExecutor(jobs, mp_context=get_context("spawn"), initializer=_one_thread) as pool:
+            results = list(pool.map(_calibrate_one, args, chunksize=max(1, len(args) // (4 * jobs))))
+    else:
+        results = [_calibrate_one(a) for a in args]
     T = np.stack([r.T_radar_lidar for r in results])
     params = _parameters(T)
     return MonteCarloResult(
@@ -135,13 +169,16 @@ def monte_carlo_sequential(
 
 def attach_monte_carlo(result: CalibrationResult, mcr: MonteCarloResult, mc: MonteCarloConfig, *,
                        annotate: bool = True) -> CalibrationResult:
-    """The result with the Monte Carlo runs, and their uncertainty as the primary one.
+    """The result with the Monte Carlo runs, and their uncertainty as the primary one unless the
+    result's is a jackknife (module doc: the Monte Carlo is the robustness figure, not the verdict's).
 
     annotate (`radcal calibrate`): also extras["uncertainties"]["monte_carlo"], extras
     ["monte_carlo_info"] and a warning per poorly constrained parameter; `radcal demo` has always
     attached the runs and the uncertainty alone (annotate=False keeps its result.json as it was)."""
+    keep = result.uncertainty is not None and result.uncertainty.source == "jackknife"
+    primary = result.uncertainty if keep else mcr.uncertainty
     if not annotate:
-        return dataclasses.replace(result, monte_carlo=mcr.parameters, uncertainty=mcr.uncertainty)
+        return dataclasses.replace(result, monte_carlo=mcr.parameters, uncertainty=primary)
     extras = dict(result.extras)
     extras["uncertainties"] = {**extras.get("uncertainties", {}), "monte_carlo": mcr.uncertainty}
     extras["monte_carlo_info"] = {"fraction": mc.fraction, "seed": mc.seed, "elapsed_s": mcr.elapsed_s,
@@ -152,7 +189,9 @@ def attach_monte_carlo(result: CalibrationResult, mcr: MonteCarloResult, mc: Mon
         for i, name in enumerate(PARAMETER_NAMES)
         if name in mcr.uncertainty.poorly_constrained
     ]
-    return dataclasses.replace(result, monte_carlo=mcr.parameters, uncertainty=mcr.uncertainty,
+    if keep:  # the Monte Carlo's own flags are the robustness figure's, not the verdict's
+        warnings = list(result.warnings)
+    return dataclasses.replace(result, monte_carlo=mcr.parameters, uncertainty=primary,
                                warnings=tuple(dict.fromkeys(warnings)), extras=extras)
 
 
@@ -164,10 +203,16 @@ def calibrate_with_uncertainty(
     mc_progress: Progress | None = None,
     *,
     annotate: bool = True,
+    robust: bool = True,
 ) -> CalibrationResult:
-    """calibrate(problem, config), then, when mc.runs > 0, mc.runs Monte Carlo runs attached
-    (attach_monte_carlo). mc_progress(0, mc.runs) announces the Monte Carlo, then each chunk."""
+    """calibrate(problem, config); with robust, the jackknife over targets as the primary
+    uncertainty (radcal.calib.robust_covariance); then, when mc.runs > 0, mc.runs Monte Carlo runs
+    attached (attach_monte_carlo). mc_progress(0, mc.runs) announces the Monte Carlo, then each chunk."""
+    from radcal.calib.robust_covariance import with_robust_uncertainty
+
     result = calibrate(problem, config, progress=progress)
+    if robust:
+        result = with_robust_uncertainty(problem, config, result)
     if mc.runs <= 0:
         return result
     if mc_progress is not None:
