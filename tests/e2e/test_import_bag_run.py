@@ -11,6 +11,7 @@ import pytest
 
 from radcal.cli import main
 from radcal.io.dataset import open_dataset
+from radcal.io.outputs import MANIFEST
 
 # Artefacts of a run that depend only on the data and the config (run.yaml, problem.yaml and the
 # stage.json files also hold the dataset's path or the elapsed time).
@@ -36,9 +37,11 @@ def _import(bags: list[Path], original: Path, out: Path) -> Path:
 
 def _assert_same_files(original: Path, imported: Path) -> None:
     """Every file of the imported folder is byte-identical to the original's (ground_truth.yaml
-    aside, which a bag does not carry): same frames, same points, same power, same IMU."""
-    files = sorted(p.relative_to(original) for p in original.rglob("*") if p.is_file() and p.name != "ground_truth.yaml")
-    assert sorted(p.relative_to(imported) for p in imported.rglob("*") if p.is_file()) == files
+    aside, which a bag does not carry, and radcal's manifest of what it wrote, which lists it):
+    same frames, same points, same power, same IMU."""
+    not_data = ("ground_truth.yaml", MANIFEST)
+    files = sorted(p.relative_to(original) for p in original.rglob("*") if p.is_file() and p.name not in not_data)
+    assert sorted(p.relative_to(imported) for p in imported.rglob("*") if p.is_file() and p.name != MANIFEST) == files
     _, mismatch, errors = filecmp.cmpfiles(original, imported, [str(f) for f in files], shallow=False)
     assert not mismatch and not errors
     a, b = open_dataset(original), open_dataset(imported)
