@@ -16,16 +16,22 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 
 from radcal.config import DatasetConfig, InitialGuess, LidarSpec, RadarSpec, TargetSpec
 from radcal.geometry import invert_transform, transform_from_xyz_rpy
-from radcal.sim.presets import SimConfig, make_config
+from radcal.sim.presets import ProblemSpec, SimConfig, make_config
 from radcal.sim.scene import Scene, build_scene
 from radcal.types import CalibrationProblem, GroundTruth
+
+if TYPE_CHECKING:  # the simulators and the writer are imported lazily, where they run
+    from radcal.io.dataset import DatasetWriter
+    from radcal.sim.lidar import LidarSimulator
+    from radcal.sim.radar import RadarSimulator
 
 log = logging.getLogger(__name__)
 
@@ -118,6 +124,57 @@ def lidar_frame_times(scene: Scene, cfg: SimConfig, phase_s: float) -> list[tupl
 # --- the dataset ---------------------------------------------------------------------------------
 
 
+class _ScenePlan(NamedTuple):
+    """One scene's geometry, its recording times and the generators its sensors draw from."""
+
+    scene: Scene
+    radar_times: list[float]
+    lidar_times: list[tuple[float, bool]]
+    r_radar: np.random.Generator
+    r_lidar: np.random.Generator
+    r_imu: np.random.Generator
+
+
+def _plan_scenes(cfg: SimConfig, seed: int) -> list[_ScenePlan]:
+    """Every scene built and its sensor phases drawn before any recording (the progress total needs them)."""
+    plans = []
+    for k, name in enumerate(scene_names(cfg)):
+        r_scene, r_radar, r_lidar, r_imu, r_phase = _rngs(seed, k, 5)
+        scene = build_scene(cfg, name, r_scene)
+        radar_phase = float(r_phase.uniform(0, cfg.radar.rotation_period_s))
+        lidar_phase = float(r_phase.uniform(0, cfg.lidar.frame_period_s))
+        radar_times, lidar_times = radar_scan_times(scene, cfg, radar_phase), lidar_frame_times(scene, cfg, lidar_phase)
+        plans.append(_ScenePlan(scene, radar_times, lidar_times, r_radar, r_lidar, r_imu))
+    return plans
+
+
+def _record_scene(
+    writer: DatasetWriter, plan: _ScenePlan, k: int, cfg: SimConfig, seed: int, T_lidar_radar: np.ndarray, tick: Callable[[str], None]
+) -> dict[int, np.ndarray]:
+    """Write scene k's radar scans, lidar frames and IMU; returns its true T_scene_lidar by frame time (us)."""
+    from radcal.sim.imu import simulate_imu
+    from radcal.sim.lidar import LidarSimulator
+    from radcal.sim.radar import RadarSimulator
+
+    scene, name = plan.scene, plan.scene.name
+    epoch = EPOCH_US + k * SCENE_GAP_US
+    radar = RadarSimulator(scene, cfg.radar, T_lidar_radar, static_seed=_static_seed(seed, k))
+    for t in plan.radar_times:
+        writer.add_radar(name, radar.scan(t, plan.r_radar, epoch_us=epoch))
+        tick(name)
+    lidar = LidarSimulator(scene, cfg.lidar)
+    T_scene_lidar: dict[int, np.ndarray] = {}
+    for t, _static in plan.lidar_times:
+        t_us = epoch + int(round(t * 1e6))
+        T_cols = scene.trajectory.T_scene_lidar(t + lidar.column_time_s)
+        writer.add_lidar(name, lidar.frame(T_cols, t_us, plan.r_lidar))
+        T_scene_lidar[t_us] = T_cols[0]
+        tick(name)
+    imu = simulate_imu(scene.trajectory, cfg.imu, plan.r_imu)
+    writer.write_imu(name, type(imu)(t_us=imu.t_us + epoch, gyro=imu.gyro, accel=imu.accel))
+    return T_scene_lidar
+
+
 def simulate_dataset(
     out: str | Path,
     preset: str = "paper",
@@ -133,48 +190,28 @@ def simulate_dataset(
     Same preset, seed and overrides give the same bytes.
     """
     from radcal.io.dataset import DatasetWriter
-    from radcal.sim.imu import simulate_imu
-    from radcal.sim.lidar import LidarSimulator
-    from radcal.sim.radar import RadarSimulator
 
     cfg = make_config(preset, overrides)
     T_radar_lidar = true_extrinsic(cfg)
     T_lidar_radar = invert_transform(T_radar_lidar)
     writer = DatasetWriter(out, dataset_config(cfg, seed), force=force)
-    names = scene_names(cfg)
     gt_targets: dict[str, dict[int, np.ndarray]] = {}
     gt_lidar: dict[str, dict[int, np.ndarray]] = {}
     gt_static: dict[str, list[tuple[int, int]]] = {}
-    plans = []
-    for k, name in enumerate(names):
-        r_scene, r_radar, r_lidar, r_imu, r_phase = _rngs(seed, k, 5)
-        scene = build_scene(cfg, name, r_scene)
-        radar_phase = float(r_phase.uniform(0, cfg.radar.rotation_period_s))
-        lidar_phase = float(r_phase.uniform(0, cfg.lidar.frame_period_s))
-        plans.append((scene, radar_scan_times(scene, cfg, radar_phase), lidar_frame_times(scene, cfg, lidar_phase), r_radar, r_lidar, r_imu))
-    total = sum(len(p[1]) + len(p[2]) for p in plans)
+    plans = _plan_scenes(cfg, seed)
+    total = sum(len(p.radar_times) + len(p.lidar_times) for p in plans)
     done = 0
-    for k, (scene, radar_times, lidar_times, r_radar, r_lidar, r_imu) in enumerate(plans):
-        name = scene.name
+
+    def tick(name: str) -> None:
+        nonlocal done
+        done += 1
+        if progress:
+            progress(name, done, total)
+
+    for k, plan in enumerate(plans):
+        scene, name = plan.scene, plan.scene.name
         epoch = EPOCH_US + k * SCENE_GAP_US
-        radar = RadarSimulator(scene, cfg.radar, T_lidar_radar, static_seed=_static_seed(seed, k))
-        for t in radar_times:
-            writer.add_radar(name, radar.scan(t, r_radar, epoch_us=epoch))
-            done += 1
-            if progress:
-                progress(name, done, total)
-        lidar = LidarSimulator(scene, cfg.lidar)
-        gt_lidar[name] = {}
-        for t, _static in lidar_times:
-            t_us = epoch + int(round(t * 1e6))
-            T_cols = scene.trajectory.T_scene_lidar(t + lidar.column_time_s)
-            writer.add_lidar(name, lidar.frame(T_cols, t_us, r_lidar))
-            gt_lidar[name][t_us] = T_cols[0]
-            done += 1
-            if progress:
-                progress(name, done, total)
-        imu = simulate_imu(scene.trajectory, cfg.imu, r_imu)
-        writer.write_imu(name, type(imu)(t_us=imu.t_us + epoch, gyro=imu.gyro, accel=imu.accel))
+        gt_lidar[name] = _record_scene(writer, plan, k, cfg, seed, T_lidar_radar, tick)
         gt_targets[name] = {i: T for i, T in enumerate(scene.T_scene_target)}
         gt_static[name] = [(epoch + int(round(s * 1e6)), epoch + int(round(e * 1e6))) for s, e in scene.trajectory.stops_s]
     T_lidar_imu = np.eye(4)
@@ -203,6 +240,166 @@ def _refine_peak(values: np.ndarray, i: int) -> float:
     return float(np.sum(w * np.arange(lo - i, hi - i + 1)) / np.sum(w))
 
 
+@dataclass
+class _Observations:
+    """The problem's per-observation columns and energy samples as the stops add them."""
+
+    scene: list[str] = field(default_factory=list)
+    stop: list[int] = field(default_factory=list)
+    target: list[int] = field(default_factory=list)
+    T: list[np.ndarray] = field(default_factory=list)
+    range_m: list[float] = field(default_factory=list)
+    azimuth_rad: list[float] = field(default_factory=list)
+    samples_obs: list[np.ndarray] = field(default_factory=list)
+    samples_xyz: list[np.ndarray] = field(default_factory=list)
+    samples_e: list[np.ndarray] = field(default_factory=list)
+    clutter_peaks: int = 0
+
+
+@dataclass(frozen=True)
+class _StopView:
+    """What one stop's observations are made from: the scene's simulators, the stop's lidar pose and radar scan."""
+
+    cfg: SimConfig
+    radar: RadarSimulator
+    lidar: LidarSimulator
+    scene: Scene
+    T_scene_lidar: np.ndarray
+    scan: np.ndarray
+    T_radar_lidar: np.ndarray
+
+    @property
+    def A(self) -> int:
+        return self.radar.spec.num_azimuths
+
+
+def _lidar_sees(view: _StopView, c: np.ndarray, dist: float) -> bool:
+    """The target centre c (lidar frame) is inside the lidar's beams and range, and nothing is in front of it."""
+    from radcal.sim.lidar import OS1_128_BEAM_ALTITUDE_DEG
+
+    alt_lo, alt_hi = np.radians(min(OS1_128_BEAM_ALTITUDE_DEG)), np.radians(max(OS1_128_BEAM_ALTITUDE_DEG))
+    alt = np.arcsin(c[2] / dist)
+    if not (alt_lo <= alt <= alt_hi) or dist > view.cfg.lidar.max_range_m:
+        return False
+    T_scene_lidar = view.T_scene_lidar
+    t_hit, _, _ = view.lidar.cast(T_scene_lidar[None, :3, 3], (T_scene_lidar[:3, :3] @ (c / dist))[None])
+    return not (np.isfinite(t_hit[0]) and t_hit[0] < dist - 1.5 * view.scene.circumradius_m)
+
+
+def _radar_peak(view: _StopView, p: np.ndarray, az_true: float) -> tuple[int, int] | None:
+    """(row, bin) of the scan's strongest cell in a window around the true centre p (radar frame), or None below min_peak_snr_db."""
+    scan, A, B = view.scan, view.A, view.radar.spec.num_bins
+    res = view.radar.spec.range_resolution_m
+    row0 = int(np.round(np.mod(-az_true / (2 * np.pi) * A, A)))
+    bin0 = int(np.floor(np.linalg.norm(p) / res))
+    win_rows = (row0 + np.arange(-3, 4)) % A
+    win_bins = np.clip(bin0 + np.arange(-11, 12), 0, B - 1)
+    win = scan[np.ix_(win_rows, win_bins)]
+    i, j = np.unravel_index(int(np.argmax(win)), win.shape)
+    noise_db = 10.0 * np.log10(view.cfg.radar.noise_mean_counts)
+    if win[i, j] / 2.0 - noise_db < view.cfg.problem.min_peak_snr_db:
+        return None
+    return int(win_rows[i]), int(win_bins[j])
+
+
+def _refined_centre(view: _StopView, peak_row: int, peak_bin: int) -> tuple[float, float]:
+    """(range_m, azimuth_rad) of the peak refined to sub-cell by _refine_peak in range and azimuth."""
+    scan, A, res = view.scan, view.A, view.radar.spec.range_resolution_m
+    d_bin = _refine_peak(scan[peak_row], peak_bin)
+    col = scan[(peak_row + np.arange(-1, 2)) % A, peak_bin]
+    d_row = _refine_peak(col, 1)
+    range_m = (peak_bin + d_bin + 0.5) * res
+    az_m = float(view.radar.row_azimuth[peak_row] - d_row * 2.0 * np.pi / A)  # rows run clockwise
+    return range_m, az_m
+
+
+def _noisy_pose(T_lt: np.ndarray, c: np.ndarray, r_noise: np.random.Generator, pspec: ProblemSpec) -> np.ndarray:
+    """T_lidar_target with the lidar target fit's noise, in the lidar frame (rotation drawn first, then position)."""
+    from scipy.spatial.transform import Rotation
+
+    dR = Rotation.from_rotvec(np.radians(r_noise.normal(0.0, pspec.target_rotation_noise_deg, 3))).as_matrix()
+    T_meas = T_lt.copy()
+    T_meas[:3, :3] = T_lt[:3, :3] @ dR
+    T_meas[:3, 3] = c + r_noise.normal(0.0, pspec.target_position_noise_m, 3)
+    return T_meas
+
+
+def _cells_near(view: _StopView, peak_row: int, peak_bin: int, range_m: float, az_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """(xyz in the radar frame, energy) of the scan's cells within sample_radius_m of the measured centre."""
+    pspec, scan, A, B = view.cfg.problem, view.scan, view.A, view.radar.spec.num_bins
+    res = view.radar.spec.range_resolution_m
+    centre = np.array([range_m * np.cos(az_m), range_m * np.sin(az_m)])
+    half_rows = int(np.ceil(pspec.sample_radius_m / max(range_m - pspec.sample_radius_m, 0.3) / (2 * np.pi / A))) + 1
+    rr = (peak_row + np.arange(-half_rows, half_rows + 1)) % A
+    hb = int(np.ceil(pspec.sample_radius_m / res)) + 1
+    bb = np.arange(max(peak_bin - hb, 0), min(peak_bin + hb + 1, B))
+    az_c = view.radar.row_azimuth[rr][:, None]
+    r_c = ((bb + 0.5) * res)[None, :]
+    x, y = r_c * np.cos(az_c), r_c * np.sin(az_c)
+    near = np.hypot(x - centre[0], y - centre[1]) <= pspec.sample_radius_m
+    e = scan[np.ix_(rr, bb)]
+    return np.stack([x[near], y[near], np.zeros(int(near.sum()))], 1), e[near].astype(float)
+
+
+def _observe_stop(view: _StopView, name: str, stop_index: int, r_noise: np.random.Generator, obs: _Observations) -> None:
+    """Add to obs every target of the stop that the lidar sees and the radar shows above min_peak_snr_db."""
+    pspec, A, T_radar_lidar = view.cfg.problem, view.A, view.T_radar_lidar
+    T_lidar_scene = invert_transform(view.T_scene_lidar)
+    for t_index, T_scene_target in enumerate(view.scene.T_scene_target):
+        T_lt = T_lidar_scene @ T_scene_target
+        c = T_lt[:3, 3]
+        dist = float(np.linalg.norm(c))
+        if not _lidar_sees(view, c, dist):
+            continue
+        p = T_radar_lidar[:3, :3] @ c + T_radar_lidar[:3, 3]
+        az_true = float(np.arctan2(p[1], p[0]))
+        peak = _radar_peak(view, p, az_true)
+        if peak is None:
+            continue
+        peak_row, peak_bin = peak
+        range_m, az_m = _refined_centre(view, peak_row, peak_bin)
+        off_rows = abs(float(np.angle(np.exp(1j * (az_m - az_true))))) / (2.0 * np.pi / A)
+        if abs(range_m - np.linalg.norm(p)) > pspec.clutter_peak_range_m or off_rows > pspec.clutter_peak_rows:
+            obs.clutter_peaks += 1
+            if pspec.clutter_peaks == "drop":
+                continue
+        T_meas = _noisy_pose(T_lt, c, r_noise, pspec)
+        obs_row = len(obs.scene)
+        obs.scene.append(name)
+        obs.stop.append(stop_index)
+        obs.target.append(t_index)
+        obs.T.append(T_meas)
+        obs.range_m.append(range_m)
+        obs.azimuth_rad.append(az_m)
+        xyz, energy = _cells_near(view, peak_row, peak_bin, range_m, az_m)
+        obs.samples_obs.append(np.full(len(energy), obs_row))
+        obs.samples_xyz.append(xyz)
+        obs.samples_e.append(energy)
+
+
+def _assemble_problem(obs: _Observations, cfg: SimConfig, preset: str, seed: int, T_radar_lidar: np.ndarray) -> CalibrationProblem:
+    K = len(obs.scene)
+    return CalibrationProblem(
+        obs_id=np.arange(K, dtype=np.int64), scene=tuple(obs.scene),
+        stop=np.asarray(obs.stop, dtype=np.int64), target=np.asarray(obs.target, dtype=np.int64),
+        T_lidar_target=np.asarray(obs.T).reshape(K, 4, 4), radar_range_m=np.asarray(obs.range_m, dtype=float),
+        radar_azimuth_rad=np.asarray(obs.azimuth_rad, dtype=float),
+        T_radar_lidar_initial=initial_guess(cfg, seed).as_matrix(),
+        circumradius_m=cfg.scene.circumradius_m,
+        elevation_beamwidth_deg=cfg.radar.elevation_pattern.beamwidth_deg,
+        azimuth_beamwidth_deg=cfg.radar.azimuth_pattern.beamwidth_deg,
+        range_resolution_m=cfg.radar.range_resolution_m, azimuths_per_turn=int(cfg.radar.num_azimuths),
+        sample_obs_index=np.concatenate(obs.samples_obs).astype(np.int64) if obs.samples_obs else None,
+        sample_xyz_radar=np.concatenate(obs.samples_xyz) if obs.samples_xyz else None,
+        sample_energy=np.concatenate(obs.samples_e) if obs.samples_e else None,
+        T_radar_lidar_true=T_radar_lidar,
+        metadata={"simulator": {
+            "preset": preset, "seed": seed, "elevation_pattern": cfg.radar.elevation_pattern.model_dump(mode="json"),
+            "clutter_peaks": obs.clutter_peaks, "clutter_peaks_policy": cfg.problem.clutter_peaks,
+        }},
+    )  # fmt: skip
+
+
 def simulate_problem(
     out: str | Path | None = None,
     preset: str = "paper",
@@ -221,110 +418,28 @@ def simulate_problem(
     lidar, outside its field of view, or weaker than problem.min_peak_snr_db are left out.
     Written as problem format v1 to `out` when given.
     """
-    from scipy.spatial.transform import Rotation
-
-    from radcal.sim.lidar import OS1_128_BEAM_ALTITUDE_DEG, LidarSimulator
+    from radcal.sim.lidar import LidarSimulator
     from radcal.sim.radar import RadarSimulator, navtech_encode
 
     cfg = make_config(preset, overrides)
     T_radar_lidar = true_extrinsic(cfg)
     T_lidar_radar = invert_transform(T_radar_lidar)
-    pspec = cfg.problem
     max_target_range = cfg.scene.target_range_m[1] + 2.0
     radar_spec = cfg.radar.model_copy(update={"num_bins": int(min(cfg.radar.num_bins, np.ceil(max_target_range / cfg.radar.range_resolution_m)))})
-    rows: dict[str, list[Any]] = {k: [] for k in ("scene", "stop", "target", "T", "range", "az")}
-    samples_obs, samples_xyz, samples_e = [], [], []
-    alt_lo, alt_hi = np.radians(min(OS1_128_BEAM_ALTITUDE_DEG)), np.radians(max(OS1_128_BEAM_ALTITUDE_DEG))
-    noise_db = 10.0 * np.log10(cfg.radar.noise_mean_counts)
-    names = scene_names(cfg)
-    clutter_peaks = 0
-    for k, name in enumerate(names):
+    obs = _Observations()
+    for k, name in enumerate(scene_names(cfg)):
         r_scene, r_radar, _r_lidar, _r_imu, _r_phase, r_noise = _rngs(seed, k, 6)
         scene = build_scene(cfg, name, r_scene)
         radar = RadarSimulator(scene, radar_spec, T_lidar_radar, static_speckle=False)  # one scan per stop
         lidar = LidarSimulator(scene, cfg.lidar.model_copy(update={"columns": 8, "beam_stride": 64}))
-        A, B = radar_spec.num_azimuths, radar_spec.num_bins
-        res = radar_spec.range_resolution_m
         for stop_index, (s, _e) in enumerate(scene.trajectory.stops_s):
             T_scene_lidar = scene.trajectory.T_scene_lidar(np.array([s + 0.1]))[0]
-            T_rows = np.broadcast_to(T_scene_lidar @ T_lidar_radar, (A, 4, 4)).copy()
+            T_rows = np.broadcast_to(T_scene_lidar @ T_lidar_radar, (radar_spec.num_azimuths, 4, 4)).copy()
             scan = navtech_encode(radar.power_counts(T_rows, r_radar))
-            T_lidar_scene = invert_transform(T_scene_lidar)
-            for t_index, T_scene_target in enumerate(scene.T_scene_target):
-                T_lt = T_lidar_scene @ T_scene_target
-                c = T_lt[:3, 3]
-                dist = float(np.linalg.norm(c))
-                alt = np.arcsin(c[2] / dist)
-                if not (alt_lo <= alt <= alt_hi) or dist > cfg.lidar.max_range_m:
-                    continue
-                t_hit, _, _ = lidar.cast(T_scene_lidar[None, :3, 3], (T_scene_lidar[:3, :3] @ (c / dist))[None])
-                if np.isfinite(t_hit[0]) and t_hit[0] < dist - 1.5 * scene.circumradius_m:
-                    continue  # something else is in front of it
-                p = T_radar_lidar[:3, :3] @ c + T_radar_lidar[:3, 3]
-                az_true = float(np.arctan2(p[1], p[0]))
-                row0 = int(np.round(np.mod(-az_true / (2 * np.pi) * A, A)))
-                bin0 = int(np.floor(np.linalg.norm(p) / res))
-                win_rows = (row0 + np.arange(-3, 4)) % A
-                win_bins = np.clip(bin0 + np.arange(-11, 12), 0, B - 1)
-                win = scan[np.ix_(win_rows, win_bins)]
-                i, j = np.unravel_index(int(np.argmax(win)), win.shape)
-                if win[i, j] / 2.0 - noise_db < pspec.min_peak_snr_db:
-                    continue
-                peak_row, peak_bin = int(win_rows[i]), int(win_bins[j])
-                d_bin = _refine_peak(scan[peak_row], peak_bin)
-                col = scan[(peak_row + np.arange(-1, 2)) % A, peak_bin]
-                d_row = _refine_peak(col, 1)
-                range_m = (peak_bin + d_bin + 0.5) * res
-                az_m = float(radar.row_azimuth[peak_row] - d_row * 2.0 * np.pi / A)  # rows run clockwise
-                off_rows = abs(float(np.angle(np.exp(1j * (az_m - az_true))))) / (2.0 * np.pi / A)
-                if abs(range_m - np.linalg.norm(p)) > pspec.clutter_peak_range_m or off_rows > pspec.clutter_peak_rows:
-                    clutter_peaks += 1
-                    if pspec.clutter_peaks == "drop":
-                        continue
-                # lidar target fit noise, in the lidar frame
-                dR = Rotation.from_rotvec(np.radians(r_noise.normal(0.0, pspec.target_rotation_noise_deg, 3))).as_matrix()
-                T_meas = T_lt.copy()
-                T_meas[:3, :3] = T_lt[:3, :3] @ dR
-                T_meas[:3, 3] = c + r_noise.normal(0.0, pspec.target_position_noise_m, 3)
-                obs_row = len(rows["scene"])
-                rows["scene"].append(name), rows["stop"].append(stop_index), rows["target"].append(t_index)  # type: ignore[func-returns-value]  # a row of appends
-                rows["T"].append(T_meas), rows["range"].append(range_m), rows["az"].append(az_m)  # type: ignore[func-returns-value]  # a row of appends
-                # samples: the scan's cells within sample_radius of the measured centre
-                centre = np.array([range_m * np.cos(az_m), range_m * np.sin(az_m)])
-                half_rows = int(np.ceil(pspec.sample_radius_m / max(range_m - pspec.sample_radius_m, 0.3) / (2 * np.pi / A))) + 1
-                rr = (peak_row + np.arange(-half_rows, half_rows + 1)) % A
-                hb = int(np.ceil(pspec.sample_radius_m / res)) + 1
-                bb = np.arange(max(peak_bin - hb, 0), min(peak_bin + hb + 1, B))
-                az_c = radar.row_azimuth[rr][:, None]
-                r_c = ((bb + 0.5) * res)[None, :]
-                x, y = r_c * np.cos(az_c), r_c * np.sin(az_c)
-                near = np.hypot(x - centre[0], y - centre[1]) <= pspec.sample_radius_m
-                e = scan[np.ix_(rr, bb)]
-                samples_obs.append(np.full(int(near.sum()), obs_row))
-                samples_xyz.append(np.stack([x[near], y[near], np.zeros(int(near.sum()))], 1))
-                samples_e.append(e[near].astype(float))
+            _observe_stop(_StopView(cfg, radar, lidar, scene, T_scene_lidar, scan, T_radar_lidar), name, stop_index, r_noise, obs)
             if progress:
                 progress(name, stop_index + 1, len(scene.trajectory.stops_s))
-    K = len(rows["scene"])
-    problem = CalibrationProblem(
-        obs_id=np.arange(K, dtype=np.int64), scene=tuple(rows["scene"]),
-        stop=np.asarray(rows["stop"], dtype=np.int64), target=np.asarray(rows["target"], dtype=np.int64),
-        T_lidar_target=np.asarray(rows["T"]).reshape(K, 4, 4), radar_range_m=np.asarray(rows["range"], dtype=float),
-        radar_azimuth_rad=np.asarray(rows["az"], dtype=float),
-        T_radar_lidar_initial=initial_guess(cfg, seed).as_matrix(),
-        circumradius_m=cfg.scene.circumradius_m,
-        elevation_beamwidth_deg=cfg.radar.elevation_pattern.beamwidth_deg,
-        azimuth_beamwidth_deg=cfg.radar.azimuth_pattern.beamwidth_deg,
-        range_resolution_m=cfg.radar.range_resolution_m, azimuths_per_turn=int(cfg.radar.num_azimuths),
-        sample_obs_index=np.concatenate(samples_obs).astype(np.int64) if samples_obs else None,
-        sample_xyz_radar=np.concatenate(samples_xyz) if samples_xyz else None,
-        sample_energy=np.concatenate(samples_e) if samples_e else None,
-        T_radar_lidar_true=T_radar_lidar,
-        metadata={"simulator": {
-            "preset": preset, "seed": seed, "elevation_pattern": cfg.radar.elevation_pattern.model_dump(mode="json"),
-            "clutter_peaks": clutter_peaks, "clutter_peaks_policy": pspec.clutter_peaks,
-        }},
-    )  # fmt: skip
+    problem = _assemble_problem(obs, cfg, preset, seed, T_radar_lidar)
     if out is not None:
         from radcal.io.problem import write_problem
 
