@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import itertools
 import logging
-import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
@@ -32,9 +31,14 @@ from radcal.calib.losses import (
     needs_samples,
     predicted_centres,
     reprojection_residuals,
-    samples_in_target_frame,
 )
 from radcal.calib.model import BatchedExtrinsic, BatchedMLP, mlp_input_features
+from radcal.calib.regression import (  # noqa: F401  # WITHOUT_PE_ITERATIONS: the report's text names it here
+    WITHOUT_PE_ITERATIONS,
+    cosine_scale,
+    regression_error_without_encoding,
+    regression_summary,
+)
 from radcal.calib.solvers import SOLVERS, Progress
 from radcal.config import CalibConfig
 from radcal.errors import ConfigError, ProblemError
@@ -158,10 +162,6 @@ def stage_plan(loss: str, config: CalibConfig) -> list[tuple[str, tuple[str, ...
     return plan
 
 
-def _cosine(i: int, n: int, final_fraction: float) -> float:
-    return final_fraction + (1.0 - final_fraction) * 0.5 * (1.0 + math.cos(math.pi * i / max(n, 1)))
-
-
 class _Curves:
     def __init__(self) -> None:
         self.rows: dict[str, list[torch.Tensor]] = {}
@@ -232,7 +232,7 @@ def _run_stage(what: str, terms: Sequence[str], n_iter: int, state: LossState, i
         opt.step()
         if profile:
             _profile_range_offset(state, inputs)
-        scale = _cosine(i + 1, n_iter, config.lr_final_fraction)
+        scale = cosine_scale(i + 1, n_iter, config.lr_final_fraction)
         for g, lr0 in zip(opt.param_groups, base_lrs):
             g["lr"] = lr0 * scale
         curves.add(values, total)
@@ -241,6 +241,28 @@ def _run_stage(what: str, terms: Sequence[str], n_iter: int, state: LossState, i
     if what != "network" and snapshot is not None:
         return _extrinsic_vector(extrinsic) - snapshot
     return None
+
+
+def _check_batch(problem: CalibrationProblem, config: CalibConfig, loss: str, obs_masks: np.ndarray) -> None:
+    check_loss(problem, loss)
+    if config.num_frequencies < 1 and needs_samples(loss):
+        raise ConfigError("calib.num_frequencies must be at least 1 for the regression loss")
+    if np.any(np.asarray(obs_masks, dtype=bool).sum(1) < 3):
+        raise ProblemError("every run needs at least 3 observations to fix 6 parameters")
+
+
+def _run_plan(plan: list[tuple[str, tuple[str, ...], int]], state: LossState, inputs: LossInputs, config: CalibConfig,
+              weights: dict[str, float], curves: _Curves, progress: Progress | None) -> np.ndarray:
+    """Every stage of the plan in turn; returns (B,) converged: the last extrinsic stage's step under 0.01 deg and 1 mm."""
+    total_iters = sum(n for _, _, n in plan)
+    counter = itertools.count(1)  # iterations done, over every stage
+    converged = np.zeros(inputs.obs_mask.shape[0], dtype=bool)
+    for what, terms, n_iter in plan:
+        step = _run_stage(what, terms, n_iter, state, inputs, config, weights, curves,
+                          lambda: None if progress is None else progress(next(counter), total_iters))
+        if step is not None:
+            converged = (np.degrees(np.abs(step[:, :3])).max(1) < 0.01) & (np.abs(step[:, 3:]).max(1) < 1e-3)
+    return converged
 
 
 def optimise_batch(
@@ -260,14 +282,10 @@ def optimise_batch(
     regression also holds run 0's error without positional encoding (the report's Fig. 10).
     """
     loss = loss or config.loss
-    check_loss(problem, loss)
-    if config.num_frequencies < 1 and needs_samples(loss):
-        raise ConfigError("calib.num_frequencies must be at least 1 for the regression loss")
+    _check_batch(problem, config, loss, obs_masks)
     t0 = time.perf_counter()
     obs_masks = np.asarray(obs_masks, dtype=bool)
     B = obs_masks.shape[0]
-    if np.any(obs_masks.sum(1) < 3):
-        raise ProblemError("every run needs at least 3 observations to fix 6 parameters")
     with_samples = needs_samples(loss)
     inputs = _build_inputs(problem, config, obs_masks, with_samples)
     extrinsic = BatchedExtrinsic(problem.T_radar_lidar_initial, B, config.estimate_range_offset)
@@ -276,23 +294,15 @@ def optimise_batch(
         mlp = BatchedMLP(mlp_input_features(config.num_frequencies), config.hidden_size, config.num_layers, seeds)
     state = LossState(extrinsic=extrinsic, mlp=mlp)
     weights = {name: float(getattr(config, f"w_{name}")) for name in LOSS_CONFIGS[loss]}
-
     plan = stage_plan(loss, config)
-    total_iters = sum(n for _, _, n in plan)
     curves = _Curves()
-    counter = itertools.count(1)  # iterations done, over every stage
-    converged = np.zeros(B, dtype=bool)
-    for what, terms, n_iter in plan:
-        step = _run_stage(what, terms, n_iter, state, inputs, config, weights, curves,
-                          lambda: None if progress is None else progress(next(counter), total_iters))
-        if step is not None:
-            converged = (np.degrees(np.abs(step[:, :3])).max(1) < 0.01) & (np.abs(step[:, 3:]).max(1) < 1e-3)
+    converged = _run_plan(plan, state, inputs, config, weights, curves, progress)
 
     with torch.no_grad():
         final = {t: LOSS_TERMS[t](state, inputs) for t in LOSS_CONFIGS[loss]}
         final_total = cast(torch.Tensor, sum(weights[t] * final[t] for t in LOSS_CONFIGS[loss]))
         dr, daz = reprojection_residuals(state, inputs)
-        regression = _regression_summary(state, inputs, problem, config) if mlp is not None else None
+        regression = regression_summary(state, inputs, problem, config) if mlp is not None else None
     if regression is not None and regression_without_pe:
         regression["error_without_pe"] = regression_error_without_encoding(state, inputs, config, int(seeds[0]))
     nan = np.where(obs_masks, 1.0, np.nan)
@@ -306,79 +316,13 @@ def optimise_batch(
         final_losses=final_np,
         residual_range_m=dr.numpy() * nan,
         residual_azimuth_rad=daz.numpy() * nan,
-        iterations=total_iters,
+        iterations=sum(n for _, _, n in plan),
         converged=converged,
         elapsed_s=time.perf_counter() - t0,
         num_samples=(inputs.sample_mask.sum(1).numpy().astype(np.int64) if inputs.sample_mask is not None
                      else np.zeros(B, dtype=np.int64)),
         regression=regression,
     )
-
-
-def _regression_summary(
-    state: LossState, inputs: LossInputs, problem: CalibrationProblem, config: CalibConfig, max_examples: int = 4
-) -> dict:
-    """Run 0's predicted and measured energy (raw units): the examples of the observations with the most
-    samples, and the prediction error of every sample, so that a user can see what the MLP learnt."""
-    assert state.mlp is not None and inputs.sample_mask is not None and inputs.sample_energy is not None
-    assert inputs.sample_obs is not None and inputs.sample_xyz_radar is not None
-    keep = inputs.sample_mask[0].numpy() > 0
-    predicted = state.mlp(mlp_features(state, inputs))[0].numpy()[keep] * config.energy_scale
-    measured = inputs.sample_energy[0].numpy()[keep] * config.energy_scale
-    obs = inputs.sample_obs[0].numpy()[keep]
-    centre = np.stack([problem.radar_range_m * np.cos(problem.radar_azimuth_rad),
-                       problem.radar_range_m * np.sin(problem.radar_azimuth_rad)], 1)
-    distance = np.linalg.norm(inputs.sample_xyz_radar[0].numpy()[keep][:, :2] - centre[obs], axis=1)
-    counts = np.bincount(obs, minlength=problem.num_observations)
-    examples = [
-        {"obs_id": int(problem.obs_id[k]), "distance_m": distance[obs == k].tolist(),
-         "measured": measured[obs == k].tolist(), "predicted": predicted[obs == k].tolist()}
-        for k in np.argsort(-counts, kind="stable")[:max_examples] if counts[k] > 0
-    ]
-    return {"examples": examples, "error_with_pe": (predicted - measured).tolist()}
-
-
-WITHOUT_PE_ITERATIONS = 60
-"""Adam iterations of the Fig. 10 comparison network (no positional encoding), set by cost: at most
-~10-15% of an mlp run. Measured on the `radcal demo` problem (99 observations, 792 samples at 8 per
-observation, one thread, CPU time): the mlp calibration 3.8 s; this fit 0.39 s at 60 iterations
-(10%), 0.65 s at 100 (17%), 5.0 s at 800. Median |error| without the encoding after 60 / 100 / 800
-iterations: 8.1 / 5.4 / 0.05 raw units, against 0.05 for the calibration's encoded network (300
-network iterations). Earlier, on problem_factory seed 1 (3360 samples), an encoded network fitted
-from scratch the same way reached 4.4 at 100 iterations and 2.1 at 400 where the raw one reached
-7.8 and 3.0. So with the default single frequency the encoding makes the fit faster, not better:
-given as many iterations the raw network fits as well. The figure compares this 60-iteration raw
-network with the calibration's network, and its legend gives both budgets."""
-
-
-def regression_error_without_encoding(state: LossState, inputs: LossInputs, config: CalibConfig, seed: int,
-                                      iterations: int = WITHOUT_PE_ITERATIONS) -> list[float]:
-    """Run 0's regression error (predicted minus measured, raw energy units, per selected sample) of a
-    second MLP of the same size fitted without positional encoding (the paper's Fig. 10).
-
-    Its input is the raw target-frame position (divided by sample_radius_m, as the encoding's input
-    is) and direction of each sample, with the extrinsic held at the final estimate, so the two
-    networks see the same samples at the same place and differ only in the encoding. Network only,
-    Adam at lr_network with the same cosine decay; the features are computed once.
-    """
-    assert inputs.sample_mask is not None and inputs.sample_energy is not None
-    with torch.no_grad():
-        x_t, d_t = samples_in_target_frame(state, inputs)
-        features = torch.cat([x_t[:1] / inputs.sample_radius_m, d_t[:1]], -1).float()  # (1, S, 6)
-    energy, mask = inputs.sample_energy[:1], inputs.sample_mask[:1]
-    mlp = BatchedMLP(features.shape[-1], config.hidden_size, config.num_layers, [seed])
-    opt = torch.optim.Adam(mlp.parameters(), lr=config.lr_network)
-    for i in range(iterations):
-        opt.zero_grad(set_to_none=True)
-        loss = ((mlp(features) - energy).abs() * mask).sum() / mask.sum().clamp_min(1.0)
-        loss.backward()
-        opt.step()
-        for g in opt.param_groups:
-            g["lr"] = config.lr_network * _cosine(i + 1, iterations, config.lr_final_fraction)
-    with torch.no_grad():
-        keep = mask[0] > 0
-        error = (mlp(features)[0] - energy[0])[keep] * config.energy_scale
-    return error.numpy().astype(np.float64).tolist()
 
 
 def _extrinsic_vector(extrinsic: BatchedExtrinsic) -> np.ndarray:
