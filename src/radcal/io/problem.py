@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import csv
 import logging
-import math
 from pathlib import Path
 from typing import Any
 
@@ -41,7 +40,20 @@ from radcal.geometry import (
 )
 from radcal.io.atomic import prepare_output_dir, write_text_atomic
 from radcal.io.jsonio import plain
-from radcal.io.plausibility import MAX_LEVER_ARM_M, extrinsic_problem, non_finite_key
+from radcal.io.plausibility import extrinsic_problem
+from radcal.io.problem_checks import (  # noqa: F401  # MAX_RANGE_BINS, max_range_m, AZIMUTH_MISMATCH_WARN_DEG: importable here as before
+    AZIMUTH_MISMATCH_WARN_DEG,
+    MAX_RANGE_BINS,
+    azimuth_warnings,
+    check_finite,
+    check_lidar_position,
+    check_radar_measurement,
+    check_sample_reach,
+    max_range_m,
+    quaternion_matrix,
+    to_float,
+    to_int,
+)
 from radcal.io.scan_grid import (
     MAX_AZIMUTHS_PER_TURN,
     MIN_AZIMUTHS_PER_TURN,
@@ -63,11 +75,6 @@ OBSERVATION_COLUMNS = (
     "radar_range_m", "radar_azimuth_rad",
 )  # fmt: skip
 SAMPLE_COLUMNS = ("obs_id", "x", "y", "z", "energy")
-_QUATERNION_TOL = 1e-3
-MAX_RANGE_BINS = 65536
-"""problem.yaml declares no maximum range: a radar measures at most this many bins of its declared
-range_resolution_m (Navtech CTS350-X: 3768, Boreas 3360, RADIATE 576: this bound is generous)."""
-AZIMUTH_MISMATCH_WARN_DEG = 20.0
 
 
 class ProblemTargets(StrictModel):
@@ -218,37 +225,6 @@ def _read_csv(path: Path, columns: tuple[str, ...]) -> list[tuple[int, list[str]
     return rows
 
 
-def _to_float(text: str, column: str, line: int, path: Path) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise ProblemError(f"line {line}: column {column} is not a number ({text!r})", path) from None
-    if not math.isfinite(value):
-        raise ProblemError(f"line {line}: column {column} is {text} (NaN or infinite)", path)
-    return value
-
-
-def _to_int(text: str, column: str, line: int, path: Path) -> int:
-    try:
-        return int(text)
-    except ValueError:
-        raise ProblemError(f"line {line}: column {column} is not an integer ({text!r})", path) from None
-
-
-def _quaternion_matrix(q: np.ndarray, line: int, path: Path) -> np.ndarray:
-    with np.errstate(over="ignore"):  # a huge component gives an infinite norm: not unit, refused below
-        norm = float(np.linalg.norm(q))  # numpy's norm, not math.hypot: the same bits as before the check
-    if abs(norm - 1.0) > _QUATERNION_TOL:
-        raise ProblemError(
-            f"line {line}: lidar quaternion (qx,qy,qz,qw) = {np.round(q, 6).tolist()} is not unit "
-            f"(norm {norm:.6f})",
-            path,
-        )
-    from scipy.spatial.transform import Rotation
-
-    return Rotation.from_quat(q / norm).as_matrix()
-
-
 def _read_yaml_doc(path: Path) -> ProblemYaml:
     try:
         doc = read_yaml(path)
@@ -259,47 +235,17 @@ def _read_yaml_doc(path: Path) -> ProblemYaml:
     if isinstance(doc, dict) and doc.get("format") != PROBLEM_FORMAT:
         raise ProblemError(f"format is {doc.get('format')!r}, expected {PROBLEM_FORMAT!r}", path)
     # before the bounds (pydantic says a NaN circumradius "should be less than 5") and after (a "nan" string)
-    _check_finite({k: v for k, v in doc.items() if k != "metadata"} if isinstance(doc, dict) else None, path)
+    check_finite({k: v for k, v in doc.items() if k != "metadata"} if isinstance(doc, dict) else None, path)
     try:
         problem_yaml = validate_config(ProblemYaml, doc, path)
     except ConfigError as exc:
         raise ProblemError(exc.reason, path) from None
-    _check_finite(problem_yaml.model_dump(exclude={"metadata"}), path)
+    check_finite(problem_yaml.model_dump(exclude={"metadata"}), path)
     for name, pose in (("initial_guess", problem_yaml.initial_guess), ("ground_truth", problem_yaml.ground_truth)):
         problem = None if pose is None else extrinsic_problem(name, pose.xyz_m, pose.rpy_deg)
         if problem is not None:
             raise ProblemError(problem, path)
     return problem_yaml
-
-
-def _check_finite(doc: Any, path: Path) -> None:
-    bad = non_finite_key(doc)
-    if bad is not None:
-        raise ProblemError(f"'{bad[0]}' is {bad[1]}: every number must be finite", path)
-
-
-def max_range_m(radar: ProblemRadar) -> float:
-    """The farthest range a radar of the declared bin size can report (MAX_RANGE_BINS bins)."""
-    return radar.range_resolution_m * MAX_RANGE_BINS
-
-
-def _check_radar_measurement(range_m: float, azimuth_rad: float, line: int, path: Path, radar: ProblemRadar) -> None:
-    """A range within (0, the radar's reach] and an azimuth within one turn, or a ProblemError."""
-    if range_m <= 0:
-        raise ProblemError(f"line {line}: radar_range_m must be positive, got {range_m!r}", path)
-    reach = max_range_m(radar)
-    if range_m > reach:
-        raise ProblemError(
-            f"line {line}: radar_range_m {range_m:g} is beyond {reach:g} m, the most a radar of range_resolution_m "
-            f"{radar.range_resolution_m:g} reaches in {MAX_RANGE_BINS} bins ({PROBLEM_YAML} declares no maximum range)",
-            path,
-        )
-    if abs(azimuth_rad) > 2 * math.pi:
-        raise ProblemError(
-            f"line {line}: radar_azimuth_rad {azimuth_rad:g} is outside one turn [-2 pi, 2 pi]: azimuths are radians, "
-            "not degrees",
-            path,
-        )
 
 
 def _read_observations(path: Path, radar: ProblemRadar) -> dict[str, Any]:
@@ -309,20 +255,20 @@ def _read_observations(path: Path, radar: ProblemRadar) -> dict[str, Any]:
     obs_id, scene, stop, target, T, rng, az = [], [], [], [], [], [], []
     first_line: dict[int, int] = {}
     for line, f in rows:
-        oid = _to_int(f[0], "obs_id", line, path)
+        oid = to_int(f[0], "obs_id", line, path)
         if oid in first_line:
             raise ProblemError(f"line {line}: duplicate obs_id {oid} (first on line {first_line[oid]})", path)
         first_line[oid] = line
         if not f[1]:
             raise ProblemError(f"line {line}: column scene is empty", path)
-        vals = [_to_float(f[i], OBSERVATION_COLUMNS[i], line, path) for i in range(4, 13)]
-        R = _quaternion_matrix(np.array(vals[3:7]), line, path)
-        _check_radar_measurement(vals[7], vals[8], line, path, radar)
-        _check_lidar_position(vals[0:3], line, path, radar)
+        vals = [to_float(f[i], OBSERVATION_COLUMNS[i], line, path) for i in range(4, 13)]
+        R = quaternion_matrix(np.array(vals[3:7]), line, path)
+        check_radar_measurement(vals[7], vals[8], line, path, radar)
+        check_lidar_position(vals[0:3], line, path, radar)
         obs_id.append(oid)
         scene.append(f[1])
-        stop.append(_to_int(f[2], "stop", line, path))
-        target.append(_to_int(f[3], "target", line, path))
+        stop.append(to_int(f[2], "stop", line, path))
+        target.append(to_int(f[3], "target", line, path))
         T.append(make_transform(R, vals[0:3]))
         rng.append(vals[7])
         az.append(vals[8])
@@ -337,41 +283,20 @@ def _read_observations(path: Path, radar: ProblemRadar) -> dict[str, Any]:
     )
 
 
-def _reach_m(radar: ProblemRadar) -> float:
-    """How far from either sensor a target the radar measures can be: its reach plus a lever arm."""
-    return max_range_m(radar) + MAX_LEVER_ARM_M
-
-
-def _check_lidar_position(xyz: list[float], line: int, path: Path, radar: ProblemRadar) -> None:
-    distance = math.hypot(*xyz)
-    if distance > _reach_m(radar):
-        raise ProblemError(
-            f"line {line}: the target is {distance:g} m from the lidar (lidar_x, lidar_y, lidar_z), beyond "
-            f"{_reach_m(radar):g} m: the radar's reach ({MAX_RANGE_BINS} bins of range_resolution_m) plus "
-            f"{MAX_LEVER_ARM_M:g} m",
-            path,
-        )
-
-
 def _read_samples(path: Path, obs_id: np.ndarray, radar: ProblemRadar) -> dict[str, Any]:
     rows = _read_csv(path, SAMPLE_COLUMNS)
     row_of = {int(o): k for k, o in enumerate(obs_id)}
     index = np.empty(len(rows), dtype=np.int64)
     values = np.empty((len(rows), 4), dtype=np.float64)
     for m, (line, f) in enumerate(rows):
-        oid = _to_int(f[0], "obs_id", line, path)
+        oid = to_int(f[0], "obs_id", line, path)
         k = row_of.get(oid)
         if k is None:
             raise ProblemError(f"line {line}: obs_id {oid} is not in {OBSERVATIONS_CSV}", path)
         index[m] = k
         for j, name in enumerate(SAMPLE_COLUMNS[1:]):
-            values[m, j] = _to_float(f[j + 1], name, line, path)
-        if math.hypot(*values[m, :3]) > max_range_m(radar):
-            raise ProblemError(
-                f"line {line}: the sample (x, y, z) is {math.hypot(*values[m, :3]):g} m from the radar, beyond "
-                f"its reach {max_range_m(radar):g} m ({MAX_RANGE_BINS} bins of range_resolution_m)",
-                path,
-            )
+            values[m, j] = to_float(f[j + 1], name, line, path)
+        check_sample_reach(values[m, :3], line, path, radar)
     return dict(sample_obs_index=index, sample_xyz_radar=values[:, :3], sample_energy=values[:, 3])
 
 
@@ -427,29 +352,3 @@ def _scan_geometry(radar: ProblemRadar, samples: dict[str, Any], path: Path) -> 
                  f"inferred {res:.6g} m from the samples' ranges" if inferred is not None
                  else f"the default {res:g} m (none could be inferred)")
     return n, res
-
-
-def azimuth_warnings(obs: dict[str, Any], T_radar_lidar_initial: np.ndarray) -> list[str]:
-    """Warnings about azimuths that read as radians but may not be: outside [-pi, pi] (degrees, or a
-    [0, 2 pi) convention, which is fine), or a median AZIMUTH_MISMATCH_WARN_DEG away from where the
-    initial guess puts the targets seen by the lidar."""
-    from radcal.geometry import transform_points, wrap_angle
-
-    az = obs["radar_azimuth_rad"]
-    warnings = []
-    peak = float(np.max(np.abs(az)))
-    if peak > math.pi:
-        warnings.append(
-            f"radar_azimuth_rad reaches {peak:.3f}, outside [-pi, pi] but within one turn: fine if the azimuths are "
-            "in [0, 2 pi), wrong if they are degrees (radcal reads radians)"
-        )
-    p_radar = transform_points(T_radar_lidar_initial, obs["T_lidar_target"][:, :3, 3])
-    predicted = np.arctan2(p_radar[:, 1], p_radar[:, 0])
-    off_deg = float(np.degrees(np.median(np.abs(wrap_angle(az - predicted)))))
-    if off_deg > AZIMUTH_MISMATCH_WARN_DEG:
-        warnings.append(
-            f"the measured azimuths are a median {off_deg:.1f} deg from where the initial guess puts the lidar's "
-            f"targets (more than {AZIMUTH_MISMATCH_WARN_DEG:g} deg): check initial_guess (yaw, the direction "
-            "T_radar_lidar) and that radar_azimuth_rad is radians, counter-clockwise seen from above"
-        )
-    return warnings
