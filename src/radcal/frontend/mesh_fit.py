@@ -102,8 +102,8 @@ def fit_target_hung(
     """Like fit_target for a reflector hung catch-rain (radcal.reflector.catch_rain_rotation):
     only the yaw about the vertical and the centre are free (4 DoF instead of 6).
 
-    Measured on the quick preset (32 beams, 15-150 points per target): the 6-DoF fit put the
-    model 10 cm off in 5 of 6 targets (a few scan lines fit many poses), this one within 1.5 cm.
+    Sparse scan lines fit many 6-DoF poses of a hung reflector; fixing roll and pitch keeps the
+    fit on target (measured in docs/method.md, "A 4-DoF fit for hung reflectors").
     """
     model_xyz, model_normals = target_model_points(circumradius_m, config.model_spacing_m)
     tree = cKDTree(model_xyz)

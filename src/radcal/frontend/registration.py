@@ -7,18 +7,9 @@ the frame of the first registered stop's lidar. Robot odometry is not given, so 
 consecutive stops the global (FPFH) answer competes, after ICP, with two cheap guesses that are
 right whenever the robot moved little: no motion, and the previous stop-to-stop motion.
 
-Reproducibility: with MapConfig.num_threads = 1 (the default) the same sweeps give the same map
-bit for bit, run after run. With more threads they do not, even seeded: Open3D's RANSAC (FPFH
-matching and segment_plane) splits its iterations over TBB threads and stops early on whichever
-thread converges first, and Open3D's and small_gicp's parallel sums (ICP, fitness, information
-matrices) add in an order the scheduler decides; measured on the quick preset, two runs then
-differ by up to 6e-6 in the stop poses, which the target fit downstream turns into 2-4 mm.
-What one thread costs depends on whether a core is free (2-core AMD EPYC, 2026-12-13, runs
-interleaved): quick preset map stage 0.94 s vs 1.4 s on two threads (load 2.4); paper preset,
-5 full sweeps prepared and 4 pairs registered, 0.65 + 0.66 s vs 0.42 + 0.42 s (load 2, one
-core free) but 1.4 + 1.1 s vs 1.3 + 1.8 s under load 3.3; the paper preset's whole map stage
-57 s vs 74 s under load 2-3 (BENCHMARKS.md: 36 s on two threads, idle). Reproducible wins
-the default; num_threads: 2 buys up to 1.5x on an idle machine.
+Reproducibility: MapConfig.num_threads = 1 (the default) gives the same map bit for bit; more
+threads do not (Open3D's RANSAC and the parallel sums), for up to 1.5x on an idle machine
+(docs/method.md, "One registration thread by default").
 """
 
 from __future__ import annotations

@@ -154,12 +154,8 @@ def refine(
 ) -> tuple[FloatArray, float, float]:
     """ICP refinement of T_target_source; returns it with Open3D's fitness and inlier RMSE.
 
-    Backends (MapConfig.icp_backend), measured from the same FPFH starts on 12 consecutive stop
-    pairs of the paper preset (benchmarks/bench_frontend.py --icp-compare 12): small_gicp GICP
-    2.1 mm / 0.0055 deg median error, Open3D point-to-plane 3.0 mm / 0.0128 deg, no failure
-    either way, about the same time (0.5-0.6 s per pair on a loaded 2-core machine). GICP's
-    per-point covariances use the walls' and vehicles' local shape better, so it is the
-    default; Open3D stays selectable as the reference.
+    Backend MapConfig.icp_backend: small_gicp GICP by default (more accurate than Open3D's
+    point-to-plane in about the same time; docs/method.md), Open3D selectable as the reference.
     """
     o3d = load_open3d()
     max_dist = config.icp_max_correspondence_m
