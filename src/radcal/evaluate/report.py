@@ -40,10 +40,9 @@ SECTION_IDS = (
 )  # fmt: skip
 
 PRIMARY_PREFERENCE = ("energy", "mlp+ray", "mlp", "rep+ray", "rep")
-"""Which configuration the verdict and residual table speak of when none is named. `energy` (the
-calibration core's structured beam model) first: on the simulator's paper problem (seed 0, 275
-observations) it was 0.01-0.06 deg and 0.4 cm off the truth where mlp+ray was 0.4-1.7 deg and 6 cm.
-Then the paper's full method. A result whose extras say ``{"recommended": True}`` comes first."""
+"""Which configuration the verdict and residual table speak of when none is named: `energy`, the
+most accurate on the simulator (docs/method.md), then the paper's full method. A result whose
+extras say ``{"recommended": True}`` comes first."""
 
 # A parameter whose 1-sigma exceeds the "poor" limit is called poorly constrained; below "good"
 # well constrained. The limits are what matters for fusing radar with lidar at 20-50 m: 0.1 deg
