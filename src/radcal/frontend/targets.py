@@ -215,7 +215,8 @@ def find_targets(
     centres = np.array([c.centre for c in cands]).reshape(-1, 3)
     near = gather_points(sweeps_scene, centres, config.gather_radius_factor * circumradius_m)
     fits = []
-    warnings = []
+    warnings: list[str] = []
+    rejected: list[tuple[int, str]] = []  # (points, why): named only when targets are missing
     for k, (cand, got) in enumerate(zip(cands, near)):
         pts, origins = got.points, got.origins
         h = pts @ plane[:3] + plane[3]
@@ -224,11 +225,11 @@ def find_targets(
         pts, origins = pts[above], origins[above]
         where = f"{scene}: candidate at ({cand.centre[0]:.2f}, {cand.centre[1]:.2f}, {cand.centre[2]:.2f}) not fitted"
         if len(pts) < config.min_points:
-            warnings.append(f"{where}: {len(pts)} points, under min_points {config.min_points}")
+            rejected.append((len(pts), f"{where}: {len(pts)} points, under min_points {config.min_points}"))
             continue
         fit = _fit_candidate(pts, origins, (got.passing_points, got.passing_origins), plane, circumradius_m, config, seed=k)
         if isinstance(fit, str):
-            warnings.append(f"{where}: {fit}")
+            rejected.append((len(pts), f"{where}: {fit}"))
             continue
         fits.append((fit[1], fit[0], len(pts)))
     fits.sort(key=lambda f: f[0])
@@ -236,10 +237,24 @@ def find_targets(
         warnings.append(f"{scene}: {len(fits)} reflector-like objects found, kept the {expected} best fits")
         fits = fits[:expected]
     if len(fits) < expected:
+        warnings += _likeliest_rejections(rejected, expected - len(fits))
         warnings.append(f"{scene}: found {len(fits)} of {expected} targets ({len(cands)} candidates passed the shape gates)")
+    else:
+        for _, why in rejected:  # clutter that passed the shape gates: not worth a warning
+            log.debug(why)
     # Stable ids: order by position (x, then y) so the id does not depend on fit order.
     fits.sort(key=lambda f: (round(float(f[1][0, 3]), 1), float(f[1][1, 3])))
     targets = tuple(TargetPose(scene, i, T, rmse, n) for i, (rmse, T, n) in enumerate(fits))
     for w in warnings:  # info, not warning: they travel in the result, and the CLI prints them once
         log.info(w)
     return SceneTargets(scene, targets, expected, len(cands), tuple(warnings))
+
+
+def _likeliest_rejections(rejected: list[tuple[int, str]], missing: int) -> list[str]:
+    """The reasons of the `missing` rejected candidates with the most points (the likeliest
+    targets), and how many more were rejected."""
+    ranked = sorted(rejected, key=lambda r: -r[0])
+    lines = [why for _, why in ranked[:missing]]
+    if len(ranked) > missing:
+        lines.append(f"{len(ranked) - missing} more candidates not fitted (fewer points: clutter, or a target seen too sparsely)")
+    return lines
