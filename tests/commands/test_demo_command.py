@@ -51,6 +51,7 @@ def stand_ins(monkeypatch):
     monkeypatch.setattr(radcal.sim, "simulate_problem", simulate_problem)
     monkeypatch.setattr(radcal.calib, "calibrate_all", calibrate_all)
     monkeypatch.setattr(radcal.calib, "calibrate", calibrate)
+    monkeypatch.setattr(radcal.calib.optimize, "calibrate", calibrate)  # the jackknife's refits
     monkeypatch.setattr(radcal.calib, "monte_carlo", monte_carlo)
     monkeypatch.setattr(radcal.demo, "DEMO_AUTO_PATH", "problem")
     return calls

@@ -85,15 +85,14 @@ def _wrap(d: np.ndarray) -> np.ndarray:
 def replicate_estimates(problem: CalibrationProblem, config: CalibConfig, folds: np.ndarray) -> np.ndarray:
     """(G, 6) parameters of the fit without each fold, by the same calibrate() the full fit used
     (the batched optimiser for the paper's losses: the replicates in one batch)."""
-    import radcal.calib  # its calibrate(), the one the full fit went through (and a test's stand-in)
-    from radcal.calib.optimize import optimise_batch
+    from radcal.calib import optimize  # optimize.calibrate at call time: the one the full fit went through
     from radcal.calib.solvers import SOLVERS
 
     G = int(folds.max()) + 1
     keep = np.stack([folds != g for g in range(G)])
     if config.loss in SOLVERS:
-        return np.stack([radcal.calib.calibrate(problem.subset(np.flatnonzero(k)), config).parameters for k in keep])
-    fit = optimise_batch(problem, config, keep, [config.seed] * G)
+        return np.stack([optimize.calibrate(problem.subset(np.flatnonzero(k)), config).parameters for k in keep])
+    fit = optimize.optimise_batch(problem, config, keep, [config.seed] * G)
     return np.stack([_parameters(T) for T in fit.T_radar_lidar])
 
 
