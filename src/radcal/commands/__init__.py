@@ -18,6 +18,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "import_bag",
     "run",
     "calibrate",
+    "targets",
     # "inspect", "simulate", "calibrate", ... : one line per command module
 )
 

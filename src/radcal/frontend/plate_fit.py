@@ -224,6 +224,62 @@ def _hung_starts(rays: _Rays, up_scene: FloatArray, a: float, cap_m: float, keep
     return [T for _, T in scored[:keep]]
 
 
+def segment_planes(points: FloatArray, distance_m: float, min_inliers: int, max_planes: int = 8) -> list[tuple[FloatArray, FloatArray]]:
+    """Up to max_planes (unit normal, point on it) found one after another by RANSAC (Open3D
+    segment_plane), each plane's inliers removed before the next; stops under min_inliers."""
+    import open3d as o3d
+
+    o3d.utility.random.seed(0)
+    rest = np.asarray(points, float)
+    planes: list[tuple[FloatArray, FloatArray]] = []
+    while len(planes) < max_planes and len(rest) >= max(min_inliers, 3):
+        pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(rest))
+        model, idx = pcd.segment_plane(distance_m, 3, 200)
+        if len(idx) < min_inliers:
+            break
+        n = np.asarray(model[:3], float)
+        n = n / np.linalg.norm(n)
+        planes.append((n, rest[idx].mean(axis=0)))
+        rest = np.delete(rest, idx, axis=0)
+    return planes
+
+
+def _triple_starts(rays: _Rays, up_scene: FloatArray | None, a: float, cap_m: float, keep: int) -> list[FloatArray]:
+    """T_target_scene starts at the corners of near-orthogonal plane triples segmented from the points.
+
+    Why: next to a large foam block the yaw/apex grid's best cells sit on the foam's faces (also
+    planes at right angles), and descent from there does not reach the plates' apex although the
+    cost is lower at it. Every triple of orthogonal planes whose corner lies within 1.5 a of the
+    points' centroid is a candidate apex (foam corners too); the plate cost decides among them.
+    """
+    planes = segment_planes(rays.points, 0.5 * cap_m, max(8, len(rays.points) // 40))
+    centroid = rays.points.mean(axis=0)
+    cube = Rotation.create_group("O").as_matrix()
+    C = catch_rain_rotation()
+    R_up = None if up_scene is None else rotation_z_to(up_scene)
+    scored: list[tuple[float, FloatArray]] = []
+    for i in range(len(planes)):
+        for j in range(i + 1, len(planes)):
+            for k in range(j + 1, len(planes)):
+                N = np.array([planes[i][0], planes[j][0], planes[k][0]])
+                if np.abs(N @ N.T - np.eye(3)).max() > np.sin(np.radians(15)):
+                    continue
+                corner = np.linalg.solve(N, [N[m] @ planes[(i, j, k)[m]][1] for m in range(3)])
+                if np.linalg.norm(corner - centroid) > 1.5 * a:
+                    continue
+                U, _, Vt = np.linalg.svd(N.T)  # the nearest rotation whose columns are the normals
+                R = U @ Vt
+                R = R if np.linalg.det(R) > 0 else R @ np.diag([1.0, 1.0, -1.0])
+                if R_up is not None:  # catch-rain: the cube rotation nearest a pure yaw, then that yaw
+                    Y = [R_up.T @ R @ g @ C.T for g in cube]
+                    best = max(Y, key=lambda y: y[2, 2])
+                    R = R_up @ yaw_matrix(float(np.arctan2(best[1, 0], best[0, 0]))) @ C
+                T = invert_transform(make_transform(R, corner))
+                scored.append((_pose_cost(T, rays.subsample(400, 600, seed=0), a, 2 * cap_m), T))
+    scored.sort(key=lambda s: s[0])
+    return [T for _, T in scored[:keep]]
+
+
 def _free_starts(rays: _Rays, a: float, cap_m: float, keep: int) -> list[FloatArray]:
     """Starts for any mounting: 500 random orientations (the plates repeat under 24 of them, so
     that is ~12000 samples of the orientation group) about the centroid."""
@@ -248,6 +304,7 @@ def fit_plates(
     a, cap = float(circumradius_m), config.plate_inlier_m
     up = None if up_scene is None else np.asarray(up_scene, float) / np.linalg.norm(up_scene)
     starts = _hung_starts(rays, up, a, cap, config.num_icp_starts) if up is not None else _free_starts(rays, a, cap, config.num_icp_starts)
+    starts += _triple_starts(rays, up, a, cap, config.num_triple_starts)
     fit = rays.subsample(config.max_fit_points, 2 * config.max_fit_points, seed=1)
     best: tuple[float, FloatArray] | None = None
     for T0 in starts:
@@ -296,3 +353,18 @@ def gate_failure(fit: PlateFit, config: TargetDetectConfig) -> str | None:
     if seen < 3:
         return f"plates seen {seen} of 3 (inliers per plate {list(fit.plate_inliers)}, min_plate_points {config.min_plate_points})"
     return None
+
+
+def refine_plates(
+    T_scene_target: FloatArray, points_scene: FloatArray, origins_scene: FloatArray | None, up_scene: FloatArray | None,
+    circumradius_m: float, config: TargetDetectConfig,
+) -> PlateFit:
+    """fit_plates' descent from a given pose only (no start search), e.g. one stop's points from the
+    pose fitted on all of them: what that stop alone says about the apex."""
+    origins = None if origins_scene is None or np.isnan(origins_scene).all() else np.asarray(origins_scene, float)
+    pts = np.asarray(points_scene, float)
+    rays = _Rays(pts, origins, np.zeros((0, 3)), np.zeros((0, 3)))
+    a, cap = float(circumradius_m), config.plate_inlier_m
+    up = None if up_scene is None else np.asarray(up_scene, float) / np.linalg.norm(up_scene)
+    fit = rays.subsample(4 * config.max_fit_points, 0, seed=2)
+    return _figures(pts, _descend(fit, invert_transform(T_scene_target), a, cap, up), a, cap)
