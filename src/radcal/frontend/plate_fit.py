@@ -234,12 +234,12 @@ def segment_planes(points: FloatArray, distance_m: float, min_inliers: int, max_
     planes: list[tuple[FloatArray, FloatArray]] = []
     while len(planes) < max_planes and len(rest) >= max(min_inliers, 3):
         pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(rest))
-        model, idx = pcd.segment_plane(distance_m, 3, 200)
+        model, idx = pcd.segment_plane(distance_m, 3, 1000)
         if len(idx) < min_inliers:
             break
-        n = np.asarray(model[:3], float)
-        n = n / np.linalg.norm(n)
-        planes.append((n, rest[idx].mean(axis=0)))
+        inl = rest[idx]
+        _, _, Vt = np.linalg.svd(inl - inl.mean(axis=0), full_matrices=False)  # least squares on the inliers
+        planes.append((Vt[2], inl.mean(axis=0)))
         rest = np.delete(rest, idx, axis=0)
     return planes
 
@@ -252,7 +252,7 @@ def _triple_starts(rays: _Rays, up_scene: FloatArray | None, a: float, cap_m: fl
     cost is lower at it. Every triple of orthogonal planes whose corner lies within 1.5 a of the
     points' centroid is a candidate apex (foam corners too); the plate cost decides among them.
     """
-    planes = segment_planes(rays.points, 0.5 * cap_m, max(8, len(rays.points) // 40))
+    planes = segment_planes(rays.points, 0.4 * cap_m, max(8, len(rays.points) // 40), max_planes=10)
     centroid = rays.points.mean(axis=0)
     cube = Rotation.create_group("O").as_matrix()
     C = catch_rain_rotation()
@@ -303,18 +303,18 @@ def fit_plates(
     rays = _Rays(pts, origins, np.asarray(pp, float), np.asarray(po, float))
     a, cap = float(circumradius_m), config.plate_inlier_m
     up = None if up_scene is None else np.asarray(up_scene, float) / np.linalg.norm(up_scene)
-    starts = _hung_starts(rays, up, a, cap, config.num_icp_starts) if up is not None else _free_starts(rays, a, cap, config.num_icp_starts)
+    # Many starts, each descended: next to foam the coarse grid's best cells lie on the foam's faces,
+    # and the plates' basin is reached only from a start within a few cm and degrees of it.
+    n = config.num_plate_starts
+    starts = _hung_starts(rays, up, a, cap, n) if up is not None else _free_starts(rays, a, cap, n)
     starts += _triple_starts(rays, up, a, cap, config.num_triple_starts)
     fit = rays.subsample(config.max_fit_points, 2 * config.max_fit_points, seed=1)
-    best: tuple[float, FloatArray] | None = None
-    for T0 in starts:
-        T = _descend(fit, T0, a, cap, up)
-        cost = _pose_cost(T, fit, a, cap)
-        if best is None or cost < best[0]:
-            best = (cost, T)
-    assert best is not None
-    final = rays.subsample(4 * config.max_fit_points, 4 * config.max_fit_points, seed=2)  # the best start on more points
-    return _figures(pts, _descend(final, best[1], a, cap, up), a, cap)
+    descended = sorted(((_pose_cost(T, fit, a, cap), T) for T in (_descend(fit, T0, a, cap, up) for T0 in starts)), key=lambda c: c[0])
+    # The best few on more points (descent on the subsample stops short by a few mm), chosen on those.
+    final = rays.subsample(4 * config.max_fit_points, 4 * config.max_fit_points, seed=2)
+    polished = [_descend(final, T, a, cap, up) for _, T in descended[: config.num_polish]]
+    best = min(polished, key=lambda T: _pose_cost(T, final, a, cap))
+    return _figures(pts, best, a, cap)
 
 
 def plate_cost(
@@ -344,27 +344,21 @@ def _figures(pts: FloatArray, T_ts: FloatArray, a: float, cap: float) -> PlateFi
 
 
 def gate_failure(fit: PlateFit, config: TargetDetectConfig) -> str | None:
-    """Why a plate fit is not a reflector (which gate, which figure), or None when it passes."""
-    if fit.plate_rmse_m > config.max_fit_rmse_m:
-        return f"plate RMSE {fit.plate_rmse_m:.3f} m over max_fit_rmse_m {config.max_fit_rmse_m}"
+    """Why a plate fit is not a reflector (which gate, which figure), or None when it passes.
+
+    Why the scaling: a sparse target (32 beams, far) has few points, so its RMSE is a noisy estimate
+    and its plates hold few points each. The RMSE limit allows the estimate's two-sigma spread (the
+    mean square of n residuals varies by sqrt(2/n) of itself), and the per-plate count asks for a
+    tenth of the target's plate points (its measured density) when that is under min_plate_points.
+    """
+    n_in = int(sum(fit.plate_inliers))
+    rmse_limit = config.max_fit_rmse_m * float(np.sqrt(1.0 + 2.0 * np.sqrt(2.0 / max(n_in, 1))))
+    if fit.plate_rmse_m > rmse_limit:
+        return f"plate RMSE {fit.plate_rmse_m:.3f} m over max_fit_rmse_m {config.max_fit_rmse_m} ({rmse_limit:.3f} m for {n_in} points)"
     if fit.inlier_fraction < config.min_plate_inlier_fraction:
         return f"{fit.inlier_fraction:.0%} of {fit.num_points} points on the plates, under min_plate_inlier_fraction {config.min_plate_inlier_fraction}"  # noqa: E501
-    seen = sum(c >= config.min_plate_points for c in fit.plate_inliers)
+    min_plate = min(config.min_plate_points, max(3, round(0.1 * n_in)))
+    seen = sum(c >= min_plate for c in fit.plate_inliers)
     if seen < 3:
-        return f"plates seen {seen} of 3 (inliers per plate {list(fit.plate_inliers)}, min_plate_points {config.min_plate_points})"
+        return f"plates seen {seen} of 3 (inliers per plate {list(fit.plate_inliers)}, min_plate_points {config.min_plate_points}, {min_plate} at this density)"  # noqa: E501
     return None
-
-
-def refine_plates(
-    T_scene_target: FloatArray, points_scene: FloatArray, origins_scene: FloatArray | None, up_scene: FloatArray | None,
-    circumradius_m: float, config: TargetDetectConfig,
-) -> PlateFit:
-    """fit_plates' descent from a given pose only (no start search), e.g. one stop's points from the
-    pose fitted on all of them: what that stop alone says about the apex."""
-    origins = None if origins_scene is None or np.isnan(origins_scene).all() else np.asarray(origins_scene, float)
-    pts = np.asarray(points_scene, float)
-    rays = _Rays(pts, origins, np.zeros((0, 3)), np.zeros((0, 3)))
-    a, cap = float(circumradius_m), config.plate_inlier_m
-    up = None if up_scene is None else np.asarray(up_scene, float) / np.linalg.norm(up_scene)
-    fit = rays.subsample(4 * config.max_fit_points, 0, seed=2)
-    return _figures(pts, _descend(fit, invert_transform(T_scene_target), a, cap, up), a, cap)

@@ -1,0 +1,35 @@
+from __future__ import annotations
+
+import struct
+
+import numpy as np
+
+from radcal.evaluate.plots_targets import TargetFitView, plate_outlines, save_target_fits
+from radcal.geometry import transform_points
+from radcal.reflector import plate_mesh, sample_mesh_surface, target_transform
+
+A = 0.2
+
+
+def _view(rng, label: str, xyz) -> TargetFitView:
+    v, t = plate_mesh(A)
+    p, _, _ = sample_mesh_surface(v, t, 0.01, seed=0)
+    T = target_transform(np.asarray(xyz, float), rng.uniform(-np.pi, np.pi))
+    return TargetFitView(label, T, transform_points(T, p) + rng.normal(0, 0.005, p.shape), A)
+
+
+def test_plate_outlines_are_the_plates_squares_about_the_apex(rng):
+    T = target_transform(np.array([1.0, 2.0, 1.5]), 0.3)
+    for o in plate_outlines(T, A):
+        assert o.shape == (5, 3)
+        np.testing.assert_allclose(np.linalg.norm(o - T[:3, 3], axis=1), A, atol=1e-12)  # vertices at a from the apex
+        np.testing.assert_allclose(o[0], o[-1])  # closed
+
+
+def test_target_fits_figure_is_written_at_its_size(rng, tmp_path):
+    views = [_view(rng, "scene_00 #0", [3.0, 1.0, 1.0]), _view(rng, "scene_00 #1", [-2.0, 4.0, 1.2])]
+    path = save_target_fits(tmp_path / "targets.png", views, dpi=50)
+    data = path.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
+    width, height = struct.unpack(">II", data[16:24])
+    assert (width, height) == (int(3.2 * 4 * 50), int(3.0 * 50))  # two targets: one row of four views
