@@ -83,3 +83,11 @@ def test_per_stop_apex_of_a_clean_target_scatters_by_the_noise_only(rng):
     mean_apex = T_off[:3, 3] + np.mean([s.offset_m for s in check.stops], axis=0)
     assert np.linalg.norm(mean_apex - T[:3, 3]) < 0.002
     assert check.plate_rmse_m < 0.01 and check.inlier_fraction > 0.9
+
+
+@pytest.mark.slow
+def test_the_report_section_draws_the_run_targets(targets_run):
+    from radcal.evaluate.plots_targets import targets_section_html
+
+    body = targets_section_html(targets_run)
+    assert 'id="img-target-fits"' in body and "data:image/png;base64," in body and len(body) > 10000

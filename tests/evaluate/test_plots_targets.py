@@ -33,3 +33,10 @@ def test_target_fits_figure_is_written_at_its_size(rng, tmp_path):
     assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 5000
     width, height = struct.unpack(">II", data[16:24])
     assert (width, height) == (int(3.2 * 4 * 50), int(3.0 * 50))  # two targets: one row of four views
+
+
+def test_the_report_section_says_why_there_is_no_figure(tmp_path):
+    from radcal.evaluate.plots_targets import targets_section_html
+
+    body = targets_section_html(tmp_path)
+    assert body.startswith("<p>No target fits to show:") and "no targets/targets.json" in body and "<img" not in body

@@ -35,7 +35,7 @@ from radcal.types import LOSS_NAMES, PARAMETER_NAMES, CalibrationProblem, Calibr
 
 SECTION_IDS = (
     "summary", "table-1", "verdict", "fig-6", "fig-7", "fig-8", "fig-9", "fig-10",
-    "elevation-pattern", "loss-curves", "overlay", "residuals", "provenance",
+    "elevation-pattern", "loss-curves", "overlay", "target-fits", "residuals", "provenance",
 )  # fmt: skip
 
 PRIMARY_PREFERENCE = ("energy", "mlp+ray", "mlp", "rep+ray", "rep")
@@ -693,6 +693,9 @@ def _html(inp: ReportInput, primary: str, t: Mapping[str, Any], figs: Mapping[st
                           "taken into the lidar frame, with the lidar target spheres (black). Bird's-eye view above, side view (horizontal distance "
                           "against height) below: with a good extrinsic the returns sit on the targets in both.</p>"
                           + _img(figs, "overlay", "radar over lidar overlay")))
+    from radcal.evaluate.plots_targets import targets_section_html  # matplotlib: lazy, like the other figures
+
+    parts.append(_section("target-fits", "Targets: lidar points against the fitted plates", targets_section_html(inp.source)))
     res_cols = [("rank", "#", 0), ("obs_id", "obs", 0), ("scene", "scene", -1), ("stop", "stop", 0),
                 ("target", "target", 0), ("range_m", "range (m)", 2), ("azimuth_deg", "azimuth (deg)", 2),
                 ("range_residual_cm", "range res. (cm)", 2), ("azimuth_residual_deg", "azimuth res. (deg)", 3),
