@@ -362,3 +362,18 @@ def gate_failure(fit: PlateFit, config: TargetDetectConfig) -> str | None:
     if seen < 3:
         return f"plates seen {seen} of 3 (inliers per plate {list(fit.plate_inliers)}, min_plate_points {config.min_plate_points}, {min_plate} at this density)"  # noqa: E501
     return None
+
+
+def refine_plates(
+    T_scene_target: FloatArray, points_scene: FloatArray, origins_scene: FloatArray | None, up_scene: FloatArray | None,
+    circumradius_m: float, config: TargetDetectConfig,
+) -> PlateFit:
+    """fit_plates' descent from a given pose only (no start search), e.g. one stop's points from the
+    pose fitted on all of them: what that stop alone says about the apex."""
+    origins = None if origins_scene is None or np.isnan(origins_scene).all() else np.asarray(origins_scene, float)
+    pts = np.asarray(points_scene, float)
+    rays = _Rays(pts, origins, np.zeros((0, 3)), np.zeros((0, 3)))
+    a, cap = float(circumradius_m), config.plate_inlier_m
+    up = None if up_scene is None else np.asarray(up_scene, float) / np.linalg.norm(up_scene)
+    fit = rays.subsample(4 * config.max_fit_points, 0, seed=2)
+    return _figures(pts, _descend(fit, invert_transform(T_scene_target), a, cap, up), a, cap)
