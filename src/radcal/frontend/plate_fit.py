@@ -10,6 +10,12 @@ the model's origin, so the fit returns the apex directly. The plates look the sa
 rotations of a cube (and so do the radar's eight trihedral lobes), so the orientation is found
 up to that symmetry, which nothing downstream can tell apart.
 
+Search: the best cells of a yaw x apex grid (num_plate_starts) and the corners of orthogonal
+plane triples segmented from the points (num_triple_starts) are each descended, and the best few
+polished on more points; the plate cost decides. Next to large foam the cost's minimum can still
+sit on a foam face a centimetre off (BENCHMARKS.md, target builds): the cost, not only the search,
+is the limit there.
+
 Residual of a point q (target frame): its signed distance to the nearest plate whose square
 footprint (|u| + |v| <= a in the plate's plane) contains q's projection; a point over no plate is
 an outlier. Gates are measured on the plates only (see PlateFit).
