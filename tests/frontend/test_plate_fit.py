@@ -49,3 +49,16 @@ def test_a_box_on_a_mast_is_named_with_the_gate_it_failed(rng):
     assert found.targets == ()
     assert any("candidate at (2.00, 1.00" in w and "not fitted" in w and ("min_plate_inlier_fraction" in w or "max_fit_rmse_m" in w or "plates seen" in w) for w in found.warnings)  # noqa: E501
     assert found.warnings[-1] == "yard: found 0 of 1 targets (1 candidates passed the shape gates)"
+
+
+def test_gates_allow_for_few_points_but_not_for_many():
+    from radcal.frontend.plate_fit import PlateFit
+
+    cfg = TargetDetectConfig()
+    T = np.eye(4)
+    sparse = PlateFit(T, 0.026, 0.5, (9, 20, 15), 88)  # a 32-beam target: the quick preset's (4.12, -1.40) one
+    assert gate_failure(sparse, cfg) is None
+    dense = PlateFit(T, 0.026, 0.5, (900, 2000, 1500), 8800)
+    assert gate_failure(dense, cfg) == "plate RMSE 0.026 m over max_fit_rmse_m 0.025 (0.026 m for 4400 points)"
+    one_plate_bare = PlateFit(T, 0.015, 0.5, (2, 20, 15), 74)
+    assert gate_failure(one_plate_bare, cfg) == "plates seen 2 of 3 (inliers per plate [2, 20, 15], min_plate_points 10, 4 at this density)"
