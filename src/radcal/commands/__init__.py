@@ -21,6 +21,7 @@ COMMAND_MODULES: tuple[str, ...] = (
     "calibrate",
     "export",
     "config",
+    "targets",  # check-targets
     # "inspect", "simulate", "calibrate", ... : one line per command module
 )
 

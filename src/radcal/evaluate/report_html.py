@@ -197,7 +197,7 @@ def _reprojection_sections(t: Mapping[str, Any], figs: Mapping[str, bytes]) -> l
     return parts
 
 
-def _figure_sections(t: Mapping[str, Any], figs: Mapping[str, bytes]) -> list[str]:
+def _figure_sections(inp: ReportInput, t: Mapping[str, Any], figs: Mapping[str, bytes]) -> list[str]:
     """Figs 8-10, the learnt elevation pattern, loss curves and the overlay."""
     parts: list[str] = []
     parts.append(_section("fig-8", "Fig. 8: Monte Carlo over subsamples",
@@ -230,6 +230,9 @@ def _figure_sections(t: Mapping[str, Any], figs: Mapping[str, bytes]) -> list[st
                           "taken into the lidar frame, with the lidar target spheres (black). Bird's-eye view above, side view (horizontal distance "
                           "against height) below: with a good extrinsic the returns sit on the targets in both.</p>"
                           + _img(figs, "overlay", "radar over lidar overlay", t["figures"])))
+    from radcal.evaluate.plots_targets import targets_section_html  # matplotlib: lazy, like the other figures
+
+    parts.append(_section("target-fits", "Targets: lidar points against the fitted plates", targets_section_html(inp.source)))
     return parts
 
 
@@ -272,7 +275,7 @@ def _provenance_sections(t: Mapping[str, Any]) -> list[str]:
 
 def _html(inp: ReportInput, primary: str, t: Mapping[str, Any], figs: Mapping[str, bytes]) -> str:
     parts = [*_summary_sections(inp, primary, t, figs), *_table1_sections(t), *_verdict_sections(t),
-             *_reprojection_sections(t, figs), *_figure_sections(t, figs), *_residual_sections(primary, t),
+             *_reprojection_sections(t, figs), *_figure_sections(inp, t, figs), *_residual_sections(primary, t),
              *_provenance_sections(t)]
     return ("<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\">"
             f"<title>{html.escape(inp.title)}</title><style>{_CSS}</style></head><body>\n"

@@ -17,7 +17,7 @@ from radcal.types import LOSS_NAMES, CalibrationProblem, CalibrationResult, Floa
 
 SECTION_IDS = (
     "summary", "table-1", "verdict", "fig-6", "fig-7", "fig-8", "fig-9", "fig-10",
-    "elevation-pattern", "loss-curves", "overlay", "residuals", "provenance",
+    "elevation-pattern", "loss-curves", "overlay", "target-fits", "residuals", "provenance",
 )  # fmt: skip
 
 PRIMARY_PREFERENCE = ("energy", "mlp+ray", "mlp", "rep+ray", "rep")

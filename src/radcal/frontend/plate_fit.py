@@ -10,6 +10,12 @@ the model's origin, so the fit returns the apex directly. The plates look the sa
 rotations of a cube (and so do the radar's eight trihedral lobes), so the orientation is found
 up to that symmetry, which nothing downstream can tell apart.
 
+Search: the best cells of a yaw x apex grid (num_plate_starts) and the corners of orthogonal
+plane triples segmented from the points (num_triple_starts) are each descended, and the best few
+polished on more points; the plate cost decides. Next to large foam the cost's minimum can still
+sit on a foam face a centimetre off (BENCHMARKS.md, target builds): the cost, not only the search,
+is the limit there.
+
 Residual of a point q (target frame): its signed distance to the nearest plate whose square
 footprint (|u| + |v| <= a in the plate's plane) contains q's projection; a point over no plate is
 an outlier. Gates are measured on the plates only (see PlateFit).
@@ -224,6 +230,62 @@ def _hung_starts(rays: _Rays, up_scene: FloatArray, a: float, cap_m: float, keep
     return [T for _, T in scored[:keep]]
 
 
+def segment_planes(points: FloatArray, distance_m: float, min_inliers: int, max_planes: int = 8) -> list[tuple[FloatArray, FloatArray]]:
+    """Up to max_planes (unit normal, point on it) found one after another by RANSAC (Open3D
+    segment_plane), each plane's inliers removed before the next; stops under min_inliers."""
+    import open3d as o3d
+
+    o3d.utility.random.seed(0)
+    rest = np.asarray(points, float)
+    planes: list[tuple[FloatArray, FloatArray]] = []
+    while len(planes) < max_planes and len(rest) >= max(min_inliers, 3):
+        pcd = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(rest))
+        model, idx = pcd.segment_plane(distance_m, 3, 1000)
+        if len(idx) < min_inliers:
+            break
+        inl = rest[idx]
+        _, _, Vt = np.linalg.svd(inl - inl.mean(axis=0), full_matrices=False)  # least squares on the inliers
+        planes.append((Vt[2], inl.mean(axis=0)))
+        rest = np.delete(rest, idx, axis=0)
+    return planes
+
+
+def _triple_starts(rays: _Rays, up_scene: FloatArray | None, a: float, cap_m: float, keep: int) -> list[FloatArray]:
+    """T_target_scene starts at the corners of near-orthogonal plane triples segmented from the points.
+
+    Why: next to a large foam block the yaw/apex grid's best cells sit on the foam's faces (also
+    planes at right angles), and descent from there does not reach the plates' apex although the
+    cost is lower at it. Every triple of orthogonal planes whose corner lies within 1.5 a of the
+    points' centroid is a candidate apex (foam corners too); the plate cost decides among them.
+    """
+    planes = segment_planes(rays.points, 0.4 * cap_m, max(8, len(rays.points) // 40), max_planes=10)
+    centroid = rays.points.mean(axis=0)
+    cube = Rotation.create_group("O").as_matrix()
+    C = catch_rain_rotation()
+    R_up = None if up_scene is None else rotation_z_to(up_scene)
+    scored: list[tuple[float, FloatArray]] = []
+    for i in range(len(planes)):
+        for j in range(i + 1, len(planes)):
+            for k in range(j + 1, len(planes)):
+                N = np.array([planes[i][0], planes[j][0], planes[k][0]])
+                if np.abs(N @ N.T - np.eye(3)).max() > np.sin(np.radians(15)):
+                    continue
+                corner = np.linalg.solve(N, [N[m] @ planes[(i, j, k)[m]][1] for m in range(3)])
+                if np.linalg.norm(corner - centroid) > 1.5 * a:
+                    continue
+                U, _, Vt = np.linalg.svd(N.T)  # the nearest rotation whose columns are the normals
+                R = U @ Vt
+                R = R if np.linalg.det(R) > 0 else R @ np.diag([1.0, 1.0, -1.0])
+                if R_up is not None:  # catch-rain: the cube rotation nearest a pure yaw, then that yaw
+                    Y = [R_up.T @ R @ g @ C.T for g in cube]
+                    best = max(Y, key=lambda y: y[2, 2])
+                    R = R_up @ yaw_matrix(float(np.arctan2(best[1, 0], best[0, 0]))) @ C
+                T = invert_transform(make_transform(R, corner))
+                scored.append((_pose_cost(T, rays.subsample(400, 600, seed=0), a, 2 * cap_m), T))
+    scored.sort(key=lambda s: s[0])
+    return [T for _, T in scored[:keep]]
+
+
 def _free_starts(rays: _Rays, a: float, cap_m: float, keep: int) -> list[FloatArray]:
     """Starts for any mounting: 500 random orientations (the plates repeat under 24 of them, so
     that is ~12000 samples of the orientation group) about the centroid."""
@@ -247,17 +309,18 @@ def fit_plates(
     rays = _Rays(pts, origins, np.asarray(pp, float), np.asarray(po, float))
     a, cap = float(circumradius_m), config.plate_inlier_m
     up = None if up_scene is None else np.asarray(up_scene, float) / np.linalg.norm(up_scene)
-    starts = _hung_starts(rays, up, a, cap, config.num_icp_starts) if up is not None else _free_starts(rays, a, cap, config.num_icp_starts)
+    # Many starts, each descended: next to foam the coarse grid's best cells lie on the foam's faces,
+    # and the plates' basin is reached only from a start within a few cm and degrees of it.
+    n = config.num_plate_starts
+    starts = _hung_starts(rays, up, a, cap, n) if up is not None else _free_starts(rays, a, cap, n)
+    starts += _triple_starts(rays, up, a, cap, config.num_triple_starts)
     fit = rays.subsample(config.max_fit_points, 2 * config.max_fit_points, seed=1)
-    best: tuple[float, FloatArray] | None = None
-    for T0 in starts:
-        T = _descend(fit, T0, a, cap, up)
-        cost = _pose_cost(T, fit, a, cap)
-        if best is None or cost < best[0]:
-            best = (cost, T)
-    assert best is not None
-    final = rays.subsample(4 * config.max_fit_points, 4 * config.max_fit_points, seed=2)  # the best start on more points
-    return _figures(pts, _descend(final, best[1], a, cap, up), a, cap)
+    descended = sorted(((_pose_cost(T, fit, a, cap), T) for T in (_descend(fit, T0, a, cap, up) for T0 in starts)), key=lambda c: c[0])
+    # The best few on more points (descent on the subsample stops short by a few mm), chosen on those.
+    final = rays.subsample(4 * config.max_fit_points, 4 * config.max_fit_points, seed=2)
+    polished = [_descend(final, T, a, cap, up) for _, T in descended[: config.num_polish]]
+    best = min(polished, key=lambda T: _pose_cost(T, final, a, cap))
+    return _figures(pts, best, a, cap)
 
 
 def plate_cost(
@@ -287,12 +350,36 @@ def _figures(pts: FloatArray, T_ts: FloatArray, a: float, cap: float) -> PlateFi
 
 
 def gate_failure(fit: PlateFit, config: TargetDetectConfig) -> str | None:
-    """Why a plate fit is not a reflector (which gate, which figure), or None when it passes."""
-    if fit.plate_rmse_m > config.max_fit_rmse_m:
-        return f"plate RMSE {fit.plate_rmse_m:.3f} m over max_fit_rmse_m {config.max_fit_rmse_m}"
+    """Why a plate fit is not a reflector (which gate, which figure), or None when it passes.
+
+    Why the scaling: a sparse target (32 beams, far) has few points, so its RMSE is a noisy estimate
+    and its plates hold few points each. The RMSE limit allows the estimate's two-sigma spread (the
+    mean square of n residuals varies by sqrt(2/n) of itself), and the per-plate count asks for a
+    tenth of the target's plate points (its measured density) when that is under min_plate_points.
+    """
+    n_in = int(sum(fit.plate_inliers))
+    rmse_limit = config.max_fit_rmse_m * float(np.sqrt(1.0 + 2.0 * np.sqrt(2.0 / max(n_in, 1))))
+    if fit.plate_rmse_m > rmse_limit:
+        return f"plate RMSE {fit.plate_rmse_m:.3f} m over max_fit_rmse_m {config.max_fit_rmse_m} ({rmse_limit:.3f} m for {n_in} points)"
     if fit.inlier_fraction < config.min_plate_inlier_fraction:
         return f"{fit.inlier_fraction:.0%} of {fit.num_points} points on the plates, under min_plate_inlier_fraction {config.min_plate_inlier_fraction}"  # noqa: E501
-    seen = sum(c >= config.min_plate_points for c in fit.plate_inliers)
+    min_plate = min(config.min_plate_points, max(3, round(0.1 * n_in)))
+    seen = sum(c >= min_plate for c in fit.plate_inliers)
     if seen < 3:
-        return f"plates seen {seen} of 3 (inliers per plate {list(fit.plate_inliers)}, min_plate_points {config.min_plate_points})"
+        return f"plates seen {seen} of 3 (inliers per plate {list(fit.plate_inliers)}, min_plate_points {config.min_plate_points}, {min_plate} at this density)"  # noqa: E501
     return None
+
+
+def refine_plates(
+    T_scene_target: FloatArray, points_scene: FloatArray, origins_scene: FloatArray | None, up_scene: FloatArray | None,
+    circumradius_m: float, config: TargetDetectConfig,
+) -> PlateFit:
+    """fit_plates' descent from a given pose only (no start search), e.g. one stop's points from the
+    pose fitted on all of them: what that stop alone says about the apex."""
+    origins = None if origins_scene is None or np.isnan(origins_scene).all() else np.asarray(origins_scene, float)
+    pts = np.asarray(points_scene, float)
+    rays = _Rays(pts, origins, np.zeros((0, 3)), np.zeros((0, 3)))
+    a, cap = float(circumradius_m), config.plate_inlier_m
+    up = None if up_scene is None else np.asarray(up_scene, float) / np.linalg.norm(up_scene)
+    fit = rays.subsample(4 * config.max_fit_points, 0, seed=2)
+    return _figures(pts, _descend(fit, invert_transform(T_scene_target), a, cap, up), a, cap)
