@@ -180,6 +180,7 @@ class SceneTargets:
     expected: int
     candidates: int
     warnings: tuple[str, ...] = ()
+    rejected: tuple[str, ...] = ()  # every candidate not fitted, with its gate (radcal check-targets)
 
 
 @dataclass(frozen=True)

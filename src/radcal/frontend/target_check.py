@@ -200,7 +200,8 @@ def check_run_targets(run_dir: str | Path, progress: Callable[[str], None] | Non
     run = load_run_targets(run_dir)
     checks, rejected, notes = [], [], []
     for scene, st in run.targets.items():
-        r, other = parse_rejected(st.warnings)
+        r_warned, other = parse_rejected(st.warnings)
+        r = parse_rejected(st.rejected)[0] if st.rejected else r_warned  # a run from before `rejected` was kept
         rejected += r
         notes += other
         for t in st.targets:

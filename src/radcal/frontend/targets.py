@@ -247,7 +247,7 @@ def find_targets(
     targets = tuple(TargetPose(scene, i, T, rmse, n) for i, (rmse, T, n) in enumerate(fits))
     for w in warnings:  # info, not warning: they travel in the result, and the CLI prints them once
         log.info(w)
-    return SceneTargets(scene, targets, expected, len(cands), tuple(warnings))
+    return SceneTargets(scene, targets, expected, len(cands), tuple(warnings), tuple(why for _, why in rejected))
 
 
 def _likeliest_rejections(rejected: list[tuple[int, str]], missing: int) -> list[str]:

@@ -111,6 +111,7 @@ def save_targets(folder: Path, targets: dict[str, SceneTargets]) -> None:
             "expected": st.expected,
             "candidates": st.candidates,
             "warnings": list(st.warnings),
+            "rejected": list(st.rejected),
             "targets": [
                 {"target_id": t.target_id, "T_scene_target": _mat(t.T_scene_target), "fit_rmse_m": t.fit_rmse_m, "num_points": t.num_points}
                 for t in st.targets
@@ -130,6 +131,7 @@ def load_targets(folder: Path) -> dict[str, SceneTargets]:
             d["expected"],
             d["candidates"],
             tuple(d["warnings"]),
+            tuple(d.get("rejected", ())),  # absent before the targets stage kept it
         )
         for scene, d in doc.items()
     }
