@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import signal
 import subprocess
 import sys
@@ -121,13 +122,13 @@ def test_an_interrupted_run_exits_130_saying_the_finished_stages_are_saved(quick
     assert _hashes(quick_dataset) == before
 
 
-def _stdout_shows(proc: subprocess.Popen, text: str):
-    """A ready() that reads the child's stdout without blocking until `text` has appeared."""
-    os.set_blocking(proc.stdout.fileno(), False)
+def _stderr_shows(proc: subprocess.Popen, text: str):
+    """A ready() that reads the child's stderr (where progress goes) without blocking until `text` has appeared."""
+    os.set_blocking(proc.stderr.fileno(), False)
     seen = []
 
     def ready() -> bool:
-        chunk = proc.stdout.read()  # bytes, or None while nothing is there
+        chunk = proc.stderr.read()  # bytes, or None while nothing is there
         if chunk:
             seen.append(chunk)
         return text.encode() in b"".join(seen)
@@ -145,15 +146,16 @@ def test_an_interrupted_calibrate_exits_130_having_written_nothing(tmp_path, sig
     write_problem(simulate_problem(None, "quick", 0), problem)
     before = _hashes(problem)
     out = tmp_path / "cal"
-    # TTY_COMPATIBLE: rich draws its progress bar into the pipe, the line to wait for
+    # TTY_COMPATIBLE: rich draws its progress bar (stderr) into the pipe, the line to wait for
     env = {**_env(), "TTY_COMPATIBLE": "1"}
     cmd = [sys.executable, "-m", "radcal.cli", "calibrate", str(problem), "--out", str(out), "--loss", "rep",
            "--monte-carlo", "5000"]  # minutes of work: the signal lands in it
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    _, err_bytes = _interrupt_when(proc, _stdout_shows(proc, "rep: "), sig)
-    err = err_bytes.decode()
+    _, err_bytes = _interrupt_when(proc, _stderr_shows(proc, "rep: "), sig)
+    err = re.sub(r"\x1b\[[0-9;?]*[A-Za-z]", "", err_bytes.decode())  # the progress bar's erasure
     assert proc.returncode == 130, err
-    assert err.strip().splitlines() == ["radcal: interrupted; nothing written"]
+    assert "Traceback" not in err
+    assert [line for line in err.splitlines() if line.strip()][-1] == "radcal: interrupted; nothing written"
     assert not out.exists()
     assert _hashes(problem) == before
 
