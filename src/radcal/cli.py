@@ -138,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _run(args: list[str]) -> int:
     try:
-        code = app(args=args, standalone_mode=False)
+        code = app(args=args, prog_name="radcal", standalone_mode=False)  # usage lines name radcal, also under python -m
     except RadcalError as exc:
         err_console.print(f"radcal: error: {exc}", markup=False, highlight=False, soft_wrap=True)
         return EXIT_USER_ERROR

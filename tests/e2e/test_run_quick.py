@@ -53,7 +53,9 @@ def test_resume_uses_the_cache_and_a_config_change_reruns_from_its_stage(quick_d
 
 def test_bad_stage_and_foreign_folder_are_one_line_errors(quick_dataset, tmp_path, capsys):
     assert main(["run", str(quick_dataset), "--out", str(tmp_path / "r"), "--from", "mapp"]) == 2
-    assert "--from mapp: no such stage" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert err.splitlines() == ["Error: Invalid value for '--from': 'mapp' is not one of 'stops', 'map', 'targets', 'radar', "
+                                "'calibrate', 'evaluate'. (see 'radcal run --help')"]
     other = tmp_path / "other"
     other.mkdir()
     (other / "x.txt").write_text("mine")
