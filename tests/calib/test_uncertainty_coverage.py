@@ -65,3 +65,19 @@ def test_jackknife_intervals_hold_the_truth_when_observations_share_errors(cover
     # code before issue 18 stated the curvature, and fails this band
     assert coverage["jackknife"] >= 16 / 18, coverage
     assert coverage["curvature"] < coverage["jackknife"], coverage  # the problem is hard for the curvature
+
+
+def test_the_jackknife_never_clears_a_flag_the_fit_raised():
+    """An energy fit that fell back flags roll, pitch and z whatever the spread says; the jackknife
+    replacing its uncertainty may add flags but must keep those (and their warnings)."""
+    problem = make_problem(seed=3, with_samples=False)
+    config = CalibConfig(loss="rep", iterations=300)
+    result = calibrate(problem, config)
+    assert result.uncertainty is not None
+    flagged = dataclasses.replace(result.uncertainty, poorly_constrained=("z",))
+    note = "z is barely constrained by the data (curvature std 0.05 m; reprojection alone)"
+    result = dataclasses.replace(result, uncertainty=flagged, warnings=(note,))
+    out = with_robust_uncertainty(problem, config, result)
+    assert out.uncertainty.source == "jackknife"
+    assert "z" in out.uncertainty.poorly_constrained
+    assert note in out.warnings
