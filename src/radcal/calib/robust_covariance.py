@@ -160,9 +160,8 @@ def with_robust_uncertainty(problem: CalibrationProblem, config: CalibConfig, re
     # a parameter the fit itself flagged stays flagged (an energy fit that fell back flags roll, pitch
     # and z whatever the spread says): the jackknife may only add flags, never clear one
     fit_flags = tuple(result.uncertainty.poorly_constrained) if result.uncertainty is not None else ()
-    flagged = tuple(n for n in PARAMETER_NAMES if n in unc.poorly_constrained or n in fit_flags)
-    unc = dataclasses.replace(unc, poorly_constrained=flagged)
-    jk_flagged = [n for n in PARAMETER_NAMES if n in unc.poorly_constrained and n not in fit_flags]
+    jk_flagged = [n for n in PARAMETER_NAMES if n in unc.poorly_constrained]  # warned with the jackknife's std
+    unc = dataclasses.replace(unc, poorly_constrained=tuple(n for n in PARAMETER_NAMES if n in jk_flagged or n in fit_flags))
     warnings = [w for w in result.warnings
                 if not any(w.startswith(f"{n} is barely constrained by the data (curvature std") for n in jk_flagged)]
     warnings += [f"{n} is barely constrained by the data (jackknife std {unc.std[PARAMETER_NAMES.index(n)]:.3g} "
