@@ -127,6 +127,7 @@ def _nuisance_mask(layout: en.EnergyLayout, use_energy: bool, beam: str) -> np.n
     return nuis_energy
 
 
+# why long: one bound whose steps (evaluation point, information, nuisance prior, marginal) share their arrays
 def cramer_rao_bound(
     problem: CalibrationProblem,
     model: str = "energy",

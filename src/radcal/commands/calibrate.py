@@ -128,7 +128,7 @@ EXAMPLES = examples(
 )
 
 
-def register(app: typer.Typer) -> None:
+def register(app: typer.Typer) -> None:  # long only by its typer option declarations (one per CLI option)
     @app.command("calibrate", epilog=EXAMPLES)
     def calibrate_cmd(
         problem_dir: Path = typer.Argument(..., metavar="PROBLEM", help="Problem folder (format v1: problem.yaml, observations.csv, samples.csv)."),

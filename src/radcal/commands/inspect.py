@@ -81,6 +81,7 @@ def dataset_lines(summary) -> list[str]:
     return lines
 
 
+# why long: one branch per kind of input (radar scan, lidar frame, dataset), each with its plot
 def inspect_path(
     path: Path,
     plot: Path | None = None,

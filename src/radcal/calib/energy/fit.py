@@ -284,6 +284,7 @@ def _apply_lack_of_fit(fit: EnergyFit, cfg: EnergyConfig) -> None:
                                "reason": lof.reason}
 
 
+# why long: the staged fit in order, with its two exits (finish, fallback) as closures over the same state
 def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None) -> EnergyFit:
     """Staged fit of the `energy` configuration (docs/method.md); no printing, no exits."""
     config = config or CalibConfig()
