@@ -219,3 +219,21 @@ def test_piped_results_are_whole_lines_without_ansi(args, first_line, tmp_path, 
     lines = proc.stdout.splitlines()
     assert lines[0] == first_line.format(realdata=realdata)  # longer than the 40 columns, and whole
     assert all(not line.endswith(" ") for line in lines)
+
+
+def test_an_error_that_an_interrupt_caused_is_reported_as_the_interrupt(monkeypatch, capsys):
+    """Ctrl-C during open3d's import surfaced as 'scene maps need open3d' (exit 2): an error raised
+    after a signal is the signal's doing, so it exits 130 with the interrupted line."""
+    import signal
+
+    import radcal.cli as cli
+    from radcal.errors import MissingDependencyError
+
+    def cut_short(*args, **kwargs):
+        cli._SIGNALLED.append(signal.SIGINT)
+        raise MissingDependencyError("scene maps need open3d: pip install open3d-cpu (Linux x86_64) or open3d")
+
+    monkeypatch.setattr(cli, "app", cut_short)
+    assert cli.main(["run", "data", "--out", "runs/x"]) == 130
+    err = capsys.readouterr().err
+    assert err.strip().splitlines() == ["radcal: interrupted; finished stages are saved"]

@@ -91,7 +91,11 @@ def _command_of(argv: list[str]) -> str:
     return next((a for a in argv if not a.startswith("-")), "")
 
 
+_SIGNALLED: list[int] = []  # the signals received while main() runs
+
+
 def _raise_interrupt(signum: int, frame: object) -> None:
+    _SIGNALLED.append(signum)
     raise KeyboardInterrupt  # SIGTERM ends a command as Ctrl-C does: the same cleanup, line and code
 
 
@@ -114,10 +118,12 @@ def main(argv: list[str] | None = None) -> int:
     handler = _note_handler()
     notes.addHandler(handler)
     notes.propagate = False
+    _SIGNALLED.clear()
     try:
         previous = signal.signal(signal.SIGTERM, _raise_interrupt)
-    except ValueError:  # not the main thread (an embedding program): leave SIGTERM alone
-        previous = None
+        previous_int = signal.signal(signal.SIGINT, _raise_interrupt)
+    except ValueError:  # not the main thread (an embedding program): leave the signals alone
+        previous = previous_int = None
     interrupted = False
     try:
         code = _run(args)
@@ -127,6 +133,7 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+            signal.signal(signal.SIGINT, previous_int)
         notes.removeHandler(handler)
         notes.propagate = True
         flush_manifests()
@@ -140,6 +147,8 @@ def _run(args: list[str]) -> int:
     try:
         code = app(args=args, prog_name="radcal", standalone_mode=False)  # usage lines name radcal, also under python -m
     except RadcalError as exc:
+        if _SIGNALLED:  # raised by what the interrupt broke (e.g. an import cut short), not by the input
+            return EXIT_INTERRUPTED
         err_console.print(f"radcal: error: {exc}", markup=False, highlight=False, soft_wrap=True)
         return EXIT_USER_ERROR
     except typer.Exit as exc:
@@ -151,6 +160,8 @@ def _run(args: list[str]) -> int:
         if _is_click_exception(exc):  # a usage error: unknown command, bad option, missing file
             exc.show()  # type: ignore[attr-defined]
             return EXIT_USER_ERROR
+        if _SIGNALLED:
+            return EXIT_INTERRUPTED
         raise
     # typer returns an exit code (130 for a KeyboardInterrupt) instead of raising in this mode
     return code if isinstance(code, int) else 0
