@@ -100,17 +100,7 @@ def monte_carlo(
         if progress is not None:
             progress(chunk.stop, mc.runs)
     T = np.concatenate(T_all) if T_all else np.zeros((0, 4, 4))
-    params = _parameters(T)
-    return MonteCarloResult(
-        loss=config.loss,
-        parameters=params,
-        T_radar_lidar=T,
-        rows=rows,
-        seeds=seeds,
-        converged=np.concatenate(conv) if conv else np.zeros(0, dtype=bool),
-        uncertainty=monte_carlo_uncertainty(params, config),
-        elapsed_s=time.perf_counter() - t0,
-    )
+    return _runs_result(config, T, rows, seeds, np.concatenate(conv) if conv else np.zeros(0, dtype=bool), t0)
 
 
 def _jobs(runs: int) -> int:
@@ -154,17 +144,7 @@ def monte_carlo_sequential(
     else:
         results = [_calibrate_one(a) for a in args]
     T = np.stack([r.T_radar_lidar for r in results])
-    params = _parameters(T)
-    return MonteCarloResult(
-        loss=config.loss,
-        parameters=params,
-        T_radar_lidar=T,
-        rows=rows,
-        seeds=seeds,
-        converged=np.array([r.converged for r in results]),
-        uncertainty=monte_carlo_uncertainty(params, config),
-        elapsed_s=time.perf_counter() - t0,
-    )
+    return _runs_result(config, T, rows, seeds, np.array([r.converged for r in results]), t0)
 
 
 def attach_monte_carlo(result: CalibrationResult, mcr: MonteCarloResult, mc: MonteCarloConfig, *,
@@ -219,3 +199,12 @@ def calibrate_with_uncertainty(
         mc_progress(0, mc.runs)
     mcr = monte_carlo(problem, config, mc, progress=mc_progress)
     return attach_monte_carlo(result, mcr, mc, annotate=annotate)
+
+
+def _runs_result(config: CalibConfig, T: np.ndarray, rows: np.ndarray, seeds: np.ndarray, converged: np.ndarray,
+                 t0: float) -> MonteCarloResult:
+    """The Monte Carlo's result from its runs' extrinsics (batched or one by one alike)."""
+    params = _parameters(T)
+    return MonteCarloResult(loss=config.loss, parameters=params, T_radar_lidar=T, rows=rows, seeds=seeds,
+                            converged=converged, uncertainty=monte_carlo_uncertainty(params, config),
+                            elapsed_s=time.perf_counter() - t0)
