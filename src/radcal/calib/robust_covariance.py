@@ -45,6 +45,7 @@ def at_least_curvature_applies(loss: str) -> bool:
 
     return loss not in SOLVERS
 
+_Z95 = 1.959963984540054
 MIN_GROUPS = 4  # below this the variance has too few degrees of freedom to be worth stating
 
 
@@ -146,6 +147,30 @@ def at_least_curvature(jk: Uncertainty, curvature: Uncertainty | None) -> Uncert
                                covariance=cov)
 
 
+# The error of the paper's fit that no estimate from its own data explains, as a std per axis
+# (roll, pitch, yaw in deg; x, y, z in m): sqrt(max(0, mean(error^2) - mean(stated std^2))) over
+# the 24 tuned simulated problems (BENCHMARKS.md "rep's pitch: a bias its data cannot show").
+# rep's pitch ends 1.5-3.5 deg below the truth on nearly every problem; the refits, the curvature,
+# the L1 loss's own minimum and its cluster-robust width, restarts of the loss under other range /
+# azimuth weights, and rep+ray all agree on the biased pitch (the error is common to every target),
+# so only a comparison against the truth measures it. Only rep was measured; the other paper losses
+# get none (rep+ray showed the same pitch bias on 3 problems, the MLP ones were not run).
+SYSTEMATIC_STD: dict[str, tuple[float, ...]] = {"rep": (0.0, 1.45, 0.0, 0.0012, 0.0, 0.0)}
+
+
+def with_systematic(unc: Uncertainty, systematic_std: np.ndarray | tuple[float, ...]) -> Uncertainty:
+    """unc with a systematic std added in quadrature, axis by axis: to the std, to the covariance's
+    diagonal, and (at the normal's 1.96) to the 95 % half-width."""
+    s = np.asarray(systematic_std, dtype=float)
+    if not np.any(s > 0):
+        return unc
+    est = (np.asarray(unc.ci95_low) + np.asarray(unc.ci95_high)) / 2.0
+    half = np.sqrt(((np.asarray(unc.ci95_high) - np.asarray(unc.ci95_low)) / 2.0) ** 2 + (_Z95 * s) ** 2)
+    cov = None if unc.covariance is None else np.asarray(unc.covariance) + np.diag(s**2)
+    return dataclasses.replace(unc, std=np.sqrt(np.asarray(unc.std) ** 2 + s**2), ci95_low=est - half,
+                               ci95_high=est + half, covariance=cov)
+
+
 def with_robust_uncertainty(problem: CalibrationProblem, config: CalibConfig, result: CalibrationResult,
                             groups: int = JACKKNIFE_GROUPS) -> CalibrationResult:
     """result with the jackknife as its primary uncertainty, the curvature kept in
@@ -155,6 +180,14 @@ def with_robust_uncertainty(problem: CalibrationProblem, config: CalibConfig, re
         return result
     if at_least_curvature_applies(result.loss):
         unc = at_least_curvature(unc, result.uncertainty)
+    if result.loss in SYSTEMATIC_STD:
+        from radcal.calib.uncertainty import weak_parameters
+
+        unc = with_systematic(unc, SYSTEMATIC_STD[result.loss])
+        # an axis the systematic term made weak is flagged (the verdict calls it poor)
+        widened = {n for n, s in zip(PARAMETER_NAMES, SYSTEMATIC_STD[result.loss]) if s > 0}
+        weak = set(unc.poorly_constrained) | (set(weak_parameters(np.asarray(unc.std), config)) & widened)
+        unc = dataclasses.replace(unc, poorly_constrained=tuple(n for n in PARAMETER_NAMES if n in weak))
     extras = dict(result.extras)
     extras["uncertainties"] = {**extras.get("uncertainties", {}), "jackknife": unc}
     # a parameter the fit itself flagged stays flagged (an energy fit that fell back flags roll, pitch
@@ -164,6 +197,9 @@ def with_robust_uncertainty(problem: CalibrationProblem, config: CalibConfig, re
     unc = dataclasses.replace(unc, poorly_constrained=tuple(n for n in PARAMETER_NAMES if n in jk_flagged or n in fit_flags))
     warnings = [w for w in result.warnings
                 if not any(w.startswith(f"{n} is barely constrained by the data (curvature std") for n in jk_flagged)]
+    systematic = SYSTEMATIC_STD.get(result.loss, (0.0,) * 6)
     warnings += [f"{n} is barely constrained by the data (jackknife std {unc.std[PARAMETER_NAMES.index(n)]:.3g} "
-                 f"{'deg' if PARAMETER_NAMES.index(n) < 3 else 'm'})" for n in jk_flagged]
+                 f"{'deg' if PARAMETER_NAMES.index(n) < 3 else 'm'}"
+                 f"{f', with {result.loss} systematic error' if systematic[PARAMETER_NAMES.index(n)] > 0 else ''})"
+                 for n in jk_flagged]
     return dataclasses.replace(result, uncertainty=unc, warnings=tuple(warnings), extras=extras)
