@@ -73,11 +73,16 @@ def _estimator(unc, truth: np.ndarray, est: np.ndarray) -> dict:
 def run_task(preset: str, variant: str, seed: int, methods: list[str], cache: str | None) -> dict:
     path = Path(cache) / f"{variant}_{seed}.json" if cache else None
     row: dict = json.loads(path.read_text()) if path and path.exists() else {"variant": variant, "seed": seed, "methods": {}}
-    todo = [m for m in methods if m not in row["methods"]]
+    from radcal.calib.solvers import SOLVERS as _solvers
+
+    # a paper loss cached before its loss profile existed is recomputed (its fit is cheap)
+    todo = [m for m in methods if m not in row["methods"] or (m not in _solvers and "loss_profile" not in row["methods"][m])]
     if not todo:
         return row
+    from _loss_profile import loss_profile_uncertainty
     from radcal.calib import calibrate
     from radcal.calib.robust_covariance import jackknife_deviations, jackknife_uncertainty
+    from radcal.calib.solvers import SOLVERS
     from radcal.config import CalibConfig
     from radcal.sim import simulate_problem
 
@@ -101,6 +106,12 @@ def run_task(preset: str, variant: str, seed: int, methods: list[str], cache: st
         if jk is not None:
             m["jackknife"] = _estimator(jk, truth, result.parameters)
             m["jackknife"]["deviations"] = np.round(d, 6).tolist()
+        if name not in SOLVERS:  # the paper's losses: the loss's own minimum and width (calib.loss_profile)
+            t2 = time.perf_counter()
+            lp = loss_profile_uncertainty(problem, result, config)
+            if lp is not None:
+                m["loss_profile"] = _estimator(lp, truth, result.parameters)
+            m["loss_profile_s"] = round(time.perf_counter() - t2, 2)
         row["methods"][name] = m
     if path:
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -122,25 +133,57 @@ def _quantile_ratio(z95: np.ndarray, level: float) -> np.ndarray:
     return out
 
 
-ESTIMATORS = ("stated", "jackknife", "curvature", "max", "jackknife_mad")
-"""What the summary compares: "stated", what radcal states now (with_robust_uncertainty: "max" for
-the paper's losses, "jackknife" for energy); the jackknife and the curvature as such; "max", per axis the wider
-of the two (the curvature where the estimate follows the guess, which no refit sees); "jackknife_mad",
-the jackknife's spread from the median absolute deviation of its replicates (a replicate that
-fell back to reprojection does not set it)."""
+ESTIMATORS = ("stated", "jackknife", "curvature", "max", "loss_profile", "max_profile", "jackknife_mad")
+"""What the summary compares: "stated", what radcal states now (with_robust_uncertainty: "max"
+with robust_covariance.SYSTEMATIC_STD added in quadrature for rep, "max" for the other paper
+losses, "jackknife" for energy); the jackknife and the curvature as such; "max", per axis the wider
+of the two (the curvature where the estimate follows the guess, which no refit sees; rep's stated
+before its systematic term); "loss_profile", the distance to the L1 loss's own minimum plus its
+cluster-robust width (benchmarks/_loss_profile.py), and "max_profile", "max" widened to it (both
+measured, not chosen); "jackknife_mad", the jackknife's spread from the median absolute deviation
+of its replicates (a replicate that fell back to reprojection does not set it)."""
+
+
+def _with_systematic(a: tuple[np.ndarray, np.ndarray, list[str]], s: tuple[float, ...] | None
+                     ) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """a with a systematic std added in quadrature (robust_covariance.with_systematic)."""
+    if s is None:
+        return a
+    sv = np.asarray(s, dtype=float)
+    std = np.sqrt(a[0] ** 2 + sv**2)
+    half = np.sqrt((a[0] * a[1]) ** 2 + (1.959963984540054 * sv) ** 2)
+    return std, half / np.maximum(std, 1e-300), a[2]
+
+
+def _wider(a: tuple[np.ndarray, np.ndarray, list[str]], b: dict | None) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """a widened, axis by axis, to b's 95 % half-width where that is wider (robust_covariance.at_least)."""
+    if b is None:
+        return a
+    sb, zb = np.array(b["std"]), np.array(b["z95"])
+    use_b = sb * zb > a[0] * a[1]
+    return np.where(use_b, sb, a[0]), np.where(use_b, zb, a[1]), a[2]
 
 
 PRIMARY = "stated"
-PLOTTED = {"curvature": "curvature (stated before issue 18)", "stated": "jackknife (stated now)"}
+PLOTTED = {"curvature": "curvature (stated before issue 18)", "stated": "stated now (jackknife; rep: + systematic)"}
 
 
 def derive(h: dict, estimator: str, method: str) -> tuple[np.ndarray, np.ndarray, list[str]] | None:
     """(std, 95 % quantile, flagged parameters) of one method's figures under an estimator."""
-    from radcal.calib.robust_covariance import at_least_curvature_applies
+    from radcal.calib.robust_covariance import SYSTEMATIC_STD, at_least_curvature_applies
 
+    if estimator == "stated" and at_least_curvature_applies(method):
+        base = derive(h, "max", method)
+        return None if base is None else _with_systematic(base, SYSTEMATIC_STD.get(method))
     if estimator == "stated":
-        estimator = "max" if at_least_curvature_applies(method) else "jackknife"
+        estimator = "jackknife"
+    if estimator == "max_profile":
+        base = derive(h, "max", method)
+        return None if base is None or "loss_profile" not in h else _wider(base, h["loss_profile"])
     cur, jk = h.get("curvature"), h.get("jackknife")
+    if estimator == "loss_profile":
+        lp = h.get("loss_profile")
+        return None if lp is None else (np.array(lp["std"]), np.array(lp["z95"]), lp["poorly_constrained"])
     if estimator == "curvature":
         return np.array(cur["std"]), np.array(cur["z95"]), cur["poorly_constrained"]
     if jk is None:
