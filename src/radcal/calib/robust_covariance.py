@@ -151,8 +151,8 @@ def at_least_curvature(jk: Uncertainty, curvature: Uncertainty | None) -> Uncert
 # (roll, pitch, yaw in deg; x, y, z in m): sqrt(max(0, mean(error^2) - mean(stated std^2))) over
 # the 24 tuned simulated problems (BENCHMARKS.md "rep's pitch: a bias its data cannot show").
 # rep's pitch ends 1.5-3.5 deg below the truth on nearly every problem; the refits, the curvature,
-# the L1 loss's own minimum and its cluster-robust width, restarts of the loss under other range /
-# azimuth weights, and rep+ray all agree on the biased pitch (the error is common to every target),
+# the L1 loss's own minimum and its cluster-robust width, its minima under other range / azimuth
+# weights, and rep+ray all agree on the biased pitch (the error is common to every target),
 # so only a comparison against the truth measures it. Only rep was measured; the other paper losses
 # get none (rep+ray showed the same pitch bias on 3 problems, the MLP ones were not run).
 SYSTEMATIC_STD: dict[str, tuple[float, ...]] = {"rep": (0.0, 1.45, 0.0, 0.0012, 0.0, 0.0)}
