@@ -32,3 +32,15 @@ def test_without_the_section_the_stage_calibrates_as_before():
     assert result.monte_carlo is None
     assert result.uncertainty.source == "curvature"
     assert set(result.extras["uncertainties"]) == {"curvature"}
+
+
+def test_the_calibrate_hash_follows_a_named_monte_carlo_section_and_only_then():
+    from radcal.pipeline.table import config_hash
+
+    plain = validate_config(RunConfig, {"calib": FAST})
+    mc4 = validate_config(RunConfig, {"calib": FAST, "monte_carlo": {"runs": 4}})
+    mc8 = validate_config(RunConfig, {"calib": FAST, "monte_carlo": {"runs": 8}})
+    assert config_hash(mc4, "calibrate") != config_hash(mc8, "calibrate")  # a cached result of 4 runs is stale for 8
+    assert config_hash(mc4, "calibrate") != config_hash(plain, "calibrate")
+    assert config_hash(mc4, "evaluate") != config_hash(mc8, "evaluate")
+    assert config_hash(mc4, "radar") == config_hash(mc8, "radar")  # upstream stages do not depend on it

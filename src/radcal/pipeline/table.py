@@ -160,4 +160,8 @@ def config_hash(config: RunConfig, stage: str) -> str:
     doc = config.model_dump(mode="json")
     upto = STAGE_NAMES.index(stage) + 1
     part = {s.section: doc[s.section] for s in STAGES[:upto]}
+    # calibrate runs the Monte Carlo only when the run's config names it (stage_calibrate): then its
+    # settings decide the result too; unnamed, the hash stays what it was, so old runs stay current
+    if upto > STAGE_NAMES.index("calibrate") and "monte_carlo" in config.model_fields_set:
+        part["monte_carlo"] = doc["monte_carlo"]
     return hashlib.sha256(json.dumps(part, sort_keys=True).encode()).hexdigest()[:16]
