@@ -24,6 +24,7 @@ def test_real_capture_gives_three_frames_of_128_by_1024(realdata: Path, tmp_path
     keys = {"initial_guess": {"xyz_m": [0.5, -0.25, 0.05], "rpy_deg": [0, 0, 0]}, "targets": {"circumradius_m": 0.2}}
     summary = import_ouster(realdata / PCAP, tmp_path / "ds", dataset_keys=keys)  # metadata found beside the capture
     assert summary.notes[-1] == "3 frames of 128 x 1024 (beams x columns)"
+    assert summary.notes[0].startswith("radar: none imported, so dataset.yaml's radar section holds radcal's defaults (")
     ds = open_dataset(tmp_path / "ds")
     stamps = ds.lidar_timestamps("scene_00")
     assert len(stamps) == 3

@@ -193,6 +193,12 @@ def _write(
     if not own_calibration:
         T_radar_lidar = config.initial_guess.as_matrix()  # the given guess: the alignment check scores it
     summary = ImportSummary(Path(out))
+    if not radar and not radar_spec and "radar" not in given:  # a lidar-only import: nothing said the radar's settings
+        r = config.radar
+        summary.notes.append(
+            f"radar: none imported, so dataset.yaml's radar section holds radcal's defaults (range_resolution_m "
+            f"{r.range_resolution_m}, encoder_size {r.encoder_size}, azimuth_direction {r.azimuth_direction}, "
+            f"elevation_beamwidth_deg {r.elevation_beamwidth_deg}): set them to your radar's before adding its scans")
     scene = "scene_00"
     summary.sources[scene] = source
     total = len(radar) + len(lidar)
