@@ -9,6 +9,7 @@ true target centre through the true extrinsic.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -172,4 +173,63 @@ def check_run(run_dir, dataset) -> FrontendErrors:
     G_of = check_maps_and_targets(stops, maps, targets, gt, out)
     if targets is not None and art.stage_done(run_dir / "radar"):
         check_radar(read_problem(run_dir / "problem"), stops, maps, targets, gt, G_of, out)
+    return out
+
+
+@dataclass
+class SightingCheck:
+    """The radar stage against the truth, per sighting (one stop and one target found in the map):
+    whether the true target lies in the radar's beam and line of sight, and whether a return was found.
+    `missed` names the in-beam, visible sightings without a return and the stage's reasons."""
+
+    in_beam_visible: int = 0
+    found_in_beam_visible: int = 0
+    outside_beam: int = 0
+    found_outside_beam: int = 0
+    occluded: int = 0
+    found_occluded: int = 0
+    missed: list[str] = field(default_factory=list)
+
+    def summary(self) -> dict[str, object]:
+        return {"in_beam_visible": self.in_beam_visible, "found_in_beam_visible": self.found_in_beam_visible,
+                "found_fraction_in_beam_visible": self.found_in_beam_visible / max(self.in_beam_visible, 1),
+                "outside_beam": self.outside_beam, "found_outside_beam": self.found_outside_beam,
+                "occluded": self.occluded, "found_occluded": self.found_occluded}  # fmt: skip
+
+
+VisibleFn = Callable[[str, FloatArray, FloatArray], bool]  # (scene, radar origin, target centre) in the true scene frame
+
+
+def check_sightings(detections: list[dict], stops: dict, targets: dict, gt: GroundTruth, G_of: dict[str, FloatArray],
+                    half_beam_rad: float, visible: VisibleFn | None = None) -> SightingCheck:  # fmt: skip
+    """Every detections.json row against the truth: the true target centre's elevation in the true
+    radar frame against `half_beam_rad` (the declared half beam), and `visible` (the simulator's line
+    of sight; None: nothing occludes)."""
+    out = SightingCheck()
+    for row in detections:
+        scene, i, tid = row["scene"], int(row["stop"]), int(row["target"])
+        stop = next(s for s in stops[scene].stops if s.index == i)
+        T_scene_lidar = _true_pose(gt, scene, stop)
+        if T_scene_lidar is None or scene not in G_of:
+            continue
+        est = next(t for t in targets[scene].targets if t.target_id == tid)
+        truth = gt.T_scene_target[scene]
+        centre = (G_of[scene] @ est.T_scene_target)[:3, 3]
+        centre = np.asarray(truth[min(truth, key=lambda q: np.linalg.norm(np.asarray(truth[q])[:3, 3] - centre))])[:3, 3]
+        p_radar = transform_points(gt.T_radar_lidar @ invert_transform(T_scene_lidar), centre[None])[0]
+        elevation = float(np.arctan2(p_radar[2], np.hypot(p_radar[0], p_radar[1])))
+        origin = (T_scene_lidar @ invert_transform(gt.T_radar_lidar))[:3, 3]
+        found = "obs_id" in row
+        if visible is not None and not visible(scene, origin, centre):
+            out.occluded += 1
+            out.found_occluded += found
+        elif abs(elevation) > half_beam_rad:
+            out.outside_beam += 1
+            out.found_outside_beam += found
+        else:
+            out.in_beam_visible += 1
+            out.found_in_beam_visible += found
+            if not found:
+                out.missed.append(f"{scene} stop {i} target {tid}: elevation {np.degrees(elevation):+.2f} deg, range "
+                                  f"{np.linalg.norm(p_radar):.1f} m; {'; '.join(row.get('rejected', [])) or 'no candidate'}")
     return out
