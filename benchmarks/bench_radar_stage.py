@@ -60,7 +60,7 @@ def main() -> None:
     ap.add_argument("--preset", default="paper")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--set", dest="sets", action="append", default=[], help="simulator KEY=VALUE (YAML value)")
-    ap.add_argument("--dataset", type=Path, default=None, help="already simulated with the same preset, seed and --set")
+    ap.add_argument("--dataset", type=Path, default=None, help="simulated with the same preset, seed and --set (simulated there when missing)")
     ap.add_argument("--run", type=Path, default=None, help="run folder (default: a temp folder, removed)")
     args = ap.parse_args()
 
@@ -76,11 +76,11 @@ def main() -> None:
                     "machine": machine_info()}  # fmt: skip
     try:
         root = args.dataset
-        if root is None:
+        if root is None or not root.exists():  # simulated into --dataset when it names a new folder (kept)
             from radcal.sim import simulate_dataset
 
             t0 = time.perf_counter()
-            root = simulate_dataset(tmp / "dataset", preset=args.preset, seed=args.seed, **overrides)
+            root = simulate_dataset(root or tmp / "dataset", preset=args.preset, seed=args.seed, **overrides)
             report["simulate_s"] = round(time.perf_counter() - t0, 1)
         run_dir = args.run or tmp / "run"
         if run_dir.exists():
