@@ -11,7 +11,7 @@ from pathlib import Path
 from typing import Any, Literal, TypeVar
 
 import yaml
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from radcal.errors import ConfigError
 
@@ -131,10 +131,58 @@ class ImuSpec(StrictModel):
     file: str = Field("imu.csv", description='IMU file in each scene folder: t_us,wx,wy,wz,ax,ay,az (rad/s, m/s^2).')
 
 
+class TargetBox(StrictModel):
+    """A foam block (or any other lidar-visible body part) as a box in the reflector's frame."""
+
+    centre_m: tuple[float, float, float] = Field(..., description="Box centre in the reflector's frame (origin at the plates' apex, axes along the plates' edges; docs/target.md).")
+    size_m: tuple[float, float, float] = Field(..., description='Box size along the frame axes (m, each > 0).')
+
+    @field_validator("size_m")
+    @classmethod
+    def _positive(cls, v: tuple[float, float, float]) -> tuple[float, float, float]:
+        if min(v) <= 0:
+            raise ValueError(f"every size must be > 0, got {list(v)}")
+        return v
+
+
+class TargetBodyMesh(StrictModel):
+    """The target's body (foam, brackets) as a mesh file, its axes those of the reflector's frame."""
+
+    file: str = Field(..., description='PLY, OBJ or STL file, relative to the dataset folder; read with Open3D.')
+    radar_centre_m: tuple[float, float, float] = Field(..., description="The plates' apex (the radar phase centre) in the file's coordinates.")
+    unit_scale: float = Field(1.0, gt=0, description='Metres per file unit (0.001 for a CAD file in mm).')
+
+
+TARGET_KINDS = ("octahedral", "trihedral")
+LEGACY_TARGET_TYPES = {"octahedral_reflector": "octahedral"}
+"""dataset.yaml before `kind` (radcal-dataset/1 as first written): `type: octahedral_reflector`."""
+
+
 class TargetSpec(StrictModel):
-    type: Literal["octahedral_reflector"] = Field("octahedral_reflector", description='Target model (docs/target.md).')
+    """The target as the user built it (docs/target.md). Only kind and circumradius describe the
+    reflector; the rest is optional. Every dataset written before `kind` was octahedral, hence its default."""
+
+    kind: Literal["octahedral", "trihedral"] = Field("octahedral", description='Reflector: octahedral (three square plates through one centre) or trihedral (three triangular plates, one corner).')
     count: int = Field(3, ge=1, description='Targets in each scene.')
-    circumradius_m: float = Field(0.2, gt=0, lt=5, description='Centre-to-tip distance of the octahedral reflector (plate edge / sqrt 2).')
+    circumradius_m: float = Field(0.2, gt=0, lt=5, description='Apex-to-tip distance: octahedral, plate edge / sqrt 2; trihedral, the length of its three orthogonal edges.')
+    mounting: Literal["mast", "tripod", "hung", "other"] = Field("mast", description='What carries it; descriptive (the fit does not read it: run config targets.mounting sets the orientation the fit assumes).')
+    foam_boxes: list[TargetBox] | None = Field(None, description="Foam blocks as boxes in the reflector's frame; the mesh fit fits them with the plates (default: octahedral, the paper's two blocks; trihedral, none).")
+    body_mesh: TargetBodyMesh | None = Field(None, description='Foam or body as a mesh file with the radar centre marked; fitted like foam_boxes (both may be given).')
+
+    @model_validator(mode="before")
+    @classmethod
+    def _legacy_type(cls, data: Any) -> Any:
+        """Read `type: octahedral_reflector` (the key before `kind`) as kind octahedral."""
+        if not isinstance(data, dict) or "type" not in data:
+            return data
+        data = dict(data)
+        legacy = data.pop("type")
+        if legacy not in LEGACY_TARGET_TYPES:
+            raise ValueError(f"unknown targets.type {legacy!r} (write kind: {' or '.join(TARGET_KINDS)})")
+        kind = LEGACY_TARGET_TYPES[legacy]
+        if data.setdefault("kind", kind) != kind:
+            raise ValueError(f"targets.type {legacy!r} contradicts kind {data['kind']!r} (drop type)")
+        return data
 
 
 class InitialGuess(StrictModel):

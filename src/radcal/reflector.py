@@ -1,5 +1,10 @@
-"""The octahedral corner reflector: geometry and radar cross-section shared by the front end, the
-calibration and the simulator (none of them owns it; radcal.sim.targets builds scenes from it).
+"""The corner reflectors (octahedral, trihedral): geometry and radar cross-section shared by the front
+end, the calibration and the simulator (none of them owns it; radcal.sim.targets builds scenes from it).
+
+The trihedral (kind "trihedral") is one octant of the octahedral reflector: three triangular plates
+in the planes x = 0, y = 0, z = 0 of the target frame, with corners at the origin and at a on two
+axes, a the edge (the same `circumradius_m`). Its apex, the origin, is the radar phase centre, its
+symmetry axis (1, 1, 1)/sqrt(3), and it looks the same only under the three turns about that axis.
 
 Geometry (target frame, circumradius a): three mutually orthogonal square metal plates whose
 corners lie on the axes at +-a (the plate in the xy-plane has corners (+-a, 0, 0), (0, +-a, 0)),
@@ -23,6 +28,8 @@ below the horizon, 60 deg apart in azimuth, which gives the horizontal ripple of
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass, field
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
@@ -52,6 +59,9 @@ PLATE_NORMALS: FloatArray = np.eye(3)[[2, 0, 1]]
 
 SPEED_OF_LIGHT_M_S = 299_792_458.0
 
+ReflectorKind = Literal["octahedral", "trihedral"]
+TRIHEDRAL_AXIS: FloatArray = np.ones(3) / np.sqrt(3.0)
+
 
 # --- radar cross-section ----------------------------------------------------------------------
 
@@ -79,11 +89,26 @@ def octahedral_rcs_at_wavelength(
     return trihedral_peak_rcs_at_wavelength(circumradius_m, wavelength_m) * (lobes + 10.0 ** (floor_db / 10.0))
 
 
-def reflector_rcs_m2(
-    view_dir_target: FloatArray, circumradius_m: float, frequency_hz: float, floor_db: float = -20.0
+def trihedral_rcs_at_wavelength(
+    view_dir_target: FloatArray, circumradius_m: float, wavelength_m: float, floor_db: float = -20.0
 ) -> FloatArray:
-    """octahedral_rcs_at_wavelength at the wavelength of frequency_hz."""
-    return octahedral_rcs_at_wavelength(view_dir_target, circumradius_m, SPEED_OF_LIGHT_M_S / frequency_hz, floor_db)
+    """RCS (m^2) of one triangular trihedral (kind "trihedral"): its single lobe about TRIHEDRAL_AXIS,
+    plus the floor; from behind (the view on the plates' outside) only the floor."""
+    v = np.asarray(view_dir_target, dtype=float)
+    v = v / np.linalg.norm(v, axis=-1, keepdims=True)
+    angle = np.arccos(np.clip(v @ TRIHEDRAL_AXIS, -1.0, 1.0))
+    sigma = np.radians(TRIHEDRAL_LOBE_HALF_POWER_DEG) / np.sqrt(2.0 * np.log(2.0))
+    lobe = np.where(angle < 0.5 * np.pi, np.exp(-0.5 * (angle / sigma) ** 2), 0.0)
+    return trihedral_peak_rcs_at_wavelength(circumradius_m, wavelength_m) * (lobe + 10.0 ** (floor_db / 10.0))
+
+
+def reflector_rcs_m2(
+    view_dir_target: FloatArray, circumradius_m: float, frequency_hz: float, floor_db: float = -20.0,
+    kind: ReflectorKind = "octahedral",
+) -> FloatArray:
+    """The lobe model's RCS of `kind` (octahedral: eight lobes, trihedral: one) at frequency_hz."""
+    rcs = trihedral_rcs_at_wavelength if kind == "trihedral" else octahedral_rcs_at_wavelength
+    return rcs(view_dir_target, circumradius_m, SPEED_OF_LIGHT_M_S / frequency_hz, floor_db)
 
 
 # --- mounting -----------------------------------------------------------------------------------
@@ -100,14 +125,45 @@ def catch_rain_rotation() -> FloatArray:
     return Rotation.from_rotvec(axis / np.linalg.norm(axis) * angle).as_matrix()
 
 
+def level_trihedral_rotation() -> FloatArray:
+    """R (3, 3) of a trihedral mounted the usual way: its axis level along +x (it looks at a radar
+    at its height), the seam along the target's z axis in the vertical plane through +x, upward."""
+    x = TRIHEDRAL_AXIS
+    z = np.array([0.0, 0.0, 1.0]) - x * x[2]  # the z seam without its part along the axis
+    z = z / np.linalg.norm(z)
+    return _frame_to(x, z)
+
+
+def _frame_to(axis: FloatArray, up: FloatArray) -> FloatArray:
+    """The rotation taking `axis` to +x and `up` (unit, orthogonal to it) to +z."""
+    return np.array([axis, np.cross(up, axis), up])
+
+
+def mounting_rotation(kind: ReflectorKind = "octahedral") -> FloatArray:
+    """R (3, 3) of the standard mounting of `kind` before its yaw: catch-rain for the octahedral
+    reflector, axis level for the trihedral (TargetDetectConfig.mounting "catch_rain" assumes it)."""
+    return level_trihedral_rotation() if kind == "trihedral" else catch_rain_rotation()
+
+
+def symmetry_rotations(kind: ReflectorKind = "octahedral") -> FloatArray:
+    """(S, 3, 3) rotations that map the plates onto themselves: the 24 of a cube (octahedral), the
+    three turns about the axis (trihedral). A fitted orientation is known up to these."""
+    from scipy.spatial.transform import Rotation
+
+    if kind == "trihedral":
+        return np.stack([np.eye(3), np.eye(3)[[2, 0, 1]], np.eye(3)[[1, 2, 0]]])
+    return Rotation.create_group("O").as_matrix()
+
+
 def yaw_matrix(yaw_rad: float) -> FloatArray:
     c, s = np.cos(yaw_rad), np.sin(yaw_rad)
     return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
 
 
-def target_transform(xyz_m: FloatArray, yaw_rad: float) -> FloatArray:
-    """T_scene_target of a reflector hung catch-rain at xyz_m, turned by yaw_rad about the vertical."""
-    return make_transform(yaw_matrix(yaw_rad) @ catch_rain_rotation(), xyz_m)
+def target_transform(xyz_m: FloatArray, yaw_rad: float, kind: ReflectorKind = "octahedral") -> FloatArray:
+    """T_scene_target of a reflector in its standard mounting (mounting_rotation) at xyz_m, turned
+    by yaw_rad about the vertical."""
+    return make_transform(yaw_matrix(yaw_rad) @ mounting_rotation(kind), xyz_m)
 
 
 # --- meshes and model points ----------------------------------------------------------------------
@@ -146,8 +202,15 @@ def plate_mesh(circumradius_m: float) -> tuple[FloatArray, NDArray[np.int32]]:
     return np.asarray(verts, dtype=float), np.asarray(tris, dtype=np.int32)
 
 
+def trihedral_plate_mesh(edge_m: float) -> tuple[FloatArray, NDArray[np.int32]]:
+    """The trihedral's three triangular plates (xy, yz, xz planes, the first octant): 4 vertices, 3 triangles."""
+    a = float(edge_m)
+    v = np.array([[0.0, 0.0, 0.0], [a, 0.0, 0.0], [0.0, a, 0.0], [0.0, 0.0, a]])
+    return v, np.array([[0, 1, 2], [0, 2, 3], [0, 1, 3]], dtype=np.int32)
+
+
 def reflector_mesh(
-    circumradius_m: float, foam_blocks: Sequence[Box] = DEFAULT_FOAM_BLOCKS
+    circumradius_m: float, foam_blocks: Sequence[Box] = DEFAULT_FOAM_BLOCKS, kind: ReflectorKind = "octahedral",
 ) -> tuple[FloatArray, NDArray[np.int32], NDArray[np.int32]]:
     """Triangles of the reflector in its own frame: (vertices (V, 3), triangles (T, 3), part (T,)).
 
@@ -155,7 +218,7 @@ def reflector_mesh(
     both faces). foam_blocks are boxes in units of the circumradius.
     """
     a = float(circumradius_m)
-    v, t = plate_mesh(a)
+    v, t = trihedral_plate_mesh(a) if kind == "trihedral" else plate_mesh(a)
     verts, tris, part = v.tolist(), t.tolist(), [0] * len(t)
     for lo, hi in foam_blocks:
         bv, bt = box_mesh(np.array(lo) * a, np.array(hi) * a)
@@ -183,3 +246,24 @@ def sample_mesh_surface(
     e0, e1, e2 = tri[which, 0], tri[which, 1], tri[which, 2]
     points = e0 + u[:, None] * (e1 - e0) + w[:, None] * (e2 - e0)
     return points, normals[which], which
+
+
+@dataclass(frozen=True)
+class ReflectorModel:
+    """The target as the user described it (dataset.yaml `targets:`, radcal.config.TargetSpec): the
+    reflector's kind and size, and the lidar-visible body the mesh fit adds to the plates (foam
+    boxes in units of the circumradius, and/or a mesh in metres, both in the target frame)."""
+
+    kind: ReflectorKind = "octahedral"
+    circumradius_m: float = 0.2
+    foam_blocks: tuple[Box, ...] = DEFAULT_FOAM_BLOCKS
+    body_vertices: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))
+    body_triangles: NDArray[np.int32] = field(default_factory=lambda: np.zeros((0, 3), dtype=np.int32))
+
+    def mesh(self) -> tuple[FloatArray, NDArray[np.int32], NDArray[np.int32]]:
+        """reflector_mesh of the plates and foam boxes, with the body mesh appended as foam (part 1)."""
+        v, t, part = reflector_mesh(self.circumradius_m, self.foam_blocks, self.kind)
+        if len(self.body_triangles) == 0:
+            return v, t, part
+        tris = np.vstack([t, self.body_triangles + len(v)]).astype(np.int32)
+        return np.vstack([v, self.body_vertices]), tris, np.r_[part, np.ones(len(self.body_triangles), dtype=np.int32)]

@@ -170,3 +170,15 @@ def test_inspect_json_is_one_object_of_the_summary(tmp_path, rng, capsys):
     scenes = {s["name"]: s for s in doc["summary"]["scenes"]}
     assert scenes["scene_00"]["num_radar"] == 3 and scenes["scene_00"]["radar_span_us"] == [1000000, 1500000]
     assert scenes["scene_01"]["imu_samples"] is None
+
+
+def test_dataset_whose_body_mesh_is_missing_is_one_line_exit_2(tmp_path, rng, capsys):
+    import yaml
+
+    root = _dataset(tmp_path, rng)
+    doc = yaml.safe_load((root / "dataset.yaml").read_text())
+    doc["targets"] = {"type": "octahedral_reflector", "circumradius_m": 0.2, "body_mesh": {"file": "foam.ply", "radar_centre_m": [0, 0, 0]}}
+    (root / "dataset.yaml").write_text(yaml.safe_dump(doc))
+    code, out, err = _run(capsys, root)
+    assert code == 2
+    assert err.strip().splitlines() == [f"radcal: error: {root / 'dataset.yaml'}: targets.body_mesh.file 'foam.ply' not found in the dataset folder"]

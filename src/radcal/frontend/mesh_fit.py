@@ -1,5 +1,6 @@
-"""The mesh fit of a reflector (TargetDetectConfig.fit_model `mesh`, the default): the reflector with
-its two foam blocks (radcal.reflector.reflector_mesh) fitted to the raw points near a candidate.
+"""The mesh fit of a reflector (TargetDetectConfig.fit_model `mesh`, the default): the reflector as
+dataset.yaml describes it (radcal.reflector.ReflectorModel: its plates and its foam, by default the
+paper's two blocks) fitted to the raw points near a candidate.
 
 fit_target: point-to-plane ICP from many starting orientations (6 DoF), scored by the truncated
 data-to-model distance; fit_target_hung: the same for a reflector hung catch-rain (yaw and centre
@@ -18,18 +19,19 @@ from scipy.spatial.transform import Rotation
 from radcal.config import TargetDetectConfig
 from radcal.frontend.plate_fit import rotation_z_to as _rotation_z_to
 from radcal.geometry import invert_transform, make_transform, transform_points
-from radcal.reflector import catch_rain_rotation, reflector_mesh, sample_mesh_surface
+from radcal.reflector import ReflectorModel, catch_rain_rotation, mounting_rotation, sample_mesh_surface
 
 FloatArray = NDArray[np.float64]
 
 
-def target_model_points(circumradius_m: float, spacing_m: float = 0.01) -> tuple[FloatArray, FloatArray]:
-    """Points (P, 3) and normals (P, 3) sampled on the reflector+foam surface, in the target frame.
+def target_model_points(circumradius_m: float, spacing_m: float = 0.01, model: ReflectorModel | None = None) -> tuple[FloatArray, FloatArray]:
+    """Points (P, 3) and normals (P, 3) sampled on the reflector+foam surface, in the target frame
+    (model: the declared target; None, the octahedral reflector with the default foam).
 
     Foam faces inside the metal octant they cover are kept: the lidar sees the foam's outside
     only, and the truncated score does not mind unseen surface.
     """
-    v, t, _ = reflector_mesh(circumradius_m)
+    v, t, _ = (model or ReflectorModel(circumradius_m=circumradius_m)).mesh()
     points, normals, _ = sample_mesh_surface(v, t, spacing_m, seed=0)
     return points, normals
 
@@ -53,14 +55,17 @@ def _score(tree: cKDTree, pts_target: FloatArray, truncate_m: float) -> float:
     return float(np.mean(d**2))
 
 
-def fit_target(points_scene: FloatArray, centre_guess: FloatArray | None, circumradius_m: float, config: TargetDetectConfig, seed: int = 0) -> tuple[FloatArray, float]:  # noqa: E501
+def fit_target(
+    points_scene: FloatArray, centre_guess: FloatArray | None, circumradius_m: float, config: TargetDetectConfig, seed: int = 0,
+    model: ReflectorModel | None = None,
+) -> tuple[FloatArray, float]:
     """T_scene_target and the RMS point-to-model distance of the best fit of the model to the points."""
     import open3d as o3d
 
-    model_xyz, model_normals = target_model_points(circumradius_m, config.model_spacing_m)
+    model_xyz, model_normals = target_model_points(circumradius_m, config.model_spacing_m, model)
     tree = cKDTree(model_xyz)
-    model = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(model_xyz))
-    model.normals = o3d.utility.Vector3dVector(model_normals)
+    model_cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(model_xyz))
+    model_cloud.normals = o3d.utility.Vector3dVector(model_normals)
     pts = np.asarray(points_scene, dtype=np.float64)
     rng = np.random.default_rng(seed)
     sub = pts[rng.choice(len(pts), min(len(pts), 200), replace=False)]
@@ -85,7 +90,7 @@ def fit_target(points_scene: FloatArray, centre_guess: FloatArray | None, circum
         T = init
         for dist in (3 * trunc, trunc):
             res = reg.registration_icp(
-                data, model, dist, T, reg.TransformationEstimationPointToPlane(reg.TukeyLoss(k=dist)),
+                data, model_cloud, dist, T, reg.TransformationEstimationPointToPlane(reg.TukeyLoss(k=dist)),
                 reg.ICPConvergenceCriteria(max_iteration=40),
             )
             T = np.asarray(res.transformation)
@@ -97,19 +102,21 @@ def fit_target(points_scene: FloatArray, centre_guess: FloatArray | None, circum
 
 
 def fit_target_hung(
-    points_scene: FloatArray, up_scene: FloatArray, circumradius_m: float, config: TargetDetectConfig
+    points_scene: FloatArray, up_scene: FloatArray, circumradius_m: float, config: TargetDetectConfig,
+    model: ReflectorModel | None = None,
 ) -> tuple[FloatArray, float]:
-    """Like fit_target for a reflector hung catch-rain (radcal.reflector.catch_rain_rotation):
-    only the yaw about the vertical and the centre are free (4 DoF instead of 6).
+    """Like fit_target for a reflector in its kind's standard mounting (radcal.reflector.mounting_rotation:
+    octahedral catch-rain, trihedral axis level): only the yaw about the vertical and the centre
+    are free (4 DoF instead of 6).
 
     Sparse scan lines fit many 6-DoF poses of a hung reflector; fixing roll and pitch keeps the
     fit on target (measured in docs/method.md, "A 4-DoF fit for hung reflectors").
     """
-    model_xyz, model_normals = target_model_points(circumradius_m, config.model_spacing_m)
+    model_xyz, model_normals = target_model_points(circumradius_m, config.model_spacing_m, model)
     tree = cKDTree(model_xyz)
     pts = np.asarray(points_scene, dtype=np.float64)
     R_up = _rotation_z_to(up_scene) @ np.eye(3)
-    C = catch_rain_rotation()
+    C = mounting_rotation(model.kind if model is not None else "octahedral")
     trunc = config.fit_truncate_m
 
     def rot(yaw: float) -> FloatArray:

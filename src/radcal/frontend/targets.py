@@ -6,10 +6,11 @@ thin mast (or on nothing), unlike poles (thin and tall), bushes (wide down to th
 walls and vehicles (large). The fit runs on the raw points of every stop's sweep near the head,
 so the map's voxel size does not limit the accuracy.
 
-Two fits (TargetDetectConfig.fit_model). `mesh` (the default): the reflector with the default
-two foam blocks (radcal.reflector.reflector_mesh) by point-to-plane ICP from many starting
-orientations, scored by the truncated data-to-model distance; the foam makes the orientation
-unique, and a reflector whose foam differs fails it (issue 16). `plates`: the plates alone,
+Two fits (TargetDetectConfig.fit_model). `mesh` (the default): the reflector as dataset.yaml
+describes it (radcal.reflector.ReflectorModel: kind, circumradius, foam; by default the paper's
+two foam blocks) by point-to-plane ICP from many starting orientations, scored by the truncated
+data-to-model distance; the foam makes the orientation unique, and a reflector whose foam differs
+from the declared one fails it (issue 16). `plates`: the plates alone,
 robust to whatever else is on the target (radcal.frontend.plate_fit); it stays an option until
 it matches `mesh` on the default build (BENCHMARKS.md, target builds).
 A candidate that is not fitted is named in the warnings with the gate and the figure.
@@ -32,6 +33,7 @@ from radcal.frontend.mesh_fit import (  # noqa: F401  (public here before the sp
     target_model_points,
 )
 from radcal.frontend.plate_fit import fit_plates, gate_failure, plate_cost
+from radcal.reflector import ReflectorModel
 from radcal.types import (
     SceneTargets,  # defined in radcal.types since issue 21 (io reads it back)
     TargetPose,
@@ -162,7 +164,7 @@ def gather_points(sweeps_scene: Iterable[Sweep], centres: FloatArray, radius_m: 
 
 def _fit_candidate(
     pts: FloatArray, origins: FloatArray, passing: tuple[FloatArray, FloatArray], plane: FloatArray,
-    circumradius_m: float, config: TargetDetectConfig, seed: int,
+    circumradius_m: float, config: TargetDetectConfig, seed: int, model: ReflectorModel | None = None,
 ) -> tuple[FloatArray, float] | str:
     """(T_scene_target, fit RMSE) of one candidate, or why it is not a reflector (gate and figure).
 
@@ -174,9 +176,9 @@ def _fit_candidate(
     mesh: tuple[FloatArray, float] | None = None
     if config.fit_model in ("mesh", "both"):
         if up is not None:
-            mesh = fit_target_hung(pts, up, circumradius_m, config)
+            mesh = fit_target_hung(pts, up, circumradius_m, config, model)
         else:
-            mesh = fit_target(pts, None, circumradius_m, config, seed=seed)
+            mesh = fit_target(pts, None, circumradius_m, config, seed=seed, model=model)
     plates = None
     if config.fit_model in ("plates", "both"):
         plates = fit_plates(pts, up, circumradius_m, config, origins_scene=origins, passing=passing)
@@ -203,14 +205,18 @@ def find_targets(
     circumradius_m: float,
     expected: int,
     config: TargetDetectConfig,
+    model: ReflectorModel | None = None,
 ) -> SceneTargets:
     """Detect and fit the reflectors of one scene; `sweeps_scene` yields each stop's raw points in the
     scene frame, best with the sensor's origin (xyz, origin): the fit then knows that the lidar does
-    not see through the plates (radcal.frontend.plate_fit).
+    not see through the plates (radcal.frontend.plate_fit). model: the target as declared
+    (radcal.frontend.target_model); None, the octahedral reflector with the default foam.
 
     Keeps the `expected` best fits when more candidates pass (the rest are clutter that happened
     to pass the gates); says so when fewer are found.
     """
+    if model is None:
+        model = ReflectorModel(circumradius_m=circumradius_m)
     cands, plane = detect_candidates(map_points, circumradius_m, config)
     centres = np.array([c.centre for c in cands]).reshape(-1, 3)
     near = gather_points(sweeps_scene, centres, config.gather_radius_factor * circumradius_m)
@@ -227,7 +233,7 @@ def find_targets(
         if len(pts) < config.min_points:
             rejected.append((len(pts), f"{where}: {len(pts)} points, under min_points {config.min_points}"))
             continue
-        fit = _fit_candidate(pts, origins, (got.passing_points, got.passing_origins), plane, circumradius_m, config, seed=k)
+        fit = _fit_candidate(pts, origins, (got.passing_points, got.passing_origins), plane, circumradius_m, config, seed=k, model=model)
         if isinstance(fit, str):
             rejected.append((len(pts), f"{where}: {fit}"))
             continue

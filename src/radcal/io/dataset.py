@@ -259,6 +259,9 @@ def open_dataset(root: str | Path) -> Dataset:
     _check_required_keys(raw, config_path)
     check_finite_config(config.model_dump(), config_path)
     check_initial_guess(config, config_path)
+    mesh = config.targets.body_mesh
+    if mesh is not None and not (root / mesh.file).is_file():
+        raise ConfigError(f"targets.body_mesh.file '{mesh.file}' not found in the dataset folder", config_path)
     if config.scenes is not None:
         scenes = tuple(config.scenes)
         for scene in scenes:

@@ -92,10 +92,12 @@ def stage_targets(dataset: Dataset, stops: dict[str, StopsResult], maps: dict[st
 
 def _find_all_targets(dataset: Any, maps: dict[str, SceneMap], stops: dict[str, StopsResult], config: RunConfig,
                       progress: Progress) -> dict[str, SceneTargets]:  # fmt: skip
+    from radcal.frontend.target_model import reflector_model
     from radcal.frontend.targets import find_targets
     from radcal.geometry import transform_points
 
     spec = dataset.config.targets
+    model = reflector_model(spec, dataset.root)  # a bad body mesh fails here, before any scene
     out = {}
     for scene, m in maps.items():
         progress("targets", scene)
@@ -106,7 +108,7 @@ def _find_all_targets(dataset: Any, maps: dict[str, SceneMap], stops: dict[str, 
                 for t_us in by_index[i].lidar_timestamps_us:
                     yield transform_points(T, dataset.load_lidar(scene, t_us).xyz), T[:3, 3]  # points, sensor origin
 
-        out[scene] = find_targets(scene, m.points.astype(np.float64), sweeps(), spec.circumradius_m, spec.count, config.targets)
+        out[scene] = find_targets(scene, m.points.astype(np.float64), sweeps(), spec.circumradius_m, spec.count, config.targets, model=model)
     if not any(st.targets for st in out.values()):
         raise PipelineError("no target found in any scene map (check targets.circumradius_m and the targets gates)", dataset.root)
     return out
