@@ -36,3 +36,19 @@ def test_rcs_at_frequency_is_rcs_at_its_wavelength():
     f = 76.5e9
     assert np.array_equal(reflector_rcs_m2(view, 0.2, f), octahedral_rcs_at_wavelength(view, 0.2, SPEED_OF_LIGHT_M_S / f))
     assert reflector_rcs_m2(view, 0.3, f)[0] / reflector_rcs_m2(view, 0.15, f)[0] == pytest.approx(16.0)
+
+
+def test_trihedral_is_three_right_triangles_at_one_corner_mounted_axis_level():
+    from radcal.reflector import TRIHEDRAL_AXIS, mounting_rotation, reflector_mesh, symmetry_rotations
+
+    a = 0.3
+    v, t, part = reflector_mesh(a, (), "trihedral")
+    tri = v[t]
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+    assert np.allclose(area, a**2 / 2) and np.all(part == 0)
+    assert np.allclose(v.min(axis=0), 0.0) and np.allclose(v.max(axis=0), a)  # apex at the origin, edges along +x, +y, +z
+    R = mounting_rotation("trihedral")
+    assert np.allclose(R @ TRIHEDRAL_AXIS, [1.0, 0.0, 0.0]) and np.isclose(np.linalg.det(R), 1.0)  # axis level
+    assert (R @ [0.0, 0.0, 1.0])[2] > 0.8  # its z seam up
+    for g in symmetry_rotations("trihedral"):
+        assert np.allclose(np.sort((v @ g.T).round(9), axis=0), np.sort(v.round(9), axis=0))

@@ -276,7 +276,7 @@ class TargetDetectConfig(StrictModel):
     num_plate_starts: int = Field(72, ge=1)  # plate fit: best cells of the yaw/apex grid descended (radcal.frontend.plate_fit)
     num_triple_starts: int = Field(6, ge=0)  # plate fit: starts at corners of orthogonal plane triples
     num_polish: int = Field(3, ge=1)  # plate fit: best descents refined on more points, the best of them kept
-    mounting: Literal["catch_rain", "any"] = "catch_rain"  # catch_rain: a body diagonal vertical, only yaw free
+    mounting: Literal["catch_rain", "any"] = "catch_rain"  # catch_rain: the kind's standard mounting (octahedral a body diagonal vertical, trihedral axis level; radcal.reflector.mounting_rotation), only yaw free
 
 
 class RadarDetectConfig(StrictModel):

@@ -62,3 +62,29 @@ def test_gates_allow_for_few_points_but_not_for_many():
     assert gate_failure(dense, cfg) == "plate RMSE 0.026 m over max_fit_rmse_m 0.025 (0.026 m for 4400 points)"
     one_plate_bare = PlateFit(T, 0.015, 0.5, (2, 20, 15), 74)
     assert gate_failure(one_plate_bare, cfg) == "plates seen 2 of 3 (inliers per plate [2, 20, 15], min_plate_points 10, 4 at this density)"
+
+
+def test_a_trihedral_is_fitted_to_its_apex_by_both_fits(rng):
+    """A trihedral (kind declared) mounted axis level: the mesh fit of its plates finds the apex
+    within 5 mm, the plate fit with triangular footprints within 8 mm (at 1 cm noise: a point near
+    a seam goes to the nearer plate, and a trihedral's plates lie on one side of each seam only, so
+    that does not cancel as it does on the octahedral's; measured 1.7-5.5 mm), the orientation
+    within 1 deg (mesh) and 3 deg (plates, measured up to 2.4) modulo its three turns."""
+    from radcal.frontend.mesh_fit import fit_target_hung
+    from radcal.reflector import ReflectorModel, symmetry_rotations
+
+    def angle(R_fit, R_true):
+        return min(rotation_angle_deg(R_fit, R_true @ g) for g in symmetry_rotations("trihedral"))
+
+    up = np.array([0.0, 0.0, 1.0])
+    v, t, _ = reflector_mesh(A, (), "trihedral")
+    surface, _, _ = sample_mesh_surface(v, t, 0.004, seed=1)
+    for _ in range(2):
+        T = target_transform(np.array([rng.uniform(-5, 5), rng.uniform(-5, 5), 1.0]), rng.uniform(-np.pi, np.pi), "trihedral")
+        pts = transform_points(T, surface[rng.choice(len(surface), 1500)]) + rng.normal(0, 0.01, (1500, 3))
+        fit = fit_plates(pts, up, A, TargetDetectConfig(fit_model="plates"), kind="trihedral")
+        assert np.linalg.norm(fit.T_scene_target[:3, 3] - T[:3, 3]) < 0.008
+        assert angle(fit.T_scene_target[:3, :3], T[:3, :3]) < 3.0
+        assert gate_failure(fit, TargetDetectConfig()) is None
+        T_mesh, rmse = fit_target_hung(pts, up, A, TargetDetectConfig(), ReflectorModel("trihedral", A, ()))
+        assert np.linalg.norm(T_mesh[:3, 3] - T[:3, 3]) < 0.005 and angle(T_mesh[:3, :3], T[:3, :3]) < 1.0 and rmse < 0.015

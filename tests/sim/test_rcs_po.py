@@ -136,3 +136,32 @@ def test_retro_beam_and_fresnel():
     rough = g.model_copy(update={"roughness_m": 0.001})
     ratio = fresnel_reflection(np.array([0.1]), rough, "horizontal", LAM)[0] / fresnel_reflection(np.array([0.1]), g, "horizontal", LAM)[0]
     assert ratio == pytest.approx(np.exp(-0.5 * (4 * np.pi / LAM * 0.001 * np.sin(0.1)) ** 2))
+
+
+def test_trihedral_is_one_cup_its_peak_the_triangular_trihedrals():
+    """A trihedral (one octant's three triangular plates) peaks along its axis at 4 pi a^4 / (3 lambda^2)
+    (Knott, table 6.2, triangular trihedral of edge a; 12 pi a^4 / lambda^2 is the square trihedral's),
+    checked against the ray-traced effective area (sigma = 4 pi A^2 / lambda^2), and answers only
+    from its open side."""
+    axis = _unit([1, 1, 1])
+    peak = reflector_rcs_po_m2(axis, A, LAM, kind="trihedral")[0]
+    assert peak == pytest.approx(4.0 * np.pi * A**4 / (3.0 * LAM**2), rel=1e-9)
+    traced = 4.0 * np.pi * _ray_traced_triple_area(axis[0], A) ** 2 / LAM**2
+    assert peak == pytest.approx(traced, rel=0.03)
+    off = _unit([1, 0.5, 0.2])  # 30 deg off the axis: the cup's own GO area, traced
+    assert reflector_rcs_po_m2(off, A, LAM, kind="trihedral")[0] == pytest.approx(
+        4.0 * np.pi * _ray_traced_triple_area(off[0], A) ** 2 / LAM**2, rel=0.05)
+    other_cups = _unit([[-1, -1, -1], [1, -1, 1], [-1, 1, 1]])
+    assert np.all(reflector_rcs_po_m2(other_cups, A, LAM, kind="trihedral") == 0.0)
+    assert np.all(reflector_rcs_po_m2(other_cups, A, LAM, bounces=(3,)) == pytest.approx(peak))  # the octahedral's: eight cups
+
+
+def test_trihedral_lobe_model_has_one_lobe():
+    from radcal.sim.targets import reflector_rcs_m2
+
+    v = _unit([[1, 1, 1], [-1, -1, -1], [1, -1, 1]])
+    tri = reflector_rcs_m2(v, A, FREQ, -20.0, "trihedral")
+    octa = reflector_rcs_m2(v, A, FREQ, -20.0)
+    assert tri[0] == pytest.approx(trihedral_peak_rcs_m2(A, FREQ) * (1 + 0.01), rel=1e-3)
+    assert tri[1] == pytest.approx(trihedral_peak_rcs_m2(A, FREQ) * 0.01) and tri[2] < 0.02 * tri[0]
+    assert octa[1] == pytest.approx(octa[0]) and octa[2] == pytest.approx(octa[0])

@@ -56,3 +56,19 @@ def test_specular_plates_return_far_fewer_lidar_points():
         frame = lidar.frame(T, 0, np.random.default_rng(0))
         counts.append(len(frame.xyz))
     assert counts[0] > 100 and counts[1] < 0.4 * counts[0]
+
+
+def test_trihedral_build_faces_the_yard_and_the_radar_uses_its_one_lobe():
+    from radcal.reflector import TRIHEDRAL_AXIS
+    from radcal.sim.scene import build_scene
+
+    cfg = make_config("quick", {"targets": {"build": "trihedral"}})
+    scene = build_scene(cfg, "s", np.random.default_rng(0))
+    assert scene.target_kind == "trihedral"
+    for T in scene.T_scene_target:
+        axis = T[:3, :3] @ TRIHEDRAL_AXIS
+        assert abs(axis[2]) < 1e-9  # level
+        to_centre = -T[:2, 3] / np.linalg.norm(T[:2, 3])
+        assert axis[:2] @ to_centre > np.cos(np.radians(30.0)) - 1e-9
+    meshes = _target_meshes("trihedral")
+    assert len(meshes[0].triangles) == 3  # three plates, no foam

@@ -18,7 +18,9 @@ is the limit there.
 
 Residual of a point q (target frame): its signed distance to the nearest plate whose square
 footprint (|u| + |v| <= a in the plate's plane) contains q's projection; a point over no plate is
-an outlier. Gates are measured on the plates only (see PlateFit).
+an outlier. Gates are measured on the plates only (see PlateFit). A trihedral (Plates.one_octant)
+is the same fit with each plate's footprint the first quadrant's triangle (u, v >= 0, u + v <= a):
+its apex is the radar phase centre as well, and its plates repeat only under three turns.
 """
 
 from __future__ import annotations
@@ -31,7 +33,7 @@ from scipy.spatial.transform import Rotation
 
 from radcal.config import TargetDetectConfig
 from radcal.geometry import invert_transform, make_transform
-from radcal.reflector import catch_rain_rotation, yaw_matrix
+from radcal.reflector import ReflectorKind, mounting_rotation, yaw_matrix
 
 FloatArray = NDArray[np.float64]
 
@@ -42,6 +44,29 @@ BEHIND_CAP = 3.0  # x cap: the truncation of residuals behind a plate (as its se
 BEHIND_NOISE = 0.6  # x cap: behind a plate by less than this is range noise, costed as in front
 BEHIND_WEIGHT = 2.0  # beyond that, the cost grows this much faster: the metal cannot be seen through
 SEEN_THROUGH_COST = 9.0  # x cap^2: a passing ray (it ended far beyond the target) that crosses a plate
+
+
+@dataclass(frozen=True)
+class Plates:
+    """The plates fitted: circumradius (or trihedral edge) a, and whether they are one octant's
+    triangles (a trihedral) rather than the octahedral reflector's three squares."""
+
+    a: float
+    one_octant: bool = False
+
+    @property
+    def kind(self) -> ReflectorKind:
+        return "trihedral" if self.one_octant else "octahedral"
+
+    def footprint(self, u: FloatArray, v: FloatArray, margin_m: float) -> NDArray[np.bool_]:
+        """Whether in-plane coordinates (u, v) lie on a plate (widened by margin_m)."""
+        if self.one_octant:
+            return (u >= -margin_m) & (v >= -margin_m) & (u + v <= self.a + margin_m)
+        return np.abs(u) + np.abs(v) <= self.a + margin_m
+
+
+def as_plates(circumradius_m: float | Plates, kind: ReflectorKind = "octahedral") -> Plates:
+    return circumradius_m if isinstance(circumradius_m, Plates) else Plates(float(circumradius_m), kind == "trihedral")
 
 
 @dataclass(frozen=True)
@@ -56,17 +81,20 @@ class PlateFit:
     num_points: int
 
 
-def plate_residuals(q: FloatArray, circumradius_m: float, margin_m: float) -> tuple[FloatArray, NDArray[np.int64], NDArray[np.bool_]]:
+def plate_residuals(
+    q: FloatArray, circumradius_m: float | Plates, margin_m: float, kind: ReflectorKind = "octahedral",
+) -> tuple[FloatArray, NDArray[np.int64], NDArray[np.bool_]]:
     """(signed residual (N,), plate index (N,), valid (N,)) of target-frame points q (N, 3)."""
+    plates = as_plates(circumradius_m, kind)
     w = q[:, _NORMAL_AXIS]  # (N, 3): signed distance to each plate's plane
-    l1 = np.abs(q[:, _IN_PLANE[:, 0]]) + np.abs(q[:, _IN_PLANE[:, 1]])  # (N, 3): in-plane L1 norm
-    d = np.where(l1 <= circumradius_m + margin_m, np.abs(w), np.inf)
+    on = plates.footprint(q[:, _IN_PLANE[:, 0]], q[:, _IN_PLANE[:, 1]], margin_m)  # (N, 3)
+    d = np.where(on, np.abs(w), np.inf)
     k = np.argmin(d, axis=1)
     r = w[np.arange(len(q)), k]
     return r, k, np.isfinite(d[np.arange(len(q)), k])
 
 
-def seen_through(q: FloatArray, s: FloatArray, circumradius_m: float, margin_m: float) -> NDArray[np.bool_]:
+def seen_through(q: FloatArray, s: FloatArray, circumradius_m: float | Plates, margin_m: float) -> NDArray[np.bool_]:
     """(...,) True where the point q lies more than margin_m beyond the first plate that the ray from
     its sensor origin s crosses (target frame, (..., 3) each): the lidar cannot see through metal.
     False where s is NaN (origin unknown)."""
@@ -76,13 +104,13 @@ def seen_through(q: FloatArray, s: FloatArray, circumradius_m: float, margin_m: 
     with np.errstate(divide="ignore", invalid="ignore"):
         t = -s[..., _NORMAL_AXIS] / d[..., _NORMAL_AXIS]  # (..., 3): ray parameter at each plate's plane
         x = s[..., None, :] + t[..., None] * d[..., None, :]  # (..., 3 plates, 3)
-        l1 = np.abs(np.take_along_axis(x, np.broadcast_to(_IN_PLANE[:, :1], x.shape[:-1] + (1,)), -1)[..., 0])
-        l1 = l1 + np.abs(np.take_along_axis(x, np.broadcast_to(_IN_PLANE[:, 1:], x.shape[:-1] + (1,)), -1)[..., 0])
-        first = np.where((t > 0) & (l1 <= circumradius_m), t, np.inf).min(axis=-1)
+        u = np.take_along_axis(x, np.broadcast_to(_IN_PLANE[:, :1], x.shape[:-1] + (1,)), -1)[..., 0]
+        v = np.take_along_axis(x, np.broadcast_to(_IN_PLANE[:, 1:], x.shape[:-1] + (1,)), -1)[..., 0]
+        first = np.where((t > 0) & as_plates(circumradius_m).footprint(u, v, 0.0), t, np.inf).min(axis=-1)
         return rho > first + margin_m
 
 
-def _pose_cost(T_ts: FloatArray, rays: _Rays, a: float, cap_m: float) -> float:
+def _pose_cost(T_ts: FloatArray, rays: _Rays, a: Plates, cap_m: float) -> float:
     """_truncated_cost of the rays' points at T_target_scene, plus SEEN_THROUGH_COST cap^2 for every
     passing ray (one that ended far beyond the target) that crosses a plate, per target point."""
     R, t = T_ts[:3, :3], T_ts[:3, 3]
@@ -108,7 +136,7 @@ class _Rays:
         return _Rays(self.points[i], None if self.origins is None else self.origins[i], self.passing_points[j], self.passing_origins[j])
 
 
-def sided_residuals(q: FloatArray, s: FloatArray | None, a: float, margin_m: float) -> tuple[FloatArray, NDArray[np.int64], NDArray[np.bool_]]:
+def sided_residuals(q: FloatArray, s: FloatArray | None, a: Plates, margin_m: float) -> tuple[FloatArray, NDArray[np.int64], NDArray[np.bool_]]:
     """plate_residuals signed by what the sensor can see: where the ray from a point's sensor s to
     it (target frame) crosses a plate first, the point lies behind metal, which hides everything:
     its residual is minus its distance from that plate's plane, and that plate is its plate. Every
@@ -123,15 +151,15 @@ def sided_residuals(q: FloatArray, s: FloatArray | None, a: float, margin_m: flo
         sm, qm = s[:, _NORMAL_AXIS], q[:, _NORMAL_AXIS]  # (N, 3)
         f = sm / (sm - qm)  # where the ray crosses each plate's plane, as a fraction of the way to q
         x = s[:, None, :] + f[:, :, None] * (q - s)[:, None, :]  # (N, 3 plates, 3)
-        l1 = sum(np.abs(x[:, [0, 1, 2], _IN_PLANE[:, j]]) for j in (0, 1))  # (N, 3) in-plane L1 norm at the crossing
-        crossed = (f > 0) & (f < 1) & (l1 <= a)
+        on = a.footprint(x[:, [0, 1, 2], _IN_PLANE[:, 0]], x[:, [0, 1, 2], _IN_PLANE[:, 1]], 0.0)  # (N, 3) at the crossing
+        crossed = (f > 0) & (f < 1) & on
     first = np.argmin(np.where(crossed, f, np.inf), axis=1)
     blocked = crossed[i, first]
     r = np.where(blocked, -np.abs(qm[i, first]), r)
     return r, np.where(blocked, first, k), valid | blocked
 
 
-def _point_costs(q: FloatArray, s: FloatArray | None, a: float, cap_m: float) -> FloatArray:
+def _point_costs(q: FloatArray, s: FloatArray | None, a: Plates, cap_m: float) -> FloatArray:
     """(N,) cost of target-frame points q (N, 3) seen from s (sided_residuals): in front of the
     plates min(r^2, cap^2) (foam and stands stand in front of the metal, so they weigh no more than
     cap^2), behind a plate min(r^2, (BEHIND_CAP cap)^2), over no plate cap^2."""
@@ -146,13 +174,13 @@ def _behind_max(cap_m: float) -> float:
     return float(BEHIND_CAP**2 + BEHIND_WEIGHT * (BEHIND_CAP - BEHIND_NOISE) ** 2) * cap_m**2
 
 
-def _truncated_cost(q: FloatArray, s: FloatArray | None, a: float, cap_m: float) -> FloatArray:
+def _truncated_cost(q: FloatArray, s: FloatArray | None, a: Plates, cap_m: float) -> FloatArray:
     """Mean of _point_costs over the last-but-one axis of q (..., N, 3) (s alike, or None)."""
     flat = _point_costs(q.reshape(-1, 3), None if s is None else s.reshape(-1, 3), a, cap_m)
     return flat.reshape(q.shape[:-1]).mean(axis=-1)
 
 
-def _descend(rays: _Rays, T_ts: FloatArray, a: float, cap_m: float, up_scene: FloatArray | None, iterations: int = 40) -> FloatArray:
+def _descend(rays: _Rays, T_ts: FloatArray, a: Plates, cap_m: float, up_scene: FloatArray | None, iterations: int = 40) -> FloatArray:
     """Minimise _pose_cost from T_target_scene: Gauss-Newton steps with the weights of _point_costs
     (Tukey in front of the plates, steeper behind them), each accepted only where the cost falls
     (halved up to six times): the sided residuals switch plates as the pose moves, which plain
@@ -197,7 +225,7 @@ def rotation_z_to(up: FloatArray) -> FloatArray:
     return Rotation.from_rotvec(axis / np.linalg.norm(axis) * angle).as_matrix()
 
 
-def _costs(R: FloatArray, t: FloatArray, rays: _Rays, a: float, cap_m: float) -> FloatArray:
+def _costs(R: FloatArray, t: FloatArray, rays: _Rays, a: Plates, cap_m: float) -> FloatArray:
     """_pose_cost of C poses at once: R (C, 3, 3) R_scene_target, t (C, 3) apex in the scene frame."""
 
     def local(x: FloatArray) -> FloatArray:
@@ -211,17 +239,18 @@ def _costs(R: FloatArray, t: FloatArray, rays: _Rays, a: float, cap_m: float) ->
     return cost
 
 
-def _hung_starts(rays: _Rays, up_scene: FloatArray, a: float, cap_m: float, keep: int) -> list[FloatArray]:
-    """Best T_target_scene starts of a reflector hung catch-rain: yaw every 5 deg of the 120 that
-    the plates repeat in, the apex on a 7^3 grid (5 cm) around the points' centroid (foam pulls the
-    centroid off the apex by up to ~15 cm)."""
+def _hung_starts(rays: _Rays, up_scene: FloatArray, a: Plates, cap_m: float, keep: int) -> list[FloatArray]:
+    """Best T_target_scene starts of a reflector in its standard mounting (radcal.reflector.mounting_rotation):
+    yaw every 5 deg of the 120 that the octahedral plates repeat in (a trihedral: all 360), the
+    apex on a 7^3 grid (5 cm) around the points' centroid (foam pulls the centroid off the apex
+    by up to ~15 cm)."""
     R_up = rotation_z_to(up_scene)
-    C = catch_rain_rotation()
+    C = mounting_rotation(a.kind)
     g = np.arange(-3, 4) * 0.05
     t = rays.points.mean(axis=0) + np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
     sub = rays.subsample(400, 600, seed=0)
     scored = []
-    for yaw in np.radians(np.arange(0.0, 120.0, 5.0)):
+    for yaw in np.radians(np.arange(0.0, 360.0 if a.one_octant else 120.0, 5.0)):
         R = R_up @ yaw_matrix(yaw) @ C  # R_scene_target
         cost = _costs(np.broadcast_to(R, (len(t), 3, 3)), t, sub, a, 2 * cap_m)
         for o in np.argsort(cost)[:3]:
@@ -250,7 +279,7 @@ def segment_planes(points: FloatArray, distance_m: float, min_inliers: int, max_
     return planes
 
 
-def _triple_starts(rays: _Rays, up_scene: FloatArray | None, a: float, cap_m: float, keep: int) -> list[FloatArray]:
+def _triple_starts(rays: _Rays, up_scene: FloatArray | None, a: Plates, cap_m: float, keep: int) -> list[FloatArray]:
     """T_target_scene starts at the corners of near-orthogonal plane triples segmented from the points.
 
     Why: next to a large foam block the yaw/apex grid's best cells sit on the foam's faces (also
@@ -261,7 +290,7 @@ def _triple_starts(rays: _Rays, up_scene: FloatArray | None, a: float, cap_m: fl
     planes = segment_planes(rays.points, 0.4 * cap_m, max(8, len(rays.points) // 40), max_planes=10)
     centroid = rays.points.mean(axis=0)
     cube = Rotation.create_group("O").as_matrix()
-    C = catch_rain_rotation()
+    C = mounting_rotation(a.kind)
     R_up = None if up_scene is None else rotation_z_to(up_scene)
     scored: list[tuple[float, FloatArray]] = []
     for i in range(len(planes)):
@@ -271,22 +300,30 @@ def _triple_starts(rays: _Rays, up_scene: FloatArray | None, a: float, cap_m: fl
                 if np.abs(N @ N.T - np.eye(3)).max() > np.sin(np.radians(15)):
                     continue
                 corner = np.linalg.solve(N, [N[m] @ planes[(i, j, k)[m]][1] for m in range(3)])
-                if np.linalg.norm(corner - centroid) > 1.5 * a:
+                if np.linalg.norm(corner - centroid) > 1.5 * a.a:
                     continue
                 U, _, Vt = np.linalg.svd(N.T)  # the nearest rotation whose columns are the normals
                 R = U @ Vt
                 R = R if np.linalg.det(R) > 0 else R @ np.diag([1.0, 1.0, -1.0])
-                if R_up is not None:  # catch-rain: the cube rotation nearest a pure yaw, then that yaw
-                    Y = [R_up.T @ R @ g @ C.T for g in cube]
-                    best = max(Y, key=lambda y: y[2, 2])
-                    R = R_up @ yaw_matrix(float(np.arctan2(best[1, 0], best[0, 0]))) @ C
-                T = invert_transform(make_transform(R, corner))
-                scored.append((_pose_cost(T, rays.subsample(400, 600, seed=0), a, 2 * cap_m), T))
+                for R_k in _mounted_like(R, R_up, C, cube, a.one_octant):
+                    T = invert_transform(make_transform(R_k, corner))
+                    scored.append((_pose_cost(T, rays.subsample(400, 600, seed=0), a, 2 * cap_m), T))
     scored.sort(key=lambda s: s[0])
     return [T for _, T in scored[:keep]]
 
 
-def _free_starts(rays: _Rays, a: float, cap_m: float, keep: int) -> list[FloatArray]:
+def _mounted_like(R: FloatArray, R_up: FloatArray | None, C: FloatArray, cube: FloatArray, one_octant: bool) -> list[FloatArray]:
+    """R_scene_target candidates of a plane triple whose normals are R's columns: R itself for any
+    mounting; for the standard mounting, the cube rotation of R nearest a pure yaw, then that yaw
+    (a trihedral: every cube rotation within 12 deg of one, since which octant is the cup matters)."""
+    if R_up is None:
+        return [R]
+    Y = [R_up.T @ R @ g @ C.T for g in cube]
+    chosen = [y for y in Y if y[2, 2] > np.cos(np.radians(12))] if one_octant else [max(Y, key=lambda y: y[2, 2])]
+    return [R_up @ yaw_matrix(float(np.arctan2(y[1, 0], y[0, 0]))) @ C for y in chosen]
+
+
+def _free_starts(rays: _Rays, a: Plates, cap_m: float, keep: int) -> list[FloatArray]:
     """Starts for any mounting: 500 random orientations (the plates repeat under 24 of them, so
     that is ~12000 samples of the orientation group) about the centroid."""
     Rs = Rotation.random(500, random_state=0).as_matrix()
@@ -298,6 +335,7 @@ def _free_starts(rays: _Rays, a: float, cap_m: float, keep: int) -> list[FloatAr
 def fit_plates(
     points_scene: FloatArray, up_scene: FloatArray | None, circumradius_m: float, config: TargetDetectConfig,
     origins_scene: FloatArray | None = None, passing: tuple[FloatArray, FloatArray] | None = None,
+    kind: ReflectorKind = "octahedral",
 ) -> PlateFit:
     """Fit the three plates to a target's points: catch-rain (only yaw and apex free) when
     up_scene is given, else any orientation. origins_scene (N, 3): each point's sensor origin
@@ -307,7 +345,7 @@ def fit_plates(
     origins = None if origins_scene is None or np.isnan(origins_scene).all() else np.asarray(origins_scene, float)
     pp, po = passing if passing is not None else (np.zeros((0, 3)), np.zeros((0, 3)))
     rays = _Rays(pts, origins, np.asarray(pp, float), np.asarray(po, float))
-    a, cap = float(circumradius_m), config.plate_inlier_m
+    a, cap = as_plates(circumradius_m, kind), config.plate_inlier_m
     up = None if up_scene is None else np.asarray(up_scene, float) / np.linalg.norm(up_scene)
     # Many starts, each descended: next to foam the coarse grid's best cells lie on the foam's faces,
     # and the plates' basin is reached only from a start within a few cm and degrees of it.
@@ -326,21 +364,25 @@ def fit_plates(
 def plate_cost(
     T_scene_target: FloatArray, points_scene: FloatArray, origins_scene: FloatArray | None,
     passing: tuple[FloatArray, FloatArray] | None, circumradius_m: float, config: TargetDetectConfig,
+    kind: ReflectorKind = "octahedral",
 ) -> float:
     """The cost that fit_plates minimises, of a given pose (e.g. another fit's, to choose between them)."""
     origins = None if origins_scene is None or np.isnan(origins_scene).all() else np.asarray(origins_scene, float)
     pp, po = passing if passing is not None else (np.zeros((0, 3)), np.zeros((0, 3)))
     rays = _Rays(np.asarray(points_scene, float), origins, np.asarray(pp, float), np.asarray(po, float))
     final = rays.subsample(4 * config.max_fit_points, 4 * config.max_fit_points, seed=2)
-    return _pose_cost(invert_transform(T_scene_target), final, float(circumradius_m), config.plate_inlier_m)
+    return _pose_cost(invert_transform(T_scene_target), final, as_plates(circumradius_m, kind), config.plate_inlier_m)
 
 
-def plate_figures(T_scene_target: FloatArray, points_scene: FloatArray, circumradius_m: float, config: TargetDetectConfig) -> PlateFit:
+def plate_figures(
+    T_scene_target: FloatArray, points_scene: FloatArray, circumradius_m: float, config: TargetDetectConfig,
+    kind: ReflectorKind = "octahedral",
+) -> PlateFit:
     """The plate figures (RMSE, inlier share, inliers per plate) of a given pose."""
-    return _figures(np.asarray(points_scene, float), invert_transform(T_scene_target), float(circumradius_m), config.plate_inlier_m)
+    return _figures(np.asarray(points_scene, float), invert_transform(T_scene_target), as_plates(circumradius_m, kind), config.plate_inlier_m)
 
 
-def _figures(pts: FloatArray, T_ts: FloatArray, a: float, cap: float) -> PlateFit:
+def _figures(pts: FloatArray, T_ts: FloatArray, a: Plates, cap: float) -> PlateFit:
     r, k, valid = plate_residuals(pts @ T_ts[:3, :3].T + T_ts[:3, 3], a, 0.5 * cap)
     inlier = valid & (np.abs(r) < cap)
     counts = np.bincount(k[inlier], minlength=3)
@@ -372,14 +414,14 @@ def gate_failure(fit: PlateFit, config: TargetDetectConfig) -> str | None:
 
 def refine_plates(
     T_scene_target: FloatArray, points_scene: FloatArray, origins_scene: FloatArray | None, up_scene: FloatArray | None,
-    circumradius_m: float, config: TargetDetectConfig,
+    circumradius_m: float, config: TargetDetectConfig, kind: ReflectorKind = "octahedral",
 ) -> PlateFit:
     """fit_plates' descent from a given pose only (no start search), e.g. one stop's points from the
     pose fitted on all of them: what that stop alone says about the apex."""
     origins = None if origins_scene is None or np.isnan(origins_scene).all() else np.asarray(origins_scene, float)
     pts = np.asarray(points_scene, float)
     rays = _Rays(pts, origins, np.zeros((0, 3)), np.zeros((0, 3)))
-    a, cap = float(circumradius_m), config.plate_inlier_m
+    a, cap = as_plates(circumradius_m, kind), config.plate_inlier_m
     up = None if up_scene is None else np.asarray(up_scene, float) / np.linalg.norm(up_scene)
     fit = rays.subsample(4 * config.max_fit_points, 0, seed=2)
     return _figures(pts, _descend(fit, invert_transform(T_scene_target), a, cap, up), a, cap)

@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 from radcal.config import TargetDetectConfig
 from radcal.errors import PipelineError
 from radcal.frontend.plate_fit import plate_figures, refine_plates
-from radcal.reflector import catch_rain_rotation
+from radcal.reflector import ReflectorKind, mounting_rotation
 from radcal.types import SceneTargets
 
 FloatArray = NDArray[np.float64]
@@ -113,23 +113,24 @@ def parse_rejected(warnings: Iterable[str]) -> tuple[list[RejectedCandidate], li
 def check_target(
     scene: str, target_id: int, T_scene_target: FloatArray, fit_rmse_m: float,
     stop_points: Iterable[tuple[int, FloatArray, FloatArray]], circumradius_m: float, config: TargetDetectConfig,
+    kind: ReflectorKind = "octahedral",
 ) -> TargetCheck:
     """The check of one fitted target from each stop's points in the scene frame and the sensor
     origin, (stop index, points (N, 3), origin (3,)): only points near the target are used."""
     T = np.asarray(T_scene_target, float)
     apex = T[:3, 3]
-    up = T[:3, :3] @ catch_rain_rotation().T @ np.array([0.0, 0.0, 1.0]) if config.mounting == "catch_rain" else None
+    up = T[:3, :3] @ mounting_rotation(kind).T @ np.array([0.0, 0.0, 1.0]) if config.mounting == "catch_rain" else None
     per_stop: list[tuple[int, FloatArray, FloatArray]] = []
     for index, xyz, origin in stop_points:
-        near = _near(xyz, T, circumradius_m, config)
+        near = _near(xyz, T, circumradius_m, config, kind)
         per_stop.append((index, near, np.broadcast_to(np.asarray(origin, float), near.shape)))
     pts = np.concatenate([p for _, p, _ in per_stop]) if per_stop else np.zeros((0, 3))
-    figures = plate_figures(T, pts, circumradius_m, config) if len(pts) else None
+    figures = plate_figures(T, pts, circumradius_m, config, kind) if len(pts) else None
     stops = []
     for index, p, o in per_stop:
         if len(p) < MIN_STOP_POINTS:
             continue
-        own = refine_plates(T, p, o, up, circumradius_m, config)
+        own = refine_plates(T, p, o, up, circumradius_m, config, kind)
         stops.append(StopApex(index, len(p), own.T_scene_target[:3, 3] - apex))
     return TargetCheck(
         scene, target_id, apex, float(fit_rmse_m),
@@ -147,6 +148,7 @@ class RunTargets:
     circumradius_m: float
     targets: dict[str, SceneTargets]
     stop_points: dict[str, list[tuple[int, FloatArray, FloatArray]]]  # scene -> (stop index, points, origin)
+    kind: ReflectorKind = "octahedral"
 
 
 def load_run_targets(run_dir: str | Path) -> RunTargets:
@@ -175,21 +177,21 @@ def load_run_targets(run_dir: str | Path) -> RunTargets:
         for i, T in zip(m.stop_index, m.T_scene_lidar):
             xyz = np.concatenate([dataset.load_lidar(scene, t).xyz for t in by_index[i].lidar_timestamps_us])
             stop_points[scene].append((int(i), transform_points(T, xyz), T[:3, 3]))
-    return RunTargets(run, config, float(dataset.config.targets.circumradius_m), targets, stop_points)
+    return RunTargets(run, config, float(dataset.config.targets.circumradius_m), targets, stop_points, dataset.config.targets.kind)
 
 
 def target_points(run: RunTargets, scene: str, T_scene_target: FloatArray) -> FloatArray:
     """(N, 3) the points of all the scene's stops near a target (as check_target gathers them)."""
-    parts = [_near(xyz, np.asarray(T_scene_target, float), run.circumradius_m, run.config) for _, xyz, _ in run.stop_points.get(scene, [])]
+    parts = [_near(xyz, np.asarray(T_scene_target, float), run.circumradius_m, run.config, run.kind) for _, xyz, _ in run.stop_points.get(scene, [])]
     return np.concatenate(parts) if parts else np.zeros((0, 3))
 
 
-def _near(xyz: FloatArray, T: FloatArray, a: float, config: TargetDetectConfig) -> FloatArray:
+def _near(xyz: FloatArray, T: FloatArray, a: float, config: TargetDetectConfig, kind: ReflectorKind = "octahedral") -> FloatArray:
     """The points within the gather radius of the target's apex, the mast below its head left out."""
     apex = T[:3, 3]
     near = xyz[np.linalg.norm(xyz - apex, axis=1) < config.gather_radius_factor * a]
     if config.mounting == "catch_rain":  # the head: down to head_height_factor a under its top (as the targets stage)
-        up = T[:3, :3] @ catch_rain_rotation().T @ np.array([0.0, 0.0, 1.0])
+        up = T[:3, :3] @ mounting_rotation(kind).T @ np.array([0.0, 0.0, 1.0])
         near = near[(near - apex) @ up > -(config.head_height_factor - 0.6) * a]
     return near
 
@@ -207,5 +209,6 @@ def check_run_targets(run_dir: str | Path, progress: Callable[[str], None] | Non
         for t in st.targets:
             if progress is not None:
                 progress(f"{scene} target {t.target_id}")
-            checks.append(check_target(scene, t.target_id, t.T_scene_target, t.fit_rmse_m, run.stop_points[scene], run.circumradius_m, run.config))
+            checks.append(check_target(scene, t.target_id, t.T_scene_target, t.fit_rmse_m, run.stop_points[scene],
+                                       run.circumradius_m, run.config, run.kind))
     return TargetsCheck(run.run_dir, tuple(checks), tuple(rejected), tuple(notes))

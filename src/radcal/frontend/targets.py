@@ -173,6 +173,7 @@ def _fit_candidate(
     only where it explains the plates better); the winner passes its own fit's gates.
     """
     up = plane[:3] if config.mounting == "catch_rain" else None
+    kind = model.kind if model is not None else "octahedral"
     mesh: tuple[FloatArray, float] | None = None
     if config.fit_model in ("mesh", "both"):
         if up is not None:
@@ -181,10 +182,10 @@ def _fit_candidate(
             mesh = fit_target(pts, None, circumradius_m, config, seed=seed, model=model)
     plates = None
     if config.fit_model in ("plates", "both"):
-        plates = fit_plates(pts, up, circumradius_m, config, origins_scene=origins, passing=passing)
+        plates = fit_plates(pts, up, circumradius_m, config, origins_scene=origins, passing=passing, kind=kind)
     if mesh is not None and plates is not None:
-        cost_mesh = plate_cost(mesh[0], pts, origins, passing, circumradius_m, config)
-        cost_plates = plate_cost(plates.T_scene_target, pts, origins, passing, circumradius_m, config)
+        cost_mesh = plate_cost(mesh[0], pts, origins, passing, circumradius_m, config, kind)
+        cost_plates = plate_cost(plates.T_scene_target, pts, origins, passing, circumradius_m, config, kind)
         if cost_mesh <= cost_plates:
             plates = None
         else:

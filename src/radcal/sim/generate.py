@@ -26,6 +26,7 @@ from radcal.geometry import invert_transform, transform_from_xyz_rpy
 from radcal.sim.presets import SimConfig, make_config
 from radcal.sim.problem_observations import Observations, StopView, observe_stop
 from radcal.sim.scene import Scene, build_scene
+from radcal.sim.targets import TARGET_BUILDS
 from radcal.types import CalibrationProblem, GroundTruth
 
 if TYPE_CHECKING:  # the writer is imported lazily, where it runs
@@ -76,7 +77,7 @@ def dataset_config(cfg: SimConfig, seed: int) -> DatasetConfig:
             azimuth_beamwidth_deg=r.azimuth_pattern.beamwidth_deg,
         ),
         lidar=LidarSpec(fields=["x", "y", "z", "intensity"]),
-        targets=TargetSpec(count=cfg.scene.targets, circumradius_m=cfg.scene.circumradius_m),
+        targets=TargetSpec(kind=TARGET_BUILDS[cfg.targets.build].kind, count=cfg.scene.targets, circumradius_m=cfg.scene.circumradius_m),
         initial_guess=initial_guess(cfg, seed),
     )  # fmt: skip
 

@@ -250,7 +250,7 @@ class RadarSimulator(DistributedReturns):
             l2 = l1 if back_pt is out_pt else self._legs(T_rows, rows, back_pt[k])
             # Aspect of the reflector: the direction it is lit from (the real radar, or its image).
             view = np.einsum("nji,nj->ni", T_t[k, :3, :3], l1["to_radar"] * (np.array([1, 1, -1]) if out_pt is not centres else 1))
-            rcs = reflector_rcs_m2(view, self.scene.circumradius_m, spec.frequency_hz, spec.rcs_floor_db)
+            rcs = reflector_rcs_m2(view, self.scene.circumradius_m, spec.frequency_hz, spec.rcs_floor_db, self.scene.target_kind)
             # both legs share the azimuth (the ground image lies under the target)
             g_el = pattern_gain(spec.elevation_pattern, l1["el"]) * pattern_gain(spec.elevation_pattern, l2["el"])
             g2 = self.azimuth_two_way(l1["daz"]) * g_el

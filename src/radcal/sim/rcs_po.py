@@ -26,6 +26,11 @@ analysis separates by the number of bounces, each from the geometry alone (no fi
   normals, 35 deg above or below the horizon when hung catch-rain.
 
 Shadowing of one part by another is left out (it only touches the weak tails of each term).
+
+The trihedral (kind "trihedral", radcal.reflector: one cup, the first octant) is its cup's
+triple bounce alone, from the front (every view component > 0); its dihedral and plate flashes
+(the edges seen side-on, the plate normals) are left out: they lie outside the lobe a trihedral
+is pointed with, and its plates are triangles, not the squares the terms above are for.
 sigma = |S|^2 with S = (2 sqrt(pi) / lambda) sum(signed effective areas): odd bounces reverse
 the field (-1), the dihedral returns cos 2 psi.
 """
@@ -88,6 +93,7 @@ def reflector_scattering_m(
     e_field_target: FloatArray | None = None,
     *,
     bounces: tuple[int, ...] = (1, 2, 3),
+    kind: str = "octahedral",
 ) -> FloatArray:
     """Complex (here real, signed) backscatter amplitude S (m; sigma = S^2) for unit view
     directions (N, 3) from the target towards the radar, with the radar's unit E-field (N, 3)
@@ -98,6 +104,10 @@ def reflector_scattering_m(
     a = float(circumradius_m)
     k_wave = 2.0 * np.pi / wavelength_m
     area = np.zeros(len(v))
+    if kind == "trihedral":  # one cup, lit from the front only (module docstring)
+        front = np.all(v > 0.0, axis=1)
+        area = -np.where(front, triple_bounce_area_m2(v, a), 0.0) if 3 in bounces else area
+        return 2.0 * np.sqrt(np.pi) / wavelength_m * area
     if 3 in bounces:
         area -= triple_bounce_area_m2(v, a)
     if 2 in bounces:
@@ -114,9 +124,10 @@ def reflector_rcs_po_m2(
     e_field_target: FloatArray | None = None,
     *,
     bounces: tuple[int, ...] = (1, 2, 3),
+    kind: str = "octahedral",
 ) -> FloatArray:
-    """RCS (m^2) of the octahedral reflector from its plates; see reflector_scattering_m."""
-    return reflector_scattering_m(view_dir_target, circumradius_m, wavelength_m, e_field_target, bounces=bounces) ** 2
+    """RCS (m^2) of the reflector of `kind` from its plates; see reflector_scattering_m."""
+    return reflector_scattering_m(view_dir_target, circumradius_m, wavelength_m, e_field_target, bounces=bounces, kind=kind) ** 2
 
 
 def retro_beam_factor(bistatic_angle_rad: FloatArray, effective_area_m2: FloatArray, wavelength_m: float) -> FloatArray:

@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from radcal.reflector import ReflectorKind
 from radcal.sim.presets import SimConfig, TargetBuildSpec
 from radcal.sim.targets import TARGET_BUILDS, box_mesh, build_mesh, target_transform
 from radcal.sim.trajectory import Trajectory, make_trajectory  # noqa: F401  (Trajectory: public here before the split)
@@ -64,6 +65,7 @@ class Scene:
     trajectory: Trajectory
     circumradius_m: float
     centre_xy: FloatArray = field(default_factory=lambda: np.zeros(2))
+    target_kind: ReflectorKind = "octahedral"  # radcal.reflector: the radar model's lobes follow it
 
     def combined_mesh(self) -> Mesh:
         verts, tris, mats = [], [], []
@@ -236,7 +238,8 @@ def _add_target(
     mats = np.where(part == 0, metal, MATERIAL_NAMES.index("foam"))
     meshes.append(_mesh(vs, t, mats.astype(np.int32)))
     # Stand: a 3 cm mast from the ground (or a tripod's hub) to just under the reflector, weakly radar-reflective.
-    top = T_scene_target[2, 3] - circumradius_m
+    # (a trihedral's mast reaches its lowest corner's height, under the apex)
+    top = T_scene_target[2, 3] - circumradius_m if b.kind == "octahedral" else float(vs[:, 2].min())
     x, y = T_scene_target[0, 3], T_scene_target[1, 3]
     if top > 0.05:
         hub = 0.5 * top if b.stand == "tripod" else 0.0
@@ -313,6 +316,14 @@ def _random_ring(rng: np.random.Generator, r_lo: float, r_hi: float) -> FloatArr
     return np.array([r * np.cos(a), r * np.sin(a)])
 
 
+def _target_yaw(xyz: FloatArray, kind: ReflectorKind, rng: np.random.Generator) -> float:
+    """Any yaw for an octahedral reflector (it answers from all sides); a trihedral is turned to
+    face the yard's centre, where the rig stops, within 30 deg (its one lobe is 40 deg wide)."""
+    if kind == "octahedral":
+        return float(rng.uniform(-np.pi, np.pi))
+    return float(np.arctan2(-xyz[1], -xyz[0]) + rng.uniform(-np.radians(30), np.radians(30)))
+
+
 def build_scene(cfg: SimConfig, name: str, rng: np.random.Generator) -> Scene:
     """A random yard after cfg.scene: targets near the centre, clutter around, walls at the edge."""
     s = cfg.scene
@@ -323,7 +334,8 @@ def build_scene(cfg: SimConfig, name: str, rng: np.random.Generator) -> Scene:
     meshes.append(_mesh(gv, np.array([[0, 1, 2], [0, 2, 3]], dtype=np.int32), "ground"))
 
     targets_xyz = _place_targets(cfg, rng)
-    T_targets = np.stack([target_transform(p, rng.uniform(-np.pi, np.pi)) for p in targets_xyz])
+    kind = TARGET_BUILDS[cfg.targets.build].kind
+    T_targets = np.stack([target_transform(p, _target_yaw(p, kind, rng), kind) for p in targets_xyz])
     for T in T_targets:
         _add_target(meshes, sc, T, s.circumradius_m, s.foam, cfg.targets)
 
@@ -357,4 +369,4 @@ def build_scene(cfg: SimConfig, name: str, rng: np.random.Generator) -> Scene:
 
     stop_poses = _place_stops(cfg, targets_xyz, obstacles, rng)
     trajectory = make_trajectory(cfg, stop_poses, rng)
-    return Scene(name, meshes, sc.build(rng), T_targets, trajectory, s.circumradius_m)
+    return Scene(name, meshes, sc.build(rng), T_targets, trajectory, s.circumradius_m, target_kind=kind)

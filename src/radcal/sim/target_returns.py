@@ -77,10 +77,10 @@ def _amplitude(sim: RadarSimulator, R_target: FloatArray, z_radar: FloatArray, u
     a = sim.scene.circumradius_m
     if spec.rcs_model == "physical_optics":
         e_t = np.einsum("nji,nj->ni", R_target, _e_field(z_radar, bis, spec.polarisation))
-        S = reflector_scattering_m(v_t, a, sim.wavelength_m, e_t, bounces=tuple(spec.rcs_bounces))
+        S = reflector_scattering_m(v_t, a, sim.wavelength_m, e_t, bounces=tuple(spec.rcs_bounces), kind=sim.scene.target_kind)
         area = np.abs(S) * sim.wavelength_m / (2.0 * np.sqrt(np.pi))
     else:
-        S = -np.sqrt(reflector_rcs_m2(v_t, a, spec.frequency_hz, spec.rcs_floor_db))
+        S = -np.sqrt(reflector_rcs_m2(v_t, a, spec.frequency_hz, spec.rcs_floor_db, sim.scene.target_kind))
         area = np.full(len(S), a**2 / np.sqrt(3.0))
     if u_in is u_out:
         return S

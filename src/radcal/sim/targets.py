@@ -1,4 +1,4 @@
-"""The simulator's calibration targets: octahedral corner reflectors (radcal.reflector) with foam blocks.
+"""The simulator's calibration targets: octahedral (or trihedral) corner reflectors (radcal.reflector) with foam blocks.
 
 The geometry and radar cross-section live in radcal.reflector, shared with the front end and the
 calibration; this module keeps the simulator's own names for them and the target builds it draws.
@@ -18,6 +18,7 @@ from radcal.reflector import (  # noqa: F401  (re-exported: the simulator's name
     SPEED_OF_LIGHT_M_S,
     TRIHEDRAL_LOBE_HALF_POWER_DEG,
     Box,
+    ReflectorKind,
     box_mesh,
     catch_rain_rotation,
     reflector_rcs_m2,
@@ -43,6 +44,7 @@ class TargetBuild:
 
     foam_blocks: tuple[Box, ...]
     stand: Literal["mast", "tripod"] = "mast"
+    kind: ReflectorKind = "octahedral"
 
 
 _SMALL_OFFSET: tuple[Box, ...] = (((0.15, -0.35, 0.0), (0.6, 0.1, 0.45)),)  # rests on the xy plate, off the apex
@@ -60,10 +62,12 @@ TARGET_BUILDS: dict[str, TargetBuild] = {
     "tripod": TargetBuild(DEFAULT_FOAM_BLOCKS, "tripod"),
     "foam_two_other_tripod": TargetBuild(_TWO_OTHER, "tripod"),
     "foam_one_large_tripod": TargetBuild(_ONE_LARGE, "tripod"),
+    "trihedral": TargetBuild((), "mast", "trihedral"),  # bare plates, axis level (radcal.reflector.mounting_rotation)
+    "trihedral_tripod": TargetBuild((), "tripod", "trihedral"),
 }
 """The `targets.build` choices of radcal.sim.presets.TargetBuildSpec (issue 16: targets as people build them)."""
 
 
 def build_mesh(circumradius_m: float, build: TargetBuild, foam: bool = True) -> tuple[FloatArray, NDArray[np.int32], NDArray[np.int32]]:
     """The reflector of `build` (part 0 metal, 1 foam); foam=False drops its foam (SceneSpec.foam)."""
-    return _reflector_mesh(circumradius_m, build.foam_blocks if foam else ())
+    return _reflector_mesh(circumradius_m, build.foam_blocks if foam else (), build.kind)
