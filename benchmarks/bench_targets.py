@@ -38,6 +38,13 @@ BUILDS: dict[str, tuple[str, dict[str, Any]]] = {
     "issue16": ("held_out", {"targets": {"build": "foam_two_other_tripod"}, "lidar": {"range_noise_m": 0.02}}),
     "specular_offset": ("held_out", {"targets": {"build": "foam_small_offset", "specular_plates": True},
                                      "lidar": {"range_noise_m": 0.02}}),
+    # Added 2026-12-17 (session 23), held out (nothing tuned on them; BENCHMARKS.md, last section):
+    # dataset.yaml declares only kind and circumradius, as a user would.
+    "trihedral": ("held_out", {"targets": {"build": "trihedral"}}),
+    "trihedral_large_tripod": ("held_out", {"targets": {"build": "trihedral_tripod"}, "scene": {"circumradius_m": 0.3},
+                                            "lidar": {"range_noise_m": 0.02}}),
+    "default_r015": ("held_out", {"scene": {"circumradius_m": 0.15}}),
+    "default_r030": ("held_out", {"scene": {"circumradius_m": 0.3}}),
 }  # fmt: skip
 MATCH_M = 0.1  # a fit within this of a true centre found that target
 
@@ -49,18 +56,19 @@ def _voxel(points: np.ndarray, size_m: float) -> np.ndarray:
     return np.asarray(pcd.voxel_down_sample(size_m).points)
 
 
-def symmetric_angle_deg(R_fit: np.ndarray, R_true: np.ndarray) -> float:
-    """Rotation error modulo the 24 cube rotations (the plates and the radar lobes look the same under them)."""
-    from scipy.spatial.transform import Rotation
-
+def symmetric_angle_deg(R_fit: np.ndarray, R_true: np.ndarray, kind: str = "octahedral") -> float:
+    """Rotation error modulo the plates' symmetry (radcal.reflector.symmetry_rotations: the 24 cube
+    rotations of the octahedral reflector, whose radar lobes look the same under them too; a
+    trihedral's three turns about its axis)."""
     from radcal.geometry import rotation_angle_deg
+    from radcal.reflector import symmetry_rotations
 
-    cube = Rotation.create_group("O").as_matrix()
-    return min(rotation_angle_deg(R_fit, R_true @ g) for g in cube)
+    return min(rotation_angle_deg(R_fit, R_true @ g) for g in symmetry_rotations(kind))  # type: ignore[arg-type]
 
 
 def run_scene(cfg, name: str, seed: int, k: int, frames_per_stop: int, fit_model: str):
-    from radcal.config import TargetDetectConfig
+    from radcal.config import TargetDetectConfig, TargetSpec
+    from radcal.frontend.target_model import reflector_model
     from radcal.frontend.targets import find_targets
     from radcal.geometry import transform_points
     from radcal.sim.lidar import LidarSimulator
@@ -76,7 +84,9 @@ def run_scene(cfg, name: str, seed: int, k: int, frames_per_stop: int, fit_model
             frame = lidar.frame(np.broadcast_to(T, (cfg.lidar.columns, 4, 4)), 0, rng)
             sweeps.append((transform_points(T, frame.xyz), T[:3, 3]))
     map_points = _voxel(np.concatenate([_voxel(s, 0.2) for s, _ in sweeps]), 0.1)
-    found = find_targets(name, map_points, sweeps, cfg.scene.circumradius_m, cfg.scene.targets, TargetDetectConfig(fit_model=fit_model))
+    spec = TargetSpec(kind=scene.target_kind, circumradius_m=cfg.scene.circumradius_m)  # what a user declares: no foam
+    found = find_targets(name, map_points, sweeps, cfg.scene.circumradius_m, cfg.scene.targets, TargetDetectConfig(fit_model=fit_model),
+                         model=reflector_model(spec))
     return scene, found
 
 
@@ -90,7 +100,7 @@ def evaluate(scene, found) -> dict[str, Any]:
             j = int(np.argmin(d))
             matched.add(j)
             centre_err.append(float(d[j]))
-            rot_err.append(symmetric_angle_deg(fits[j][:3, :3], T[:3, :3]))
+            rot_err.append(symmetric_angle_deg(fits[j][:3, :3], T[:3, :3], scene.target_kind))
     return {"expected": len(truth), "found": len(centre_err), "false": len(fits) - len(matched),
             "centre_err_m": centre_err, "rot_err_deg": rot_err, "warnings": list(found.warnings)}  # fmt: skip
 
