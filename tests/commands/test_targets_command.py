@@ -47,6 +47,9 @@ def test_targets_table_names_each_target_and_rejected_gate(targets_run, capsys):
     assert main(["check-targets", str(targets_run)]) == 0
     out = capsys.readouterr().out
     assert "scene_00" in out and "spread" in out and "rejected scene_" in out and "gate min_points" in out
+    assert "more candidates not fitted" not in out  # every rejected candidate is listed, so no count beside them
+    listed = sum(len(st.rejected) for st in load_targets(targets_run / "targets").values())
+    assert out.count("\n  rejected ") == listed
 
 
 def test_a_folder_without_a_targets_stage_is_one_line_and_exit_2(tmp_path, capsys):
@@ -65,6 +68,23 @@ def test_rejected_candidates_are_read_back_with_their_gate():
     np.testing.assert_allclose(rejected[0].centre_scene, [6.12, -3.76, 1.15])
     assert rejected[1].reason == "15 points, under min_points 30"
     assert other == ["scene_00: found 1 of 3 targets (5 candidates passed the shape gates)"]
+
+
+def test_the_more_candidates_note_is_dropped_beside_the_full_list_only():
+    from radcal.frontend.target_check import scene_rejections
+    from radcal.types import SceneTargets
+
+    named = "scene_00: candidate at (6.12, -3.76, 1.15) not fitted: plate RMSE 0.027 m over max_fit_rmse_m 0.025"
+    other = "scene_00: candidate at (1.00, 2.00, 0.50) not fitted: 15 points, under min_points 30"
+    more = "1 more candidates not fitted (fewer points: clutter, or a target seen too sparsely)"
+    found = "scene_00: found 2 of 3 targets (4 candidates passed the shape gates)"
+    full = SceneTargets("scene_00", (), 3, 4, (named, more, found), (named, other))
+    rejected, notes = scene_rejections(full)
+    assert [r.reason for r in rejected] == ["plate RMSE 0.027 m over max_fit_rmse_m 0.025", "15 points, under min_points 30"]
+    assert notes == [found]
+    old = SceneTargets("scene_00", (), 3, 4, (named, more, found), ())  # a run from before the full list was kept
+    rejected, notes = scene_rejections(old)
+    assert len(rejected) == 1 and notes == [more, found]
 
 
 def test_per_stop_apex_of_a_clean_target_scatters_by_the_noise_only(rng):

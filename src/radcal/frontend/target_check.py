@@ -22,6 +22,7 @@ from numpy.typing import NDArray
 from radcal.config import TargetDetectConfig
 from radcal.errors import PipelineError
 from radcal.frontend.plate_fit import plate_figures, refine_plates
+from radcal.frontend.targets import MORE_REJECTED_NOTE
 from radcal.reflector import ReflectorKind, mounting_rotation
 from radcal.types import SceneTargets
 
@@ -196,14 +197,29 @@ def _near(xyz: FloatArray, T: FloatArray, a: float, config: TargetDetectConfig, 
     return near
 
 
+def scene_rejections(st: SceneTargets) -> tuple[list[RejectedCandidate], list[str]]:
+    """(every rejected candidate of one scene, the stage's other warnings). The stage's warnings
+    name only the likeliest rejected and count the rest ("N more candidates not fitted"); beside
+    the full list that count says nothing new, so it is dropped. A run from before the full list
+    was kept (`rejected` empty) has only the named ones, and keeps the count."""
+    named, other = parse_rejected(st.warnings)
+    if not st.rejected:
+        return named, other
+    return parse_rejected(st.rejected)[0], [w for w in other if not _is_more_rejected_note(w)]
+
+
+def _is_more_rejected_note(warning: str) -> bool:
+    head, _, tail = warning.partition(" ")
+    return head.isdigit() and f" {tail}" == MORE_REJECTED_NOTE
+
+
 def check_run_targets(run_dir: str | Path, progress: Callable[[str], None] | None = None) -> TargetsCheck:
     """The check of every target of a run folder (its targets stage done): reads the dataset that
     run.yaml names for the stops' raw lidar frames."""
     run = load_run_targets(run_dir)
     checks, rejected, notes = [], [], []
     for scene, st in run.targets.items():
-        r_warned, other = parse_rejected(st.warnings)
-        r = parse_rejected(st.rejected)[0] if st.rejected else r_warned  # a run from before `rejected` was kept
+        r, other = scene_rejections(st)
         rejected += r
         notes += other
         for t in st.targets:

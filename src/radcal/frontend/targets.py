@@ -40,6 +40,8 @@ from radcal.types import (
 )
 
 log = logging.getLogger(__name__)
+MORE_REJECTED_NOTE = " more candidates not fitted (fewer points: clutter, or a target seen too sparsely)"
+"""How the stage's warnings count the rejected candidates they do not name (after the count)."""
 
 FloatArray = NDArray[np.float64]
 
@@ -263,5 +265,5 @@ def _likeliest_rejections(rejected: list[tuple[int, str]], missing: int) -> list
     ranked = sorted(rejected, key=lambda r: -r[0])
     lines = [why for _, why in ranked[:missing]]
     if len(ranked) > missing:
-        lines.append(f"{len(ranked) - missing} more candidates not fitted (fewer points: clutter, or a target seen too sparsely)")
+        lines.append(f"{len(ranked) - missing}{MORE_REJECTED_NOTE}")
     return lines
