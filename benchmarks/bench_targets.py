@@ -66,7 +66,7 @@ def symmetric_angle_deg(R_fit: np.ndarray, R_true: np.ndarray, kind: str = "octa
     return min(rotation_angle_deg(R_fit, R_true @ g) for g in symmetry_rotations(kind))  # type: ignore[arg-type]
 
 
-def run_scene(cfg, name: str, seed: int, k: int, frames_per_stop: int, fit_model: str):
+def run_scene(cfg, name: str, seed: int, k: int, frames_per_stop: int, fit_model: str, detect: dict[str, Any] | None = None):
     from radcal.config import TargetDetectConfig, TargetSpec
     from radcal.frontend.target_model import reflector_model
     from radcal.frontend.targets import find_targets
@@ -85,8 +85,8 @@ def run_scene(cfg, name: str, seed: int, k: int, frames_per_stop: int, fit_model
             sweeps.append((transform_points(T, frame.xyz), T[:3, 3]))
     map_points = _voxel(np.concatenate([_voxel(s, 0.2) for s, _ in sweeps]), 0.1)
     spec = TargetSpec(kind=scene.target_kind, circumradius_m=cfg.scene.circumradius_m)  # what a user declares: no foam
-    found = find_targets(name, map_points, sweeps, cfg.scene.circumradius_m, cfg.scene.targets, TargetDetectConfig(fit_model=fit_model),
-                         model=reflector_model(spec))
+    config = TargetDetectConfig(**{"fit_model": fit_model, **(detect or {})})
+    found = find_targets(name, map_points, sweeps, cfg.scene.circumradius_m, cfg.scene.targets, config, model=reflector_model(spec))
     return scene, found
 
 
@@ -117,7 +117,7 @@ def bench_build(name: str, args) -> dict[str, Any]:
     t0 = time.process_time()
     for seed in range(args.seeds):
         for k in range(cfg.scene.scenes):
-            scene, found = run_scene(cfg, f"scene_{k:02d}", seed, k, args.frames_per_stop, args.fit_model)
+            scene, found = run_scene(cfg, f"scene_{k:02d}", seed, k, args.frames_per_stop, args.fit_model, json.loads(args.detect))
             rows.append(evaluate(scene, found))
     ce = np.array([e for r in rows for e in r["centre_err_m"]]) * 1000
     re = np.array([e for r in rows for e in r["rot_err_deg"]])
@@ -145,6 +145,7 @@ def main() -> None:
     ap.add_argument("--beam-stride", type=int, default=1)
     ap.add_argument("--frames-per-stop", type=int, default=2)
     ap.add_argument("--fit-model", default="both", choices=("mesh", "plates", "both"), help="TargetDetectConfig.fit_model")
+    ap.add_argument("--detect", default="{}", help='JSON overrides of TargetDetectConfig, e.g. \'{"min_size_factor": 0.5}\'')
     args = ap.parse_args()
     if args.set in ("tuned", "held_out"):
         names = [n for n, (s, _) in BUILDS.items() if s == args.set]
@@ -153,7 +154,7 @@ def main() -> None:
     else:
         names = args.set.split(",")
     report = {"benchmark": "targets", "preset": args.preset, "seeds": args.seeds, "columns": args.columns,
-              "beam_stride": args.beam_stride, "frames_per_stop": args.frames_per_stop, "fit_model": args.fit_model, "machine": machine_info(), "builds": {}}  # fmt: skip  # noqa: E501
+              "beam_stride": args.beam_stride, "frames_per_stop": args.frames_per_stop, "fit_model": args.fit_model, "detect": json.loads(args.detect), "machine": machine_info(), "builds": {}}  # fmt: skip  # noqa: E501
     for name in names:
         report["builds"][name] = bench_build(name, args)
         print(json.dumps({name: report["builds"][name]}), file=sys.stderr, flush=True)

@@ -260,6 +260,12 @@ class ReflectorModel:
     body_vertices: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))
     body_triangles: NDArray[np.int32] = field(default_factory=lambda: np.zeros((0, 3), dtype=np.int32))
 
+    def mounted_height_m(self) -> float:
+        """Vertical extent (m) of the plates and body in the kind's standard mounting (mounting_rotation)."""
+        v, _, _ = self.mesh()
+        z = v @ mounting_rotation(self.kind)[2]
+        return float(z.max() - z.min())
+
     def mesh(self) -> tuple[FloatArray, NDArray[np.int32], NDArray[np.int32]]:
         """reflector_mesh of the plates and foam boxes, with the body mesh appended as foam (part 1)."""
         v, t, part = reflector_mesh(self.circumradius_m, self.foam_blocks, self.kind)

@@ -42,3 +42,23 @@ def test_find_targets_in_a_yard_with_clutter(rng):
     for T in truth:
         err = min(np.linalg.norm(t.T_scene_target[:3, 3] - T[:3, 3]) for t in found.targets)
         assert err < 0.015
+
+
+def test_a_trihedral_on_a_mast_is_found_its_mast_left_out_of_the_fit():
+    """The fit takes points only down to the declared target's height below the head's top: with
+    the shape gates' head (2.2 circumradii) the mast under a trihedral, a quarter of the plate area
+    of the octahedral reflector, pushes the RMSE over the gate (BENCHMARKS.md, session 23)."""
+    from radcal.reflector import ReflectorModel, reflector_mesh, sample_mesh_surface
+
+    rng = np.random.default_rng(7)
+    ground = np.column_stack([rng.uniform(-8, 8, 30000), rng.uniform(-8, 8, 30000), rng.normal(0, 0.01, 30000)])
+    v, t, _ = reflector_mesh(A, (), "trihedral")
+    surface, _, _ = sample_mesh_surface(v, t, 0.005, seed=2)
+    T = target_transform(np.array([3.0, 1.0, 1.2]), 0.4, "trihedral")
+    plates = transform_points(T, surface[rng.choice(len(surface), 400)]) + rng.normal(0, 0.01, (400, 3))
+    z = rng.uniform(0.0, plates[:, 2].min(), 400)  # a dense mast, as many points as the plates
+    mast = np.column_stack([rng.normal(3.0, 0.01, 400), rng.normal(1.0, 0.01, 400), z])
+    cloud = np.concatenate([ground, plates, mast])
+    found = find_targets("yard", cloud, [cloud], A, expected=1, config=TargetDetectConfig(), model=ReflectorModel("trihedral", A, ()))
+    assert len(found.targets) == 1, found.warnings
+    assert np.linalg.norm(found.targets[0].T_scene_target[:3, 3] - T[:3, 3]) < 0.006

@@ -223,6 +223,11 @@ def find_targets(
     cands, plane = detect_candidates(map_points, circumradius_m, config)
     centres = np.array([c.centre for c in cands]).reshape(-1, 3)
     near = gather_points(sweeps_scene, centres, config.gather_radius_factor * circumradius_m)
+    # The fit's points reach down from the head's top by the declared target's height (plus the
+    # truncation distance), not the shape gates' head_height_factor: what lies lower is mast, and a
+    # trihedral (a quarter of the octahedral's plate area) drowns in it (BENCHMARKS.md, session 23).
+    head_m = config.head_height_factor * circumradius_m
+    fit_depth_m = min(head_m, model.mounted_height_m() + config.fit_truncate_m) if config.mounting == "catch_rain" else head_m
     fits = []
     warnings: list[str] = []
     rejected: list[tuple[int, str]] = []  # (points, why): named only when targets are missing
@@ -230,7 +235,7 @@ def find_targets(
         pts, origins = got.points, got.origins
         h = pts @ plane[:3] + plane[3]
         # The mast (and the ground) below the head would pull the fit down.
-        above = (h > config.ground_distance_m) & (h >= cand.bottom_height_m)
+        above = (h > config.ground_distance_m) & (h >= cand.bottom_height_m + head_m - fit_depth_m)
         pts, origins = pts[above], origins[above]
         where = f"{scene}: candidate at ({cand.centre[0]:.2f}, {cand.centre[1]:.2f}, {cand.centre[2]:.2f}) not fitted"
         if len(pts) < config.min_points:
