@@ -109,29 +109,39 @@ def run_task(preset: str, variant: str, seed: int, methods: list[str], cache: st
 
 
 def _quantile_ratio(z95: np.ndarray, level: float) -> np.ndarray:
-    """The interval's half-width at `level` over its 95 % one: Student's t when z95 says so."""
+    """The interval's half-width at `level` over its 95 % one: Student's t or the MAD's quantile
+    (robust_covariance.mad_constants) when z95 says so, else the normal's ratio (a widened interval)."""
     from scipy.stats import norm, t
 
+    from radcal.calib.robust_covariance import JACKKNIFE_GROUPS, mad_constants
+
+    q_mad, q_level = mad_constants(JACKKNIFE_GROUPS)[1], mad_constants(JACKKNIFE_GROUPS, level)[1]
     out = np.empty_like(z95)
+    t975 = {d: t.ppf(0.975, d) for d in range(1, 200)}
     for i, z in np.ndenumerate(z95):
-        if abs(z - norm.ppf(0.975)) < 1e-6:
-            out[i] = norm.ppf(0.5 + level / 2) / z
-        else:  # find the dof whose 97.5 % quantile is z
-            dof = next((d for d in range(1, 200) if abs(t.ppf(0.975, d) - z) < 1e-6), None)
-            out[i] = (t.ppf(0.5 + level / 2, dof) if dof else norm.ppf(0.5 + level / 2)) / z
+        dof = next((d for d, q in t975.items() if abs(q - z) < 1e-6), None)
+        if abs(z - q_mad) < 1e-9:
+            out[i] = q_level / z
+        elif dof is not None:
+            out[i] = t.ppf(0.5 + level / 2, dof) / z
+        else:  # the normal's, or an interval widened beyond its quantile: scaled as a normal's
+            out[i] = norm.ppf(0.5 + level / 2) / norm.ppf(0.975)
     return out
 
 
-ESTIMATORS = ("stated", "jackknife", "curvature", "max", "jackknife_mad")
+ESTIMATORS = ("stated", "jackknife", "curvature", "max", "jackknife_mad", "robust")
 """What the summary compares: "stated", what radcal states now (with_robust_uncertainty: "max" for
 the paper's losses, "jackknife" for energy); the jackknife and the curvature as such; "max", per axis the wider
 of the two (the curvature where the estimate follows the guess, which no refit sees); "jackknife_mad",
 the jackknife's spread from the median absolute deviation of its replicates (a replicate that
-fell back to reprojection does not set it)."""
+fell back to reprojection does not set it); "robust", radcal.calib.robust_covariance.robust_jackknife
+(issue 18, energy's since): that MAD scale with its own quantile, a flagged parameter's interval the
+widest of it, the plain jackknife's and the curvature's."""
 
 
 PRIMARY = "stated"
-PLOTTED = {"curvature": "curvature (stated before issue 18)", "stated": "jackknife (stated now)"}
+PLOTTED = {"curvature": "curvature (stated before issue 18)", "jackknife": "plain jackknife",
+           "stated": "stated now (energy: robust jackknife)"}
 
 
 def derive(h: dict, estimator: str, method: str) -> tuple[np.ndarray, np.ndarray, list[str]] | None:
@@ -139,7 +149,7 @@ def derive(h: dict, estimator: str, method: str) -> tuple[np.ndarray, np.ndarray
     from radcal.calib.robust_covariance import at_least_curvature_applies
 
     if estimator == "stated":
-        estimator = "max" if at_least_curvature_applies(method) else "jackknife"
+        estimator = "max" if at_least_curvature_applies(method) else "robust"
     cur, jk = h.get("curvature"), h.get("jackknife")
     if estimator == "curvature":
         return np.array(cur["std"]), np.array(cur["z95"]), cur["poorly_constrained"]
@@ -151,6 +161,8 @@ def derive(h: dict, estimator: str, method: str) -> tuple[np.ndarray, np.ndarray
         d = np.array(jk["deviations"])
         mad = 1.4826 * np.median(np.abs(d - np.median(d, 0)), 0)
         return np.sqrt(len(d) - 1) * mad, np.array(jk["z95"]), jk["poorly_constrained"]
+    if estimator == "robust":
+        return _robust(cur, jk)
     if estimator == "max":
         sc, sj = np.array(cur["std"]), np.array(jk["std"])
         hc, hj = sc * np.array(cur["z95"]), sj * np.array(jk["z95"])
@@ -158,6 +170,22 @@ def derive(h: dict, estimator: str, method: str) -> tuple[np.ndarray, np.ndarray
         std = np.where(use_j, sj, sc)
         return std, np.where(use_j, jk["z95"], cur["z95"]), jk["poorly_constrained"]
     raise ValueError(estimator)
+
+
+def _robust(cur: dict, jk: dict) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """The library's robust_jackknife on the cached figures (intervals about 0: only widths matter)."""
+    from radcal.calib.robust_covariance import robust_jackknife
+    from radcal.types import Uncertainty
+
+    def unc(h: dict) -> Uncertainty:
+        half = np.array(h["std"]) * np.array(h["z95"])
+        return Uncertainty(std=np.array(h["std"]), ci95_low=-half, ci95_high=half, source="cached",
+                           covariance=np.diag(np.array(h["std"]) ** 2), poorly_constrained=tuple(h["poorly_constrained"]))
+
+    flagged = tuple(jk["poorly_constrained"]) + tuple(cur["poorly_constrained"])
+    r = robust_jackknife(unc(jk), np.array(jk["deviations"]), unc(cur), flagged)
+    std = np.asarray(r.std)
+    return std, np.asarray(r.ci95_high) / np.maximum(std, 1e-300), sorted(set(flagged))
 
 
 def summarise_group(rows: list[dict], method: str, estimator: str) -> dict | None:

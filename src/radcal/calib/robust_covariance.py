@@ -23,6 +23,7 @@ wrong range offset, a beam model wrong the same way for all of them); docs/metho
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 
@@ -146,15 +147,70 @@ def at_least_curvature(jk: Uncertainty, curvature: Uncertainty | None) -> Uncert
                                covariance=cov)
 
 
+@functools.lru_cache(maxsize=64)
+def mad_constants(groups: int, level: float = 0.95) -> tuple[float, float]:
+    """(b, q) for the median absolute deviation of `groups` normal values: b = 1 / E[MAD] makes
+    b * MAD estimate the normal's std, and |Z| <= q * b * MAD holds for `level` of a fresh normal Z
+    (the MAD's Student t: it carries ~37 % of the std's information, so q exceeds t with groups - 1
+    dof; 8 groups: b 1.67, q 2.81, as t with ~3.8 dof). Seeded simulation, exact to ~0.01."""
+    rng = np.random.default_rng(0)
+    x = rng.standard_normal((200_000, groups))
+    mad = np.median(np.abs(x - np.median(x, axis=1, keepdims=True)), axis=1)
+    b = 1.0 / float(mad.mean())
+    return b, float(np.quantile(np.abs(rng.standard_normal(len(mad))) / (b * mad), level))
+
+
+def robust_jackknife(jk: Uncertainty, deviations: np.ndarray, curvature: Uncertainty | None,
+                     flagged: tuple[str, ...]) -> Uncertainty:
+    """The jackknife with its spread from the median absolute deviation of the replicates, for the
+    configurations with a solver of their own (energy; module doc). Why: energy's refits are not smooth
+    in the data (a refit falls back to reprojection, drops outliers or lands in the other minimum),
+    and one such replicate set the plain jackknife's spread: its held-out medians of |error| / sigma
+    were 0.28 (roll) and 0.34 (z), 2-3x too cautious. The MAD ignores a jumping replicate, and its
+    interval takes the MAD's own quantile (mad_constants). A flagged parameter is the exception: there
+    the jumping replicate IS the evidence of the weakness, and a bias shared by every target (flat
+    targets: pitch at the beam's peak) moves no refit, so its 95 % interval is the widest of this one,
+    the plain jackknife's and the fit's curvature (for energy made honest with the energy/reprojection
+    disagreement: honest_covariance). std stays the robust scale; only the interval is widened."""
+    d = np.asarray(deviations, dtype=float)
+    G = len(d)
+    b, q = mad_constants(G)
+    std = np.sqrt(G - 1) * b * np.median(np.abs(d - np.median(d, axis=0)), axis=0)
+    est = (np.asarray(jk.ci95_low) + np.asarray(jk.ci95_high)) / 2.0
+    half_j = (np.asarray(jk.ci95_high) - np.asarray(jk.ci95_low)) / 2.0
+    plain = np.asarray(jk.std, dtype=float)
+    # half the refits or more landing on the same estimate leave no MAD: the plain jackknife then
+    collapsed = std <= 1e-9 * np.maximum(plain, 1e-300)
+    std = np.where(collapsed, plain, std)
+    half = np.where(collapsed, half_j, q * std)
+    weak = np.array([n in flagged for n in PARAMETER_NAMES])
+    half_c = np.zeros(6)
+    if curvature is not None:
+        half_c = (np.asarray(curvature.ci95_high) - np.asarray(curvature.ci95_low)) / 2.0
+        half_c = np.where(np.isfinite(half_c), half_c, np.inf)  # an unbounded curvature: no interval at all
+    half = np.where(weak, np.maximum.reduce([half, half_j, half_c]), half)
+    ratio = std / np.maximum(plain, 1e-300)
+    cov = None if jk.covariance is None else np.asarray(jk.covariance) * ratio[:, None] * ratio[None, :]
+    return dataclasses.replace(jk, std=std, ci95_low=est - half, ci95_high=est + half, covariance=cov,
+                               source="jackknife")
+
+
 def with_robust_uncertainty(problem: CalibrationProblem, config: CalibConfig, result: CalibrationResult,
                             groups: int = JACKKNIFE_GROUPS) -> CalibrationResult:
     """result with the jackknife as its primary uncertainty, the curvature kept in
     extras["uncertainties"]; unchanged (curvature primary) when there are too few targets."""
-    unc = jackknife_uncertainty(problem, config.model_copy(update={"loss": result.loss}), result, groups)
-    if unc is None:
+    config = config.model_copy(update={"loss": result.loss})
+    d = jackknife_deviations(problem, config, result, groups)
+    unc = None if d is None else jackknife_uncertainty(problem, config, result, groups, deviations=d)
+    if unc is None or d is None:
         return result
+    plain_std = np.asarray(unc.std, dtype=float)  # the flags' warnings quote the std that raised them
     if at_least_curvature_applies(result.loss):
         unc = at_least_curvature(unc, result.uncertainty)
+        plain_std = np.asarray(unc.std, dtype=float)
+    else:  # the flags as below: the plain jackknife's and the fit's
+        fit_flags = tuple(result.uncertainty.poorly_constrained) if result.uncertainty is not None else ()
+        unc = robust_jackknife(unc, d, result.uncertainty, tuple(unc.poorly_constrained) + fit_flags)
     extras = dict(result.extras)
     extras["uncertainties"] = {**extras.get("uncertainties", {}), "jackknife": unc}
     # a parameter the fit itself flagged stays flagged (an energy fit that fell back flags roll, pitch
@@ -164,6 +220,6 @@ def with_robust_uncertainty(problem: CalibrationProblem, config: CalibConfig, re
     unc = dataclasses.replace(unc, poorly_constrained=tuple(n for n in PARAMETER_NAMES if n in jk_flagged or n in fit_flags))
     warnings = [w for w in result.warnings
                 if not any(w.startswith(f"{n} is barely constrained by the data (curvature std") for n in jk_flagged)]
-    warnings += [f"{n} is barely constrained by the data (jackknife std {unc.std[PARAMETER_NAMES.index(n)]:.3g} "
+    warnings += [f"{n} is barely constrained by the data (jackknife std {plain_std[PARAMETER_NAMES.index(n)]:.3g} "
                  f"{'deg' if PARAMETER_NAMES.index(n) < 3 else 'm'})" for n in jk_flagged]
     return dataclasses.replace(result, uncertainty=unc, warnings=tuple(warnings), extras=extras)
