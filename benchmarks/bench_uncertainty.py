@@ -109,23 +109,15 @@ def run_task(preset: str, variant: str, seed: int, methods: list[str], cache: st
 
 
 def _quantile_ratio(z95: np.ndarray, level: float) -> np.ndarray:
-    """The interval's half-width at `level` over its 95 % one: Student's t or the MAD's quantile
-    (robust_covariance.mad_constants) when z95 says so, else the normal's ratio (a widened interval)."""
+    """The interval's half-width at `level` over its 95 % one: Student's t when z95 says so, else
+    the normal's ratio (the normal's interval, or one widened beyond its quantile)."""
     from scipy.stats import norm, t
 
-    from radcal.calib.robust_covariance import JACKKNIFE_GROUPS, mad_constants
-
-    q_mad, q_level = mad_constants(JACKKNIFE_GROUPS)[1], mad_constants(JACKKNIFE_GROUPS, level)[1]
-    out = np.empty_like(z95)
     t975 = {d: t.ppf(0.975, d) for d in range(1, 200)}
+    out = np.empty_like(z95)
     for i, z in np.ndenumerate(z95):
         dof = next((d for d, q in t975.items() if abs(q - z) < 1e-6), None)
-        if abs(z - q_mad) < 1e-9:
-            out[i] = q_level / z
-        elif dof is not None:
-            out[i] = t.ppf(0.5 + level / 2, dof) / z
-        else:  # the normal's, or an interval widened beyond its quantile: scaled as a normal's
-            out[i] = norm.ppf(0.5 + level / 2) / norm.ppf(0.975)
+        out[i] = (t.ppf(0.5 + level / 2, dof) / z) if dof is not None else norm.ppf(0.5 + level / 2) / norm.ppf(0.975)
     return out
 
 
@@ -135,8 +127,9 @@ the paper's losses, "jackknife" for energy); the jackknife and the curvature as 
 of the two (the curvature where the estimate follows the guess, which no refit sees); "jackknife_mad",
 the jackknife's spread from the median absolute deviation of its replicates (a replicate that
 fell back to reprojection does not set it); "robust", radcal.calib.robust_covariance.robust_jackknife
-(issue 18, energy's since): that MAD scale with its own quantile, a flagged parameter's interval the
-widest of it, the plain jackknife's and the curvature's."""
+(issue 18, energy's since): the jackknife without the replicates beyond 3 robust std of the median
+(Hampel), Student's t at the kept count - 1; a flagged parameter's interval the widest of it, the
+plain jackknife's and the curvature's."""
 
 
 PRIMARY = "stated"

@@ -85,7 +85,7 @@ def test_the_jackknife_never_clears_a_flag_the_fit_raised():
 
 def test_energy_states_the_robust_jackknife_and_widens_a_flagged_parameter(monkeypatch):
     """energy (issue 18): one refit that jumps (a fallback, a dropped outlier) must not set x's spread:
-    the MAD of the replicates does, against a naive computation; and a parameter the fit flagged
+    the jackknife over the other refits does, against a naive computation; and a parameter the fit flagged
     (flat targets: pitch biased 2-3 deg while the refits agree) gets an interval at least the fit's
     curvature's, so it holds a truth 2.5 deg off. The code before stated the plain jackknife: x's
     interval set by the one jump, pitch's 0.03 deg wide."""
@@ -101,14 +101,17 @@ def test_energy_states_the_robust_jackknife_and_widens_a_flagged_parameter(monke
     result = dataclasses.replace(result, loss="energy", uncertainty=curvature, warnings=())
     rng = np.random.default_rng(1)
     d = rng.normal(0.0, [0.01, 0.01, 0.01, 1e-4, 1e-4, 1e-4], size=(8, 6))
+    d[:, 0] = np.linspace(-0.02, 0.02, 8)  # roll: spread evenly, no replicate out
     d[7, 3] = 0.02  # one refit moves x by 2 cm
     monkeypatch.setattr(robust_covariance, "jackknife_deviations", lambda *a, **k: d)
     out = with_robust_uncertainty(problem, CalibConfig(loss="energy"), result).uncertainty
     half = (np.asarray(out.ci95_high) - np.asarray(out.ci95_low)) / 2.0
-    naive = np.sqrt(7) * 1.4826 * 1.128 * np.median(np.abs(d[:, 3] - np.median(d[:, 3])))  # 1.128: 1/E[MAD] for 8
-    assert out.std[3] == pytest.approx(naive, rel=0.01)
+    kept = d[:7, 3]  # naive: the jump is ~200 robust std out; the jackknife over the other 7
+    naive = np.sqrt(7 / 7 * ((kept - kept.mean()) ** 2).sum())
+    assert out.std[3] == pytest.approx(naive, rel=1e-9)
     plain_half = 2.3646 * np.sqrt(7 / 8 * ((d[:, 3] - d[:, 3].mean()) ** 2).sum())
     assert half[3] < plain_half / 3  # the jump does not set it
-    assert half[3] == pytest.approx(2.81 * out.std[3], rel=0.02)  # the MAD's own 95 % quantile
+    assert half[3] == pytest.approx(2.4469 * out.std[3], rel=1e-3)  # Student's t at 6 dof
+    assert out.std[0] == pytest.approx(np.sqrt(7 / 8 * ((d[:, 0] - d[:, 0].mean()) ** 2).sum()))  # none out: plain
     assert "pitch" in out.poorly_constrained and half[1] >= 3.0 - 1e-9  # the truth 2.5 deg off is inside
     assert not {"x", "yaw"} & set(out.poorly_constrained)

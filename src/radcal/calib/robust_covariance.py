@@ -147,49 +147,52 @@ def at_least_curvature(jk: Uncertainty, curvature: Uncertainty | None) -> Uncert
                                covariance=cov)
 
 
-@functools.lru_cache(maxsize=64)
-def mad_constants(groups: int, level: float = 0.95) -> tuple[float, float]:
-    """(b, q) for the median absolute deviation of `groups` normal values: b = 1 / E[MAD] makes
-    b * MAD estimate the normal's std, and |Z| <= q * b * MAD holds for `level` of a fresh normal Z
-    (the MAD's Student t: it carries ~37 % of the std's information, so q exceeds t with groups - 1
-    dof; 8 groups: b 1.67, q 2.81, as t with ~3.8 dof). Seeded simulation, exact to ~0.01."""
-    rng = np.random.default_rng(0)
-    x = rng.standard_normal((200_000, groups))
-    mad = np.median(np.abs(x - np.median(x, axis=1, keepdims=True)), axis=1)
-    b = 1.0 / float(mad.mean())
-    return b, float(np.quantile(np.abs(rng.standard_normal(len(mad))) / (b * mad), level))
+HAMPEL_CUT = 3.0  # a replicate beyond this many robust std of the median is an outlier (Hampel's identifier)
+
+
+@functools.lru_cache(maxsize=16)
+def mad_to_std(groups: int) -> float:
+    """b = 1 / E[MAD] of `groups` normal values, so that b * MAD estimates their std (1.67 for 8;
+    1.4826 only for many). Seeded simulation, exact to ~0.2 %."""
+    x = np.random.default_rng(0).standard_normal((200_000, groups))
+    return 1.0 / float(np.median(np.abs(x - np.median(x, axis=1, keepdims=True)), axis=1).mean())
+
+
+def _kept_spread(d: np.ndarray) -> tuple[float, int]:
+    """(std, replicates kept) of one parameter's jackknife without its Hampel outliers."""
+    G = len(d)
+    med = np.median(d)
+    scale = mad_to_std(G) * np.median(np.abs(d - med))
+    kept = d[np.abs(d - med) <= HAMPEL_CUT * scale] if scale > 0 else d  # no MAD (refits agree): keep all
+    return float(np.sqrt((G - 1) / len(kept) * ((kept - kept.mean()) ** 2).sum())), len(kept)
 
 
 def robust_jackknife(jk: Uncertainty, deviations: np.ndarray, curvature: Uncertainty | None,
                      flagged: tuple[str, ...]) -> Uncertainty:
-    """The jackknife with its spread from the median absolute deviation of the replicates, for the
-    configurations with a solver of their own (energy; module doc). Why: energy's refits are not smooth
-    in the data (a refit falls back to reprojection, drops outliers or lands in the other minimum),
-    and one such replicate set the plain jackknife's spread: its held-out medians of |error| / sigma
-    were 0.28 (roll) and 0.34 (z), 2-3x too cautious. The MAD ignores a jumping replicate, and its
-    interval takes the MAD's own quantile (mad_constants). A flagged parameter is the exception: there
-    the jumping replicate IS the evidence of the weakness, and a bias shared by every target (flat
-    targets: pitch at the beam's peak) moves no refit, so its 95 % interval is the widest of this one,
-    the plain jackknife's and the fit's curvature (for energy made honest with the energy/reprojection
-    disagreement: honest_covariance). std stays the robust scale; only the interval is widened."""
+    """The jackknife without its outlying replicates, for the configurations with a solver of their
+    own (energy). Why: energy's refits are not smooth in the data (a refit falls back to reprojection,
+    drops outliers or lands in another minimum), and one such replicate set the plain jackknife's
+    spread: its held-out medians of |error| / sigma were 0.28 (roll) and 0.34 (z), 2-3x too cautious.
+    Per parameter, a replicate beyond HAMPEL_CUT robust std (b * MAD) of the median is dropped and the
+    jackknife formula taken over the rest, (G - 1) / G' * sum (d - mean)^2 (the plain one when none is
+    dropped), with Student's t at G' - 1 dof. A flagged parameter is the exception: there the jumping
+    replicate IS the evidence of the weakness, and a bias shared by every target (flat targets: pitch
+    at the beam's peak) moves no refit, so its 95 % interval is the widest of this one, the plain
+    jackknife's and the fit's curvature (energy's made honest with the energy/reprojection
+    disagreement: honest_covariance). std stays this spread; only the interval is widened."""
     d = np.asarray(deviations, dtype=float)
-    G = len(d)
-    b, q = mad_constants(G)
-    std = np.sqrt(G - 1) * b * np.median(np.abs(d - np.median(d, axis=0)), axis=0)
+    spread = [_kept_spread(d[:, i]) for i in range(d.shape[1])]
+    std = np.array([sd for sd, _ in spread])
+    half = np.array([_t975(n - 1) for _, n in spread]) * std
     est = (np.asarray(jk.ci95_low) + np.asarray(jk.ci95_high)) / 2.0
     half_j = (np.asarray(jk.ci95_high) - np.asarray(jk.ci95_low)) / 2.0
-    plain = np.asarray(jk.std, dtype=float)
-    # half the refits or more landing on the same estimate leave no MAD: the plain jackknife then
-    collapsed = std <= 1e-9 * np.maximum(plain, 1e-300)
-    std = np.where(collapsed, plain, std)
-    half = np.where(collapsed, half_j, q * std)
     weak = np.array([n in flagged for n in PARAMETER_NAMES])
     half_c = np.zeros(6)
     if curvature is not None:
         half_c = (np.asarray(curvature.ci95_high) - np.asarray(curvature.ci95_low)) / 2.0
         half_c = np.where(np.isfinite(half_c), half_c, np.inf)  # an unbounded curvature: no interval at all
     half = np.where(weak, np.maximum.reduce([half, half_j, half_c]), half)
-    ratio = std / np.maximum(plain, 1e-300)
+    ratio = std / np.maximum(np.asarray(jk.std, dtype=float), 1e-300)
     cov = None if jk.covariance is None else np.asarray(jk.covariance) * ratio[:, None] * ratio[None, :]
     return dataclasses.replace(jk, std=std, ci95_low=est - half, ci95_high=est + half, covariance=cov,
                                source="jackknife")
