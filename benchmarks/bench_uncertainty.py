@@ -120,28 +120,30 @@ def run_task(preset: str, variant: str, seed: int, methods: list[str], cache: st
 
 
 def _quantile_ratio(z95: np.ndarray, level: float) -> np.ndarray:
-    """The interval's half-width at `level` over its 95 % one: Student's t when z95 says so."""
+    """The interval's half-width at `level` over its 95 % one: Student's t when z95 says so, else
+    the normal's ratio (the normal's interval, or one widened beyond its quantile)."""
     from scipy.stats import norm, t
 
+    t975 = {d: t.ppf(0.975, d) for d in range(1, 200)}
     out = np.empty_like(z95)
     for i, z in np.ndenumerate(z95):
-        if abs(z - norm.ppf(0.975)) < 1e-6:
-            out[i] = norm.ppf(0.5 + level / 2) / z
-        else:  # find the dof whose 97.5 % quantile is z
-            dof = next((d for d in range(1, 200) if abs(t.ppf(0.975, d) - z) < 1e-6), None)
-            out[i] = (t.ppf(0.5 + level / 2, dof) if dof else norm.ppf(0.5 + level / 2)) / z
+        dof = next((d for d, q in t975.items() if abs(q - z) < 1e-6), None)
+        out[i] = (t.ppf(0.5 + level / 2, dof) / z) if dof is not None else norm.ppf(0.5 + level / 2) / norm.ppf(0.975)
     return out
 
 
-ESTIMATORS = ("stated", "jackknife", "curvature", "max", "loss_profile", "max_profile", "jackknife_mad")
+ESTIMATORS = ("stated", "jackknife", "curvature", "max", "loss_profile", "max_profile", "jackknife_mad", "robust")
 """What the summary compares: "stated", what radcal states now (with_robust_uncertainty: "max"
 with robust_covariance.SYSTEMATIC_STD added in quadrature for rep, "max" for the other paper
-losses, "jackknife" for energy); the jackknife and the curvature as such; "max", per axis the wider
+losses, "robust" for energy); the jackknife and the curvature as such; "max", per axis the wider
 of the two (the curvature where the estimate follows the guess, which no refit sees; rep's stated
 before its systematic term); "loss_profile", the distance to the L1 loss's own minimum plus its
 cluster-robust width (benchmarks/_loss_profile.py), and "max_profile", "max" widened to it (both
 measured, not chosen); "jackknife_mad", the jackknife's spread from the median absolute deviation
-of its replicates (a replicate that fell back to reprojection does not set it)."""
+of its replicates (a replicate that fell back to reprojection does not set it); "robust",
+radcal.calib.robust_covariance.robust_jackknife (energy's since issue 18): the jackknife without the
+replicates beyond 3 robust std of the median (Hampel), Student's t at the kept count - 1; a flagged
+parameter's interval the widest of it, the plain jackknife's and the curvature's."""
 
 
 def _with_systematic(a: tuple[np.ndarray, np.ndarray, list[str]], s: tuple[float, ...] | None
@@ -165,7 +167,8 @@ def _wider(a: tuple[np.ndarray, np.ndarray, list[str]], b: dict | None) -> tuple
 
 
 PRIMARY = "stated"
-PLOTTED = {"curvature": "curvature (stated before issue 18)", "stated": "stated now (jackknife; rep: + systematic)"}
+PLOTTED = {"curvature": "curvature (stated before issue 18)", "jackknife": "plain jackknife",
+           "stated": "stated now (energy: robust jackknife; rep: + systematic)"}
 
 
 def derive(h: dict, estimator: str, method: str) -> tuple[np.ndarray, np.ndarray, list[str]] | None:
@@ -176,7 +179,7 @@ def derive(h: dict, estimator: str, method: str) -> tuple[np.ndarray, np.ndarray
         base = derive(h, "max", method)
         return None if base is None else _with_systematic(base, SYSTEMATIC_STD.get(method))
     if estimator == "stated":
-        estimator = "jackknife"
+        estimator = "robust"
     if estimator == "max_profile":
         base = derive(h, "max", method)
         return None if base is None or "loss_profile" not in h else _wider(base, h["loss_profile"])
@@ -194,6 +197,8 @@ def derive(h: dict, estimator: str, method: str) -> tuple[np.ndarray, np.ndarray
         d = np.array(jk["deviations"])
         mad = 1.4826 * np.median(np.abs(d - np.median(d, 0)), 0)
         return np.sqrt(len(d) - 1) * mad, np.array(jk["z95"]), jk["poorly_constrained"]
+    if estimator == "robust":
+        return _robust(cur, jk)
     if estimator == "max":
         sc, sj = np.array(cur["std"]), np.array(jk["std"])
         hc, hj = sc * np.array(cur["z95"]), sj * np.array(jk["z95"])
@@ -201,6 +206,22 @@ def derive(h: dict, estimator: str, method: str) -> tuple[np.ndarray, np.ndarray
         std = np.where(use_j, sj, sc)
         return std, np.where(use_j, jk["z95"], cur["z95"]), jk["poorly_constrained"]
     raise ValueError(estimator)
+
+
+def _robust(cur: dict, jk: dict) -> tuple[np.ndarray, np.ndarray, list[str]]:
+    """The library's robust_jackknife on the cached figures (intervals about 0: only widths matter)."""
+    from radcal.calib.robust_covariance import robust_jackknife
+    from radcal.types import Uncertainty
+
+    def unc(h: dict) -> Uncertainty:
+        half = np.array(h["std"]) * np.array(h["z95"])
+        return Uncertainty(std=np.array(h["std"]), ci95_low=-half, ci95_high=half, source="cached",
+                           covariance=np.diag(np.array(h["std"]) ** 2), poorly_constrained=tuple(h["poorly_constrained"]))
+
+    flagged = tuple(jk["poorly_constrained"]) + tuple(cur["poorly_constrained"])
+    r = robust_jackknife(unc(jk), np.array(jk["deviations"]), unc(cur), flagged)
+    std = np.asarray(r.std)
+    return std, np.asarray(r.ci95_high) / np.maximum(std, 1e-300), sorted(set(flagged))
 
 
 def summarise_group(rows: list[dict], method: str, estimator: str) -> dict | None:

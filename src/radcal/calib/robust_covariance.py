@@ -23,6 +23,7 @@ wrong range offset, a beam model wrong the same way for all of them); docs/metho
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 
@@ -171,15 +172,73 @@ def with_systematic(unc: Uncertainty, systematic_std: np.ndarray | tuple[float, 
                                ci95_high=est + half, covariance=cov)
 
 
+HAMPEL_CUT = 3.0  # a replicate beyond this many robust std of the median is an outlier (Hampel's identifier)
+
+
+@functools.lru_cache(maxsize=16)
+def mad_to_std(groups: int) -> float:
+    """b = 1 / E[MAD] of `groups` normal values, so that b * MAD estimates their std (1.67 for 8;
+    1.4826 only for many). Seeded simulation, exact to ~0.2 %."""
+    x = np.random.default_rng(0).standard_normal((200_000, groups))
+    return 1.0 / float(np.median(np.abs(x - np.median(x, axis=1, keepdims=True)), axis=1).mean())
+
+
+def _kept_spread(d: np.ndarray) -> tuple[float, int]:
+    """(std, replicates kept) of one parameter's jackknife without its Hampel outliers."""
+    G = len(d)
+    med = np.median(d)
+    scale = mad_to_std(G) * np.median(np.abs(d - med))
+    kept = d[np.abs(d - med) <= HAMPEL_CUT * scale] if scale > 0 else d  # no MAD (refits agree): keep all
+    return float(np.sqrt((G - 1) / len(kept) * ((kept - kept.mean()) ** 2).sum())), len(kept)
+
+
+def robust_jackknife(jk: Uncertainty, deviations: np.ndarray, curvature: Uncertainty | None,
+                     flagged: tuple[str, ...]) -> Uncertainty:
+    """The jackknife without its outlying replicates, for the configurations with a solver of their
+    own (energy). Why: energy's refits are not smooth in the data (a refit falls back to reprojection,
+    drops outliers or lands in another minimum), and one such replicate set the plain jackknife's
+    spread: its held-out medians of |error| / sigma were 0.28 (roll) and 0.34 (z), 2-3x too cautious.
+    Per parameter, a replicate beyond HAMPEL_CUT robust std (b * MAD) of the median is dropped and the
+    jackknife formula taken over the rest, (G - 1) / G' * sum (d - mean)^2 (the plain one when none is
+    dropped), with Student's t at G' - 1 dof. A flagged parameter is the exception: there the jumping
+    replicate IS the evidence of the weakness, and a bias shared by every target (flat targets: pitch
+    at the beam's peak) moves no refit, so its 95 % interval is the widest of this one, the plain
+    jackknife's and the fit's curvature (energy's made honest with the energy/reprojection
+    disagreement: honest_covariance). std stays this spread; only the interval is widened."""
+    d = np.asarray(deviations, dtype=float)
+    spread = [_kept_spread(d[:, i]) for i in range(d.shape[1])]
+    std = np.array([sd for sd, _ in spread])
+    half = np.array([_t975(n - 1) for _, n in spread]) * std
+    est = (np.asarray(jk.ci95_low) + np.asarray(jk.ci95_high)) / 2.0
+    half_j = (np.asarray(jk.ci95_high) - np.asarray(jk.ci95_low)) / 2.0
+    weak = np.array([n in flagged for n in PARAMETER_NAMES])
+    half_c = np.zeros(6)
+    if curvature is not None:
+        half_c = (np.asarray(curvature.ci95_high) - np.asarray(curvature.ci95_low)) / 2.0
+        half_c = np.where(np.isfinite(half_c), half_c, np.inf)  # an unbounded curvature: no interval at all
+    half = np.where(weak, np.maximum.reduce([half, half_j, half_c]), half)
+    ratio = std / np.maximum(np.asarray(jk.std, dtype=float), 1e-300)
+    cov = None if jk.covariance is None else np.asarray(jk.covariance) * ratio[:, None] * ratio[None, :]
+    return dataclasses.replace(jk, std=std, ci95_low=est - half, ci95_high=est + half, covariance=cov,
+                               source="jackknife")
+
+
 def with_robust_uncertainty(problem: CalibrationProblem, config: CalibConfig, result: CalibrationResult,
                             groups: int = JACKKNIFE_GROUPS) -> CalibrationResult:
     """result with the jackknife as its primary uncertainty, the curvature kept in
     extras["uncertainties"]; unchanged (curvature primary) when there are too few targets."""
-    unc = jackknife_uncertainty(problem, config.model_copy(update={"loss": result.loss}), result, groups)
-    if unc is None:
+    config = config.model_copy(update={"loss": result.loss})
+    d = jackknife_deviations(problem, config, result, groups)
+    unc = None if d is None else jackknife_uncertainty(problem, config, result, groups, deviations=d)
+    if unc is None or d is None:
         return result
+    plain_std = np.asarray(unc.std, dtype=float)  # the flags' warnings quote the std that raised them
     if at_least_curvature_applies(result.loss):
         unc = at_least_curvature(unc, result.uncertainty)
+        plain_std = np.asarray(unc.std, dtype=float)
+    else:  # the flags as below: the plain jackknife's and the fit's
+        fit_flags = tuple(result.uncertainty.poorly_constrained) if result.uncertainty is not None else ()
+        unc = robust_jackknife(unc, d, result.uncertainty, tuple(unc.poorly_constrained) + fit_flags)
     if result.loss in SYSTEMATIC_STD:
         from radcal.calib.uncertainty import weak_parameters
 
@@ -188,6 +247,7 @@ def with_robust_uncertainty(problem: CalibrationProblem, config: CalibConfig, re
         widened = {n for n, s in zip(PARAMETER_NAMES, SYSTEMATIC_STD[result.loss]) if s > 0}
         weak = set(unc.poorly_constrained) | (set(weak_parameters(np.asarray(unc.std), config)) & widened)
         unc = dataclasses.replace(unc, poorly_constrained=tuple(n for n in PARAMETER_NAMES if n in weak))
+        plain_std = np.asarray(unc.std, dtype=float)  # rep's flag quotes its std with the systematic term
     extras = dict(result.extras)
     extras["uncertainties"] = {**extras.get("uncertainties", {}), "jackknife": unc}
     # a parameter the fit itself flagged stays flagged (an energy fit that fell back flags roll, pitch
@@ -198,7 +258,7 @@ def with_robust_uncertainty(problem: CalibrationProblem, config: CalibConfig, re
     warnings = [w for w in result.warnings
                 if not any(w.startswith(f"{n} is barely constrained by the data (curvature std") for n in jk_flagged)]
     systematic = SYSTEMATIC_STD.get(result.loss, (0.0,) * 6)
-    warnings += [f"{n} is barely constrained by the data (jackknife std {unc.std[PARAMETER_NAMES.index(n)]:.3g} "
+    warnings += [f"{n} is barely constrained by the data (jackknife std {plain_std[PARAMETER_NAMES.index(n)]:.3g} "
                  f"{'deg' if PARAMETER_NAMES.index(n) < 3 else 'm'}"
                  f"{f', with {result.loss} systematic error' if systematic[PARAMETER_NAMES.index(n)] > 0 else ''})"
                  for n in jk_flagged]
