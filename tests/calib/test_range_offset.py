@@ -66,3 +66,60 @@ def test_the_estimate_does_not_depend_on_the_bias(loss):
     problem = make_problem(7, num_observations=60, with_samples=False)
     config = CalibConfig(loss=loss, estimate_range_offset=True)
     _check(problem, config, -0.3, _errors(calibrate(problem, config), problem))
+
+
+# --- the default's automatic range offset (calib.energy.range_offset: auto) -----------------------
+
+
+def _half_turn(problem, half_width_deg: float):
+    """The observations within half_width_deg of the radar's forward axis (measured azimuth)."""
+    return problem.subset(np.flatnonzero(np.abs(problem.radar_azimuth_rad) < np.radians(half_width_deg)))
+
+
+@pytest.fixture(scope="module")
+def forward_problem():
+    """Targets over the radar's front half only (45 of 105): the geometry still separates a range
+    offset from the translation, but an offset left out is absorbed by z and pitch."""
+    return _half_turn(make_problem(3), 90.0)
+
+
+def test_the_default_estimates_the_offset_where_the_geometry_separates_it(forward_problem):
+    """Bias +0.1 m: the default (no flag) recovers it within 1 cm and the extrinsic within 1.5x the
+    unbiased fit's errors (+0.001 deg / 0.1 mm); with the automatic offset off (the old default) z
+    ends up more than 30 cm off (measured 92 cm; pitch 3.7 deg)."""
+    biased = shifted(forward_problem, 0.1)
+    r = calibrate(biased, CalibConfig())
+    info = r.extras["range_offset"]
+    assert info["estimated"] and info["mode"] == "auto", info
+    assert info["reason"].startswith("estimated: the targets' geometry separates it")
+    assert abs(r.extras["range_offset_m"] - 0.1) < 0.01
+    reference = _errors(calibrate(forward_problem, CalibConfig(energy={"range_offset": "off"})), forward_problem)
+    slack = np.array([1e-3] * 3 + [1e-4] * 3)
+    err = _errors(r, forward_problem)
+    assert np.all(err <= 1.5 * reference + slack), (err, reference)
+    off = calibrate(biased, CalibConfig(energy={"range_offset": "off"}))
+    assert off.extras["range_offset_m"] is None and not off.extras["range_offset"]["estimated"]
+    assert _errors(off, forward_problem)[5] > 0.3
+
+
+def test_the_guard_refuses_the_offset_on_a_one_azimuth_geometry():
+    """Targets within +-30 deg of one azimuth: the offset and x are nearly one parameter, so the
+    default does not estimate it and says why in the result."""
+    problem = _half_turn(make_problem(3), 30.0)
+    r = calibrate(problem, CalibConfig())
+    info = r.extras["range_offset"]
+    assert not info["estimated"] and info["mode"] == "auto"
+    assert r.extras["range_offset_m"] is None
+    assert info["reason"].startswith("not estimated: the targets' geometry does not separate it from the translation")
+    assert info["worst_parameter"] == "x" and info["std_inflation"] > 1.5
+    assert abs(info["correlation_xyz"][0]) > 0.6
+
+
+def test_the_flag_forces_the_offset_and_the_paper_losses_keep_theirs_off():
+    """calib.estimate_range_offset estimates it whatever the geometry; rep (the paper's) does not
+    estimate one unless asked."""
+    problem = _half_turn(make_problem(3), 30.0)
+    r = calibrate(problem, CalibConfig(estimate_range_offset=True))
+    assert r.extras["range_offset"]["mode"] == "requested" and r.extras["range_offset_m"] is not None
+    rep = calibrate(problem, CalibConfig(loss="rep"))
+    assert rep.extras.get("range_offset_m") is None

@@ -69,12 +69,12 @@ def _evaluation_point(problem: CalibrationProblem, use_energy: bool, beam: str, 
     """The layout, data and parameter vector (P,) the bound is evaluated at: T's extrinsic, and for
     "energy" the fit's nuisance values (its beam, or the true one fitted by the spline)."""
     if use_energy:
-        if fit is None:
-            fit = en.fit_energy(problem, config)
+        if fit is None:  # the bound's model has no range offset: its nuisance values from a fit without one
+            fit = en.fit_energy(problem, config.model_copy(update={"energy": config.energy.model_copy(update={"range_offset": "off"})}))
         if fit.theta is None or fit.layout is None or fit.data is None:
             raise ProblemError(f"the energy model could not be fitted: {fit.reason}")
         layout, data = fit.layout, fit.data
-        theta_n = fit.theta.copy()
+        theta_n = fit.theta[: layout.size].copy()  # a fit's estimated range offset, if any, taken as known
         if layout.gaussian:
             raise ValueError("the bound is defined for the learnt spline beam (beam_shape: spline)")
         if beam == "known":
@@ -145,7 +145,9 @@ def cramer_rao_bound(
     """The bound for `model` ("rep" or "energy") at T_radar_lidar (default: the truth).
 
     For "energy", `fit` (an en.fit_energy result on this problem) supplies the nuisance values
-    (amplitudes, RCS, and the learnt beam); without one, a fit is made.
+    (amplitudes, RCS, and the learnt beam); without one, a fit is made (calib.energy.range_offset
+    off). The bound's model has no range offset: it is the bound for a radar whose offset is known
+    (a fit's estimated offset is taken as that), and calib.estimate_range_offset is refused.
 
     sigmas_include_lidar: the radar sigmas were estimated from a fit's residuals (EnergyFit.sigmas),
     which hold the lidar centres' noise too. With the centres as nuisance (sigma_lidar_m > 0) that
@@ -158,6 +160,9 @@ def cramer_rao_bound(
     if beam not in ("learnt", "known"):
         raise ValueError(f"unknown beam {beam!r} (learnt, known)")
     config = config or CalibConfig(loss="energy")
+    if config.estimate_range_offset:
+        raise ProblemError("the Cramer-Rao bound does not model a radar range offset (calib.estimate_range_offset "
+                           "is set): compute it without, i.e. for a radar whose offset is known")
     cfg = config.energy
     T = T_radar_lidar if T_radar_lidar is not None else problem.T_radar_lidar_true
     if T is None:

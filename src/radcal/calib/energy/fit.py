@@ -57,6 +57,8 @@ class EnergyFit:
     info: dict = field(default_factory=dict)
     range_offset_m: float | None = None  # estimated (calib.estimate_range_offset), else None
     beam_constraint: dict = field(default_factory=dict)  # constraints.beam_summary
+    # whether the range offset was estimated and why (radcal.calib.range_offset; result.json extras)
+    range_offset: dict = field(default_factory=dict)
     # the lack-of-fit guard's factor on each extrinsic std (radcal.calib.energy.guard; 1: none)
     inflation: np.ndarray = field(default_factory=lambda: np.ones(6))
 
@@ -284,6 +286,22 @@ def _apply_lack_of_fit(fit: EnergyFit, cfg: EnergyConfig) -> None:
                                "reason": lof.reason}
 
 
+def _range_offset_mode(problem: CalibrationProblem, config: CalibConfig, theta_rep: np.ndarray, w_rep: Weights
+                       ) -> dict:
+    """Whether the fit estimates the range offset, and why: forced by calib.estimate_range_offset,
+    off, or (auto) when the reprojection fit's geometry separates it from the translation."""
+    from radcal.calib.range_offset import offset_decision, offset_separability
+
+    cfg = config.energy
+    if config.estimate_range_offset:
+        return {"estimated": True, "mode": "requested", "reason": "estimated: calib.estimate_range_offset is set"}
+    if cfg.range_offset == "off":
+        return {"estimated": False, "mode": "off", "reason": "not estimated: calib.energy.range_offset is off"}
+    sep = offset_separability(problem, transform_of(theta_rep), w_rep.sigma_range_m, w_rep.sigma_azimuth_rad)
+    active, reason = offset_decision(sep, cfg.range_offset_max_std_inflation)
+    return {"estimated": active, "mode": "auto", "reason": reason, **sep.as_dict()}
+
+
 # why long: the staged fit in order, with its two exits (finish, fallback) as closures over the same state
 def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None) -> EnergyFit:
     """Staged fit of the `energy` configuration (docs/method.md); no printing, no exits."""
@@ -294,12 +312,17 @@ def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None) -
     plumbing = Plumbing(None, bool(config.estimate_range_offset), bool(config.beam_constraint))
     data = make_energy_data(problem, peaks, problem.T_radar_lidar_initial)
     theta_rep, w_rep, cov_rep = _fit_rep(problem, data, cfg, layout, plumbing)  # the joint fit's start
+    offset_info = _range_offset_mode(problem, config, theta_rep, w_rep)
+    if offset_info["estimated"] and not plumbing.offset:  # auto: refit reprojection with the offset
+        plumbing = Plumbing(None, True, plumbing.beam)
+        theta_rep, w_rep, cov_rep = _fit_rep(problem, data, cfg, layout, plumbing)
     T_rep = transform_of(theta_rep)
     sigmas = {"range_m": w_rep.sigma_range_m, "azimuth_deg": math.degrees(w_rep.sigma_azimuth_rad)}
 
     def finish(fit: EnergyFit, theta: np.ndarray, rows: np.ndarray | None, how: str, note: str | None = None
                ) -> EnergyFit:
         fit.range_offset_m = float(theta[-1]) if plumbing.offset else None
+        fit.range_offset = offset_info
         fit.beam_constraint = beam_summary(plumbing.binding(rows).model(layout, data, cfg), theta, plumbing.beam,
                                            how, note)
         return fit
