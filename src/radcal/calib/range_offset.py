@@ -19,7 +19,6 @@ import numpy as np
 
 from radcal.types import PARAMETER_NAMES, CalibrationProblem
 
-
 # x and y: reprojection fixes z only through the targets' small elevations (the energy fit fixes it
 # instead), so its std ratio says little about the trade the offset makes with the translation
 TESTED = np.array([3, 4])
@@ -69,13 +68,13 @@ def offset_separability(problem: CalibrationProblem, T_radar_lidar: np.ndarray, 
     ratio = np.where(np.isfinite(ratio), ratio, np.inf)
     worst = int(TESTED[np.argmax(ratio[TESTED])])
     std = np.sqrt(np.clip(np.diag(with_offset), 0.0, None))
-    corr = tuple(float(with_offset[6, 3 + i] / max(std[6] * std[3 + i], 1e-300)) for i in range(3))
+    cx, cy, cz = (float(with_offset[6, 3 + i] / max(std[6] * std[3 + i], 1e-300)) for i in range(3))
     p = problem.T_lidar_target[:, :3, 3] @ T_radar_lidar[:3, :3].T + T_radar_lidar[:3, 3]
     az = np.arctan2(p[:, 1], p[:, 0])
     # circular spread: 0 for one azimuth, 180 deg-ish for targets all around
     resultant = float(np.hypot(np.mean(np.cos(az)), np.mean(np.sin(az)))) if len(az) else 1.0
     spread = math.degrees(math.sqrt(max(-2.0 * math.log(max(resultant, 1e-12)), 0.0)))
-    return OffsetSeparability(float(ratio[worst]), PARAMETER_NAMES[worst], corr, spread, float(std[6]))
+    return OffsetSeparability(float(ratio[worst]), PARAMETER_NAMES[worst], (cx, cy, cz), spread, float(std[6]))
 
 
 def offset_decision(sep: OffsetSeparability, max_std_inflation: float) -> tuple[bool, str]:
