@@ -287,7 +287,12 @@ class EnergyConfig(StrictModel):
     guard: bool = True  # fall back to reprojection where the energy is uninformative
     reject_outliers_std: float = Field(6.0, ge=0)  # refit without observations whose range/azimuth residual exceeds this many robust std (0: off; radcal.calib.outliers)
     max_rejected_fraction: float = Field(0.3, gt=0, le=1)  # more than this over the threshold: reject none, warn
-    range_offset: Literal["auto", "off"] = Field("auto", description="auto: estimate the radar's range offset jointly when the targets' geometry separates it from the translation (radcal.calib.range_offset; result.json extras.range_offset says whether and why); off: only when calib.estimate_range_offset is set.")
+    range_offset: Literal["auto", "off"] = Field("off", description="auto: estimate the radar's range offset jointly when the targets' geometry separates it from the translation (radcal.calib.range_offset; result.json extras.range_offset says whether and why); off (the default, docs/method.md says why): only when calib.estimate_range_offset is set.")
+    @field_validator("range_offset", mode="before")
+    @classmethod
+    def _offset_off(cls, v: object) -> object:
+        return "off" if v is False else v  # YAML reads a bare `off` as false
+
     range_offset_max_std_inflation: float = Field(1.5, ge=1, description="auto: estimate the range offset only when doing so widens no extrinsic std (reprojection's curvature) by more than this factor.")
 
 

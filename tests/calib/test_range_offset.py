@@ -68,7 +68,16 @@ def test_the_estimate_does_not_depend_on_the_bias(loss):
     _check(problem, config, -0.3, _errors(calibrate(problem, config), problem))
 
 
-# --- the default's automatic range offset (calib.energy.range_offset: auto) -----------------------
+# --- the automatic range offset (calib.energy.range_offset: auto; off by default) ----------------
+
+AUTO = CalibConfig(energy={"range_offset": "auto"})
+
+
+def test_the_default_estimates_no_offset_unless_asked():
+    """Off by default (docs/method.md: on the development variants it moved nothing, and on one
+    weak geometry it turned a flagged fallback into an unflagged 2.9 deg pitch error)."""
+    assert CalibConfig().energy.range_offset == "off" and not CalibConfig().estimate_range_offset
+    assert CalibConfig(energy={"range_offset": False}).energy.range_offset == "off"  # YAML's bare `off`
 
 
 def _half_turn(problem, half_width_deg: float):
@@ -83,12 +92,12 @@ def forward_problem():
     return _half_turn(make_problem(3), 90.0)
 
 
-def test_the_default_estimates_the_offset_where_the_geometry_separates_it(forward_problem):
-    """Bias +0.1 m: the default (no flag) recovers it within 1 cm and the extrinsic within 1.5x the
+def test_auto_estimates_the_offset_where_the_geometry_separates_it(forward_problem):
+    """Bias +0.1 m: auto (no flag) recovers it within 1 cm and the extrinsic within 1.5x the
     unbiased fit's errors (+0.001 deg / 0.1 mm); with the automatic offset off (the old default) z
     ends up more than 30 cm off (measured 92 cm; pitch 3.7 deg)."""
     biased = shifted(forward_problem, 0.1)
-    r = calibrate(biased, CalibConfig())
+    r = calibrate(biased, AUTO)
     info = r.extras["range_offset"]
     assert info["estimated"] and info["mode"] == "auto", info
     assert info["reason"].startswith("estimated: the targets' geometry separates it")
@@ -104,15 +113,14 @@ def test_the_default_estimates_the_offset_where_the_geometry_separates_it(forwar
 
 def test_the_guard_refuses_the_offset_on_a_one_azimuth_geometry():
     """Targets within +-30 deg of one azimuth: the offset and x are nearly one parameter, so the
-    default does not estimate it and says why in the result."""
+    automatic mode does not estimate it and says why in the result."""
     problem = _half_turn(make_problem(3), 30.0)
-    r = calibrate(problem, CalibConfig())
+    r = calibrate(problem, AUTO)
     info = r.extras["range_offset"]
     assert not info["estimated"] and info["mode"] == "auto"
     assert r.extras["range_offset_m"] is None
-    assert info["reason"].startswith("not estimated: the targets' geometry does not separate it from the translation")
-    assert info["worst_parameter"] == "x" and info["std_inflation"] > 1.5
-    assert abs(info["correlation_xyz"][0]) > 0.6
+    assert info["reason"].startswith("not estimated: the targets span too little azimuth to separate it")
+    assert info["azimuth_spread_deg"] < 30.0
 
 
 def test_the_flag_forces_the_offset_and_the_paper_losses_keep_theirs_off():

@@ -7,7 +7,8 @@ targets that span little azimuth do not (b and the translation along the targets
 are then nearly one parameter, and estimating b costs x, y most of what the data held). The test is
 the measurement model's own: the Gauss-Newton covariance of reprojection (range and azimuth
 residuals at the fit's noise levels) with and without b, at the current estimate; b is estimated
-when neither x's nor y's std grows by more than `max_std_inflation` (z: see TESTED).
+when no translation std grows by more than `max_std_inflation`, the targets' azimuths spread
+by at least MIN_AZIMUTH_SPREAD_DEG and there are at least MIN_OBSERVATIONS observations.
 """
 
 from __future__ import annotations
@@ -19,9 +20,14 @@ import numpy as np
 
 from radcal.types import PARAMETER_NAMES, CalibrationProblem
 
-# x and y: reprojection fixes z only through the targets' small elevations (the energy fit fixes it
-# instead), so its std ratio says little about the trade the offset makes with the translation
-TESTED = np.array([3, 4])
+TESTED = np.array([3, 4, 5])  # x, y, z: the offset trades with the translation (z: targets at one height)
+# fewer observations than this: too few residual degrees of freedom for one more parameter (as
+# radcal.calib.energy.result.MIN_OBSERVATIONS, under which nothing is called constrained)
+MIN_OBSERVATIONS = 10
+# targets' circular azimuth spread (deg) under which the offset is not estimated whatever the std
+# ratio: at the fit's own noise levels a narrow fan can look separable (measured: a +-30 deg fan,
+# spread 16-17 deg, gave 1.1-1.45x at the fit against 2.4-2.7x at the truth); +-90 deg is 54 deg
+MIN_AZIMUTH_SPREAD_DEG = 30.0
 
 
 @dataclass(frozen=True)
@@ -77,8 +83,15 @@ def offset_separability(problem: CalibrationProblem, T_radar_lidar: np.ndarray, 
     return OffsetSeparability(float(ratio[worst]), PARAMETER_NAMES[worst], (cx, cy, cz), spread, float(std[6]))
 
 
-def offset_decision(sep: OffsetSeparability, max_std_inflation: float) -> tuple[bool, str]:
+def offset_decision(sep: OffsetSeparability, max_std_inflation: float, num_observations: int) -> tuple[bool, str]:
     """(estimate it, why) for the `auto` mode."""
+    if num_observations < MIN_OBSERVATIONS:
+        return False, (f"not estimated: only {num_observations} observations (need {MIN_OBSERVATIONS}); set "
+                       "calib.estimate_range_offset to force it")
+    if sep.azimuth_spread_deg < MIN_AZIMUTH_SPREAD_DEG:
+        return False, (f"not estimated: the targets span too little azimuth to separate it from the translation "
+                       f"(circular spread {sep.azimuth_spread_deg:.0f} deg, need {MIN_AZIMUTH_SPREAD_DEG:g}); set "
+                       "calib.estimate_range_offset to force it")
     if sep.std_inflation <= max_std_inflation:
         return True, (f"estimated: the targets' geometry separates it from the translation (estimating it widens "
                       f"{sep.worst_parameter} by {sep.std_inflation:.2f}x at most, limit {max_std_inflation:g}x)")

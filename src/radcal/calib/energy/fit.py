@@ -286,20 +286,22 @@ def _apply_lack_of_fit(fit: EnergyFit, cfg: EnergyConfig) -> None:
                                "reason": lof.reason}
 
 
-def _range_offset_mode(problem: CalibrationProblem, config: CalibConfig, theta_rep: np.ndarray, w_rep: Weights
-                       ) -> dict:
-    """Whether the fit estimates the range offset, and why: forced by calib.estimate_range_offset,
-    off, or (auto) when the reprojection fit's geometry separates it from the translation."""
+def _range_offset_mode(problem: CalibrationProblem, config: CalibConfig, data: EnergyData, layout: EnergyLayout,
+                       plumbing: Plumbing) -> tuple[dict, tuple[np.ndarray, Weights, np.ndarray] | None]:
+    """Whether the fit estimates the range offset and why, and (auto, estimated) the reprojection
+    fit with it. auto tests the separability at that fit, not at one without the offset: an
+    offset left out is absorbed by z and pitch, and the targets' elevations there are wrong."""
     from radcal.calib.range_offset import offset_decision, offset_separability
 
     cfg = config.energy
     if config.estimate_range_offset:
-        return {"estimated": True, "mode": "requested", "reason": "estimated: calib.estimate_range_offset is set"}
+        return {"estimated": True, "mode": "requested", "reason": "estimated: calib.estimate_range_offset is set"}, None
     if cfg.range_offset == "off":
-        return {"estimated": False, "mode": "off", "reason": "not estimated: calib.energy.range_offset is off"}
-    sep = offset_separability(problem, transform_of(theta_rep), w_rep.sigma_range_m, w_rep.sigma_azimuth_rad)
-    active, reason = offset_decision(sep, cfg.range_offset_max_std_inflation)
-    return {"estimated": active, "mode": "auto", "reason": reason, **sep.as_dict()}
+        return {"estimated": False, "mode": "off", "reason": "not estimated: calib.energy.range_offset is off"}, None
+    fit = _fit_rep(problem, data, cfg, layout, Plumbing(None, True, plumbing.beam))
+    sep = offset_separability(problem, transform_of(fit[0]), fit[1].sigma_range_m, fit[1].sigma_azimuth_rad)
+    active, reason = offset_decision(sep, cfg.range_offset_max_std_inflation, problem.num_observations)
+    return {"estimated": active, "mode": "auto", "reason": reason, **sep.as_dict()}, (fit if active else None)
 
 
 # why long: the staged fit in order, with its two exits (finish, fallback) as closures over the same state
@@ -312,10 +314,10 @@ def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None) -
     plumbing = Plumbing(None, bool(config.estimate_range_offset), bool(config.beam_constraint))
     data = make_energy_data(problem, peaks, problem.T_radar_lidar_initial)
     theta_rep, w_rep, cov_rep = _fit_rep(problem, data, cfg, layout, plumbing)  # the joint fit's start
-    offset_info = _range_offset_mode(problem, config, theta_rep, w_rep)
-    if offset_info["estimated"] and not plumbing.offset:  # auto: refit reprojection with the offset
+    offset_info, with_offset = _range_offset_mode(problem, config, data, layout, plumbing)
+    if with_offset is not None:  # auto, and the geometry separates it: the fit with the offset
         plumbing = Plumbing(None, True, plumbing.beam)
-        theta_rep, w_rep, cov_rep = _fit_rep(problem, data, cfg, layout, plumbing)
+        theta_rep, w_rep, cov_rep = with_offset
     T_rep = transform_of(theta_rep)
     sigmas = {"range_m": w_rep.sigma_range_m, "azimuth_deg": math.degrees(w_rep.sigma_azimuth_rad)}
 
