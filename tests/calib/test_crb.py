@@ -80,3 +80,11 @@ def test_bad_requests_are_refused():
 
     with pytest.raises(ProblemError, match="no ground truth"):
         cramer_rao_bound(dataclasses.replace(p, T_radar_lidar_true=None), "rep", **KW)
+
+
+def test_a_fit_with_the_range_offset_is_refused_with_the_reason():
+    """The bound's model has no range offset: asked for one, it says so rather than bound another model."""
+    problem = make_energy_problem(0)
+    with pytest.raises(ProblemError, match=r"^the Cramer-Rao bound does not model a radar range offset \(calib.estimate_range_offset is set\)"):
+        cramer_rao_bound(problem, "energy", sigma_range_m=0.02, sigma_azimuth_rad=0.002,
+                         config=CalibConfig(estimate_range_offset=True))
