@@ -52,6 +52,7 @@ def stand_ins(monkeypatch):
     monkeypatch.setattr(radcal.calib, "calibrate_all", calibrate_all)
     monkeypatch.setattr(radcal.calib, "calibrate", calibrate)
     monkeypatch.setattr(radcal.calib.optimize, "calibrate", calibrate)  # the jackknife's refits
+    monkeypatch.setitem(radcal.calib.solvers.REFITS, "energy", lambda prob, config: calibrate(prob, config).T_radar_lidar)
     monkeypatch.setattr(radcal.calib, "monte_carlo", monte_carlo)
     monkeypatch.setattr(radcal.demo, "DEMO_AUTO_PATH", "problem")
     return calls

@@ -25,7 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from radcal.calib.optimize import calibrate, optimise_batch
-from radcal.calib.solvers import SOLVERS, Progress
+from radcal.calib.solvers import REFITS, SOLVERS, Progress
 from radcal.calib.uncertainty import monte_carlo_uncertainty
 from radcal.config import CalibConfig, MonteCarloConfig
 from radcal.errors import ProblemError
@@ -83,8 +83,8 @@ def monte_carlo(
 
     progress(runs_done, runs) is called after each chunk."""
     mc = mc or MonteCarloConfig()
-    if config.loss in SOLVERS:  # their own solvers are not batched: the runs one by one
-        return monte_carlo_sequential(problem, config, mc, jobs=_jobs(mc.runs))
+    if config.loss in SOLVERS:  # their own solvers are not batched: the runs one by one, by its refit if any
+        return monte_carlo_sequential(problem, config, mc, jobs=_jobs(mc.runs), refit=config.loss in REFITS)
     t0 = time.perf_counter()
     rows = monte_carlo_subsets(problem.num_observations, mc)
     seeds = _seeds(config, mc.runs)
@@ -120,21 +120,29 @@ def _one_thread() -> None:
     threadpool_limits(limits=1)  # one BLAS thread per worker: the workers fill the cores
 
 
-def _calibrate_one(args: tuple[CalibrationProblem, CalibConfig]) -> CalibrationResult:
-    return calibrate(*args)
+def _calibrate_one(args: tuple[CalibrationProblem, CalibConfig, bool]) -> tuple[np.ndarray, bool]:
+    """One run's (T_radar_lidar, converged): by calibrate(), or by the solver's refit (converged,
+    as its calibrate reports it)."""
+    problem, config, refit = args
+    if refit:
+        return REFITS[config.loss](problem, config), True
+    result = calibrate(problem, config)
+    return result.T_radar_lidar, result.converged
 
 
 def monte_carlo_sequential(
-    problem: CalibrationProblem, config: CalibConfig, mc: MonteCarloConfig | None = None, jobs: int = 1
+    problem: CalibrationProblem, config: CalibConfig, mc: MonteCarloConfig | None = None, jobs: int = 1,
+    refit: bool = False,
 ) -> MonteCarloResult:
     """The reference: the same runs through calibrate() on problem.subset(), one after another, or
     over `jobs` worker processes (what monte_carlo() does for the configurations with a solver of
-    their own: the same figures, as each run is deterministic)."""
+    their own: the same figures, as each run is deterministic). refit: through the solver's refit
+    (solvers.REFITS: the estimate without the full result's reports) instead of calibrate()."""
     mc = mc or MonteCarloConfig()
     t0 = time.perf_counter()
     rows = monte_carlo_subsets(problem.num_observations, mc)
     seeds = _seeds(config, mc.runs)
-    args = [(problem.subset(r), config.model_copy(update={"seed": int(s)})) for r, s in zip(rows, seeds)]
+    args = [(problem.subset(r), config.model_copy(update={"seed": int(s)}), refit) for r, s in zip(rows, seeds)]
     if jobs > 1:  # the runs are independent and deterministic: the same figures, over the cores
         from concurrent.futures import ProcessPoolExecutor
         from multiprocessing import get_context
@@ -143,8 +151,8 @@ def monte_carlo_sequential(
             results = list(pool.map(_calibrate_one, args, chunksize=max(1, len(args) // (4 * jobs))))
     else:
         results = [_calibrate_one(a) for a in args]
-    T = np.stack([r.T_radar_lidar for r in results])
-    return _runs_result(config, T, rows, seeds, np.array([r.converged for r in results]), t0)
+    T = np.stack([T for T, _ in results])
+    return _runs_result(config, T, rows, seeds, np.array([c for _, c in results]), t0)
 
 
 def attach_monte_carlo(result: CalibrationResult, mcr: MonteCarloResult, mc: MonteCarloConfig, *,

@@ -84,12 +84,16 @@ def _wrap(d: np.ndarray) -> np.ndarray:
 
 def replicate_estimates(problem: CalibrationProblem, config: CalibConfig, folds: np.ndarray) -> np.ndarray:
     """(G, 6) parameters of the fit without each fold, by the same calibrate() the full fit used
-    (the batched optimiser for the paper's losses: the replicates in one batch)."""
+    (the batched optimiser for the paper's losses: the replicates in one batch), or the solver's
+    refit where it has one (solvers.REFITS: the same estimate without the full result's reports)."""
     from radcal.calib import optimize  # optimize.calibrate at call time: the one the full fit went through
-    from radcal.calib.solvers import SOLVERS
+    from radcal.calib.solvers import REFITS, SOLVERS
 
     G = int(folds.max()) + 1
     keep = np.stack([folds != g for g in range(G)])
+    if config.loss in REFITS:
+        refit = REFITS[config.loss]
+        return np.stack([_parameters(refit(problem.subset(np.flatnonzero(k)), config)) for k in keep])
     if config.loss in SOLVERS:
         return np.stack([optimize.calibrate(problem.subset(np.flatnonzero(k)), config).parameters for k in keep])
     fit = optimize.optimise_batch(problem, config, keep, [config.seed] * G)

@@ -8,7 +8,10 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+import numpy as np
+
 from radcal.calib.energy import calibrate_energy
+from radcal.calib.energy.refit import refit_energy
 from radcal.config import CalibConfig
 from radcal.types import CalibrationProblem, CalibrationResult
 
@@ -18,3 +21,9 @@ Progress = Callable[[int, int], None]
 Solver = Callable[[CalibrationProblem, CalibConfig, "Progress | None"], CalibrationResult]
 
 SOLVERS: dict[str, Solver] = {"energy": calibrate_energy}
+
+Refit = Callable[[CalibrationProblem, CalibConfig], np.ndarray]
+"""refit(subset, config) -> (4, 4) T_radar_lidar: the solver's estimate on a subset without the
+full result's reports (the jackknife's replicates, the Monte Carlo's runs)."""
+
+REFITS: dict[str, Refit] = {"energy": refit_energy}

@@ -26,6 +26,7 @@ from radcal.calib.energy.model import (
 )
 from radcal.calib.energy.peaks import extract_peaks
 from radcal.calib.energy.solver import (
+    SOLVE_TOL,
     Robust,
     covariance6,
     mad,
@@ -79,6 +80,7 @@ class Plumbing:
     rows: np.ndarray | None
     offset: bool
     beam: bool = False
+    tol: float = SOLVE_TOL  # the solver's tolerances (a refit's are looser: radcal.calib.energy.refit)
 
     def size(self, layout: EnergyLayout) -> int:
         return layout.size + int(self.offset)
@@ -87,14 +89,15 @@ class Plumbing:
         return ConstrainedModel(layout, data, cfg, self.rows, self.offset)
 
     def binding(self, rows: np.ndarray | None) -> Plumbing:
-        return Plumbing(rows if self.beam else None, self.offset, self.beam)
+        return Plumbing(rows if self.beam else None, self.offset, self.beam, self.tol)
 
 
 def _solve(theta: np.ndarray, layout: EnergyLayout, data: EnergyData, cfg: EnergyConfig, w: Weights,
            free: np.ndarray, plumbing: Plumbing, **kw) -> tuple[np.ndarray, dict]:
     """solve() on the constrained model, the beam hinge tightened until the solution keeps to it."""
     model = plumbing.model(layout, data, cfg)
-    theta, out = solve_within_beam(lambda th, m: solve(th, layout, data, cfg, w, free, model=m, **kw), theta, model)
+    theta, out = solve_within_beam(lambda th, m: solve(th, layout, data, cfg, w, free, model=m, tol=plumbing.tol, **kw),
+                                   theta, model)
     out["model"] = model
     return theta, out
 
@@ -285,13 +288,14 @@ def _apply_lack_of_fit(fit: EnergyFit, cfg: EnergyConfig) -> None:
 
 
 # why long: the staged fit in order, with its two exits (finish, fallback) as closures over the same state
-def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None) -> EnergyFit:
-    """Staged fit of the `energy` configuration (docs/method.md); no printing, no exits."""
+def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None, tol: float = SOLVE_TOL) -> EnergyFit:
+    """Staged fit of the `energy` configuration (docs/method.md); no printing, no exits.
+    tol: every solve's tolerances (a refit's: radcal.calib.energy.refit)."""
     config = config or CalibConfig()
     cfg = config.energy
     peaks = extract_peaks(problem, cfg)
     layout = _layout(peaks.num_groups, cfg)
-    plumbing = Plumbing(None, bool(config.estimate_range_offset), bool(config.beam_constraint))
+    plumbing = Plumbing(None, bool(config.estimate_range_offset), bool(config.beam_constraint), tol)
     data = make_energy_data(problem, peaks, problem.T_radar_lidar_initial)
     theta_rep, w_rep, cov_rep = _fit_rep(problem, data, cfg, layout, plumbing)  # the joint fit's start
     T_rep = transform_of(theta_rep)

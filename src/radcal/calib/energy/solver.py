@@ -35,9 +35,14 @@ Robust = dict[str, tuple[str, float]]
 """Residual part -> (loss kind: "cauchy", "huber" or "linear", scale in that part's std)."""
 
 
+# scipy's xtol, ftol and gtol of every solve of the fit; a refit of a subset (jackknife, Monte
+# Carlo) stops at a looser one (radcal.calib.energy.refit says why and what it moves)
+SOLVE_TOL = 1e-10
+
+
 def solve(theta0: np.ndarray, layout: EnergyLayout, data: EnergyData, cfg: EnergyConfig, w: Weights,
            free: np.ndarray | None = None, robust: Robust | None = None, max_nfev: int = 200,
-           model: EnergyModel | None = None) -> tuple[np.ndarray, dict]:
+           model: EnergyModel | None = None, tol: float = SOLVE_TOL) -> tuple[np.ndarray, dict]:
     """Robust least squares over the free parameters; returns theta and the residual parts."""
     from scipy.optimize import least_squares
 
@@ -83,7 +88,7 @@ def solve(theta0: np.ndarray, layout: EnergyLayout, data: EnergyData, cfg: Energ
     x_scale = np.ones(len(theta0))
     x_scale[:3], x_scale[3:6] = 1e-3, 1e-2
     sol = least_squares(f_np, theta0[free], jac=j_np, loss=loss, method="trf", x_scale=x_scale[free], max_nfev=max_nfev,
-                        xtol=1e-10, ftol=1e-10, gtol=1e-10)
+                        xtol=tol, ftol=tol, gtol=tol)
     theta = theta0.copy()
     theta[free] = sol.x
     r, J = model(theta, w)
