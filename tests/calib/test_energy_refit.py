@@ -1,5 +1,5 @@
 """The energy refit of a subset (the jackknife's replicates, the Monte Carlo's runs) gives
-calibrate's estimate, with fewer solver evaluations (radcal.calib.energy.refit)."""
+calibrate's estimate, from the same solves (radcal.calib.energy.refit)."""
 
 from __future__ import annotations
 
@@ -14,10 +14,10 @@ from radcal.calib.robust_covariance import jackknife_folds, replicate_estimates
 from radcal.config import CalibConfig
 from radcal.geometry import transform_to_xyz_rpy
 
-# what stopping the solves at REFIT_TOL may move an estimate (refit.py; measured: 1e-4 deg here, at
-# most 3e-4 deg and 1e-4 m on the paper problems' replicates, whose deviations are 0.01-0.8 deg and
-# 1-50 mm). Stopping them at 100 evaluations as well moved a replicate here by 0.26 deg: this fails
-ANGLE_TOL_DEG, TRANSLATION_TOL_M = 2e-3, 5e-4
+# the refit is calibrate's fit to the same tolerances: equal up to rounding. Looser stopping rules
+# were measured to move replicates (refit.py): a 100-evaluation cap moved one here by 0.26 deg,
+# a 1e-8 tolerance by 1e-4 deg (and a `half_stops` replicate across the guard); this fails on both
+ANGLE_TOL_DEG, TRANSLATION_TOL_M = 1e-7, 1e-9
 
 
 def _params(T: np.ndarray) -> np.ndarray:
@@ -48,16 +48,16 @@ def _counting_solves(monkeypatch) -> list[int]:
     return nfev
 
 
-def test_a_refit_gives_calibrates_estimate_with_fewer_evaluations(problem, monkeypatch):
-    sub = problem.subset(np.flatnonzero(jackknife_folds(problem, 8, 0) != 0))
+def test_a_refit_gives_calibrates_estimate_from_the_same_solves(problem, monkeypatch):
+    sub = problem.subset(np.flatnonzero(jackknife_folds(problem, 8, 0) != 1))
     config = CalibConfig(loss="energy")
     nfev = _counting_solves(monkeypatch)
     cold = calibrate(sub, config)
-    cold_nfev, nfev[:] = sum(nfev), []
+    cold_nfev, nfev[:] = list(nfev), []
     fast = refit_energy(sub, config)
     assert cold.extras["energy"]["used_energy"]  # the energy fit itself, not a fallback, is compared
     _assert_close(_params(fast), cold.parameters)
-    assert sum(nfev) < cold_nfev, (sum(nfev), cold_nfev)  # the refit's stopping rule is in force
+    assert nfev == cold_nfev  # solve for solve: no stopping rule of its own
 
 
 @pytest.mark.slow
@@ -69,4 +69,4 @@ def test_the_jackknife_through_the_refit_equals_it_through_calibrate(problem, mo
     cold = replicate_estimates(problem, config, folds)
     assert fast.shape == cold.shape == (8, 6)
     _assert_close(fast, cold)
-    assert np.abs(cold - cold.mean(0))[:, :3].max() > 10 * ANGLE_TOL_DEG  # the replicates do move: a real check
+    assert np.abs(cold - cold.mean(0))[:, :3].max() > 0.01  # the replicates do move (deg): a real check

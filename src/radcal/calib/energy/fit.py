@@ -80,7 +80,7 @@ class Plumbing:
     rows: np.ndarray | None
     offset: bool
     beam: bool = False
-    tol: float = SOLVE_TOL  # the solver's tolerances (a refit's are looser: radcal.calib.energy.refit)
+    tol: float = SOLVE_TOL  # the solver's tolerances (radcal.calib.energy.refit measured looser ones)
 
     def size(self, layout: EnergyLayout) -> int:
         return layout.size + int(self.offset)
@@ -290,7 +290,7 @@ def _apply_lack_of_fit(fit: EnergyFit, cfg: EnergyConfig) -> None:
 # why long: the staged fit in order, with its two exits (finish, fallback) as closures over the same state
 def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None, tol: float = SOLVE_TOL) -> EnergyFit:
     """Staged fit of the `energy` configuration (docs/method.md); no printing, no exits.
-    tol: every solve's tolerances (a refit's: radcal.calib.energy.refit)."""
+    tol: every solve's tolerances (radcal.calib.energy.refit measured looser ones)."""
     config = config or CalibConfig()
     cfg = config.energy
     peaks = extract_peaks(problem, cfg)

@@ -35,8 +35,8 @@ Robust = dict[str, tuple[str, float]]
 """Residual part -> (loss kind: "cauchy", "huber" or "linear", scale in that part's std)."""
 
 
-# scipy's xtol, ftol and gtol of every solve of the fit; a refit of a subset (jackknife, Monte
-# Carlo) stops at a looser one (radcal.calib.energy.refit says why and what it moves)
+# scipy's xtol, ftol and gtol of every solve of the fit (a looser one for the refits was measured
+# to move a replicate across the guard: radcal.calib.energy.refit)
 SOLVE_TOL = 1e-10
 
 
