@@ -65,3 +65,11 @@ def pattern_gain(spec: PatternSpec, angle_rad: FloatArray) -> FloatArray:
 def two_way_gain_db(spec: PatternSpec, angle_rad: FloatArray) -> FloatArray:
     """The two-way (transmit and receive) gain in dB of a one-way pattern."""
     return 20.0 * np.log10(pattern_gain(spec, angle_rad))
+
+
+def flat_top_limit_rad(beamwidth_rad: float, row_step_rad: float) -> float:
+    """The widest azimuth span that the cells within half a dB of an unclipped return's peak can
+    cover: the main lobe's one-way -0.5 dB width (a Gaussian lobe's bw sqrt(0.5 / 3); the two-way
+    one is narrower) plus one row of sampling. A wider flat top is the receiver's compression: the
+    main lobe and its sidelobes pressed to one level (real Navtech scans top out near 68 dB)."""
+    return float(beamwidth_rad * np.sqrt(0.5 / 3.0) + row_step_rad)

@@ -71,3 +71,27 @@ def test_energy_result_is_the_same_at_3_4_and_6_decimals(problem, tmp_path):
     for decimals in (3, 4):
         np.testing.assert_allclose(results[decimals][0], results[6][0], atol=0.01)  # deg
         np.testing.assert_allclose(results[decimals][1], results[6][1], atol=1e-3)  # m
+
+
+def test_a_compressed_peak_is_not_read_as_a_power(problem):
+    """A peak whose row reads one value over a whole return's width (a compressing receiver's flat
+    top) is not a power measurement: left out like a clipped one, the other peaks as they were."""
+    from radcal.calib.energy.peaks import problem_grid
+
+    cfg = EnergyConfig()
+    before = extract_peaks(problem, cfg)
+    k = int(np.flatnonzero(before.valid)[0])
+    idx = np.flatnonzero(problem.sample_obs_index == k)
+    grid = problem_grid(problem)
+    xyz = problem.sample_xyz_radar[idx]
+    rows, bins = grid.rows(np.arctan2(xyz[:, 1], xyz[:, 0])), grid.bins(np.linalg.norm(xyz[:, :2], axis=1))
+    j = int(np.argmax(problem.sample_energy[idx]))
+    top = (rows == rows[j]) & (np.abs(bins - bins[j]) <= 4)  # 9 bins of the peak's row at its value
+    assert top.sum() == 9
+    energy = problem.sample_energy.copy()
+    energy[idx[top]] = energy[idx[j]]
+    after = extract_peaks(dataclasses.replace(problem, sample_energy=energy), cfg)
+    assert not after.valid[k]
+    others = np.arange(len(before.valid)) != k
+    np.testing.assert_array_equal(after.valid[others], before.valid[others])
+    np.testing.assert_array_equal(after.peak_db[others & after.valid], before.peak_db[others & after.valid])

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from radcal.config import RadarDetectConfig
-from radcal.frontend.radar_detect import RadarReturn, Rejection, detect_in_scans, detect_return, predict_polar
+from radcal.frontend.radar_detect import RadarReturn, Rejection, detect_in_scans, detect_return, predict_polar, window_rows
 from radcal.frontend.sampling import cells_near
 from radcal.geometry import transform_from_xyz_rpy
 from radcal.types import RadarScan
@@ -91,3 +91,43 @@ def test_scans_that_disagree_are_rejected_with_a_reason_not_a_crash(rng):
     found, agree, rejected = detect_in_scans(scans, 12.25, -1.0, RadarDetectConfig())
     assert found is None and agree == []
     assert rejected[-1].reason == "ambiguous" and "2 detections disagree" in rejected[-1].detail
+
+
+def _compressed_scan(rc: float, ac: float, rng: np.random.Generator, peak_db: float = 85.0, top_db: float = 68.0) -> RadarScan:
+    """A near reflector through a compressing receiver (radcal.sim.radar_artefacts.saturate's law,
+    P_sat (1 - exp(-P / P_sat))): a sinc^4 azimuth lobe with its sidelobes and a range lobe, pressed to `top_db`."""
+    A, num_bins = 400, 800
+    enc = np.arange(A) * 14
+    az = np.angle(np.exp(-1j * 2 * np.pi * enc / 5600))
+    r = (np.arange(num_bins) + 0.5) * RES
+    daz = np.angle(np.exp(1j * (az - ac)))
+    lobe_az = np.sinc(daz / np.radians(1.8 / 0.886)) ** 4 + 10 ** (-6.0)  # two-way sinc of a 1.8 deg beam, -60 dB floor
+    lobe_r = np.exp(-0.5 * ((r - rc) / 0.08) ** 2)
+    p = 10 ** (4.0 / 10) * rng.exponential(1.0, (A, num_bins)) + 10 ** (peak_db / 10) * lobe_az[:, None] * lobe_r[None, :]
+    p_sat = 10 ** (top_db / 10)
+    value = np.clip(np.rint(20 * np.log10(np.maximum(p_sat * -np.expm1(-p / p_sat), 1))), 0, 255)
+    return RadarScan(timestamps_us=np.arange(A, dtype=np.int64) * 625, encoder=enc.astype(np.int64), valid=np.ones(A, bool),
+                     azimuth_rad=az, power=value.astype(np.float32), range_resolution_m=RES)  # fmt: skip
+
+
+def test_a_compressed_near_return_is_found_at_its_flat_tops_centre(rng):
+    """Near the sensor the receiver presses a reflector's main lobe and sidelobes to one level over
+    several rows; the return is the flat top's centre, not its first cell, and no second return."""
+    errs_a = []
+    for _ in range(10):
+        rc, ac = rng.uniform(4, 8), rng.uniform(-np.pi, np.pi)
+        scan = _compressed_scan(rc, ac, rng)
+        rows = window_rows(scan, ac, np.radians(4.0))
+        assert (scan.power[rows] == scan.power.max()).sum() >= 8  # a flat top as wide as a whole return
+        ret = detect_return(scan, rc + 0.2, ac + np.radians(1.0), RadarDetectConfig())
+        assert isinstance(ret, RadarReturn), ret
+        assert abs(ret.range_m - rc) < 0.03
+        errs_a.append(np.degrees(np.angle(np.exp(1j * (ret.azimuth_rad - ac)))))
+    assert np.median(np.abs(errs_a)) < 0.15 and np.max(np.abs(errs_a)) < 0.3  # a third of a 0.9 deg row at worst
+
+
+def test_an_unclipped_return_is_not_taken_for_a_compressed_one(rng):
+    """Two separate returns at one range stay ambiguous: only a top wider than the beam's own is compression."""
+    scan = _scan([(10.0, 0.3, 60.0), (10.0, 0.3 + np.radians(3.6), 59.0)], rng)
+    ret = detect_return(scan, 10.0, 0.3 + np.radians(1.8), RadarDetectConfig())
+    assert isinstance(ret, Rejection) and ret.reason == "ambiguous"

@@ -24,6 +24,8 @@ from radcal.geometry import cartesian_to_polar, transform_points, wrap_angle
 from radcal.types import RadarScan
 
 FloatArray = NDArray[np.float64]
+DEFAULT_AZIMUTH_BEAMWIDTH_RAD = float(np.radians(1.8))  # Navtech's, what dataset.yaml defaults to
+FLAT_TOP_DB = 0.5  # one Navtech step: the cells of a compressed top read the same value
 
 
 @dataclass(frozen=True)
@@ -118,7 +120,8 @@ def window_rows(scan: RadarScan, azimuth_rad: float, half_width_rad: float) -> N
 
 
 def detect_return(
-    scan: RadarScan, range_m: float, azimuth_rad: float, config: RadarDetectConfig
+    scan: RadarScan, range_m: float, azimuth_rad: float, config: RadarDetectConfig,
+    azimuth_beamwidth_rad: float = DEFAULT_AZIMUTH_BEAMWIDTH_RAD,
 ) -> RadarReturn | Rejection:
     """The target's return nearest (range_m, azimuth_rad), or why there is none (module docstring)."""
     rows = window_rows(scan, azimuth_rad, np.radians(config.search_window_deg))
@@ -141,10 +144,15 @@ def detect_return(
     if not above.any():
         return Rejection("weak", f"no cell above the {config.method} threshold within the window (peak {win.max():.1f} dB)")
     masked = np.where(above, win, -np.inf)
-    i, j = np.unravel_index(int(np.argmax(masked)), masked.shape)
+    i0, j0 = np.unravel_index(int(np.argmax(masked)), masked.shape)
+    i, j = int(i0), int(j0)
     peak_db = float(win[i, j])
     if scan.power[rows[i], lo + j] >= config.saturation_value:
         return Rejection("saturated", f"peak value {float(scan.power[rows[i], lo + j]):.0f} at the saturation level")
+    top = _compressed_top(scan, rows, win, i, j, azimuth_beamwidth_rad, config.ambiguity_guard_bins)
+    if top is not None:  # compressed: the flat top's centre, not its first cell; its spread lobe is its own
+        i, j = top
+        masked = np.where(_own_lobe(win, i, j, config.ambiguity_db), -np.inf, masked)
     if j == 0 or j == win.shape[1] - 1 or i == 0 or i == win.shape[0] - 1:
         return Rejection("edge", "strongest return on the search window's edge")
     second = _second_peak_db(masked, i, j, config)
@@ -157,7 +165,9 @@ def detect_return(
         dr = _centroid_offset(block_db[bi, :], bj, config.centroid_drop_db)
     else:
         dr = _parabola_offset(block_db[bi, bj - 1], block_db[bi, bj], block_db[bi, bj + 1])
-    if config.azimuth_refine == "centroid":
+    if top is not None:  # a flat top has no parabola: the centroid of its rows, as symmetric as the beam
+        da = _centroid_offset(block_db[:, bj], bi, config.centroid_drop_db)
+    elif config.azimuth_refine == "centroid":
         da = _centroid_offset(block_db[:, bj], bi, config.centroid_drop_db, max_cells=1)
     else:
         da = _parabola_offset(block_db[bi - 1, bj], block_db[bi, bj], block_db[bi + 1, bj])
@@ -169,6 +179,36 @@ def detect_return(
     if config.method != "cfar":
         noise_db = float(np.median(block_db))
     return RadarReturn(centre_r, centre_az, float(scan.power[rows[i], lo + j]), peak_db - noise_db, int(rows[i]), int(lo + j))
+
+
+def _compressed_top(scan: RadarScan, rows: NDArray[np.int64], win: FloatArray, i: int | np.integer, j: int | np.integer,
+                    azimuth_beamwidth_rad: float, return_bins: int) -> tuple[int, int] | None:  # fmt: skip
+    """(row, bin) of the centre of a compressed return's flat top (the cells within FLAT_TOP_DB of
+    the peak joined to it), or None when the top is no wider in azimuth than an unclipped beam's
+    (antenna.flat_top_limit_rad) and narrower in range than a whole return (`return_bins`, the
+    ambiguity guard: measured, unclipped tops span <= 5 bins, compressed ones 8-14 on the simulator's
+    compressing receiver): then the peak cell itself says where the return is."""
+    from scipy import ndimage
+
+    from radcal.antenna import flat_top_limit_rad
+
+    top, _ = ndimage.label(win >= win[i, j] - FLAT_TOP_DB)
+    ti, tj = np.nonzero(top == top[i, j])
+    span = float(np.ptp(np.unwrap(scan.azimuth_rad[rows[ti]])))
+    wide = span > flat_top_limit_rad(azimuth_beamwidth_rad, 2 * np.pi / max(len(scan.azimuth_rad), 1))
+    if not wide and np.ptp(tj) + 1 < return_bins:
+        return None
+    ci = int(np.rint(np.median(ti)))
+    return ci, int(np.rint(np.median(tj[ti == ci] if np.any(ti == ci) else tj)))
+
+
+def _own_lobe(win: FloatArray, i: int | np.integer, j: int | np.integer, depth_db: float) -> NDArray[np.bool_]:
+    """The cells within depth_db of the peak (i, j) joined to it: no valley that deep parts them from
+    the peak, so they are this return's own, however far a compressed receiver spread it."""
+    from scipy import ndimage
+
+    lobe, _ = ndimage.label(win >= win[i, j] - depth_db)
+    return np.asarray(lobe == lobe[i, j])
 
 
 def _extend_rows(scan: RadarScan, rows: NDArray[np.int64]) -> NDArray[np.int64]:
@@ -191,7 +231,8 @@ def _second_peak_db(masked: FloatArray, i: int | np.integer, j: int | np.integer
 
 
 def detect_in_scans(
-    scans: list[RadarScan], range_m: float, azimuth_rad: float, config: RadarDetectConfig
+    scans: list[RadarScan], range_m: float, azimuth_rad: float, config: RadarDetectConfig,
+    azimuth_beamwidth_rad: float = DEFAULT_AZIMUTH_BEAMWIDTH_RAD,
 ) -> tuple[RadarReturn | None, list[RadarReturn], list[Rejection]]:
     """Detect in every scan of a stop; the centre is the mean of the scans that agree.
 
@@ -201,7 +242,7 @@ def detect_in_scans(
     found: list[RadarReturn] = []
     rejected: list[Rejection] = []
     for scan in scans:
-        r = detect_return(scan, range_m, azimuth_rad, config)
+        r = detect_return(scan, range_m, azimuth_rad, config, azimuth_beamwidth_rad)
         (found if isinstance(r, RadarReturn) else rejected).append(r)  # type: ignore[arg-type]  # the list is picked by r's type
     if not found:
         return None, found, rejected

@@ -140,21 +140,22 @@ def stage_radar(dataset: Dataset, stops: dict[str, StopsResult], maps: dict[str,
             scans = [dataset.load_radar(scene, t) for t in by_index[i].radar_timestamps_us]
             T_lidar_scene = invert_transform(T_scene_lidar)
             for tgt in targets[scene].targets:
-                _sight(seen, scene, i, tgt.target_id, T_lidar_scene @ tgt.T_scene_target, scans, T_guess, config)
+                _sight(seen, scene, i, tgt.target_id, T_lidar_scene @ tgt.T_scene_target, scans, T_guess, config,
+                       np.radians(dataset.config.radar.azimuth_beamwidth_deg))  # fmt: skip
     if not seen.obs:
         raise PipelineError("no radar return found for any target (check initial_guess and the radar thresholds)", dataset.root)
     return RadarStageResult(_problem(dataset, seen, T_guess), seen.rows)
 
 
 def _sight(seen: _Sightings, scene: str, stop: int, target: int, T_lidar_target: np.ndarray, scans: list[RadarScan],
-           T_guess: np.ndarray, config: RunConfig) -> None:  # fmt: skip
+           T_guess: np.ndarray, config: RunConfig, azimuth_beamwidth_rad: float) -> None:  # fmt: skip
     """One target at one stop: its detections.json row and, when the radar sees it, its observation and samples."""
     from radcal.frontend.radar_detect import RadarReturn, detect_in_scans, predict_polar
     from radcal.frontend.sampling import cells_near
     from radcal.io.scan_grid import scan_azimuths_per_turn
 
     r_pred, az_pred, el_pred = predict_polar(T_guess, T_lidar_target)
-    found, agree, rejected = detect_in_scans(scans, r_pred, az_pred, config.radar)
+    found, agree, rejected = detect_in_scans(scans, r_pred, az_pred, config.radar, azimuth_beamwidth_rad)
     row = {"scene": scene, "stop": stop, "target": target, "predicted_range_m": r_pred,
            "predicted_azimuth_rad": az_pred, "predicted_elevation_rad": el_pred,
            "scans": len(scans), "scans_used": len(agree),
