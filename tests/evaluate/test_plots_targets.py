@@ -40,3 +40,20 @@ def test_the_report_section_says_why_there_is_no_figure(tmp_path):
 
     body = targets_section_html(tmp_path)
     assert body.startswith("<p>No target fits to show:") and "no targets/targets.json" in body and "<img" not in body
+
+
+def test_a_trihedral_is_drawn_as_its_three_triangles():
+    """The declared kind's plates: a trihedral's outlines are its triangles (apex and a on two of the
+    target's axes), not the octahedral squares."""
+    from radcal.reflector import trihedral_plate_mesh
+
+    T = target_transform(np.array([1.0, 2.0, 1.5]), 0.3, "trihedral")
+    outlines = plate_outlines(T, A, "trihedral")
+    v, tris = trihedral_plate_mesh(A)
+    assert len(outlines) == 3
+    for o, tri in zip(outlines, tris):
+        assert o.shape == (4, 3)
+        np.testing.assert_allclose(o[:3], transform_points(T, v[tri]), atol=1e-12)
+        np.testing.assert_allclose(o[0], o[-1])  # closed
+    corners = np.concatenate(outlines)
+    assert np.min(np.linalg.norm(corners - T[:3, 3], axis=1)) < 1e-12  # the apex is a corner of each

@@ -25,6 +25,7 @@ from numpy.typing import NDArray  # noqa: E402
 
 from radcal.frontend.plate_fit import plate_residuals  # noqa: E402
 from radcal.geometry import invert_transform, transform_points  # noqa: E402
+from radcal.reflector import ReflectorKind, trihedral_plate_mesh  # noqa: E402
 
 FloatArray = NDArray[np.float64]
 # The square outline of each plate in the target frame (plate k in the plane coordinate _AXES[k][2] = 0).
@@ -33,17 +34,23 @@ _AXES = ((0, 1, 2), (1, 2, 0), (0, 2, 1))
 
 @dataclass(frozen=True)
 class TargetFitView:
-    """One fitted target to draw: its pose, its points (scene frame) and the plates' circumradius."""
+    """One fitted target to draw: its pose, its points (scene frame), the plates' circumradius and
+    the declared kind (whose plates are drawn)."""
 
     label: str
     T_scene_target: FloatArray
     points_scene: FloatArray
     circumradius_m: float
+    kind: ReflectorKind = "octahedral"
 
 
-def plate_outlines(T_scene_target: FloatArray, circumradius_m: float) -> list[FloatArray]:
-    """Three closed outlines (5, 3) in the scene frame: the plates' squares (vertices at +-a on their axes)."""
+def plate_outlines(T_scene_target: FloatArray, circumradius_m: float, kind: ReflectorKind = "octahedral") -> list[FloatArray]:
+    """Three closed outlines in the scene frame: octahedral, the plates' squares (5, 3) (vertices at
+    +-a on their axes); trihedral, its three triangles (4, 3) (the apex and a on two axes)."""
     out = []
+    if kind == "trihedral":
+        v, tris = trihedral_plate_mesh(circumradius_m)
+        return [transform_points(np.asarray(T_scene_target, float), v[np.r_[tri, tri[0]]]) for tri in tris]
     for i, j, _ in _AXES:
         corners = np.zeros((5, 3))
         for c, (si, sj) in enumerate(((1, 0), (0, 1), (-1, 0), (0, -1), (1, 0))):
@@ -60,12 +67,12 @@ def plot_target_view(ax: Axes, view: TargetFitView, axes_xy: tuple[int, int], in
     apex = T[:3, 3]
     p = np.asarray(view.points_scene, float)
     if len(p):
-        r, _, valid = plate_residuals(transform_points(invert_transform(T), p), view.circumradius_m, 0.5 * inlier_m)
+        r, _, valid = plate_residuals(transform_points(invert_transform(T), p), view.circumradius_m, 0.5 * inlier_m, view.kind)
         on = valid & (np.abs(r) < inlier_m)
         d = (p - apex) * 100
         ax.scatter(d[~on, axes_xy[0]], d[~on, axes_xy[1]], s=2, color="0.7", label="other points")
         ax.scatter(d[on, axes_xy[0]], d[on, axes_xy[1]], s=3, color="tab:blue", label="on the plates")
-    for outline in plate_outlines(T, view.circumradius_m):
+    for outline in plate_outlines(T, view.circumradius_m, view.kind):
         o = (outline - apex) * 100
         ax.plot(o[:, axes_xy[0]], o[:, axes_xy[1]], color="tab:red", lw=1)
     ax.plot([0], [0], marker="+", color="tab:red", markersize=10, mew=2)
@@ -105,7 +112,7 @@ def run_target_views(run_dir: str | Path) -> tuple[list[TargetFitView], float]:
     from radcal.frontend.target_check import load_run_targets, target_points
 
     run = load_run_targets(run_dir)
-    views = [TargetFitView(f"{scene} #{t.target_id}", t.T_scene_target, target_points(run, scene, t.T_scene_target), run.circumradius_m)
+    views = [TargetFitView(f"{scene} #{t.target_id}", t.T_scene_target, target_points(run, scene, t.T_scene_target), run.circumradius_m, run.kind)
              for scene, st in run.targets.items() for t in st.targets]  # fmt: skip
     return views, run.config.plate_inlier_m
 
