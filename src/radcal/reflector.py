@@ -29,6 +29,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from functools import cache
 from typing import Literal
 
 import numpy as np
@@ -228,6 +229,21 @@ def reflector_mesh(
     return np.asarray(verts, dtype=float), np.asarray(tris, dtype=np.int32), np.asarray(part, dtype=np.int32)
 
 
+@cache
+def plate_footprint(kind: ReflectorKind = "octahedral") -> float:
+    """The smallest horizontal size of the plates seen from above in the kind's standard mounting
+    (mounting_rotation), over every yaw: min over yaw of max(x extent, y extent), in circumradii.
+    The front end's head gate measures a candidate the same way (max of its x and y extents), so
+    this is the least a whole reflector of this kind can measure there: octahedral 1.577
+    (a hexagon of radius sqrt(2/3)), trihedral 1.0 (its level edge)."""
+    v, _, _ = reflector_mesh(1.0, (), kind)
+    w = v @ mounting_rotation(kind).T
+    yaws = np.radians(np.arange(0.0, 360.0, 0.25))
+    c, s = np.cos(yaws)[:, None], np.sin(yaws)[:, None]
+    x, y = c * w[:, 0] - s * w[:, 1], s * w[:, 0] + c * w[:, 1]  # (Y, V)
+    return float(np.min(np.maximum(np.ptp(x, axis=1), np.ptp(y, axis=1))))
+
+
 def sample_mesh_surface(
     vertices: FloatArray, triangles: NDArray[np.int32], spacing_m: float, seed: int = 0
 ) -> tuple[FloatArray, FloatArray, NDArray[np.int64]]:
@@ -265,6 +281,20 @@ class ReflectorModel:
         v, _, _ = self.mesh()
         z = v @ mounting_rotation(self.kind)[2]
         return float(z.max() - z.min())
+
+    def apex_offset_m(self) -> float:
+        """Horizontal distance (m) from the plates' area centroid to the apex in the standard mounting:
+        0 for the octahedral reflector (symmetric about it), 0.385 a for a level trihedral. A mast
+        carries the reflector under its apex (the radar centre), so it lies this far off the head's middle."""
+        v, t = trihedral_plate_mesh(self.circumradius_m) if self.kind == "trihedral" else plate_mesh(self.circumradius_m)
+        tri = v[t]
+        area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
+        centroid = mounting_rotation(self.kind) @ ((tri.mean(axis=1) * area[:, None]).sum(axis=0) / area.sum())
+        return float(np.hypot(centroid[0], centroid[1]))
+
+    def plate_footprint_m(self) -> float:
+        """plate_footprint of the kind, in metres (the plates only: the lidar may miss the foam)."""
+        return plate_footprint(self.kind) * self.circumradius_m
 
     def mesh(self) -> tuple[FloatArray, NDArray[np.int32], NDArray[np.int32]]:
         """reflector_mesh of the plates and foam boxes, with the body mesh appended as foam (part 1)."""

@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from radcal.config import TargetDetectConfig
 from radcal.frontend.targets import find_targets, fit_target, target_model_points
@@ -62,3 +63,66 @@ def test_a_trihedral_on_a_mast_is_found_its_mast_left_out_of_the_fit():
     found = find_targets("yard", cloud, [cloud], A, expected=1, config=TargetDetectConfig(), model=ReflectorModel("trihedral", A, ()))
     assert len(found.targets) == 1, found.warnings
     assert np.linalg.norm(found.targets[0].T_scene_target[:3, 3] - T[:3, 3]) < 0.006
+
+
+def _simulated_trihedral_scene(seed: int, k: int):
+    """A paper-preset scene of trihedrals on masts (radcal.sim, build `trihedral`), its lidar at 1024
+    columns and every 2nd beam, one frame per stop; the map voxelised as the pipeline's (0.2 m per
+    sweep, then 0.1 m), as benchmarks/bench_targets.py does."""
+    import open3d as o3d
+
+    from radcal.sim.lidar import LidarSimulator
+    from radcal.sim.presets import make_config
+    from radcal.sim.scene import build_scene
+
+    def voxel(p, size_m):
+        return np.asarray(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(p)).voxel_down_sample(size_m).points)
+
+    cfg = make_config("paper", {"targets": {"build": "trihedral"}, "lidar": {"columns": 1024, "beam_stride": 2}})
+    rng = np.random.default_rng([seed, k])
+    scene = build_scene(cfg, "s", rng)
+    lidar = LidarSimulator(scene, cfg.lidar)
+    sweeps = []
+    for t0, t1 in scene.trajectory.stops_s:
+        T = scene.trajectory.T_scene_lidar(np.array([0.5 * (t0 + t1)]))[0]
+        frame = lidar.frame(np.broadcast_to(T, (cfg.lidar.columns, 4, 4)), 0, rng)
+        sweeps.append((transform_points(T, frame.xyz), T[:3, 3]))
+    map_points = voxel(np.concatenate([voxel(s, 0.2) for s, _ in sweeps]), 0.1)
+    return scene, sweeps, map_points, cfg.scene.circumradius_m
+
+
+def test_the_trihedrals_of_a_simulated_scene_are_found_and_fitted():
+    """The shape gates and the fit follow the declared trihedral (head_gates: its height and its
+    plates' least footprint from above, 0.63 of the octahedral one's; the mast under it left out of
+    the fit, _on_the_stand): on the old code (one circumradius as the least head size, the mast in
+    the fit) 1 of these 3 was found. Scene (0, 2) is one where all three are found (as in 2 of
+    the 5 scenes of seed 0; benchmarks/bench_targets.py measures the rate)."""
+    from radcal.config import TargetSpec
+    from radcal.frontend.target_model import reflector_model
+
+    scene, sweeps, map_points, a = _simulated_trihedral_scene(0, 2)
+    model = reflector_model(TargetSpec(kind="trihedral", circumradius_m=a))
+    found = find_targets("s", map_points, sweeps, a, 3, TargetDetectConfig(), model=model)
+    assert len(found.targets) == 3, found.warnings
+    for T in scene.T_scene_target:
+        err = min(np.linalg.norm(t.T_scene_target[:3, 3] - T[:3, 3]) for t in found.targets)
+        assert err < 0.01  # found, none false (3 fits, each within 1 cm of its own target)
+
+
+def test_head_gates_follow_the_declared_kind_and_are_the_old_ones_for_the_default():
+    """From the geometry (radcal.reflector): the plates' least footprint from above (octahedral
+    (1 + 1/sqrt 3) a = 1.577 a, a level trihedral's edge a), the mounted height and the
+    apex's offset; the default target's gates are the factors times its circumradius, as before."""
+    from radcal.frontend.targets import head_gates
+    from radcal.reflector import ReflectorModel, plate_footprint
+
+    assert plate_footprint("octahedral") == pytest.approx(1 + 1 / np.sqrt(3), abs=1e-6)
+    assert plate_footprint("trihedral") == pytest.approx(1.0, abs=1e-6)
+    c = TargetDetectConfig()
+    g = head_gates(ReflectorModel(circumradius_m=0.2), c)
+    old = (c.head_height_factor * 0.2, c.min_size_factor * 0.2, c.max_size_factor * 0.2, 0.0)
+    assert (g.height_m, g.min_size_m, g.max_size_m, g.mast_offset_m) == old
+    t = head_gates(ReflectorModel("trihedral", 0.3, ()), c)
+    assert t.min_size_m == pytest.approx(0.3 * c.min_size_factor / plate_footprint("octahedral"))
+    assert t.height_m == pytest.approx(c.head_height_factor * 0.3 * np.sqrt(1.5) / 1.8763883748662837)  # trihedral sqrt(3/2) a tall
+    assert t.mast_offset_m == pytest.approx(0.3 * 2 / (3 * np.sqrt(3)))  # the plates' centroid 2a/9 (1, 1, 1) from the apex, axis level

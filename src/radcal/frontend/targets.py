@@ -83,38 +83,75 @@ def cluster(points: FloatArray, eps_m: float, min_points: int) -> list[FloatArra
     return sorted(out, key=len, reverse=True)
 
 
-def head_of(cluster_points: FloatArray, plane: FloatArray, circumradius_m: float, config: TargetDetectConfig) -> TargetCandidate | None:
-    """The cluster's head if it looks like a reflector on a mast, else None (see module docstring)."""
-    a = circumradius_m
+@dataclass(frozen=True)
+class HeadGates:
+    """The shape gates of a candidate's head, in metres, for the declared target (head_gates)."""
+
+    height_m: float  # the head: the top of a cluster, this tall
+    min_size_m: float  # its horizontal size (max of the x and y extents) at least this
+    max_size_m: float  # and at most this
+    mast_offset_m: float  # the mast (under the apex) lies up to this farther off the head's middle
+
+
+def head_gates(model: ReflectorModel, config: TargetDetectConfig) -> HeadGates:
+    """The head gates scaled from the octahedral reflector with the default foam, on which the
+    factors were set (in its circumradii), to the declared target by its geometry
+    (radcal.reflector): the head's height by the mounted height of plates and body, the least
+    horizontal size by the plates' smallest footprint from above (plate_footprint: a trihedral's is
+    0.63 of the octahedral one's). The largest size stays in circumradii: it only keeps out big
+    clutter. The mast test allows the apex's offset from the plates' middle (ReflectorModel.apex_offset_m:
+    0 for the octahedral). For the default target the gates are exactly as before."""
+    a = model.circumradius_m
+    reference = ReflectorModel(circumradius_m=a)
+    height_ratio = model.mounted_height_m() / reference.mounted_height_m()
+    footprint_ratio = model.plate_footprint_m() / reference.plate_footprint_m()
+    return HeadGates(
+        config.head_height_factor * a * height_ratio, config.min_size_factor * a * footprint_ratio, config.max_size_factor * a,
+        model.apex_offset_m(),
+    )
+
+
+def head_of(
+    cluster_points: FloatArray, plane: FloatArray, circumradius_m: float, config: TargetDetectConfig,
+    gates: HeadGates | None = None,
+) -> TargetCandidate | None:
+    """The cluster's head if it looks like a reflector on a mast, else None (see module docstring).
+    gates: head_gates of the declared target; None, those of the default octahedral target."""
+    g = gates or head_gates(ReflectorModel(circumradius_m=circumradius_m), config)
     height = cluster_points @ plane[:3] + plane[3]
     top = height.max()
-    bottom = top - config.head_height_factor * a
+    bottom = top - g.height_m
     head = cluster_points[height >= bottom]
     neck = cluster_points[(height < bottom) & (height >= bottom - config.neck_height_m)]
     lo, hi = head.min(axis=0), head.max(axis=0)
     extent = hi - lo
     horizontal = float(max(extent[0], extent[1]))
-    if not (config.min_size_factor * a <= horizontal <= config.max_size_factor * a):
+    if not (g.min_size_m <= horizontal <= g.max_size_m):
         return None
-    if np.linalg.norm(extent) > 2 * config.max_size_factor * a:
+    if np.linalg.norm(extent) > 2 * g.max_size_m:
         return None
     if len(neck):
         # What lies just under the head must be a mast: thin around the head's vertical axis. Only
         # the neck is tested, so that a tripod's legs, splayed lower down, pass; a bush does not.
         centre_xy = head[:, :2].mean(axis=0)
         spread = np.linalg.norm(neck[:, :2] - centre_xy, axis=1)
-        if np.quantile(spread, 0.9) > config.max_mast_radius_m:
+        if np.quantile(spread, 0.9) > config.max_mast_radius_m + g.mast_offset_m:
             return None
     return TargetCandidate(head.mean(axis=0), float(bottom), extent, len(head))
 
 
-def detect_candidates(map_points: FloatArray, circumradius_m: float, config: TargetDetectConfig) -> tuple[list[TargetCandidate], FloatArray]:
+def detect_candidates(
+    map_points: FloatArray, circumradius_m: float, config: TargetDetectConfig, model: ReflectorModel | None = None,
+) -> tuple[list[TargetCandidate], FloatArray]:
+    """Candidates (heads that pass the shape gates of the declared `model`; None, the default
+    octahedral target) and the ground plane."""
+    gates = head_gates(model or ReflectorModel(circumradius_m=circumradius_m), config)
     above, plane = remove_ground(np.asarray(map_points, dtype=np.float64), config.ground_distance_m)
     height = above @ plane[:3] + plane[3]
     above = above[height < config.max_target_height_m]
     out = []
     for c in cluster(above, config.cluster_eps_m, config.dbscan_min_points):
-        cand = head_of(c, plane, circumradius_m, config)
+        cand = head_of(c, plane, circumradius_m, config, gates)
         if cand is not None:
             out.append(cand)
     return out, plane
@@ -220,13 +257,13 @@ def find_targets(
     """
     if model is None:
         model = ReflectorModel(circumradius_m=circumradius_m)
-    cands, plane = detect_candidates(map_points, circumradius_m, config)
+    cands, plane = detect_candidates(map_points, circumradius_m, config, model)
     centres = np.array([c.centre for c in cands]).reshape(-1, 3)
     near = gather_points(sweeps_scene, centres, config.gather_radius_factor * circumradius_m)
     # The fit's points reach down from the head's top by the declared target's height (plus the
     # truncation distance), not the shape gates' head_height_factor: what lies lower is mast, and a
     # trihedral (a quarter of the octahedral's plate area) drowns in it (BENCHMARKS.md, session 23).
-    head_m = config.head_height_factor * circumradius_m
+    head_m = head_gates(model, config).height_m
     fit_depth_m = min(head_m, model.mounted_height_m() + config.fit_truncate_m) if config.mounting == "catch_rain" else head_m
     fits = []
     warnings: list[str] = []
@@ -236,6 +273,7 @@ def find_targets(
         h = pts @ plane[:3] + plane[3]
         # The mast (and the ground) below the head would pull the fit down.
         above = (h > config.ground_distance_m) & (h >= cand.bottom_height_m + head_m - fit_depth_m)
+        above &= ~_on_the_stand(pts, h, cand, model, config)
         pts, origins = pts[above], origins[above]
         where = f"{scene}: candidate at ({cand.centre[0]:.2f}, {cand.centre[1]:.2f}, {cand.centre[2]:.2f}) not fitted"
         if len(pts) < config.min_points:
@@ -262,6 +300,35 @@ def find_targets(
     for w in warnings:  # info, not warning: they travel in the result, and the CLI prints them once
         log.info(w)
     return SceneTargets(scene, targets, expected, len(cands), tuple(warnings), tuple(why for _, why in rejected))
+
+
+def _on_the_stand(pts: FloatArray, h: FloatArray, cand: TargetCandidate, model: ReflectorModel, config: TargetDetectConfig) -> NDArray[np.bool_]:
+    """(N,) True for the raw points on the mast that carries the target, up to the plates.
+
+    The mast is measured where the shape gates found it, in the neck under the head (its axis: the
+    median of those points, its radius: their 90 % spread, range noise included), and followed up
+    to the declared target's lowest point (the raw points' top less its mounted height): a level
+    trihedral's mast reaches its lower corners (0.41 of its edge under the apex), 5 cm of it lies
+    within the fit's depth (mounted height plus fit_truncate_m), and those points pulled fits 4-13 cm
+    off (BENCHMARKS.md, session 23 b). No neck, or one wider than max_mast_radius_m: nothing.
+    Only for a target whose apex is off its plates' middle (ReflectorModel.apex_offset_m > 0, the
+    trihedral): an octahedral reflector's mast ends under it, out of the fit's depth, and there the
+    removal only changed which clutter fits (the tuned default build, BENCHMARKS.md).
+    """
+    out = np.zeros(len(pts), dtype=bool)
+    if model.apex_offset_m() <= 0.0:
+        return out
+    centre_xy = cand.centre[:2]
+    neck = (h < cand.bottom_height_m) & (h >= cand.bottom_height_m - config.neck_height_m) & (h > config.ground_distance_m)
+    neck &= np.linalg.norm(pts[:, :2] - centre_xy, axis=1) < config.max_mast_radius_m + model.apex_offset_m()
+    if neck.sum() < 5 or len(h) == 0:
+        return out
+    axis_xy = np.median(pts[neck, :2], axis=0)
+    radius = float(np.quantile(np.linalg.norm(pts[neck, :2] - axis_xy, axis=1), 0.9))
+    if radius > config.max_mast_radius_m:
+        return out
+    lowest_h = float(h.max()) - model.mounted_height_m()
+    return (np.linalg.norm(pts[:, :2] - axis_xy, axis=1) < radius) & (h < lowest_h)
 
 
 def _likeliest_rejections(rejected: list[tuple[int, str]], missing: int) -> list[str]:
