@@ -250,8 +250,8 @@ class TargetDetectConfig(StrictModel):
     min_points: int = Field(30, ge=3)  # raw points on a target for a fit
     dbscan_min_points: int = Field(5, ge=1)  # on the voxelised map
     max_target_height_m: float = Field(3.0, gt=0)  # points higher than this above ground are ignored
-    head_height_factor: float = Field(2.2, gt=0)  # head = top of a cluster, this many circumradii tall
-    min_size_factor: float = Field(1.0, gt=0)  # head's horizontal size, in circumradii
+    head_height_factor: float = Field(2.2, gt=0)  # head = top of a cluster, this many circumradii tall (octahedral with default foam; scaled by the declared target's height)
+    min_size_factor: float = Field(1.0, gt=0)  # head's least horizontal size, in circumradii (octahedral; scaled by the declared kind's plate footprint)
     max_size_factor: float = Field(3.5, gt=0, description='Largest horizontal size of a head, in circumradii.')
     max_mast_radius_m: float = Field(0.1, gt=0)  # what is just under the head must be this thin
     neck_height_m: float = Field(0.3, gt=0)  # the mast test looks this far under the head (a tripod splays lower)
