@@ -10,7 +10,11 @@ tested on its own. Physics, kept simple but with the features that matter to the
 - samples are the radar cells (range bins x azimuth rows) within 0.6 m of the measured centre,
   energy in Navtech raw units (half-dB steps, 0-255): a two-way Gaussian elevation beam with a
   sidelobe floor, Gaussian azimuth and range responses, R^-4, a per-target amplitude, speckle and
-  a noise floor.
+  a noise floor;
+- optionally (stand_fraction) targets well above the elevation beam ahead whose detected peak is their
+  stand's: the mast at the radar's height is in the beam while the reflector is tens of dB down,
+  so the range is the mast's horizontal distance (nearer than the slant range) and the power the
+  mast's, without the elevation loss.
 """
 
 from __future__ import annotations
@@ -58,6 +62,9 @@ def make_problem(
     sample_radius_m: float = 0.6,
     true_xyz_m: tuple[float, float, float] = TRUE_XYZ_M,
     true_rpy_deg: tuple[float, float, float] = TRUE_RPY_DEG,
+    stand_fraction: float = 0.0,
+    stand_db: float = -20.0,
+    mast_radius_m: float = 0.015,
 ) -> CalibrationProblem:
     rng = np.random.default_rng(seed)
     T_radar_lidar = transform_from_xyz_rpy(true_xyz_m, true_rpy_deg)
@@ -68,10 +75,15 @@ def make_problem(
     d_az = 2 * np.pi / num_azimuths
     T_lt, rng_meas, az_meas, scene, stop, target = [], [], [], [], [], []
     s_idx, s_xyz, s_e = [], [], []
+    stands = []
     for k in range(num_observations):
         r = rng.uniform(3.0, 25.0)
         az = rng.uniform(-np.pi, np.pi)
-        if rng.random() < sidelobe_fraction:  # a close, strong one seen through the sidelobes
+        stand = stand_fraction > 0 and rng.random() < stand_fraction
+        if stand:  # well above the beam ahead (as a tilted radar sees targets at one height): the stand's peak
+            az = rng.uniform(-np.pi / 3, np.pi / 3)
+            el = rng.uniform(2.5 * half_beam, 5.0 * half_beam)
+        elif rng.random() < sidelobe_fraction:  # a close, strong one seen through the sidelobes
             r = rng.uniform(3.0, 8.0)
             el = rng.choice([-1, 1]) * rng.uniform(1.2 * half_beam, 4.0 * half_beam)
         else:
@@ -87,7 +99,10 @@ def make_problem(
         dR = Rotation.from_rotvec(rng.normal(0.0, np.radians(lidar_rotation_noise_deg) / np.sqrt(3), 3)).as_matrix()
         noisy[:3, :3] = dR @ T_lidar_target[:3, :3]
         T_lt.append(noisy)
-        r_m = r + rng.normal(0.0, range_noise_m)
+        r_peak = r * np.cos(el) - mast_radius_m if stand else r  # the mast's near side at the radar's height
+        if stand:
+            stands.append(k + 100)
+        r_m = r_peak + rng.normal(0.0, range_noise_m)
         az_m = np.angle(np.exp(1j * (az + rng.normal(0.0, np.radians(azimuth_noise_deg)))))
         rng_meas.append(r_m)
         az_meas.append(az_m)
@@ -115,9 +130,9 @@ def make_problem(
         # energy of each cell: target response (dB) over a noise floor, in half-dB raw units
         daz = np.angle(np.exp(1j * (c_az - az)))
         az_gain = -2 * 10 * np.log10(np.e) * 4 * np.log(2) * (daz / np.radians(azimuth_beamwidth_deg)) ** 2
-        rng_gain = -10 * np.log10(np.e) * 0.5 * ((c_r - r) / (0.6 * range_resolution_m)) ** 2
-        el_gain = beam_gain_db(np.array(el), elevation_beamwidth_deg, sidelobe_floor_db)
-        signal_db = 95.0 + amp_db[k % 3] - 40 * np.log10(r) + el_gain + az_gain + rng_gain
+        rng_gain = -10 * np.log10(np.e) * 0.5 * ((c_r - r_peak) / (0.6 * range_resolution_m)) ** 2
+        el_gain = stand_db if stand else beam_gain_db(np.array(el), elevation_beamwidth_deg, sidelobe_floor_db)
+        signal_db = 95.0 + amp_db[k % 3] - 40 * np.log10(r_peak) + el_gain + az_gain + rng_gain
         signal_db += rng.normal(0.0, 1.0)  # aspect-dependent RCS
         noise_db = 20.0
         power_db = 10 * np.log10(10 ** (signal_db / 10) + 10 ** (noise_db / 10))
@@ -147,7 +162,7 @@ def make_problem(
         azimuth_beamwidth_deg=azimuth_beamwidth_deg,
         range_resolution_m=range_resolution_m,
         T_radar_lidar_true=T_radar_lidar,
-        metadata={"generator": "tests/calib/problem_factory.py", "seed": seed},
+        metadata={"generator": "tests/calib/problem_factory.py", "seed": seed, **({"stand_obs_id": stands} if stands else {})},
         **kw,
     )
 

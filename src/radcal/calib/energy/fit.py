@@ -24,6 +24,7 @@ from radcal.calib.energy.model import (
     Weights,
     make_energy_data,
 )
+from radcal.calib.energy.outside_beam import OutsideBeam, outside_beam
 from radcal.calib.energy.peaks import extract_peaks
 from radcal.calib.energy.solver import (
     Robust,
@@ -61,6 +62,8 @@ class EnergyFit:
     range_offset: dict = field(default_factory=dict)
     # the lack-of-fit guard's factor on each extrinsic std (radcal.calib.energy.guard; 1: none)
     inflation: np.ndarray = field(default_factory=lambda: np.ones(6))
+    # the observations left out of the range/azimuth terms (radcal.calib.energy.outside_beam)
+    outside_beam: OutsideBeam | None = None
 
 
 def robust_losses(cfg: EnergyConfig, first: bool = False) -> Robust:
@@ -135,11 +138,13 @@ def _rep_within_beam(problem: CalibrationProblem, data: EnergyData, cfg: EnergyC
 
 
 def _fit_rep(problem: CalibrationProblem, data: EnergyData, cfg: EnergyConfig, layout: EnergyLayout,
-             plumbing: Plumbing) -> tuple[np.ndarray, Weights, np.ndarray]:
-    """Reprojection alone, three times (noise levels from the previous fit's residuals)."""
+             plumbing: Plumbing, keep: np.ndarray | None = None) -> tuple[np.ndarray, Weights, np.ndarray]:
+    """Reprojection alone, three times (noise levels from the previous fit's residuals), over the
+    observations in keep (None: all)."""
     theta = np.zeros(plumbing.size(layout))
     theta[:6] = theta_of(problem.T_radar_lidar_initial)
-    w = Weights(0.05, math.radians(0.2), 2.0, energy=False)
+    w = Weights(0.05, math.radians(0.2), 2.0, energy=False, rep_keep=keep)
+    kept = np.ones(problem.num_observations, dtype=bool) if keep is None else keep
     free = np.zeros(len(theta), dtype=bool)
     free[:6] = True
     free[layout.size:] = True  # the range offset
@@ -147,8 +152,8 @@ def _fit_rep(problem: CalibrationProblem, data: EnergyData, cfg: EnergyConfig, l
     for i in range(3):
         theta, out = _solve(theta, layout, data, cfg, w, free, plumbing, robust=robust_losses(cfg, first=i == 0))
         rep = out["residuals"]["rep"]
-        w = Weights(max(mad(rep[:K]) * w.sigma_range_m, 1e-3), max(mad(rep[K:]) * w.sigma_azimuth_rad, 1e-5), 2.0,
-                    energy=False)
+        w = Weights(max(mad(rep[:K][kept]) * w.sigma_range_m, 1e-3), max(mad(rep[K:][kept]) * w.sigma_azimuth_rad, 1e-5),
+                    2.0, energy=False, rep_keep=keep)
     _, out = _solve(theta, layout, data, cfg, w, free, plumbing, robust=robust_losses(cfg), max_nfev=1)
     return theta, w, _covariance(out)
 
@@ -217,10 +222,13 @@ def _layout(num_groups: int, cfg: EnergyConfig) -> EnergyLayout:
 
 
 def _joint_passes(problem: CalibrationProblem, layout: EnergyLayout, data: EnergyData, cfg: EnergyConfig,
-                  theta: np.ndarray, w: Weights, free: np.ndarray, plumbing: Plumbing) -> tuple[np.ndarray, Weights, int]:
-    """cfg.passes joint fits, the noise levels (and the ray hinge's observations) re-estimated after
-    each; the last pass is refitted with the hinge on. Returns theta, the final weights and nfev."""
+                  theta: np.ndarray, w: Weights, free: np.ndarray, plumbing: Plumbing
+                  ) -> tuple[np.ndarray, Weights, int, OutsideBeam | None]:
+    """cfg.passes joint fits, the noise levels (and the ray hinge's observations, and the
+    observations outside the learnt beam) re-estimated after each; the last pass is refitted with
+    the hinge on. Returns theta, the final weights, nfev and what was left out of range/azimuth."""
     nfev = 0
+    ob: OutsideBeam | None = None
     # the first pass holds the pattern stiff (nearly a Gaussian in dB): a pattern free to bend at
     # once bends to fit the reprojection stage's roll/pitch error instead of correcting it
     stiff = cfg.model_copy(update={"beam_smoothness": min(cfg.beam_mainlobe_smoothness, cfg.beam_smoothness)})
@@ -230,20 +238,23 @@ def _joint_passes(problem: CalibrationProblem, layout: EnergyLayout, data: Energ
         theta, out = _solve(theta, layout, data, first, w, free, plumbing, robust=robust_losses(cfg))
         nfev += out["nfev"]
         res = out["residuals"]
-        s_e = max(mad(res["energy"]) * w.sigma_energy_db, 0.3)
-        s_r = max(mad(res["rep"][:K]) * w.sigma_range_m, 1e-3)
-        s_a = max(mad(res["rep"][K:]) * w.sigma_azimuth_rad, 1e-5)
-        mainlobe = _gain_at_observations(theta, layout, data, cfg) >= -cfg.mainlobe_db
+        kept = np.ones(K, dtype=bool) if w.rep_keep is None else w.rep_keep
+        s_e = max(mad(res["energy"][kept[data.valid.numpy()]]) * w.sigma_energy_db, 0.3)
+        s_r = max(mad(res["rep"][:K][kept]) * w.sigma_range_m, 1e-3)
+        s_a = max(mad(res["rep"][K:][kept]) * w.sigma_azimuth_rad, 1e-5)
+        gain = _gain_at_observations(theta, layout, data, cfg)
+        mainlobe = gain >= -cfg.mainlobe_db
+        ob = outside_beam(gain, cfg)
         ray = mainlobe if cfg.beam_ray else None
         # the beam constraint binds the observations with a peak the learnt beam puts in its main lobe
         valid = np.zeros(K, dtype=bool)
         valid[data.valid.numpy()] = True
         plumbing = plumbing.binding(np.flatnonzero(mainlobe & valid))
-        w = Weights(s_r, s_a, s_e, energy=True, ray=ray, floor=cfg.beam_floor)
+        w = Weights(s_r, s_a, s_e, energy=True, ray=ray, floor=cfg.beam_floor, rep_keep=ob.keep)
         if p == cfg.passes - 1 and ray is not None and ray.any():
             theta, out = _solve(theta, layout, data, cfg, w, free, plumbing, robust=robust_losses(cfg))
             nfev += out["nfev"]
-    return theta, w, nfev
+    return theta, w, nfev, ob
 
 
 def _guard_reason(fit: EnergyFit, theta_rep: np.ndarray, cov: np.ndarray, cov_rep: np.ndarray, mainlobe: int,
@@ -357,22 +368,26 @@ def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None) -
     free = np.ones(plumbing.size(layout), dtype=bool)
     seen = np.bincount(peaks.group[peaks.valid], minlength=layout.num_groups) > 0
     free[layout.slices()["amplitude"]] = seen
-    theta, w, nfev = _joint_passes(problem, layout, data, cfg, theta, w, free, plumbing)
+    theta, w, nfev, ob = _joint_passes(problem, layout, data, cfg, theta, w, free, plumbing)
+    theta_ref, cov_ref, T_ref = theta_rep, cov_rep, T_rep
+    if ob is not None and ob.keep is not None:  # the guard's reference: reprojection on the same observations
+        theta_ref, _, cov_ref = _fit_rep(problem, data, cfg, layout, plumbing, keep=ob.keep)
+        T_ref = transform_of(theta_ref)
     # final curvature with the final weights
     _, out = _solve(theta, layout, data, cfg, w, free, plumbing, robust=robust_losses(cfg), max_nfev=1)
     cov = _covariance(out)
     sigmas.update(range_m=w.sigma_range_m, azimuth_deg=math.degrees(w.sigma_azimuth_rad), energy_db=w.sigma_energy_db)
     G = _gain_at_observations(theta, layout, data, cfg)
     mainlobe = int((peaks.valid & (G >= -cfg.mainlobe_db)).sum())
-    fit = EnergyFit(transform_of(theta), T_rep, True, None, to_reporting_units(cov), to_reporting_units(cov_rep), sigmas,
+    fit = EnergyFit(transform_of(theta), T_ref, True, None, to_reporting_units(cov), to_reporting_units(cov_ref), sigmas,
                     theta, layout, data, nfev, info={"mainlobe_observations": mainlobe,
-                                                     "valid_peaks": int(peaks.valid.sum())})
+                                                     "valid_peaks": int(peaks.valid.sum())}, outside_beam=ob)
     _apply_lack_of_fit(fit, cfg)
     ml_rows = np.flatnonzero(peaks.valid & (G >= -cfg.mainlobe_db))
     how = "the observations the learnt beam puts in its main lobe"
     if not cfg.guard:
         return finish(fit, theta, ml_rows, how)
-    reason = _guard_reason(fit, theta_rep, cov, cov_rep, mainlobe, cfg)
+    reason = _guard_reason(fit, theta_ref, cov, cov_ref, mainlobe, cfg)
     if reason is not None:
         fb = fallback(reason, **fit.info)
         fb.theta, fb.layout, fb.data, fb.nfev = theta, layout, data, nfev

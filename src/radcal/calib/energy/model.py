@@ -114,6 +114,7 @@ class Weights:
     energy: bool = True
     ray: np.ndarray | None = None  # (K,) bool: observations the hinge applies to
     floor: bool = True
+    rep_keep: np.ndarray | None = None  # (K,) bool: observations whose range/azimuth and energy terms count (None: all)
 
 
 def make_energy_data(problem: CalibrationProblem, peaks: PeakEnergies, T_for_aspect: np.ndarray) -> EnergyData:
@@ -295,6 +296,10 @@ class EnergyModel:
         J_rep[:K, :6] = -g["d_range"] / w.sigma_range_m
         J_rep[K:, :6] = -g["d_az"] / w.sigma_azimuth_rad
         res = {"rep": np.concatenate([dr / w.sigma_range_m, daz / w.sigma_azimuth_rad])}
+        if w.rep_keep is not None:  # a peak the learnt beam says is not the reflector's (outside_beam.py)
+            keep = np.tile(w.rep_keep, 2).astype(float)
+            res["rep"] = res["rep"] * keep
+            J_rep *= keep[:, None]
         jac = {"rep": J_rep}
         if not w.energy:
             return res, jac
@@ -329,7 +334,11 @@ class EnergyModel:
             ds[:, sl["rcs"]] = self.rcs_features[v]
         if L.rcs_elevation_size:
             ds[:, sl["rcs_el"]] = self.rcs_el_features[v]
-        return (self.y[v] - pred) / w.sigma_energy_db, -(b / w.sigma_energy_db)[:, None] * ds
+        r_e, J_e = (self.y[v] - pred) / w.sigma_energy_db, -(b / w.sigma_energy_db)[:, None] * ds
+        if w.rep_keep is not None:  # the stand's power, not the reflector's seen down the beam's skirt
+            m = w.rep_keep[v].astype(float)
+            r_e, J_e = r_e * m, J_e * m[:, None]
+        return r_e, J_e
 
     def _ray(self, theta: np.ndarray, g: dict[str, np.ndarray], ray: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The beam-aware ray hinge of the observations in ray (K,) bool, in 0.05 deg, and its Jacobian."""

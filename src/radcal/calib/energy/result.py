@@ -171,6 +171,19 @@ def _energy_info(fit: EnergyFit) -> dict[str, Any]:
     return info
 
 
+def _outside_beam_info(problem: CalibrationProblem, fit: EnergyFit) -> dict[str, Any]:
+    """extras["outside_beam"]: the observations left out of the range/azimuth terms because the
+    learnt beam puts their target far below its peak (radcal.calib.energy.outside_beam), and why."""
+    from radcal.calib.energy.outside_beam import excluded_observations
+
+    ob = fit.outside_beam
+    if ob is None:
+        return {"applied": False, "note": "the energy fit was not returned" if not fit.used_energy else None,
+                "observations": []}
+    return {"applied": ob.keep is not None, "threshold_db": ob.threshold_db, "note": ob.note,
+            "observations": excluded_observations(problem, ob)}
+
+
 def _calibrate_energy(problem: CalibrationProblem, config: CalibConfig | None,
                       progress: Callable[[int, int], None] | None) -> CalibrationResult:
     """calibrate_energy's work.
@@ -178,7 +191,9 @@ def _calibrate_energy(problem: CalibrationProblem, config: CalibConfig | None,
     extras: "elevation_pattern" ({elevation_deg, gain_db, true_gain_db where known,
     observation_elevation_deg, observation_gain_db}), "energy" (noise levels, beam centre,
     guard figures, which fit was returned), "T_radar_lidar_rep" (the reprojection stage's result),
-    "rejected_observations" ([{obs_id, scene, stop, target, robust_z, reason}] left out of the refit).
+    "rejected_observations" ([{obs_id, scene, stop, target, robust_z, reason}] left out of the refit),
+    "outside_beam" ({applied, threshold_db, note, observations: [{obs_id, ..., gain_db, reason}]}: left
+    out of the range/azimuth terms, kept in the energy).
     """
     config = config or CalibConfig(loss=CONFIG_NAME)
     t0 = time.perf_counter()
@@ -188,6 +203,7 @@ def _calibrate_energy(problem: CalibrationProblem, config: CalibConfig | None,
     extras = {
         "elevation_pattern": elevation_pattern(fit, fit_problem, config.energy),
         "rejected_observations": rejection.observations,
+        "outside_beam": _outside_beam_info(fit_problem, fit),
         "energy": _energy_info(fit),
         "T_radar_lidar_rep": fit.T_rep.tolist(),
         "range_offset_m": fit.range_offset_m,
