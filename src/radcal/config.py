@@ -320,7 +320,7 @@ class EnergyConfig(StrictModel):
     rep_robust_scale: float = Field(1.5, gt=0)  # Cauchy scale of range/azimuth residuals (wrong peaks; measured)
     beam_ray: bool = True  # beam-aware ray hinge on observations the energy puts in the main lobe
     mainlobe_db: float = Field(6.0, gt=0)  # main lobe: within this of the beam's peak (two-way)
-    rep_outside_beam_db: float = Field(20.0, ge=0, description="Leave out of the range/azimuth terms the observations whose target centre the learnt two-way elevation pattern puts more than this below its peak (the peak there is a stand's or clutter's, not the reflector's; their energy still informs the beam; 0: off; docs/method.md).")
+    rep_outside_beam_db: float = Field(0.0, ge=0, description="After the first joint pass, leave out of the range/azimuth and energy terms the observations whose target centre the learnt two-way elevation pattern puts more than this many dB below its peak (the peak there is likely the reflector's stand's, not the reflector's; result.json extras.outside_beam lists them). 0 (the default): off; 20 was measured (docs/method.md, BENCHMARKS.md): x better, z and some weak geometries worse.")
     min_mainlobe_observations: int = Field(8, ge=1)  # guard: fewer -> reprojection only
     max_energy_std_db: float = Field(6.0, gt=0)  # guard: a worse fit -> reprojection only
     max_consistency_chi2: float = Field(200.0, gt=0)  # guard: a gross contradiction of rep (its own model errors reach ~50)

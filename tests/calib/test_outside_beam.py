@@ -4,8 +4,8 @@ tests/calib/problem_factory.py with stand_fraction 0.3: targets 2.5-5 half-beams
 beam ahead of the radar (as a tilted radar sees targets at one height) whose peak is the mast's,
 at its horizontal distance less the mast's radius (1-5 cm short of the slant range) and at the
 mast's power (30 dB under a reflector's, over a -45 dB sidelobe floor). Measured x error, cm, seeds
-0-3 (range noise 0.5 cm): old code -0.23, -1.07, -0.77, -0.47; the default now +0.05, -0.18,
-+0.08, -0.06 (17-30 observations left out of the range/azimuth terms; the stands whose range is
+0-3 (range noise 0.5 cm): the default (off, as the old code) -0.23, -1.07, -0.77, -0.47;
+calib.energy.rep_outside_beam_db 20: +0.05, -0.18, +0.08, -0.06 (17-30 observations left out of the range/azimuth terms; the stands whose range is
 more than about 4 cm short are rejected as outliers before, old code and new).
 """
 
@@ -28,9 +28,9 @@ def _true_elevation_deg(problem) -> np.ndarray:
     return np.degrees(np.arcsin(p[:, 2] / np.linalg.norm(p, axis=1)))
 
 
-def test_default_leaves_stand_peaks_out_of_the_range_terms_and_recovers_x():
+def test_outside_beam_leaves_stand_peaks_out_of_the_range_terms_and_recovers_x():
     problem = _stand_problem()
-    result = calibrate_energy(problem, CalibConfig())
+    result = calibrate_energy(problem, CalibConfig(energy={"rep_outside_beam_db": 20.0}))
     xyz, _ = transform_to_xyz_rpy(result.T_radar_lidar)
     xyz_true, _ = transform_to_xyz_rpy(problem.T_radar_lidar_true)
     assert result.extras["energy"]["used_energy"]
@@ -47,8 +47,11 @@ def test_default_leaves_stand_peaks_out_of_the_range_terms_and_recovers_x():
     assert all("stand" in o["reason"] and o["gain_db"] < -20.0 for o in out["observations"])
 
 
-def test_switched_off_keeps_every_observation():
+def test_off_by_default_keeps_every_observation_and_says_so():
     problem = _stand_problem()
-    result = calibrate_energy(problem, CalibConfig(energy={"rep_outside_beam_db": 0}))
-    assert not result.extras["outside_beam"]["applied"]
-    assert result.extras["outside_beam"]["observations"] == []
+    result = calibrate_energy(problem, CalibConfig())
+    xyz, _ = transform_to_xyz_rpy(result.T_radar_lidar)
+    out = result.extras["outside_beam"]
+    assert not out["applied"] and out["observations"] == []
+    assert out["note"] == "off (calib.energy.rep_outside_beam_db is 0)"
+    assert abs(xyz[0] - problem.T_radar_lidar_true[0, 3]) > 0.005  # the stands' bias, as before

@@ -4,8 +4,11 @@ A reflector a few degrees off a narrow elevation beam is tens of dB down two-way
 of its stand (mast, tripod) at the radar's height is inside the beam: the peak near the lidar's
 prediction is then the stand's, at its horizontal distance, nearer than the slant range to the
 reflector's centre (BENCHMARKS.md, issue 17). After the first joint pass the learnt pattern says
-where that happens; those observations keep their energy term (it informs the beam's skirt and
-floor) but lose their range and azimuth terms (docs/method.md).
+where that happens; those observations lose their range and azimuth terms, and their energy term
+too (the stand's power, left in, pulls the beam's skirt and z: measured, docs/method.md). The
+energy fit is then checked against reprojection on the same observations. Off by default
+(calib.energy.rep_outside_beam_db 0): x better on the development variants, z and weak
+geometries worse (BENCHMARKS.md).
 """
 
 from __future__ import annotations
@@ -57,5 +60,5 @@ def excluded_observations(problem: CalibrationProblem, ob: OutsideBeam) -> list[
              "target": int(problem.target[k]), "gain_db": round(float(ob.gain_db[k]), 1),
              "reason": (f"the learnt beam puts the target centre {-ob.gain_db[k]:.0f} dB below its peak "
                         f"(more than {ob.threshold_db:g} dB): the peak is likely its stand's or clutter's; "
-                        "left out of the range/azimuth terms, kept in the energy")}
+                        "left out of the range/azimuth and energy terms")}
             for k in ob.rows]

@@ -193,7 +193,7 @@ def _calibrate_energy(problem: CalibrationProblem, config: CalibConfig | None,
     guard figures, which fit was returned), "T_radar_lidar_rep" (the reprojection stage's result),
     "rejected_observations" ([{obs_id, scene, stop, target, robust_z, reason}] left out of the refit),
     "outside_beam" ({applied, threshold_db, note, observations: [{obs_id, ..., gain_db, reason}]}: left
-    out of the range/azimuth terms, kept in the energy).
+    out of the range/azimuth and energy terms; calib.energy.rep_outside_beam_db).
     """
     config = config or CalibConfig(loss=CONFIG_NAME)
     t0 = time.perf_counter()
