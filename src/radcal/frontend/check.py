@@ -126,21 +126,31 @@ def check_maps_and_targets(stops: dict, maps: dict, targets: dict | None, gt: Gr
     return G_of
 
 
+def _true_sighting(scene: str, stop_index: int, target_id: int, stops: dict, targets: dict, gt: GroundTruth,
+                   G_of: dict[str, FloatArray]) -> tuple[FloatArray, FloatArray, FloatArray] | None:  # fmt: skip
+    """(true T_scene_lidar at the stop, the true centre (3,) of the true target nearest the found one
+    in the true scene frame, that centre (3,) in the true radar frame), or None without a true pose."""
+    stop = next(s for s in stops[scene].stops if s.index == stop_index)
+    T_scene_lidar = _true_pose(gt, scene, stop)
+    if T_scene_lidar is None or scene not in G_of:
+        return None
+    est = next(t for t in targets[scene].targets if t.target_id == target_id)
+    truth = gt.T_scene_target[scene]
+    found = (G_of[scene] @ est.T_scene_target)[:3, 3]
+    centre = np.asarray(truth[min(truth, key=lambda q: np.linalg.norm(np.asarray(truth[q])[:3, 3] - found))])[:3, 3]
+    p_radar = transform_points(gt.T_radar_lidar @ invert_transform(T_scene_lidar), centre[None])[0]
+    return T_scene_lidar, centre, p_radar
+
+
 def check_radar(problem, stops: dict, maps: dict, targets: dict, gt: GroundTruth, G_of: dict[str, FloatArray], out: FrontendErrors,
                 false_range_m: float = 0.3, false_azimuth_deg: float = 1.0) -> None:
     """Radar centres vs the true projection of the true target through the true extrinsic."""
     for k in range(problem.num_observations):
         scene, i, tid = problem.scene[k], int(problem.stop[k]), int(problem.target[k])
-        stop = next(s for s in stops[scene].stops if s.index == i)
-        T_scene_lidar = _true_pose(gt, scene, stop)
-        if T_scene_lidar is None or scene not in G_of:
+        sighting = _true_sighting(scene, i, tid, stops, targets, gt, G_of)
+        if sighting is None:
             continue
-        est = next(t for t in targets[scene].targets if t.target_id == tid)
-        centre_true_scene = (G_of[scene] @ est.T_scene_target)[:3, 3]
-        truth = gt.T_scene_target[scene]
-        j = min(truth, key=lambda q: np.linalg.norm(np.asarray(truth[q])[:3, 3] - centre_true_scene))
-        p_lidar = transform_points(invert_transform(T_scene_lidar), np.asarray(truth[j])[:3, 3][None])
-        p_radar = transform_points(gt.T_radar_lidar, p_lidar)[0]
+        _, _, p_radar = sighting
         r_true = float(np.linalg.norm(p_radar))
         az_true = float(np.arctan2(p_radar[1], p_radar[0]))
         dr = float(problem.radar_range_m[k] - r_true)
@@ -208,15 +218,10 @@ def check_sightings(detections: list[dict], stops: dict, targets: dict, gt: Grou
     out = SightingCheck()
     for row in detections:
         scene, i, tid = row["scene"], int(row["stop"]), int(row["target"])
-        stop = next(s for s in stops[scene].stops if s.index == i)
-        T_scene_lidar = _true_pose(gt, scene, stop)
-        if T_scene_lidar is None or scene not in G_of:
+        sighting = _true_sighting(scene, i, tid, stops, targets, gt, G_of)
+        if sighting is None:
             continue
-        est = next(t for t in targets[scene].targets if t.target_id == tid)
-        truth = gt.T_scene_target[scene]
-        centre = (G_of[scene] @ est.T_scene_target)[:3, 3]
-        centre = np.asarray(truth[min(truth, key=lambda q: np.linalg.norm(np.asarray(truth[q])[:3, 3] - centre))])[:3, 3]
-        p_radar = transform_points(gt.T_radar_lidar @ invert_transform(T_scene_lidar), centre[None])[0]
+        T_scene_lidar, centre, p_radar = sighting
         elevation = float(np.arctan2(p_radar[2], np.hypot(p_radar[0], p_radar[1])))
         origin = (T_scene_lidar @ invert_transform(gt.T_radar_lidar))[:3, 3]
         found = "obs_id" in row
