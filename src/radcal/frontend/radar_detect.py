@@ -25,7 +25,6 @@ from radcal.types import RadarScan
 
 FloatArray = NDArray[np.float64]
 DEFAULT_AZIMUTH_BEAMWIDTH_RAD = float(np.radians(1.8))  # Navtech's, what dataset.yaml defaults to
-FLAT_TOP_DB = 0.5  # one Navtech step: the cells of a compressed top read the same value
 
 
 @dataclass(frozen=True)
@@ -183,8 +182,8 @@ def detect_return(
 
 def _compressed_top(scan: RadarScan, rows: NDArray[np.int64], win: FloatArray, i: int | np.integer, j: int | np.integer,
                     azimuth_beamwidth_rad: float, return_bins: int) -> tuple[int, int] | None:  # fmt: skip
-    """(row, bin) of the centre of a compressed return's flat top (the cells within FLAT_TOP_DB of
-    the peak joined to it), or None when the top is no wider in azimuth than an unclipped beam's
+    """(row, bin) of the centre of a compressed return's flat top (the cells within one encoding
+    step of the peak joined to it), or None when the top is no wider in azimuth than an unclipped beam's
     (antenna.flat_top_limit_rad) and narrower in range than a whole return (`return_bins`, the
     ambiguity guard: measured, unclipped tops span <= 5 bins, compressed ones 8-14 on the simulator's
     compressing receiver): then the peak cell itself says where the return is."""
@@ -192,7 +191,7 @@ def _compressed_top(scan: RadarScan, rows: NDArray[np.int64], win: FloatArray, i
 
     from radcal.antenna import flat_top_limit_rad
 
-    top, _ = ndimage.label(win >= win[i, j] - FLAT_TOP_DB)
+    top, _ = ndimage.label(win >= win[i, j] - float(_db(1.0)))  # one encoding step: a compressed top reads one value
     ti, tj = np.nonzero(top == top[i, j])
     span = float(np.ptp(np.unwrap(scan.azimuth_rad[rows[ti]])))
     wide = span > flat_top_limit_rad(azimuth_beamwidth_rad, 2 * np.pi / max(len(scan.azimuth_rad), 1))

@@ -21,19 +21,19 @@ from radcal.io.scan_grid import ScanGrid, infer_azimuths_per_turn, scan_grid
 from radcal.types import CalibrationProblem
 
 DEFAULT_AZIMUTHS_PER_TURN = 400  # Navtech's: the grid when neither declared nor inferable
-# A peak whose row holds this many contiguous bins within FLAT_TOP_DB of it is a compressed one: as
-# wide as a whole return (radcal.frontend.radar_detect: unclipped tops span <= 5 bins, tops pressed
-# by a compressing receiver 8-14, on the simulator's; real Navtech scans top out near 68 dB)
+# A peak whose row holds this many contiguous bins within one encoding step (db_per_unit) of it is a
+# compressed one: as wide as a whole return (radcal.frontend.radar_detect: unclipped tops span <= 5
+# bins, tops pressed by a compressing receiver 8-14, on the simulator's; real Navtech scans top out
+# near 68 dB)
 COMPRESSED_TOP_BINS = 8
-FLAT_TOP_DB = 0.5  # one Navtech step
 
 
-def _flat_top_bins(cell: dict[tuple[int, int], float], row: int, bin_: int, peak_db: float) -> int:
-    """How many contiguous bins of `row` around `bin_` read within FLAT_TOP_DB of peak_db."""
+def _flat_top_bins(cell: dict[tuple[int, int], float], row: int, bin_: int, peak_db: float, step_db: float) -> int:
+    """How many contiguous bins of `row` around `bin_` read within step_db of peak_db."""
     n = 1
     for step in (-1, 1):
         b = bin_ + step
-        while cell.get((row, b), -np.inf) >= peak_db - FLAT_TOP_DB:
+        while cell.get((row, b), -np.inf) >= peak_db - step_db:
             n += 1
             b += step
     return n
@@ -113,7 +113,7 @@ def extract_peaks(problem: CalibrationProblem, cfg: EnergyConfig) -> PeakEnergie
         cell = {(int(r), int(b)): float(v) for r, b, v in zip(rows, bins, e_db)}
         r0, bb = int(rows[j]), int(bins[j])
         mid = float(e_db[j])
-        if _flat_top_bins(cell, r0, bb, mid) >= COMPRESSED_TOP_BINS:
+        if _flat_top_bins(cell, r0, bb, mid, cfg.db_per_unit) >= COMPRESSED_TOP_BINS:
             continue  # compressed by the receiver: its true power is unknown, as a clipped one's
         gain = 0.0
         for dr, db in ((1, 0), (0, 1)):
