@@ -237,3 +237,37 @@ def test_an_error_that_an_interrupt_caused_is_reported_as_the_interrupt(monkeypa
     assert cli.main(["run", "data", "--out", "runs/x"]) == 130
     err = capsys.readouterr().err
     assert err.strip().splitlines() == ["radcal: interrupted; finished stages are saved"]
+
+
+# --- an interrupt where a library hides it (issue 19's exit code 130, CI's flaky SIGINT) ------------
+
+_INTERRUPTED_COMMAND = """
+import os, signal, sys
+signal.pthread_sigmask(signal.SIG_UNBLOCK, [signal.SIGINT])  # a blocked SIGINT would hide the exit by signal
+from radcal import cli
+
+@cli.app.command("interrupt-me")
+def interrupt_me() -> None:
+    {body}
+
+sys.exit(cli.main(["interrupt-me"]))
+"""
+
+
+@pytest.mark.parametrize("body", [
+    # dataclasses and namedtuples build their methods with exec: an interrupt inside marks CPython's
+    # "unhandled KeyboardInterrupt", which made the process end by SIGINT (-2) after the line
+    'exec("import os, signal; os.kill(os.getpid(), signal.SIGINT); sum(range(10))")',
+    # a library's bare except swallows the interrupt: the next progress callback raises it
+    'try:\n        os.kill(os.getpid(), signal.SIGINT); sum(range(10))\n    except BaseException:\n        pass\n'
+    '    getattr(cli, "raise_if_interrupted", lambda: None)()\n    raise SystemExit("the swallowed interrupt went unnoticed")',
+], ids=["inside-exec", "swallowed"])
+def test_an_interrupt_inside_library_code_still_exits_130_with_the_line(body, tmp_path):
+    (tmp_path / "interrupt_me.py").write_text(_INTERRUPTED_COMMAND.format(body=body))
+    src = Path(__file__).resolve().parents[1] / "src"
+    env = dict(os.environ, PYTHONPATH=f"{src}{os.pathsep}{tmp_path}")
+    # `python -m`, as the e2e tests run radcal: it is where CPython's mark turns into a kill by SIGINT
+    proc = subprocess.run([sys.executable, "-m", "interrupt_me"], env=env, cwd=tmp_path,
+                          capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 130, proc.stderr
+    assert proc.stderr.strip().splitlines()[-1] == "radcal: interrupted"

@@ -99,6 +99,22 @@ def _raise_interrupt(signum: int, frame: object) -> None:
     raise KeyboardInterrupt  # SIGTERM ends a command as Ctrl-C does: the same cleanup, line and code
 
 
+def raise_if_interrupted() -> None:
+    """Raise KeyboardInterrupt if a signal came while main() runs. The commands' progress callbacks
+    call it: an interrupt that lands in a library's bare `except:` (some imports have one) is
+    swallowed there, and the command would run on to its end."""
+    if _SIGNALLED:
+        raise KeyboardInterrupt
+
+
+def _forget_unhandled_interrupt() -> None:
+    """An interrupt raised inside code run from a string (exec/eval: dataclasses and namedtuples
+    make their methods so, e.g. in a lazy import) marks CPython's 'unhandled KeyboardInterrupt'
+    even when main() catches it, and `python -m` then ends by killing itself with SIGINT (exit -2)
+    instead of returning 130. Running a string again clears the mark."""
+    exec("None")
+
+
 def _note_handler() -> logging.Handler:
     """Notes of radcal.io.outputs (a --force into a folder without manifest) as one 'radcal: note:' line."""
     handler = logging.StreamHandler(sys.stderr)
@@ -137,7 +153,9 @@ def main(argv: list[str] | None = None) -> int:
         notes.removeHandler(handler)
         notes.propagate = True
         flush_manifests()
+        _SIGNALLED.clear()  # raise_if_interrupted: a library caller after main() is not interrupted
     if code == EXIT_INTERRUPTED or interrupted:
+        _forget_unhandled_interrupt()
         line = INTERRUPTED.get(_command_of(args), "interrupted")
         err_console.print(f"radcal: {line}", markup=False, highlight=False)
     return code

@@ -73,7 +73,7 @@ def _calibrate_with_bar(problem: Any, names: list[str], calib: Any, mc: Any) -> 
     )
 
     from radcal.calib import calibrate_with_uncertainty
-    from radcal.cli import err_console
+    from radcal.cli import err_console, raise_if_interrupted
 
     results = {}
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
@@ -82,15 +82,19 @@ def _calibrate_with_bar(problem: Any, names: list[str], calib: Any, mc: Any) -> 
             cfg = calib.model_copy(update={"loss": name})
             task = bar.add_task(f"{name}: optimising", total=None)
 
+            def fit_progress(done: int, total: int, _t: Any = task) -> None:
+                raise_if_interrupted()
+                bar.update(_t, completed=done, total=total)
+
             def mc_progress(done: int, runs: int, _t: Any = task, _name: str = name) -> None:
+                raise_if_interrupted()
                 if done == 0:  # the Monte Carlo starts
                     bar.update(_t, description=f"{_name}: Monte Carlo", completed=0, total=runs)
                 else:
                     bar.update(_t, completed=done)
 
             results[name] = calibrate_with_uncertainty(
-                problem, cfg, mc, progress=lambda d, n, _t=task: bar.update(_t, completed=d, total=n),  # type: ignore[misc]  # mypy cannot infer a lambda with a default argument
-                mc_progress=mc_progress)
+                problem, cfg, mc, progress=fit_progress, mc_progress=mc_progress)
             bar.remove_task(task)
     return results
 

@@ -92,7 +92,7 @@ def _progress(description: str) -> Iterator[Callable[[int, str, int], None]]:
     """A rich progress bar as the importers' progress(advance, description, total) callback."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from radcal.cli import err_console
+    from radcal.cli import err_console, raise_if_interrupted
 
     with Progress(
         TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
@@ -101,6 +101,7 @@ def _progress(description: str) -> Iterator[Callable[[int, str, int], None]]:
         task = progress.add_task(description, total=None)
 
         def advance(n: int, what: str, total: int) -> None:
+            raise_if_interrupted()
             progress.update(task, advance=n, total=total, description=what)
 
         yield advance

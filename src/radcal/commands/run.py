@@ -83,11 +83,14 @@ def _stage_progress(err_console: Any) -> Iterator[tuple[Callable[[str, str], Non
     """run_pipeline's progress and on_stage callbacks, drawing one line per stage on a terminal's stderr."""
     from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
+    from radcal.cli import raise_if_interrupted
+
     columns = (SpinnerColumn(finished_text="-"), TextColumn("{task.description}"), TimeElapsedColumn())
     with Progress(*columns, console=err_console, transient=False, disable=not err_console.is_terminal) as bar:
         tasks: dict[str, Any] = {}
 
         def on_stage(stage: str, what: str) -> None:
+            raise_if_interrupted()
             if what == "start":
                 tasks[stage] = bar.add_task(f"{stage}", total=None)
             elif what == "loaded":
@@ -96,6 +99,7 @@ def _stage_progress(err_console: Any) -> Iterator[tuple[Callable[[str, str], Non
                 bar.update(tasks[stage], total=1, completed=1, description=f"{stage}: done")
 
         def progress(stage: str, text: str) -> None:
+            raise_if_interrupted()
             if stage in tasks:
                 bar.update(tasks[stage], description=f"{stage}: {text}")
 

@@ -63,7 +63,7 @@ def register(app: typer.Typer) -> None:
         """Simulate a radar-lidar-IMU recording of corner reflectors with known truth."""
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-        from radcal.cli import console, err_console
+        from radcal.cli import console, err_console, raise_if_interrupted
 
         preset = preset_choice.value
         from radcal.io.atomic import prepare_output_dir
@@ -78,6 +78,7 @@ def register(app: typer.Typer) -> None:
             task = bar.add_task("simulating", total=None)
 
             def progress(what: str, done: int, total: int) -> None:
+                raise_if_interrupted()
                 bar.update(task, description=f"simulating {what}", completed=done, total=total)
 
             if problem:
