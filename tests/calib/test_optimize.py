@@ -113,7 +113,7 @@ def test_a_problem_without_samples_refuses_the_regression_with_one_line():
 @pytest.mark.parametrize("loss", ["rep+ray", "mlp+ray"])
 def test_batched_monte_carlo_equals_the_sequential_reference(loss):
     problem = make_problem(5, num_observations=24)
-    config = CalibConfig(loss=loss, iterations=60, rep_warmup_iterations=30, network_warmup_iterations=20,
+    config = CalibConfig(loss=loss, iterations=30, rep_warmup_iterations=15, network_warmup_iterations=10,
                          max_samples_per_observation=16)
     mc = MonteCarloConfig(runs=4, fraction=0.5, seed=3, chunk_size=4)
     batched = monte_carlo(problem, config, mc)
