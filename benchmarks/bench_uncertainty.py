@@ -133,9 +133,9 @@ def _quantile_ratio(z95: np.ndarray, level: float) -> np.ndarray:
 
 
 ESTIMATORS = ("stated", "jackknife", "curvature", "max", "loss_profile", "max_profile", "jackknife_mad", "robust")
-"""What the summary compares: "stated", what radcal states now (with_robust_uncertainty: "max"
-with robust_covariance.SYSTEMATIC_STD added in quadrature for rep, "max" for the other paper
-losses, "robust" for energy); the jackknife and the curvature as such; "max", per axis the wider
+"""What the summary compares: "stated", what radcal states now (with_robust_uncertainty: "max" for
+the paper's losses, "robust" for energy, each with robust_covariance.SYSTEMATIC_STD added in
+quadrature where it has a term: rep's pitch and x, energy's x); the jackknife and the curvature as such; "max", per axis the wider
 of the two (the curvature where the estimate follows the guess, which no refit sees; rep's stated
 before its systematic term); "loss_profile", the distance to the L1 loss's own minimum plus its
 cluster-robust width (benchmarks/_loss_profile.py), and "max_profile", "max" widened to it (both
@@ -168,18 +168,16 @@ def _wider(a: tuple[np.ndarray, np.ndarray, list[str]], b: dict | None) -> tuple
 
 PRIMARY = "stated"
 PLOTTED = {"curvature": "curvature (stated before issue 18)", "jackknife": "plain jackknife",
-           "stated": "stated now (energy: robust jackknife; rep: + systematic)"}
+           "stated": "stated now (energy: robust jackknife; each + its systematic term)"}
 
 
 def derive(h: dict, estimator: str, method: str) -> tuple[np.ndarray, np.ndarray, list[str]] | None:
     """(std, 95 % quantile, flagged parameters) of one method's figures under an estimator."""
     from radcal.calib.robust_covariance import SYSTEMATIC_STD, at_least_curvature_applies
 
-    if estimator == "stated" and at_least_curvature_applies(method):
-        base = derive(h, "max", method)
+    if estimator == "stated":  # as with_robust_uncertainty: "max" or "robust", then the systematic term
+        base = derive(h, "max" if at_least_curvature_applies(method) else "robust", method)
         return None if base is None else _with_systematic(base, SYSTEMATIC_STD.get(method))
-    if estimator == "stated":
-        estimator = "robust"
     if estimator == "max_profile":
         base = derive(h, "max", method)
         return None if base is None or "loss_profile" not in h else _wider(base, h["loss_profile"])
@@ -257,7 +255,8 @@ def summarise_group(rows: list[dict], method: str, estimator: str) -> dict | Non
 
 def summarise(rows: list[dict], methods: list[str]) -> dict:
     out: dict = {}
-    for group, names in (("tuned", TUNED), ("held_out", HELD)):
+    # "pooled": issue 18's check as written (every problem, >= 60); tuned and held-out apart as decided
+    for group, names in (("pooled", TUNED + HELD), ("tuned", TUNED), ("held_out", HELD)):
         rs = [r for r in rows if r["variant"] in names]
         out[group] = {"variants": [v for v in names if any(r["variant"] == v for r in rs)], "problems": len(rs),
                       "methods": {m: {e: s for e in ESTIMATORS if (s := summarise_group(rs, m, e))}

@@ -108,10 +108,11 @@ def test_energy_states_the_robust_jackknife_and_widens_a_flagged_parameter(monke
     half = (np.asarray(out.ci95_high) - np.asarray(out.ci95_low)) / 2.0
     kept = d[:7, 3]  # naive: the jump is ~200 robust std out; the jackknife over the other 7
     naive = np.sqrt(7 / 7 * ((kept - kept.mean()) ** 2).sum())
-    assert out.std[3] == pytest.approx(naive, rel=1e-9)
+    s = robust_covariance.SYSTEMATIC_STD["energy"][3]  # energy's systematic x term, in quadrature
+    assert out.std[3] == pytest.approx(np.hypot(naive, s), rel=1e-9)
     plain_half = 2.3646 * np.sqrt(7 / 8 * ((d[:, 3] - d[:, 3].mean()) ** 2).sum())
     assert half[3] < plain_half / 3  # the jump does not set it
-    assert half[3] == pytest.approx(2.4469 * out.std[3], rel=1e-3)  # Student's t at 6 dof
+    assert half[3] == pytest.approx(np.hypot(2.4469 * naive, 1.96 * s), rel=1e-3)  # Student's t at 6 dof
     assert out.std[0] == pytest.approx(np.sqrt(7 / 8 * ((d[:, 0] - d[:, 0].mean()) ** 2).sum()))  # none out: plain
     assert "pitch" in out.poorly_constrained and half[1] >= 3.0 - 1e-9  # the truth 2.5 deg off is inside
     assert not {"x", "yaw"} & set(out.poorly_constrained)

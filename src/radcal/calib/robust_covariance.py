@@ -152,15 +152,23 @@ def at_least_curvature(jk: Uncertainty, curvature: Uncertainty | None) -> Uncert
                                covariance=cov)
 
 
-# The error of the paper's fit that no estimate from its own data explains, as a std per axis
-# (roll, pitch, yaw in deg; x, y, z in m): sqrt(max(0, mean(error^2) - mean(stated std^2))) over
-# the 24 tuned simulated problems (BENCHMARKS.md "rep's pitch: a bias its data cannot show").
-# rep's pitch ends 1.5-3.5 deg below the truth on nearly every problem; the refits, the curvature,
-# the L1 loss's own minimum and its cluster-robust width, its minima under other range / azimuth
-# weights, and rep+ray all agree on the biased pitch (the error is common to every target),
-# so only a comparison against the truth measures it. Only rep was measured; the other paper losses
-# get none (rep+ray showed the same pitch bias on 3 problems, the MLP ones were not run).
-SYSTEMATIC_STD: dict[str, tuple[float, ...]] = {"rep": (0.0, 1.45, 0.0, 0.0012, 0.0, 0.0)}
+# The error that no estimate from the fit's own data explains, as a std per axis (roll, pitch, yaw in
+# deg; x, y, z in m), added in quadrature to the stated one; measured on the 24 tuned simulated
+# problems only (bench_uncertainty.TUNED), never on the held-out physics.
+# rep: sqrt(max(0, mean(error^2) - mean(stated std^2))) (BENCHMARKS.md "rep's pitch: a bias its data
+# cannot show"). rep's pitch ends 1.5-3.5 deg below the truth on nearly every problem; the refits, the
+# curvature, the L1 loss's own minimum and its cluster-robust width, its minima under other range /
+# azimuth weights, and rep+ray all agree on the biased pitch (the error is common to every target),
+# so only a comparison against the truth measures it.
+# energy: x, the smallest term for which the tuned median of |error| / sqrt(std^2 + s^2) is at most
+# 0.711, the median of |t_7| that a right 8-group jackknife gives (0.21 cm; rep's rms rule gives 0,
+# set by half_stops' 1 cm stds). Why x: a bias shared by the targets, which no refit sees: the stand
+# inside the beam shortens the ranges of the targets off the beam (BENCHMARKS.md "Where the -0.5 cm
+# range bias comes from"), mean x error -0.15 cm on paper, -0.25 beam_gaussian, +0.51 flat_targets;
+# the robust jackknife's median |error| / sigma in x was 0.79 and its 95 % coverage 21/24 there.
+# The other axes' tuned medians are under 0.711: no term. The other paper losses get none (not measured).
+SYSTEMATIC_STD: dict[str, tuple[float, ...]] = {"rep": (0.0, 1.45, 0.0, 0.0012, 0.0, 0.0),
+                                                "energy": (0.0, 0.0, 0.0, 0.002, 0.0, 0.0)}
 
 
 def with_systematic(unc: Uncertainty, systematic_std: np.ndarray | tuple[float, ...]) -> Uncertainty:
@@ -236,10 +244,9 @@ def with_robust_uncertainty(problem: CalibrationProblem, config: CalibConfig, re
     unc = None if d is None else jackknife_uncertainty(problem, config, result, groups, deviations=d)
     if unc is None or d is None:
         return result
-    plain_std = np.asarray(unc.std, dtype=float)  # the flags' warnings quote the std that raised them
+    plain_std = np.asarray(unc.std, dtype=float)  # the spread that raised the jackknife's flags
     if at_least_curvature_applies(result.loss):
         unc = at_least_curvature(unc, result.uncertainty)
-        plain_std = np.asarray(unc.std, dtype=float)
     else:  # the flags as below: the plain jackknife's and the fit's
         fit_flags = tuple(result.uncertainty.poorly_constrained) if result.uncertainty is not None else ()
         unc = robust_jackknife(unc, d, result.uncertainty, tuple(unc.poorly_constrained) + fit_flags)
@@ -251,7 +258,9 @@ def with_robust_uncertainty(problem: CalibrationProblem, config: CalibConfig, re
         widened = {n for n, s in zip(PARAMETER_NAMES, SYSTEMATIC_STD[result.loss]) if s > 0}
         weak = set(unc.poorly_constrained) | (set(weak_parameters(np.asarray(unc.std), config)) & widened)
         unc = dataclasses.replace(unc, poorly_constrained=tuple(n for n in PARAMETER_NAMES if n in weak))
-        plain_std = np.asarray(unc.std, dtype=float)  # rep's flag quotes its std with the systematic term
+    # the flags' warnings quote the std that result.json and the table state (energy: the robust
+    # jackknife's, not the plain one's; with the systematic term where there is one)
+    stated_std = np.asarray(unc.std, dtype=float)
     extras = dict(result.extras)
     extras["uncertainties"] = {**extras.get("uncertainties", {}), "jackknife": unc}
     # a parameter the fit itself flagged stays flagged (an energy fit that fell back flags roll, pitch
@@ -261,9 +270,17 @@ def with_robust_uncertainty(problem: CalibrationProblem, config: CalibConfig, re
     unc = dataclasses.replace(unc, poorly_constrained=tuple(n for n in PARAMETER_NAMES if n in jk_flagged or n in fit_flags))
     warnings = [w for w in result.warnings
                 if not any(w.startswith(f"{n} is barely constrained by the data (curvature std") for n in jk_flagged)]
-    systematic = SYSTEMATIC_STD.get(result.loss, (0.0,) * 6)
-    warnings += [f"{n} is barely constrained by the data (jackknife std {plain_std[PARAMETER_NAMES.index(n)]:.3g} "
-                 f"{'deg' if PARAMETER_NAMES.index(n) < 3 else 'm'}"
-                 f"{f', with {result.loss} systematic error' if systematic[PARAMETER_NAMES.index(n)] > 0 else ''})"
-                 for n in jk_flagged]
+    warnings += [_flag_warning(result.loss, n, stated_std, plain_std) for n in jk_flagged]
     return dataclasses.replace(result, uncertainty=unc, warnings=tuple(warnings), extras=extras)
+
+
+def _flag_warning(loss: str, name: str, stated_std: np.ndarray, plain_std: np.ndarray) -> str:
+    """The warning of a parameter the jackknife flagged. It quotes the std that the result states;
+    where the robust jackknife set refits aside (energy) and the plain spread that raised the flag is
+    wider, that one too, so that a stated std under the threshold does not read as a contradiction."""
+    i = PARAMETER_NAMES.index(name)
+    unit = "deg" if i < 3 else "m"
+    systematic = f", with {loss} systematic error" if SYSTEMATIC_STD.get(loss, (0.0,) * 6)[i] > 0 else ""
+    plain = f"; {plain_std[i]:.3g} {unit} with the outlying refits" if f"{plain_std[i]:.3g}" != f"{stated_std[i]:.3g}" \
+        and plain_std[i] > stated_std[i] else ""
+    return f"{name} is barely constrained by the data (jackknife std {stated_std[i]:.3g} {unit}{systematic}{plain})"
