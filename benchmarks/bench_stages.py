@@ -112,13 +112,19 @@ def child(job: dict) -> dict:
         return {"wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0, "rss_start_mb": rss0,
                 "observations": problem.num_observations, "converged": bool(r.converged)}
     if kind == "monte_carlo":
+        import resource
+
         from radcal.calib import monte_carlo
         from radcal.config import MonteCarloConfig
 
-        rss0, t0, c0 = _rss_now_mb(), time.perf_counter(), time.process_time()
+        def children_cpu_s() -> float:  # energy's runs go over worker processes: theirs count too
+            ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+            return ru.ru_utime + ru.ru_stime
+
+        rss0, t0, c0, w0 = _rss_now_mb(), time.perf_counter(), time.process_time(), children_cpu_s()
         m = monte_carlo(problem, config, MonteCarloConfig(runs=job["runs"]))
-        return {"wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0, "rss_start_mb": rss0,
-                "runs": job["runs"], "converged": int(m.converged.sum())}
+        return {"wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0 + children_cpu_s() - w0,
+                "rss_start_mb": rss0, "runs": job["runs"], "converged": int(m.converged.sum())}
     raise ValueError(kind)
 
 

@@ -112,21 +112,39 @@ def _jobs(runs: int) -> int:
     return 1 if runs < 4 else max(1, min(cores, 2 if runs < 8 else cores))
 
 
-def _one_thread() -> None:
+_WORKER: dict[str, object] = {}  # a worker's problem, sent once (not one subset per run)
+
+
+def _one_thread(problem: CalibrationProblem | None = None) -> None:
     import torch
     from threadpoolctl import threadpool_limits
 
     torch.set_num_threads(1)
     threadpool_limits(limits=1)  # one BLAS thread per worker: the workers fill the cores
+    _WORKER["problem"] = problem
 
 
-def _calibrate_one(args: tuple[CalibrationProblem, CalibConfig, bool]) -> tuple[np.ndarray, bool]:
-    """One run's (T_radar_lidar, converged): by calibrate(), or by the solver's refit (converged,
-    as its calibrate reports it)."""
-    problem, config, refit = args
+def run_budget(mc: MonteCarloConfig) -> dict[str, float]:
+    """The solver budget of each Monte Carlo run's refit (solvers.REFITS' keywords): the figure is
+    the runs' spread, which a looser stop than the full fit's was measured to keep (BENCHMARKS.md
+    "The energy Monte Carlo's own solve budget"); the jackknife's refits keep calibrate's."""
+    return {"max_nfev": mc.max_evaluations, "tol": mc.tol}
+
+
+RunArgs = tuple[np.ndarray | None, CalibConfig, bool, dict[str, float]]
+
+
+def _calibrate_one(args: RunArgs, problem: CalibrationProblem | None = None) -> tuple[np.ndarray, bool]:
+    """One run's (T_radar_lidar, converged) on the problem's observation rows (None: problem
+    itself): by calibrate(), or by the solver's refit with `budget` (converged, as its calibrate
+    reports it). problem None: the worker's (_one_thread)."""
+    rows, config, refit, budget = args
+    problem = problem if problem is not None else _WORKER["problem"]  # type: ignore[assignment]
+    assert isinstance(problem, CalibrationProblem)
+    sub = problem if rows is None else problem.subset(rows)
     if refit:
-        return REFITS[config.loss](problem, config), True
-    result = calibrate(problem, config)
+        return REFITS[config.loss](sub, config, **budget), True
+    result = calibrate(sub, config)
     return result.T_radar_lidar, result.converged
 
 
@@ -137,20 +155,24 @@ def monte_carlo_sequential(
     """The reference: the same runs through calibrate() on problem.subset(), one after another, or
     over `jobs` worker processes (what monte_carlo() does for the configurations with a solver of
     their own: the same figures, as each run is deterministic). refit: through the solver's refit
-    (solvers.REFITS: the estimate without the full result's reports) instead of calibrate()."""
+    (solvers.REFITS: the estimate without the full result's reports) with the Monte Carlo's solver
+    budget (run_budget) instead of calibrate()."""
     mc = mc or MonteCarloConfig()
     t0 = time.perf_counter()
     rows = monte_carlo_subsets(problem.num_observations, mc)
     seeds = _seeds(config, mc.runs)
-    args = [(problem.subset(r), config.model_copy(update={"seed": int(s)}), refit) for r, s in zip(rows, seeds)]
+    budget = run_budget(mc)
+    args: list[RunArgs] = [(r, config.model_copy(update={"seed": int(s)}), refit, budget) for r, s in zip(rows, seeds)]
     if jobs > 1:  # the runs are independent and deterministic: the same figures, over the cores
         from concurrent.futures import ProcessPoolExecutor
         from multiprocessing import get_context
 
-        with ProcessPoolExecutor(jobs, mp_context=get_context("spawn"), initializer=_one_thread) as pool:
-            results = list(pool.map(_calibrate_one, args, chunksize=max(1, len(args) // (4 * jobs))))
+        # one run per task: 100 runs in chunks of 12 left a core idle for the last chunk's ~20 s
+        with ProcessPoolExecutor(jobs, mp_context=get_context("spawn"), initializer=_one_thread,
+                                 initargs=(problem,)) as pool:
+            results = list(pool.map(_calibrate_one, args))
     else:
-        results = [_calibrate_one(a) for a in args]
+        results = [_calibrate_one(a, problem) for a in args]
     T = np.stack([T for T, _ in results])
     return _runs_result(config, T, rows, seeds, np.array([c for _, c in results]), t0)
 

@@ -22,8 +22,9 @@ Solver = Callable[[CalibrationProblem, CalibConfig, "Progress | None"], Calibrat
 
 SOLVERS: dict[str, Solver] = {"energy": calibrate_energy}
 
-Refit = Callable[[CalibrationProblem, CalibConfig], np.ndarray]
-"""refit(subset, config) -> (4, 4) T_radar_lidar: the solver's estimate on a subset without the
-full result's reports (the jackknife's replicates, the Monte Carlo's runs)."""
+Refit = Callable[..., np.ndarray]
+"""refit(subset, config, **budget) -> (4, 4) T_radar_lidar: the solver's estimate on a subset without
+the full result's reports (the jackknife's replicates at calibrate's budget; the Monte Carlo's runs
+with max_nfev and tol from montecarlo.run_budget)."""
 
 REFITS: dict[str, Refit] = {"energy": refit_energy}

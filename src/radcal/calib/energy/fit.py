@@ -3,6 +3,7 @@ the data, the joint passes, and the guard that falls back to reprojection (docs/
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -27,6 +28,7 @@ from radcal.calib.energy.model import (
 from radcal.calib.energy.outside_beam import OutsideBeam, outside_beam
 from radcal.calib.energy.peaks import extract_peaks
 from radcal.calib.energy.solver import (
+    SOLVE_MAX_NFEV,
     SOLVE_TOL,
     Robust,
     covariance6,
@@ -86,6 +88,8 @@ class Plumbing:
     offset: bool
     beam: bool = False
     tol: float = SOLVE_TOL  # the solver's tolerances (radcal.calib.energy.refit measured looser ones)
+    max_nfev: int = SOLVE_MAX_NFEV  # each solve's evaluation cap (the Monte Carlo's runs have their own)
+    tr_solver: str = "exact"  # scipy's trust-region subproblem solver (solver.solve)
 
     def size(self, layout: EnergyLayout) -> int:
         return layout.size + int(self.offset)
@@ -94,14 +98,16 @@ class Plumbing:
         return ConstrainedModel(layout, data, cfg, self.rows, self.offset)
 
     def binding(self, rows: np.ndarray | None) -> Plumbing:
-        return Plumbing(rows if self.beam else None, self.offset, self.beam, self.tol)
+        return dataclasses.replace(self, rows=rows if self.beam else None)
 
 
 def _solve(theta: np.ndarray, layout: EnergyLayout, data: EnergyData, cfg: EnergyConfig, w: Weights,
            free: np.ndarray, plumbing: Plumbing, **kw) -> tuple[np.ndarray, dict]:
     """solve() on the constrained model, the beam hinge tightened until the solution keeps to it."""
     model = plumbing.model(layout, data, cfg)
-    theta, out = solve_within_beam(lambda th, m: solve(th, layout, data, cfg, w, free, model=m, tol=plumbing.tol, **kw),
+    kw.setdefault("max_nfev", plumbing.max_nfev)  # the curvature's single evaluation stays one
+    theta, out = solve_within_beam(lambda th, m: solve(th, layout, data, cfg, w, free, model=m, tol=plumbing.tol,
+                                                       tr_solver=plumbing.tr_solver, **kw),
                                    theta, model)
     out["model"] = model
     return theta, out
@@ -312,26 +318,29 @@ def _range_offset_mode(problem: CalibrationProblem, config: CalibConfig, data: E
         return {"estimated": True, "mode": "requested", "reason": "estimated: calib.estimate_range_offset is set"}, None
     if cfg.range_offset == "off":
         return {"estimated": False, "mode": "off", "reason": "not estimated: calib.energy.range_offset is off"}, None
-    fit = _fit_rep(problem, data, cfg, layout, Plumbing(None, True, plumbing.beam))
+    fit = _fit_rep(problem, data, cfg, layout, dataclasses.replace(plumbing, rows=None, offset=True))
     sep = offset_separability(problem, transform_of(fit[0]), fit[1].sigma_range_m, fit[1].sigma_azimuth_rad)
     active, reason = offset_decision(sep, cfg.range_offset_max_std_inflation, problem.num_observations)
     return {"estimated": active, "mode": "auto", "reason": reason, **sep.as_dict()}, (fit if active else None)
 
 
 # why long: the staged fit in order, with its two exits (finish, fallback) as closures over the same state
-def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None, tol: float = SOLVE_TOL) -> EnergyFit:
+def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None, tol: float = SOLVE_TOL,
+               max_nfev: int = SOLVE_MAX_NFEV, tr_solver: str = "exact") -> EnergyFit:
     """Staged fit of the `energy` configuration (docs/method.md); no printing, no exits.
-    tol: every solve's tolerances (radcal.calib.energy.refit measured looser ones)."""
+    tol, max_nfev, tr_solver: every solve's tolerances, evaluation cap and subproblem solver
+    (radcal.calib.energy.refit: the Monte Carlo's runs use their own, calibrate and the jackknife these)."""
     config = config or CalibConfig()
     cfg = config.energy
     peaks = extract_peaks(problem, cfg)
     layout = _layout(peaks.num_groups, cfg)
-    plumbing = Plumbing(None, bool(config.estimate_range_offset), bool(config.beam_constraint), tol)
+    plumbing = Plumbing(None, bool(config.estimate_range_offset), bool(config.beam_constraint), tol, max_nfev,
+                        tr_solver)
     data = make_energy_data(problem, peaks, problem.T_radar_lidar_initial)
     theta_rep, w_rep, cov_rep = _fit_rep(problem, data, cfg, layout, plumbing)  # the joint fit's start
     offset_info, with_offset = _range_offset_mode(problem, config, data, layout, plumbing)
     if with_offset is not None:  # auto, and the geometry separates it: the fit with the offset
-        plumbing = Plumbing(None, True, plumbing.beam)
+        plumbing = dataclasses.replace(plumbing, rows=None, offset=True)
         theta_rep, w_rep, cov_rep = with_offset
     T_rep = transform_of(theta_rep)
     sigmas = {"range_m": w_rep.sigma_range_m, "azimuth_deg": math.degrees(w_rep.sigma_azimuth_rad)}

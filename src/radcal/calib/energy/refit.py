@@ -24,20 +24,23 @@ from __future__ import annotations
 
 import numpy as np
 
-from radcal.calib.energy.solver import SOLVE_TOL
+from radcal.calib.energy.solver import SOLVE_MAX_NFEV, SOLVE_TOL
 from radcal.config import CalibConfig
 from radcal.types import CalibrationProblem
 
 REFIT_TOL = SOLVE_TOL  # looser moved a borderline replicate across the guard (module doc)
+REFIT_MAX_NFEV = SOLVE_MAX_NFEV
 
 
-def refit_energy(problem: CalibrationProblem, config: CalibConfig, tol: float = REFIT_TOL) -> np.ndarray:
-    """(4, 4) T_radar_lidar that calibrate_energy(problem, config) returns (with `tol`, its solves
-    stopped there instead). One BLAS thread, as calibrate_energy."""
+def refit_energy(problem: CalibrationProblem, config: CalibConfig, tol: float = REFIT_TOL,
+                 max_nfev: int = REFIT_MAX_NFEV, tr_solver: str = "exact") -> np.ndarray:
+    """(4, 4) T_radar_lidar that calibrate_energy(problem, config) returns (with `tol` and
+    `max_nfev`, its solves stopped there instead: the Monte Carlo's budget). One BLAS thread, as
+    calibrate_energy."""
     from threadpoolctl import threadpool_limits
 
     from radcal.calib.energy.result import _fit_without_outliers
 
     with threadpool_limits(limits=1, user_api="blas"):
-        fit = _fit_without_outliers(problem, config, tol)[0]
+        fit = _fit_without_outliers(problem, config, tol, max_nfev, tr_solver)[0]
     return np.asarray(fit.T_radar_lidar, dtype=float)
