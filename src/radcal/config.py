@@ -384,7 +384,7 @@ class MonteCarloConfig(StrictModel):
     fraction: float = Field(0.5, gt=0, le=1, description='Share of the observations each run keeps.')
     chunk_size: int = Field(25, ge=1)  # runs optimised together in one batch
     seed: int = Field(0, description='Seed of the subsample draws.')
-    max_evaluations: int = Field(200, ge=1, description="energy: each least-squares solve of a Monte Carlo run stops after this many evaluations (calibrate's and the jackknife's refits: 200). The figure is the runs' spread; BENCHMARKS.md says what a smaller budget keeps.")
+    max_evaluations: int = Field(30, ge=1, description="energy: each least-squares solve of a Monte Carlo run stops after this many evaluations (calibrate's and the jackknife's refits: 200). The figure is the runs' spread, which 30 was measured to keep on a tuning and two held-out problems (15 did not: one held-out run ended in another valley), at about 0.65x the CPU time: BENCHMARKS.md \"The energy Monte Carlo's own solve budget\".")
     tol: float = Field(1e-10, gt=0, description="energy: each solve's xtol, ftol and gtol in a Monte Carlo run (calibrate's and the jackknife's: 1e-10).")
 
 

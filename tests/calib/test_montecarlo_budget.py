@@ -48,8 +48,8 @@ def test_the_monte_carlo_runs_stop_at_the_budget_its_config_gives(problem, monke
     solves = [c for c in calls if c[0] != 1]  # the curvature's single evaluations aside
     assert solves and all(c[:2] == (9, 1e-6) for c in solves)
     assert all(n <= 9 for _, _, n in solves) and any(n == 9 for _, _, n in solves)  # the cap did bind
-    # the default budget is calibrate's: the paper-size Monte Carlo's figure is measured against it
-    assert (MonteCarloConfig().max_evaluations, MonteCarloConfig().tol) != (9, 1e-6)
+    # by default the runs stop sooner than calibrate's solves (BENCHMARKS.md: the figure measured the same)
+    assert MonteCarloConfig().max_evaluations < SOLVE_MAX_NFEV
 
 
 def test_after_a_cheap_monte_carlo_the_jackknife_refits_keep_calibrates_budget_and_estimate(problem, monkeypatch):

@@ -18,6 +18,11 @@ the figure"):
 - solves stopped at 1e-8 instead of 1e-10 (`tol`; 20-35 % fewer CPU seconds): within 3e-4 deg on
   `paper` replicates, but one `half_stops` replicate then fell back to reprojection where the cold
   one did not, 2.8 deg away in roll (the guard is a threshold, and a replicate can sit on it).
+
+Those rules are for the jackknife, whose figure is each replicate. The Monte Carlo's figure is the
+spread of its runs (Fig. 8: per-axis std and mean), which a run moved by a fraction of that spread
+leaves as it is, so its runs stop at their own budget (monte_carlo.max_evaluations and .tol,
+passed here as max_nfev and tol; BENCHMARKS.md "The energy Monte Carlo's own solve budget").
 """
 
 from __future__ import annotations
