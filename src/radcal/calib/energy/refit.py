@@ -18,26 +18,34 @@ the figure"):
 - solves stopped at 1e-8 instead of 1e-10 (`tol`; 20-35 % fewer CPU seconds): within 3e-4 deg on
   `paper` replicates, but one `half_stops` replicate then fell back to reprojection where the cold
   one did not, 2.8 deg away in roll (the guard is a threshold, and a replicate can sit on it).
+
+Those rules are for the jackknife, whose figure is each replicate. The Monte Carlo's figure is the
+spread of its runs (Fig. 8: per-axis std and mean), which a run moved by a fraction of that spread
+leaves as it is, so its runs stop at their own budget (monte_carlo.max_evaluations and .tol,
+passed here as max_nfev and tol; BENCHMARKS.md "The energy Monte Carlo's own solve budget").
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from radcal.calib.energy.solver import SOLVE_TOL
+from radcal.calib.energy.solver import SOLVE_MAX_NFEV, SOLVE_TOL
 from radcal.config import CalibConfig
 from radcal.types import CalibrationProblem
 
 REFIT_TOL = SOLVE_TOL  # looser moved a borderline replicate across the guard (module doc)
+REFIT_MAX_NFEV = SOLVE_MAX_NFEV
 
 
-def refit_energy(problem: CalibrationProblem, config: CalibConfig, tol: float = REFIT_TOL) -> np.ndarray:
-    """(4, 4) T_radar_lidar that calibrate_energy(problem, config) returns (with `tol`, its solves
-    stopped there instead). One BLAS thread, as calibrate_energy."""
+def refit_energy(problem: CalibrationProblem, config: CalibConfig, tol: float = REFIT_TOL,
+                 max_nfev: int = REFIT_MAX_NFEV, tr_solver: str = "exact") -> np.ndarray:
+    """(4, 4) T_radar_lidar that calibrate_energy(problem, config) returns (with `tol` and
+    `max_nfev`, its solves stopped there instead: the Monte Carlo's budget). One BLAS thread, as
+    calibrate_energy."""
     from threadpoolctl import threadpool_limits
 
     from radcal.calib.energy.result import _fit_without_outliers
 
     with threadpool_limits(limits=1, user_api="blas"):
-        fit = _fit_without_outliers(problem, config, tol)[0]
+        fit = _fit_without_outliers(problem, config, tol, max_nfev, tr_solver)[0]
     return np.asarray(fit.T_radar_lidar, dtype=float)
