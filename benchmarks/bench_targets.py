@@ -7,8 +7,11 @@ Per build and seed: every scene of the preset is built by radcal.sim.scene with 
 lidar is cast from each stop's true pose (`--frames-per-stop` static frames, independent noise),
 the sweeps in the scene frame are merged into a map like the pipeline's (0.2 m voxels per sweep,
 then 0.1 m) and radcal.frontend.targets.find_targets runs on it with the default config. Stops and
-maps are not under test (bench_frontend covers them). Prints one JSON object. The split of the
-builds into tuned-on and held-out is BENCHMARKS.md's, fixed before tuning.
+maps are not under test (bench_frontend covers them). Prints one JSON object.
+
+The split (BUILDS' first field; BENCHMARKS.md's sections on target builds): `tuned` and `dev` builds
+may be looked at while the fit is developed; `held_out` builds (fixed 2026-12-17 09:53 UTC, session
+24, before any tuning of that session) are run once with the code as committed, and reported apart.
 """
 
 from __future__ import annotations
@@ -24,27 +27,36 @@ import numpy as np
 from _common import machine_info
 
 BUILDS: dict[str, tuple[str, dict[str, Any]]] = {
-    # name: (set, overrides of the simulator config)
+    # name: (set, overrides of the simulator config). Sets: "tuned" (developed on from the start),
+    # "dev" (added as held out by sessions 22-23, but run and looked at since, so development builds
+    # now), "held_out" (fresh in session 24, fixed before any tuning, run once at the end).
     "default": ("tuned", {}),
     "no_foam": ("tuned", {"targets": {"build": "no_foam"}}),
     "small_offset": ("tuned", {"targets": {"build": "foam_small_offset"}, "scene": {"circumradius_m": 0.25},
                                "lidar": {"range_noise_m": 0.02}}),
     "tripod": ("tuned", {"targets": {"build": "tripod"}, "lidar": {"range_noise_m": 0.01, "range_noise_weak_m": 0.02}}),
     "specular": ("tuned", {"targets": {"specular_plates": True}}),
-    "three_small": ("held_out", {"targets": {"build": "foam_three"}, "scene": {"circumradius_m": 0.15},
-                                 "lidar": {"range_noise_m": 0.03, "range_noise_weak_m": 0.04}}),
-    "large_noisy": ("held_out", {"targets": {"build": "foam_one_large_tripod"}, "scene": {"circumradius_m": 0.3},
-                                 "lidar": {"range_noise_m": 0.04, "range_noise_weak_m": 0.04}}),
-    "issue16": ("held_out", {"targets": {"build": "foam_two_other_tripod"}, "lidar": {"range_noise_m": 0.02}}),
-    "specular_offset": ("held_out", {"targets": {"build": "foam_small_offset", "specular_plates": True},
-                                     "lidar": {"range_noise_m": 0.02}}),
-    # Added 2026-12-17 (session 23), held out (nothing tuned on them; BENCHMARKS.md, last section):
+    "three_small": ("dev", {"targets": {"build": "foam_three"}, "scene": {"circumradius_m": 0.15},
+                            "lidar": {"range_noise_m": 0.03, "range_noise_weak_m": 0.04}}),
+    "large_noisy": ("dev", {"targets": {"build": "foam_one_large_tripod"}, "scene": {"circumradius_m": 0.3},
+                            "lidar": {"range_noise_m": 0.04, "range_noise_weak_m": 0.04}}),
+    "issue16": ("dev", {"targets": {"build": "foam_two_other_tripod"}, "lidar": {"range_noise_m": 0.02}}),
+    "specular_offset": ("dev", {"targets": {"build": "foam_small_offset", "specular_plates": True},
+                                "lidar": {"range_noise_m": 0.02}}),
+    # Added 2026-12-17 (session 23) as held out; run and looked at since (BENCHMARKS.md): dev.
     # dataset.yaml declares only kind and circumradius, as a user would.
-    "trihedral": ("held_out", {"targets": {"build": "trihedral"}}),
-    "trihedral_large_tripod": ("held_out", {"targets": {"build": "trihedral_tripod"}, "scene": {"circumradius_m": 0.3},
-                                            "lidar": {"range_noise_m": 0.02}}),
-    "default_r015": ("held_out", {"scene": {"circumradius_m": 0.15}}),
-    "default_r030": ("held_out", {"scene": {"circumradius_m": 0.3}}),
+    "trihedral": ("dev", {"targets": {"build": "trihedral"}}),
+    "trihedral_large_tripod": ("dev", {"targets": {"build": "trihedral_tripod"}, "scene": {"circumradius_m": 0.3},
+                                       "lidar": {"range_noise_m": 0.02}}),
+    "default_r015": ("dev", {"scene": {"circumradius_m": 0.15}}),
+    "default_r030": ("dev", {"scene": {"circumradius_m": 0.3}}),
+    # Fresh held-out builds, session 24 (fixed 2026-12-17 09:53 UTC, before any tuning): a foam layout
+    # and a stand used nowhere else (one block in a cup, off the apex; an 8 cm post), a circumradius
+    # and lidar noise not used elsewhere; a trihedral of another size on that post.
+    "fresh_cup_post": ("held_out", {"targets": {"build": "foam_cup_post"}, "scene": {"circumradius_m": 0.22},
+                                    "lidar": {"range_noise_m": 0.025, "range_noise_weak_m": 0.035}}),
+    "fresh_trihedral_post": ("held_out", {"targets": {"build": "trihedral_post"}, "scene": {"circumradius_m": 0.25},
+                                          "lidar": {"range_noise_m": 0.012, "range_noise_weak_m": 0.025}}),
 }  # fmt: skip
 MATCH_M = 0.1  # a fit within this of a true centre found that target
 
@@ -137,7 +149,7 @@ def bench_build(name: str, args) -> dict[str, Any]:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--set", default="tuned", help="tuned, held_out, all, or build names separated by commas")
+    ap.add_argument("--set", default="tuned", help="tuned, dev, held_out, all, or build names separated by commas")
     ap.add_argument("--seeds", type=int, default=5)
     ap.add_argument("--preset", default="paper")
     ap.add_argument("--scenes", type=int, default=0, help="scenes per seed (0: the preset's)")
@@ -147,7 +159,7 @@ def main() -> None:
     ap.add_argument("--fit-model", default="both", choices=("mesh", "plates", "both"), help="TargetDetectConfig.fit_model")
     ap.add_argument("--detect", default="{}", help='JSON overrides of TargetDetectConfig, e.g. \'{"min_size_factor": 0.5}\'')
     args = ap.parse_args()
-    if args.set in ("tuned", "held_out"):
+    if args.set in ("tuned", "dev", "held_out"):
         names = [n for n, (s, _) in BUILDS.items() if s == args.set]
     elif args.set == "all":
         names = list(BUILDS)

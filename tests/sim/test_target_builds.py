@@ -72,3 +72,14 @@ def test_trihedral_build_faces_the_yard_and_the_radar_uses_its_one_lobe():
         assert axis[:2] @ to_centre > np.cos(np.radians(30.0)) - 1e-9
     meshes = _target_meshes("trihedral")
     assert len(meshes[0].triangles) == 3  # three plates, no foam
+
+
+def test_post_stand_is_one_8_cm_post_without_legs():
+    post = _target_meshes("foam_cup_post")
+    assert len(post) == 2  # the reflector and its post
+    xy = post[1].vertices[:, :2] - [2.0, 1.0]
+    assert np.isclose(np.linalg.norm(xy, axis=1).max(), 0.04)
+    assert post[1].vertices[:, 2].min() < 1e-9  # from the ground
+    foam = MATERIAL_NAMES.index("foam")
+    assert (post[0].material == foam).sum() == 12  # one block
+    assert len(_target_meshes("trihedral_post")[0].triangles) == 3

@@ -237,13 +237,13 @@ def _add_target(
     metal = MATERIAL_NAMES.index("metal_specular" if spec.specular_plates else "metal")
     mats = np.where(part == 0, metal, MATERIAL_NAMES.index("foam"))
     meshes.append(_mesh(vs, t, mats.astype(np.int32)))
-    # Stand: a 3 cm mast from the ground (or a tripod's hub) to just under the reflector, weakly radar-reflective.
+    # Stand: a 3 cm mast (a `post` stand: 8 cm) from the ground (or a tripod's hub) to just under the reflector, weakly radar-reflective.
     # (a trihedral's mast reaches its lowest corner's height, under the apex)
     top = T_scene_target[2, 3] - circumradius_m if b.kind == "octahedral" else float(vs[:, 2].min())
     x, y = T_scene_target[0, 3], T_scene_target[1, 3]
     if top > 0.05:
         hub = 0.5 * top if b.stand == "tripod" else 0.0
-        mv, mt = _cylinder(0.015, top - hub, segments=6)
+        mv, mt = _cylinder(0.04, top - hub, segments=8) if b.stand == "post" else _cylinder(0.015, top - hub, segments=6)
         meshes.append(_mesh(mv + [x, y, hub], mt, "tripod"))
         z = np.arange(0.15, top, 0.3)
         sc.add(np.c_[np.full(len(z), x), np.full(len(z), y), z], TRIPOD_RCS_M2)

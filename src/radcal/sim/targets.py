@@ -43,7 +43,7 @@ class TargetBuild:
     """One way of building the target: foam boxes (units of the circumradius) and the stand."""
 
     foam_blocks: tuple[Box, ...]
-    stand: Literal["mast", "tripod"] = "mast"
+    stand: Literal["mast", "tripod", "post"] = "mast"  # post: a thick square-ish post (8 cm across), no legs
     kind: ReflectorKind = "octahedral"
 
 
@@ -51,6 +51,7 @@ _SMALL_OFFSET: tuple[Box, ...] = (((0.15, -0.35, 0.0), (0.6, 0.1, 0.45)),)  # re
 _ONE_LARGE: tuple[Box, ...] = (((-0.2, -0.6, -0.6), (1.1, 0.6, 0.6)),)  # swallows the apex and a third of the plates
 _TWO_OTHER: tuple[Box, ...] = (((0.0, -0.4, -0.3), (0.8, 0.4, 0.3)), ((-0.6, -0.9, -0.4), (0.3, -0.5, 0.4)))
 _THREE: tuple[Box, ...] = (*DEFAULT_FOAM_BLOCKS, ((-0.9, -0.3, -0.3), (-0.4, 0.3, 0.3)))
+_CUP: tuple[Box, ...] = (((-0.75, 0.05, 0.05), (-0.05, 0.8, 0.55)),)  # one block in a cup, off the apex (session 24)
 
 TARGET_BUILDS: dict[str, TargetBuild] = {
     "default": TargetBuild(DEFAULT_FOAM_BLOCKS),
@@ -64,6 +65,9 @@ TARGET_BUILDS: dict[str, TargetBuild] = {
     "foam_one_large_tripod": TargetBuild(_ONE_LARGE, "tripod"),
     "trihedral": TargetBuild((), "mast", "trihedral"),  # bare plates, axis level (radcal.reflector.mounting_rotation)
     "trihedral_tripod": TargetBuild((), "tripod", "trihedral"),
+    # Session 24, for fresh held-out builds (benchmarks/bench_targets.py): a new foam layout and stand.
+    "foam_cup_post": TargetBuild(_CUP, "post"),
+    "trihedral_post": TargetBuild((), "post", "trihedral"),
 }
 """The `targets.build` choices of radcal.sim.presets.TargetBuildSpec (issue 16: targets as people build them)."""
 
