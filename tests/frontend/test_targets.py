@@ -126,3 +126,42 @@ def test_head_gates_follow_the_declared_kind_and_are_the_old_ones_for_the_defaul
     assert t.min_size_m == pytest.approx(0.3 * c.min_size_factor / plate_footprint("octahedral"))
     assert t.height_m == pytest.approx(c.head_height_factor * 0.3 * np.sqrt(1.5) / 1.8763883748662837)  # trihedral sqrt(3/2) a tall
     assert t.mast_offset_m == pytest.approx(0.3 * 2 / (3 * np.sqrt(3)))  # the plates' centroid 2a/9 (1, 1, 1) from the apex, axis level
+
+
+def _yard_with(T, surface_points, rng):
+    ground = np.column_stack([rng.uniform(-6, 6, 20000), rng.uniform(-6, 6, 20000), rng.normal(0, 0.01, 20000)])
+    mast = np.column_stack([np.full(40, T[0, 3]), np.full(40, T[1, 3]), np.linspace(0.0, T[2, 3] - A, 40)])
+    return np.concatenate([ground, surface_points, mast])
+
+
+def test_fit_model_both_finds_the_apex_when_the_foam_is_not_as_declared(rng):
+    """Issue 16's user build (radcal.sim.targets `foam_two_other`: two blocks of other sizes and
+    places) declared with the default foam: the mesh fit twists its foam onto the other blocks
+    (7-13 cm off on the simulator's scenes), and `both` takes the plate fit's pose because the mesh
+    pose's plate cost is over MESH_PLATE_COST_RATIO times the plate fit's. 1.5 cm: on six such
+    synthetic targets (1 cm noise, every face sampled, hidden ones too; yaw at random) `both` was
+    5.7-10.9 mm off, the mesh fit 71-90 mm."""
+    from radcal.reflector import reflector_mesh, sample_mesh_surface
+    from radcal.sim.targets import TARGET_BUILDS
+
+    v, t, _ = reflector_mesh(A, TARGET_BUILDS["foam_two_other"].foam_blocks)
+    surface, _, _ = sample_mesh_surface(v, t, 0.005, seed=3)
+    T = target_transform(np.array([2.0, 1.0, 1.2]), 0.7)
+    pts = transform_points(T, surface[rng.choice(len(surface), 2500)]) + rng.normal(0, 0.01, (2500, 3))
+    cloud = _yard_with(T, pts, rng)
+    mesh = find_targets("yard", cloud, [cloud], A, expected=1, config=TargetDetectConfig(fit_model="mesh"))
+    both = find_targets("yard", cloud, [cloud], A, expected=1, config=TargetDetectConfig(fit_model="both"))
+    assert len(both.targets) == 1, both.warnings
+    assert np.linalg.norm(both.targets[0].T_scene_target[:3, 3] - T[:3, 3]) < 0.015
+    assert all(np.linalg.norm(m.T_scene_target[:3, 3] - T[:3, 3]) > 0.03 for m in mesh.targets)  # what `both` is for
+
+
+def test_fit_model_both_keeps_the_mesh_pose_when_the_foam_is_as_declared(rng):
+    """The default build: the plate cost is flat next to the declared foam, and `both` keeps the mesh
+    fit's pose (the same as fit_model `mesh`, to the float)."""
+    T = target_transform(np.array([2.0, 1.0, 1.2]), 0.7)
+    cloud = _yard_with(T, _target_points(T, rng), rng)
+    mesh = find_targets("yard", cloud, [cloud], A, expected=1, config=TargetDetectConfig(fit_model="mesh"))
+    both = find_targets("yard", cloud, [cloud], A, expected=1, config=TargetDetectConfig(fit_model="both"))
+    assert len(both.targets) == 1 and np.array_equal(both.targets[0].T_scene_target, mesh.targets[0].T_scene_target)
+    assert np.linalg.norm(both.targets[0].T_scene_target[:3, 3] - T[:3, 3]) < 0.01

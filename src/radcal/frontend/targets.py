@@ -45,6 +45,15 @@ MORE_REJECTED_NOTE = " more candidates not fitted (fewer points: clutter, or a t
 
 FloatArray = NDArray[np.float64]
 
+MESH_PLATE_COST_RATIO = 1.5
+"""fit_model `both`: the mesh fit's pose is kept while its plate cost is at most this times the plate
+fit's. Why not the lower cost: next to foam the plate cost is flat (foam faces are planes at right
+angles too), so where the foam is as declared the plate fit finds poses 2-8 cm off at a cost 0-30 %
+under the true pose's, and the mesh fit, which the foam pins, is right (measured on the tuned
+`default` and `specular` builds: the mesh pose's cost at most 1.33 times the plate fit's). Where the
+foam is not as declared, the mesh pose is 7-13 cm off and its plate cost 2.5-6 times the plate fit's
+(the dev build `issue16`). BENCHMARKS.md, session 24."""
+
 
 @dataclass(frozen=True)
 class TargetCandidate:
@@ -207,9 +216,9 @@ def _fit_candidate(
 ) -> tuple[FloatArray, float] | str:
     """(T_scene_target, fit RMSE) of one candidate, or why it is not a reflector (gate and figure).
 
-    `both`: the mesh fit and the plate fit, and of the two poses the one the plate cost prefers
-    (radcal.frontend.plate_fit: the plates' cost knows nothing of the foam, so the mesh pose wins
-    only where it explains the plates better); the winner passes its own fit's gates.
+    `both`: the mesh fit and the plate fit; the mesh pose is kept while its plate cost (radcal.frontend.plate_fit:
+    it knows nothing of the foam) is within MESH_PLATE_COST_RATIO of the plate fit's, else the plate
+    fit's pose; the winner passes its own fit's gates.
     """
     up = plane[:3] if config.mounting == "catch_rain" else None
     kind = model.kind if model is not None else "octahedral"
@@ -225,7 +234,7 @@ def _fit_candidate(
     if mesh is not None and plates is not None:
         cost_mesh = plate_cost(mesh[0], pts, origins, passing, circumradius_m, config, kind)
         cost_plates = plate_cost(plates.T_scene_target, pts, origins, passing, circumradius_m, config, kind)
-        if cost_mesh <= cost_plates:
+        if cost_mesh <= MESH_PLATE_COST_RATIO * cost_plates:
             plates = None
         else:
             mesh = None
