@@ -262,7 +262,7 @@ class TargetDetectConfig(StrictModel):
     num_icp_starts: int = Field(8, ge=1, description='Fit: best-scoring starts refined by ICP.')
     # mesh: the plates and the default foam blocks (radcal.reflector.reflector_mesh) by ICP; plates:
     # the plates alone, robust to unmodelled foam and stands (radcal.frontend.plate_fit; issue 16);
-    # both: each, and the pose the plates' cost prefers (radcal.frontend.targets._fit_candidate).
+    # both: each, the mesh pose unless its plate cost is over MESH_PLATE_COST_RATIO times the plate fit's (radcal.frontend.targets).
     fit_model: Literal["mesh", "plates", "both"] = Field(
         "mesh", description='Target model fitted: the plates with the default foam, the plates alone, or both and the better on the plates.'
     )
