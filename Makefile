@@ -23,7 +23,8 @@ demo: $(STAMP)
 test: $(STAMP)
 	$(VENV)/bin/ruff check src tests benchmarks
 	$(VENV)/bin/mypy src/radcal
-	$(PY) -m pytest -q
+	@# two workers (the 2-core CI machine), a test file per worker: module fixtures are built once
+	$(PY) -m pytest -q -n 2 --dist loadfile
 
 bench: $(STAMP)
 	$(PY) benchmarks/run_all.py --write BENCHMARKS.md
