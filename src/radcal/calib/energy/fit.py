@@ -89,7 +89,6 @@ class Plumbing:
     beam: bool = False
     tol: float = SOLVE_TOL  # the solver's tolerances (radcal.calib.energy.refit measured looser ones)
     max_nfev: int = SOLVE_MAX_NFEV  # each solve's evaluation cap (the Monte Carlo's runs have their own)
-    tr_solver: str = "exact"  # scipy's trust-region subproblem solver (solver.solve)
 
     def size(self, layout: EnergyLayout) -> int:
         return layout.size + int(self.offset)
@@ -106,8 +105,7 @@ def _solve(theta: np.ndarray, layout: EnergyLayout, data: EnergyData, cfg: Energ
     """solve() on the constrained model, the beam hinge tightened until the solution keeps to it."""
     model = plumbing.model(layout, data, cfg)
     kw.setdefault("max_nfev", plumbing.max_nfev)  # the curvature's single evaluation stays one
-    theta, out = solve_within_beam(lambda th, m: solve(th, layout, data, cfg, w, free, model=m, tol=plumbing.tol,
-                                                       tr_solver=plumbing.tr_solver, **kw),
+    theta, out = solve_within_beam(lambda th, m: solve(th, layout, data, cfg, w, free, model=m, tol=plumbing.tol, **kw),
                                    theta, model)
     out["model"] = model
     return theta, out
@@ -326,16 +324,15 @@ def _range_offset_mode(problem: CalibrationProblem, config: CalibConfig, data: E
 
 # why long: the staged fit in order, with its two exits (finish, fallback) as closures over the same state
 def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None, tol: float = SOLVE_TOL,
-               max_nfev: int = SOLVE_MAX_NFEV, tr_solver: str = "exact") -> EnergyFit:
+               max_nfev: int = SOLVE_MAX_NFEV) -> EnergyFit:
     """Staged fit of the `energy` configuration (docs/method.md); no printing, no exits.
-    tol, max_nfev, tr_solver: every solve's tolerances, evaluation cap and subproblem solver
+    tol, max_nfev: every solve's tolerances and evaluation cap
     (radcal.calib.energy.refit: the Monte Carlo's runs use their own, calibrate and the jackknife these)."""
     config = config or CalibConfig()
     cfg = config.energy
     peaks = extract_peaks(problem, cfg)
     layout = _layout(peaks.num_groups, cfg)
-    plumbing = Plumbing(None, bool(config.estimate_range_offset), bool(config.beam_constraint), tol, max_nfev,
-                        tr_solver)
+    plumbing = Plumbing(None, bool(config.estimate_range_offset), bool(config.beam_constraint), tol, max_nfev)
     data = make_energy_data(problem, peaks, problem.T_radar_lidar_initial)
     theta_rep, w_rep, cov_rep = _fit_rep(problem, data, cfg, layout, plumbing)  # the joint fit's start
     offset_info, with_offset = _range_offset_mode(problem, config, data, layout, plumbing)

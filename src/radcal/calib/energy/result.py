@@ -94,21 +94,21 @@ def calibrate_energy(problem: CalibrationProblem, config: CalibConfig | None = N
 
 
 def _fit_without_outliers(problem: CalibrationProblem, config: CalibConfig, tol: float = SOLVE_TOL,
-                          max_nfev: int = SOLVE_MAX_NFEV, tr_solver: str = "exact"
+                          max_nfev: int = SOLVE_MAX_NFEV
                           ) -> tuple[EnergyFit, CalibrationProblem, Rejection, np.ndarray, np.ndarray]:
     """The fit, refitted without the reprojection outliers it found (wrong associations, ghosts,
     moved targets: the Cauchy tail still pulls); returns (fit, the problem fitted, the rejection,
-    every observation's range and azimuth residuals). tol, max_nfev, tr_solver: both fits' solver budget."""
+    every observation's range and azimuth residuals). tol, max_nfev: both fits' solver budget."""
     from radcal.calib.outliers import reprojection_outliers
 
-    fit = fit_energy(problem, config, tol, max_nfev, tr_solver)
+    fit = fit_energy(problem, config, tol, max_nfev)
     dr, daz = rep_residuals(problem, fit)
     rejection = reprojection_outliers(problem, dr, daz, fit.sigmas["range_m"], math.radians(fit.sigmas["azimuth_deg"]),
                                       config.energy.reject_outliers_std, config.energy.max_rejected_fraction)
     fit_problem = problem
     if len(rejection.rows):
         fit_problem = problem.subset(np.setdiff1d(np.arange(problem.num_observations), rejection.rows))
-        fit = fit_energy(fit_problem, config, tol, max_nfev, tr_solver)
+        fit = fit_energy(fit_problem, config, tol, max_nfev)
         dr, daz = rep_residuals(problem, fit)  # every observation's, the rejected ones included
     return fit, fit_problem, rejection, dr, daz
 

@@ -43,10 +43,8 @@ SOLVE_MAX_NFEV = 200  # each solve's evaluation cap
 
 def solve(theta0: np.ndarray, layout: EnergyLayout, data: EnergyData, cfg: EnergyConfig, w: Weights,
            free: np.ndarray | None = None, robust: Robust | None = None, max_nfev: int = SOLVE_MAX_NFEV,
-           model: EnergyModel | None = None, tol: float = SOLVE_TOL, tr_solver: str = "exact"
-           ) -> tuple[np.ndarray, dict]:
-    """Robust least squares over the free parameters; returns theta and the residual parts.
-    tr_solver: scipy's trust-region subproblem solver ("exact": an SVD per iteration; "lsmr")."""
+           model: EnergyModel | None = None, tol: float = SOLVE_TOL) -> tuple[np.ndarray, dict]:
+    """Robust least squares over the free parameters; returns theta and the residual parts."""
     from scipy.optimize import least_squares
 
     model = model or EnergyModel(layout, data, cfg)
@@ -91,7 +89,7 @@ def solve(theta0: np.ndarray, layout: EnergyLayout, data: EnergyData, cfg: Energ
     x_scale = np.ones(len(theta0))
     x_scale[:3], x_scale[3:6] = 1e-3, 1e-2
     sol = least_squares(f_np, theta0[free], jac=j_np, loss=loss, method="trf", x_scale=x_scale[free], max_nfev=max_nfev,
-                        xtol=tol, ftol=tol, gtol=tol, tr_solver=tr_solver)
+                        xtol=tol, ftol=tol, gtol=tol)
     theta = theta0.copy()
     theta[free] = sol.x
     r, J = model(theta, w)
