@@ -11,6 +11,9 @@ defaults (what `radcal calibrate` runs); reference: calibrate's own (200 evaluat
 CPU seconds are the parent's and its workers' (RUSAGE_CHILDREN). The figure is "the same" when,
 per axis, the std is within STD_RTOL of the reference's and the mean within MEAN_IN_STD of its
 std (fixed before measuring: the std of a std from 100 runs is ~7 %).
+
+Held out (never tuned on; HELD_OUT_PROBLEMS): po_two_ray_sinc:0 and po_rcs_gain_spread:1 (session
+24; the first rejected 15 evaluations, so it is half-tuned), po_two_ray_gaussian:2 (session 25, new).
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ from _common import machine_info  # noqa: E402
 
 STD_RTOL = 0.10
 MEAN_IN_STD = 0.1
+HELD_OUT_PROBLEMS = ("po_two_ray_sinc:0", "po_rcs_gain_spread:1", "po_two_ray_gaussian:2")
 AXES = ("roll_deg", "pitch_deg", "yaw_deg", "x_mm", "y_mm", "z_mm")
 
 
