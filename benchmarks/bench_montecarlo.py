@@ -2,7 +2,7 @@
 (per-axis std and mean of the runs) is that of the runs at calibrate's solver budget (issue 18).
 
     OMP_NUM_THREADS=1 python benchmarks/bench_montecarlo.py [--problem tune|VARIANT:SEED] [--runs 100]
-        [--budget config|reference|EVALS,TOL] [--save DIR/NAME.npy] [--compare DIR/REF.npy] [--jobs 2]
+        [--budget config|reference|EVALS,TOL] [--warm-refit config|on|off] [--save DIR/NAME.npy] [--compare DIR/REF.npy] [--jobs 2]
 
 --problem tune: the pipeline's paper-size problem (--problem-dir, default /tmp/s23/run/problem;
 simulated as simulate_problem(None, "paper", 0) when absent); VARIANT:SEED: bench_accuracy's
@@ -53,16 +53,17 @@ def load_problem(which: str, problem_dir: str):
     return simulate_problem(None, "paper", int(seed), **VARIANTS[variant][1](make_config("paper")))
 
 
-def _mc_config(budget: str, runs: int):
+def _mc_config(budget: str, runs: int, warm_refit: str = "config"):
     from radcal.calib.energy.solver import SOLVE_MAX_NFEV, SOLVE_TOL
     from radcal.config import MonteCarloConfig
 
+    warm = {} if warm_refit == "config" else {"warm_refit": warm_refit == "on"}
     if budget == "config":
-        return MonteCarloConfig(runs=runs)
-    if budget == "reference":
-        return MonteCarloConfig(runs=runs, max_evaluations=SOLVE_MAX_NFEV, tol=SOLVE_TOL)
+        return MonteCarloConfig(runs=runs, **warm)
+    if budget == "reference":  # calibrate's solves, cold refits
+        return MonteCarloConfig(runs=runs, max_evaluations=SOLVE_MAX_NFEV, tol=SOLVE_TOL, warm_refit=False)
     evals, tol = budget.split(",")
-    return MonteCarloConfig(runs=runs, max_evaluations=int(evals), tol=float(tol))
+    return MonteCarloConfig(runs=runs, max_evaluations=int(evals), tol=float(tol), **warm)
 
 
 def figure(params: np.ndarray) -> dict[str, list[float]]:
@@ -93,6 +94,8 @@ def main() -> None:
     ap.add_argument("--problem-dir", default="/tmp/s23/run/problem")
     ap.add_argument("--runs", type=int, default=100)
     ap.add_argument("--budget", default="config")
+    ap.add_argument("--warm-refit", choices=("config", "on", "off"), default="config",
+                    help="the outlier refit warm-started from each run's first fit (reference: off)")
     ap.add_argument("--jobs", type=int, default=2, help="worker processes (monte_carlo uses one per core)")
     ap.add_argument("--save", default=None, help="write the runs' parameters (runs, 6) here (.npy)")
     ap.add_argument("--compare", default=None, help="a reference .npy of the same runs")
@@ -102,7 +105,7 @@ def main() -> None:
 
     info = machine_info()
     problem = load_problem(args.problem, args.problem_dir)
-    mc = _mc_config(args.budget, args.runs)
+    mc = _mc_config(args.budget, args.runs, args.warm_refit)
     load0 = os.getloadavg()
     t0, r0, c0 = time.perf_counter(), resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
     runs = monte_carlo_sequential(problem, CalibConfig(loss="energy"), mc, jobs=args.jobs, refit=True)
@@ -110,7 +113,7 @@ def main() -> None:
     r1, c1 = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
     cpu = (r1.ru_utime + r1.ru_stime - r0.ru_utime - r0.ru_stime) + (c1.ru_utime + c1.ru_stime - c0.ru_utime - c0.ru_stime)
     out = {**info, "problem": args.problem, "observations": problem.num_observations, "runs": args.runs,
-           "budget": {"max_evaluations": mc.max_evaluations, "tol": mc.tol}, "jobs": args.jobs,
+           "budget": {"max_evaluations": mc.max_evaluations, "tol": mc.tol, "warm_refit": mc.warm_refit}, "jobs": args.jobs,
            "wall_s": round(wall, 1), "cpu_s": round(cpu, 1), "idle_estimate_s": round(cpu / max(args.jobs, 1), 1),
            "load_avg_before": [round(v, 1) for v in load0], "load_avg_after": [round(v, 1) for v in os.getloadavg()],
            "axes": AXES, **figure(runs.parameters)}

@@ -386,6 +386,7 @@ class MonteCarloConfig(StrictModel):
     seed: int = Field(0, description='Seed of the subsample draws.')
     max_evaluations: int = Field(30, ge=1, description="energy: each least-squares solve of a Monte Carlo run stops after this many evaluations (calibrate's and the jackknife's refits: 200). The figure is the runs' spread, which 30 was measured to keep on a tuning and two held-out problems (15 did not: one held-out run ended in another valley), at about 0.65x the CPU time: BENCHMARKS.md \"The energy Monte Carlo's own solve budget\".")
     tol: float = Field(1e-10, gt=0, description="energy: each solve's xtol, ftol and gtol in a Monte Carlo run (calibrate's and the jackknife's: 1e-10).")
+    warm_refit: bool = Field(True, description="energy: a Monte Carlo run's outlier refit starts from the run's own first fit (its pattern, RCS, amplitudes and noise levels) and runs the last joint pass only, instead of the whole staged fit from the initial guess (calibrate's and the jackknife's refits: cold). BENCHMARKS.md \"Warm-started outlier refits of the energy Monte Carlo\".")
 
 
 class ReportConfig(StrictModel):

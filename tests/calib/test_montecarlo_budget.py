@@ -1,19 +1,30 @@
 """The energy Monte Carlo's runs stop at the solver budget its config gives (monte_carlo.max_evaluations,
-.tol), while the jackknife's refits and calibrate keep calibrate's own (200 evaluations, 1e-10)."""
+.tol) and warm-start their outlier refit (monte_carlo.warm_refit), while the jackknife's refits and
+calibrate keep calibrate's own (200 evaluations, 1e-10, cold)."""
 
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 import pytest
 from energy_factory import make_energy_problem
 
 import radcal.calib.energy.fit as energy_fit
+import radcal.calib.energy.result as energy_result
 from radcal.calib import calibrate
+from radcal.calib.energy.model import EnergyLayout, Weights
+from radcal.calib.energy.refit import refit_energy
 from radcal.calib.energy.solver import SOLVE_MAX_NFEV, SOLVE_TOL
-from radcal.calib.montecarlo import monte_carlo_sequential
+from radcal.calib.energy.warm import WarmStart
+from radcal.calib.energy.warm import start as warm_start
+from radcal.calib.montecarlo import monte_carlo_sequential, run_budget
 from radcal.calib.robust_covariance import jackknife_folds, replicate_estimates
 from radcal.config import CalibConfig, MonteCarloConfig
 from radcal.geometry import transform_to_xyz_rpy
+
+# a warm-started outlier refit against the cold one on this problem (measured: see the test)
+WARM_ANGLE_TOL_DEG, WARM_TRANSLATION_TOL_M = 0.05, 0.005
 
 
 @pytest.fixture(scope="module")
@@ -65,3 +76,62 @@ def test_after_a_cheap_monte_carlo_the_jackknife_refits_keep_calibrates_budget_a
     full = calibrate(problem.subset(np.flatnonzero(folds != 1)), config)
     assert full.extras["energy"]["used_energy"]
     np.testing.assert_array_equal(replicate, full.parameters)  # identical numbers, not merely close
+
+
+def _with_outliers(problem, rows=(3, 17), shift_m=0.6):
+    """The problem with `rows`' radar ranges `shift_m` off: wrong associations the fit rejects."""
+    rng = problem.radar_range_m.copy()
+    rng[list(rows)] += shift_m
+    return dataclasses.replace(problem, radar_range_m=rng)
+
+
+def _recording_warm_starts(monkeypatch) -> list:
+    """The warm start (None: cold) of every fit_energy call from here on."""
+    calls: list = []
+    fit = energy_result.fit_energy
+
+    def recorded(*args, **kwargs):
+        calls.append(kwargs.get("warm"))
+        return fit(*args, **kwargs)
+
+    monkeypatch.setattr(energy_result, "fit_energy", recorded)
+    return calls
+
+
+def test_a_warm_started_outlier_refit_lands_where_the_cold_one_does(problem, monkeypatch):
+    """The Monte Carlo's outlier refit starts from the run's first fit and runs the last joint pass
+    only; on this problem it lands within WARM_ANGLE_TOL_DEG / WARM_TRANSLATION_TOL_M of the cold
+    refit (the whole staged fit again), and both reject the injected outliers."""
+    bad = _with_outliers(problem)
+    config = CalibConfig(loss="energy")
+    budget = run_budget(MonteCarloConfig())
+    assert budget["warm_refit"] is True  # the Monte Carlo's default
+    starts = _recording_warm_starts(monkeypatch)
+    cold = refit_energy(bad, config, **{**budget, "warm_refit": False})
+    assert starts == [None, None]  # the first fit and the cold refit
+    starts.clear()
+    warm = refit_energy(bad, config, **budget)
+    assert len(starts) == 2 and starts[0] is None and isinstance(starts[1], WarmStart)
+    assert {3, 17} - set(starts[1].rows.tolist()) == {3, 17}  # the refit left the outliers out
+    d = np.abs(_params(warm) - _params(cold))
+    assert d[:3].max() <= WARM_ANGLE_TOL_DEG and d[3:].max() <= WARM_TRANSLATION_TOL_M, d
+    truth = _params(bad.T_radar_lidar_true)
+    assert np.abs(_params(warm) - truth)[3:].max() < 0.05  # and near the truth, not merely near the cold refit
+
+
+def test_the_warm_start_matches_amplitudes_by_reflector_and_restricts_the_masks():
+    layout = EnergyLayout(num_groups=3, num_knots=0, rcs_order=1, gaussian=True, knot_x0_deg=0.0, knot_h_deg=1.0)
+    theta_old = np.arange(layout.size, dtype=float) + 1.0
+    weights = Weights(0.02, 0.003, 1.5, ray=np.array([True, False, True, True]),
+                      rep_keep=np.array([True, True, False, True]))
+    warm = WarmStart(theta_old, layout, [("a", 0), ("a", 1), ("b", 0)], weights, np.array([0, 2, 3]))
+    new_layout = dataclasses.replace(layout, num_groups=2)
+    theta_rep = np.full(new_layout.size, -7.0)
+    theta, w = warm_start(warm, new_layout, [("a", 0), ("b", 0)], theta_rep)
+    old, new = layout.slices(), new_layout.slices()
+    np.testing.assert_array_equal(theta[new["amplitude"]], theta_old[old["amplitude"]][[0, 2]])
+    for name in ("extrinsic", "gauss", "floor", "rcs"):
+        np.testing.assert_array_equal(theta[new[name]], theta_old[old[name]])
+    np.testing.assert_array_equal(w.ray, [True, True, True])
+    np.testing.assert_array_equal(w.rep_keep, [True, False, True])
+    assert (w.sigma_range_m, w.sigma_azimuth_rad, w.sigma_energy_db) == (0.02, 0.003, 1.5)

@@ -124,14 +124,16 @@ def _one_thread(problem: CalibrationProblem | None = None) -> None:
     _WORKER["problem"] = problem
 
 
-def run_budget(mc: MonteCarloConfig) -> dict[str, float]:
+def run_budget(mc: MonteCarloConfig) -> dict[str, float | bool]:
     """The solver budget of each Monte Carlo run's refit (solvers.REFITS' keywords): the figure is
-    the runs' spread, which a looser stop than the full fit's was measured to keep (BENCHMARKS.md
-    "The energy Monte Carlo's own solve budget"); the jackknife's refits keep calibrate's."""
-    return {"max_nfev": mc.max_evaluations, "tol": mc.tol}
+    the runs' spread, which a looser stop than the full fit's and an outlier refit warm-started
+    from the run's first fit were measured to keep (BENCHMARKS.md "The energy Monte Carlo's own
+    solve budget", "Warm-started outlier refits of the energy Monte Carlo"); the jackknife's
+    refits keep calibrate's."""
+    return {"max_nfev": mc.max_evaluations, "tol": mc.tol, "warm_refit": mc.warm_refit}
 
 
-RunArgs = tuple[np.ndarray | None, CalibConfig, bool, dict[str, float]]
+RunArgs = tuple[np.ndarray | None, CalibConfig, bool, dict[str, float | bool]]
 
 
 def _calibrate_one(args: RunArgs, problem: CalibrationProblem | None = None) -> tuple[np.ndarray, bool]:

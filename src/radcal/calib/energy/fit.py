@@ -26,7 +26,7 @@ from radcal.calib.energy.model import (
     make_energy_data,
 )
 from radcal.calib.energy.outside_beam import OutsideBeam, outside_beam
-from radcal.calib.energy.peaks import extract_peaks
+from radcal.calib.energy.peaks import extract_peaks, group_keys
 from radcal.calib.energy.solver import (
     SOLVE_MAX_NFEV,
     SOLVE_TOL,
@@ -39,6 +39,8 @@ from radcal.calib.energy.solver import (
     transform_of,
 )
 from radcal.calib.energy.torch_model import beam_gain_db, geometry
+from radcal.calib.energy.warm import WarmStart
+from radcal.calib.energy.warm import start as warm_start
 from radcal.config import CalibConfig, EnergyConfig
 from radcal.types import CalibrationProblem
 
@@ -67,6 +69,7 @@ class EnergyFit:
     inflation: np.ndarray = field(default_factory=lambda: np.ones(6))
     # the observations left out of the range/azimuth terms (radcal.calib.energy.outside_beam)
     outside_beam: OutsideBeam | None = None
+    weights: Weights | None = None  # the joint passes' final weights (None: not run; radcal.calib.energy.warm)
 
 
 def robust_losses(cfg: EnergyConfig, first: bool = False) -> Robust:
@@ -229,18 +232,19 @@ def _layout(num_groups: int, cfg: EnergyConfig) -> EnergyLayout:
 
 
 def _joint_passes(problem: CalibrationProblem, layout: EnergyLayout, data: EnergyData, cfg: EnergyConfig,
-                  theta: np.ndarray, w: Weights, free: np.ndarray, plumbing: Plumbing
+                  theta: np.ndarray, w: Weights, free: np.ndarray, plumbing: Plumbing, first_pass: int = 0
                   ) -> tuple[np.ndarray, Weights, int, OutsideBeam | None]:
     """cfg.passes joint fits, the noise levels (and the ray hinge's observations, and the
     observations outside the learnt beam) re-estimated after each; the last pass is refitted with
-    the hinge on. Returns theta, the final weights, nfev and what was left out of range/azimuth."""
+    the hinge on. Returns theta, the final weights, nfev and what was left out of range/azimuth.
+    first_pass: the passes before it skipped (a warm start: radcal.calib.energy.warm)."""
     nfev = 0
     ob: OutsideBeam | None = None
     # the first pass holds the pattern stiff (nearly a Gaussian in dB): a pattern free to bend at
     # once bends to fit the reprojection stage's roll/pitch error instead of correcting it
     stiff = cfg.model_copy(update={"beam_smoothness": min(cfg.beam_mainlobe_smoothness, cfg.beam_smoothness)})
     K = problem.num_observations
-    for p in range(cfg.passes):
+    for p in range(min(first_pass, cfg.passes - 1), cfg.passes):
         first = stiff if p == 0 and cfg.stiff_first_pass else cfg
         theta, out = _solve(theta, layout, data, first, w, free, plumbing, robust=robust_losses(cfg))
         nfev += out["nfev"]
@@ -324,10 +328,14 @@ def _range_offset_mode(problem: CalibrationProblem, config: CalibConfig, data: E
 
 # why long: the staged fit in order, with its two exits (finish, fallback) as closures over the same state
 def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None, tol: float = SOLVE_TOL,
-               max_nfev: int = SOLVE_MAX_NFEV) -> EnergyFit:
+               max_nfev: int = SOLVE_MAX_NFEV, *, warm: WarmStart | None = None, lack_of_fit: bool = True
+               ) -> EnergyFit:
     """Staged fit of the `energy` configuration (docs/method.md); no printing, no exits.
     tol, max_nfev: every solve's tolerances and evaluation cap
-    (radcal.calib.energy.refit: the Monte Carlo's runs use their own, calibrate and the jackknife these)."""
+    (radcal.calib.energy.refit: the Monte Carlo's runs use their own, calibrate and the jackknife these).
+    warm: start the joint fit from an earlier fit's state and run its last pass only
+    (radcal.calib.energy.warm); lack_of_fit False: without the lack-of-fit figures (they widen the
+    covariance and move no estimate: the Monte Carlo's runs)."""
     config = config or CalibConfig()
     cfg = config.energy
     peaks = extract_peaks(problem, cfg)
@@ -368,17 +376,23 @@ def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None, t
         return fallback(f"only {int(peaks.valid.sum())} observations have a usable peak")
 
     data = make_energy_data(problem, peaks, T_rep)  # aspects seen from the reprojection fit
-    theta = theta_rep.copy() if cfg.rep_first else np.zeros(plumbing.size(layout))
-    if not cfg.rep_first:
-        theta[:6] = theta_of(problem.T_radar_lidar_initial)
-    theta = init_beam(theta, layout, data, cfg, float(problem.elevation_beamwidth_deg))
-    w = Weights(w_rep.sigma_range_m, w_rep.sigma_azimuth_rad, 2.0, energy=True, floor=cfg.beam_floor)
+    if warm is not None:
+        theta, w = warm_start(warm, layout, group_keys(problem), theta_rep)
+        G0 = _gain_at_observations(theta, layout, data, cfg)  # the hinge binds as the last pass's would
+        plumbing = plumbing.binding(np.flatnonzero(peaks.valid & (G0 >= -cfg.mainlobe_db)))
+    else:
+        theta = theta_rep.copy() if cfg.rep_first else np.zeros(plumbing.size(layout))
+        if not cfg.rep_first:
+            theta[:6] = theta_of(problem.T_radar_lidar_initial)
+        theta = init_beam(theta, layout, data, cfg, float(problem.elevation_beamwidth_deg))
+        w = Weights(w_rep.sigma_range_m, w_rep.sigma_azimuth_rad, 2.0, energy=True, floor=cfg.beam_floor)
     # a reflector without a usable peak (a Monte Carlo subset can drop all of its observations)
     # has no information on its amplitude: held, or the scaled trust region steps to infinity
     free = np.ones(plumbing.size(layout), dtype=bool)
     seen = np.bincount(peaks.group[peaks.valid], minlength=layout.num_groups) > 0
     free[layout.slices()["amplitude"]] = seen
-    theta, w, nfev, ob = _joint_passes(problem, layout, data, cfg, theta, w, free, plumbing)
+    theta, w, nfev, ob = _joint_passes(problem, layout, data, cfg, theta, w, free, plumbing,
+                                       first_pass=0 if warm is None else cfg.passes - 1)
     theta_ref, cov_ref, T_ref = theta_rep, cov_rep, T_rep
     if ob is not None and ob.keep is not None:  # the guard's reference: reprojection on the same observations
         theta_ref, _, cov_ref = _fit_rep(problem, data, cfg, layout, plumbing, keep=ob.keep)
@@ -391,8 +405,10 @@ def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None, t
     mainlobe = int((peaks.valid & (G >= -cfg.mainlobe_db)).sum())
     fit = EnergyFit(transform_of(theta), T_ref, True, None, to_reporting_units(cov), to_reporting_units(cov_ref), sigmas,
                     theta, layout, data, nfev, info={"mainlobe_observations": mainlobe,
-                                                     "valid_peaks": int(peaks.valid.sum())}, outside_beam=ob)
-    _apply_lack_of_fit(fit, cfg)
+                                                     "valid_peaks": int(peaks.valid.sum())}, outside_beam=ob,
+                    weights=w)
+    if lack_of_fit:
+        _apply_lack_of_fit(fit, cfg)
     ml_rows = np.flatnonzero(peaks.valid & (G >= -cfg.mainlobe_db))
     how = "the observations the learnt beam puts in its main lobe"
     if not cfg.guard:
@@ -400,6 +416,6 @@ def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None, t
     reason = _guard_reason(fit, theta_ref, cov, cov_ref, mainlobe, cfg)
     if reason is not None:
         fb = fallback(reason, **fit.info)
-        fb.theta, fb.layout, fb.data, fb.nfev = theta, layout, data, nfev
+        fb.theta, fb.layout, fb.data, fb.nfev, fb.weights = theta, layout, data, nfev, w
         return fb
     return finish(fit, theta, ml_rows, how)

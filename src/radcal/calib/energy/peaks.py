@@ -20,6 +20,11 @@ from radcal.config import EnergyConfig
 from radcal.io.scan_grid import ScanGrid, infer_azimuths_per_turn, scan_grid
 from radcal.types import CalibrationProblem
 
+
+def group_keys(problem: CalibrationProblem) -> list[tuple[str, int]]:
+    """The (scene, target) of each reflector's amplitude, in the fit's order."""
+    return sorted(set(zip(problem.scene, problem.target.tolist())))
+
 DEFAULT_AZIMUTHS_PER_TURN = 400  # Navtech's: the grid when neither declared nor inferable
 # A peak whose row holds this many contiguous bins within one encoding step (db_per_unit) of it is a
 # compressed one: as wide as a whole return (radcal.frontend.radar_detect: unclipped tops span <= 5
@@ -79,7 +84,7 @@ def _relative_rows(grid: ScanGrid, azimuth_rad: np.ndarray, centre_rad: float) -
 def extract_peaks(problem: CalibrationProblem, cfg: EnergyConfig) -> PeakEnergies:
     """Peak power (dB) of every observation from its cells near the measured centre."""
     K = problem.num_observations
-    groups = {key: i for i, key in enumerate(sorted(set(zip(problem.scene, problem.target.tolist()))))}
+    groups = {key: i for i, key in enumerate(group_keys(problem))}
     group = np.array([groups[(s, int(t))] for s, t in zip(problem.scene, problem.target)], dtype=np.int64)
     peak = np.full(K, np.nan)
     noise = np.full(K, np.nan)

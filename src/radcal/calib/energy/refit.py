@@ -38,14 +38,15 @@ REFIT_MAX_NFEV = SOLVE_MAX_NFEV
 
 
 def refit_energy(problem: CalibrationProblem, config: CalibConfig, tol: float = REFIT_TOL,
-                 max_nfev: int = REFIT_MAX_NFEV) -> np.ndarray:
+                 max_nfev: int = REFIT_MAX_NFEV, warm_refit: bool = False) -> np.ndarray:
     """(4, 4) T_radar_lidar that calibrate_energy(problem, config) returns (with `tol` and
-    `max_nfev`, its solves stopped there instead: the Monte Carlo's budget). One BLAS thread, as
+    `max_nfev`, its solves stopped there instead; warm_refit: its outlier refit started from the
+    first fit, radcal.calib.energy.warm: the Monte Carlo's budget). One BLAS thread, as
     calibrate_energy."""
     from threadpoolctl import threadpool_limits
 
     from radcal.calib.energy.result import _fit_without_outliers
 
     with threadpool_limits(limits=1, user_api="blas"):
-        fit = _fit_without_outliers(problem, config, tol, max_nfev)[0]
+        fit = _fit_without_outliers(problem, config, tol, max_nfev, warm=warm_refit, lack_of_fit=not warm_refit)[0]
     return np.asarray(fit.T_radar_lidar, dtype=float)

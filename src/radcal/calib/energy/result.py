@@ -12,6 +12,7 @@ import torch
 
 from radcal.calib.energy.fit import EnergyFit, fit_energy
 from radcal.calib.energy.pattern import elevation_pattern
+from radcal.calib.energy.peaks import group_keys
 from radcal.calib.energy.solver import SOLVE_MAX_NFEV, SOLVE_TOL
 from radcal.calib.energy.torch_model import beam_centre_deg
 from radcal.config import CalibConfig
@@ -94,21 +95,28 @@ def calibrate_energy(problem: CalibrationProblem, config: CalibConfig | None = N
 
 
 def _fit_without_outliers(problem: CalibrationProblem, config: CalibConfig, tol: float = SOLVE_TOL,
-                          max_nfev: int = SOLVE_MAX_NFEV
+                          max_nfev: int = SOLVE_MAX_NFEV, *, warm: bool = False, lack_of_fit: bool = True
                           ) -> tuple[EnergyFit, CalibrationProblem, Rejection, np.ndarray, np.ndarray]:
     """The fit, refitted without the reprojection outliers it found (wrong associations, ghosts,
     moved targets: the Cauchy tail still pulls); returns (fit, the problem fitted, the rejection,
-    every observation's range and azimuth residuals). tol, max_nfev: both fits' solver budget."""
+    every observation's range and azimuth residuals). tol, max_nfev: both fits' solver budget.
+    warm: the refit starts from the first fit's state (radcal.calib.energy.warm: the Monte Carlo's
+    runs); lack_of_fit: fit_energy's."""
+    from radcal.calib.energy.warm import WarmStart
     from radcal.calib.outliers import reprojection_outliers
 
-    fit = fit_energy(problem, config, tol, max_nfev)
+    fit = fit_energy(problem, config, tol, max_nfev, lack_of_fit=lack_of_fit)
     dr, daz = rep_residuals(problem, fit)
     rejection = reprojection_outliers(problem, dr, daz, fit.sigmas["range_m"], math.radians(fit.sigmas["azimuth_deg"]),
                                       config.energy.reject_outliers_std, config.energy.max_rejected_fraction)
     fit_problem = problem
     if len(rejection.rows):
-        fit_problem = problem.subset(np.setdiff1d(np.arange(problem.num_observations), rejection.rows))
-        fit = fit_energy(fit_problem, config, tol, max_nfev)
+        kept = np.setdiff1d(np.arange(problem.num_observations), rejection.rows)
+        fit_problem = problem.subset(kept)
+        start = None
+        if warm and fit.theta is not None and fit.layout is not None and fit.weights is not None:
+            start = WarmStart(fit.theta, fit.layout, group_keys(problem), fit.weights, kept)
+        fit = fit_energy(fit_problem, config, tol, max_nfev, warm=start, lack_of_fit=lack_of_fit)
         dr, daz = rep_residuals(problem, fit)  # every observation's, the rejected ones included
     return fit, fit_problem, rejection, dr, daz
 
