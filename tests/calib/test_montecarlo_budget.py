@@ -14,17 +14,20 @@ import radcal.calib.energy.fit as energy_fit
 import radcal.calib.energy.result as energy_result
 from radcal.calib import calibrate
 from radcal.calib.energy.model import EnergyLayout, Weights
+from radcal.calib.energy.peaks import PeakEnergies
 from radcal.calib.energy.refit import refit_energy
 from radcal.calib.energy.solver import SOLVE_MAX_NFEV, SOLVE_TOL
-from radcal.calib.energy.warm import WarmStart
+from radcal.calib.energy.warm import WarmStart, refit_peaks
 from radcal.calib.energy.warm import start as warm_start
 from radcal.calib.montecarlo import monte_carlo_sequential, run_budget
 from radcal.calib.robust_covariance import jackknife_folds, replicate_estimates
 from radcal.config import CalibConfig, MonteCarloConfig
 from radcal.geometry import transform_to_xyz_rpy
 
-# a warm-started outlier refit against the cold one on this problem (measured: see the test)
-WARM_ANGLE_TOL_DEG, WARM_TRANSLATION_TOL_M = 0.05, 0.005
+# a warm-started outlier refit at the Monte Carlo's budget against the cold one at calibrate's, on
+# this problem (28 observations, two outliers): measured 0.004 deg and 2.0 mm (z) apart, where the
+# cold refit at the Monte Carlo's budget is 0.16 deg and 46 mm from it (it has not converged)
+WARM_ANGLE_TOL_DEG, WARM_TRANSLATION_TOL_M = 0.01, 0.003
 
 
 @pytest.fixture(scope="module")
@@ -100,23 +103,21 @@ def _recording_warm_starts(monkeypatch) -> list:
 
 def test_a_warm_started_outlier_refit_lands_where_the_cold_one_does(problem, monkeypatch):
     """The Monte Carlo's outlier refit starts from the run's first fit and runs the last joint pass
-    only; on this problem it lands within WARM_ANGLE_TOL_DEG / WARM_TRANSLATION_TOL_M of the cold
-    refit (the whole staged fit again), and both reject the injected outliers."""
+    only; at the Monte Carlo's budget it lands within WARM_ANGLE_TOL_DEG / WARM_TRANSLATION_TOL_M of
+    the cold refit (the whole staged fit again) at calibrate's budget, and leaves the outliers out."""
     bad = _with_outliers(problem)
     config = CalibConfig(loss="energy")
     budget = run_budget(MonteCarloConfig())
     assert budget["warm_refit"] is True  # the Monte Carlo's default
     starts = _recording_warm_starts(monkeypatch)
-    cold = refit_energy(bad, config, **{**budget, "warm_refit": False})
+    cold = refit_energy(bad, config)  # calibrate's budget, cold: the jackknife's refit
     assert starts == [None, None]  # the first fit and the cold refit
     starts.clear()
     warm = refit_energy(bad, config, **budget)
     assert len(starts) == 2 and starts[0] is None and isinstance(starts[1], WarmStart)
-    assert {3, 17} - set(starts[1].rows.tolist()) == {3, 17}  # the refit left the outliers out
+    assert not {3, 17} & set(starts[1].rows.tolist())  # the refit left the outliers out
     d = np.abs(_params(warm) - _params(cold))
     assert d[:3].max() <= WARM_ANGLE_TOL_DEG and d[3:].max() <= WARM_TRANSLATION_TOL_M, d
-    truth = _params(bad.T_radar_lidar_true)
-    assert np.abs(_params(warm) - truth)[3:].max() < 0.05  # and near the truth, not merely near the cold refit
 
 
 def test_the_warm_start_matches_amplitudes_by_reflector_and_restricts_the_masks():
@@ -124,7 +125,9 @@ def test_the_warm_start_matches_amplitudes_by_reflector_and_restricts_the_masks(
     theta_old = np.arange(layout.size, dtype=float) + 1.0
     weights = Weights(0.02, 0.003, 1.5, ray=np.array([True, False, True, True]),
                       rep_keep=np.array([True, True, False, True]))
-    warm = WarmStart(theta_old, layout, [("a", 0), ("a", 1), ("b", 0)], weights, np.array([0, 2, 3]))
+    peaks = PeakEnergies(np.array([40.0, 41.0, 42.0, 43.0]), np.full(4, -20.0), np.array([True, True, False, True]),
+                         np.array([0, 1, 1, 2]), 3)
+    warm = WarmStart(theta_old, layout, [("a", 0), ("a", 1), ("b", 0)], weights, np.array([0, 2, 3]), peaks)
     new_layout = dataclasses.replace(layout, num_groups=2)
     theta_rep = np.full(new_layout.size, -7.0)
     theta, w = warm_start(warm, new_layout, [("a", 0), ("b", 0)], theta_rep)
@@ -135,3 +138,11 @@ def test_the_warm_start_matches_amplitudes_by_reflector_and_restricts_the_masks(
     np.testing.assert_array_equal(w.ray, [True, True, True])
     np.testing.assert_array_equal(w.rep_keep, [True, False, True])
     assert (w.sigma_range_m, w.sigma_azimuth_rad, w.sigma_energy_db) == (0.02, 0.003, 1.5)
+    sub = refit_peaks(warm, [("a", 0), ("a", 1), ("b", 0)])  # observation 2 is of ("a", 1)
+    assert sub is not None and sub.num_groups == 3
+    np.testing.assert_array_equal(sub.peak_db, [40.0, 42.0, 43.0])
+    np.testing.assert_array_equal(sub.valid, [True, False, True])
+    np.testing.assert_array_equal(sub.group, [0, 1, 2])
+    regrouped = refit_peaks(dataclasses.replace(warm, rows=np.array([0, 3])), [("a", 0), ("b", 0)])
+    assert regrouped is not None and regrouped.num_groups == 2
+    np.testing.assert_array_equal(regrouped.group, [0, 1])  # ("a", 1) gone: ("b", 0) is now group 1

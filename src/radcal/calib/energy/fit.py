@@ -26,7 +26,7 @@ from radcal.calib.energy.model import (
     make_energy_data,
 )
 from radcal.calib.energy.outside_beam import OutsideBeam, outside_beam
-from radcal.calib.energy.peaks import extract_peaks, group_keys
+from radcal.calib.energy.peaks import PeakEnergies, extract_peaks, group_keys
 from radcal.calib.energy.solver import (
     SOLVE_MAX_NFEV,
     SOLVE_TOL,
@@ -39,7 +39,7 @@ from radcal.calib.energy.solver import (
     transform_of,
 )
 from radcal.calib.energy.torch_model import beam_gain_db, geometry
-from radcal.calib.energy.warm import WarmStart
+from radcal.calib.energy.warm import WarmStart, refit_peaks
 from radcal.calib.energy.warm import start as warm_start
 from radcal.config import CalibConfig, EnergyConfig
 from radcal.types import CalibrationProblem
@@ -70,6 +70,7 @@ class EnergyFit:
     # the observations left out of the range/azimuth terms (radcal.calib.energy.outside_beam)
     outside_beam: OutsideBeam | None = None
     weights: Weights | None = None  # the joint passes' final weights (None: not run; radcal.calib.energy.warm)
+    peaks: PeakEnergies | None = None  # every observation's peak (radcal.calib.energy.peaks)
 
 
 def robust_losses(cfg: EnergyConfig, first: bool = False) -> Robust:
@@ -338,7 +339,8 @@ def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None, t
     covariance and move no estimate: the Monte Carlo's runs)."""
     config = config or CalibConfig()
     cfg = config.energy
-    peaks = extract_peaks(problem, cfg)
+    peaks = None if warm is None else refit_peaks(warm, group_keys(problem))
+    peaks = peaks or extract_peaks(problem, cfg)
     layout = _layout(peaks.num_groups, cfg)
     plumbing = Plumbing(None, bool(config.estimate_range_offset), bool(config.beam_constraint), tol, max_nfev)
     data = make_energy_data(problem, peaks, problem.T_radar_lidar_initial)
@@ -353,6 +355,7 @@ def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None, t
     def finish(fit: EnergyFit, theta: np.ndarray, rows: np.ndarray | None, how: str, note: str | None = None
                ) -> EnergyFit:
         fit.range_offset_m = float(theta[-1]) if plumbing.offset else None
+        fit.peaks = peaks
         fit.range_offset = offset_info
         fit.beam_constraint = beam_summary(plumbing.binding(rows).model(layout, data, cfg), theta, plumbing.beam,
                                            how, note)

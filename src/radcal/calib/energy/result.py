@@ -115,7 +115,7 @@ def _fit_without_outliers(problem: CalibrationProblem, config: CalibConfig, tol:
         fit_problem = problem.subset(kept)
         start = None
         if warm and fit.theta is not None and fit.layout is not None and fit.weights is not None:
-            start = WarmStart(fit.theta, fit.layout, group_keys(problem), fit.weights, kept)
+            start = WarmStart(fit.theta, fit.layout, group_keys(problem), fit.weights, kept, fit.peaks)
         fit = fit_energy(fit_problem, config, tol, max_nfev, warm=start, lack_of_fit=lack_of_fit)
         dr, daz = rep_residuals(problem, fit)  # every observation's, the rejected ones included
     return fit, fit_problem, rejection, dr, daz

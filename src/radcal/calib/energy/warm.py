@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from radcal.calib.energy.model import EnergyLayout, Weights
+from radcal.calib.energy.peaks import PeakEnergies
 
 
 @dataclass(frozen=True)
@@ -28,6 +29,18 @@ class WarmStart:
     groups: list[tuple[str, int]]  # group_keys of the fitted problem
     weights: Weights
     rows: np.ndarray  # the refit's observations, as rows of the fitted problem
+    peaks: PeakEnergies | None = None  # the fitted problem's (None: the refit reads its own)
+
+
+def refit_peaks(warm: WarmStart, groups: list[tuple[str, int]]) -> PeakEnergies | None:
+    """The warm fit's peaks of the refit's observations (each observation's peak is read from its
+    own cells: the same as extract_peaks on the refit's problem, measured equal on the Monte Carlo
+    subsets of the tuning and held-out problems), grouped by the refit's reflectors."""
+    if warm.peaks is None:
+        return None
+    p, index = warm.peaks, {key: i for i, key in enumerate(groups)}
+    group = np.array([index[warm.groups[g]] for g in p.group[warm.rows]], dtype=np.int64)
+    return PeakEnergies(p.peak_db[warm.rows], p.noise_db[warm.rows], p.valid[warm.rows], group, len(groups))
 
 
 def start(warm: WarmStart, layout: EnergyLayout, groups: list[tuple[str, int]], theta_rep: np.ndarray
