@@ -22,7 +22,10 @@ the figure"):
 Those rules are for the jackknife, whose figure is each replicate. The Monte Carlo's figure is the
 spread of its runs (Fig. 8: per-axis std and mean), which a run moved by a fraction of that spread
 leaves as it is, so its runs stop at their own budget (monte_carlo.max_evaluations and .tol,
-passed here as max_nfev and tol; BENCHMARKS.md "The energy Monte Carlo's own solve budget").
+passed here as max_nfev and tol; BENCHMARKS.md "The energy Monte Carlo's own solve budget") and
+warm-start their outlier refit from the run's own first fit (warm_refit, from
+monte_carlo.warm_refit; radcal.calib.energy.warm): not from the full-data fit, which would pull
+every run toward it.
 """
 
 from __future__ import annotations
