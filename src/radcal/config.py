@@ -328,6 +328,8 @@ class EnergyConfig(StrictModel):
     passes: int = Field(2, ge=1)  # refits with the noise levels re-estimated from the residuals
     # parts that can be switched off, for the ablation (each True/as set is the measured best)
     beam_shape: Literal["spline", "gaussian"] = "spline"  # learnt shape, or a Gaussian of learnt width
+    elevation_pattern_file: Path | None = Field(None, description="A CSV of the radar's elevation pattern (docs/formats.md, \"Elevation pattern\"; relative to the working directory): the fit uses it instead of learning the pattern (amplitudes, RCS and the extrinsic still learnt; calib.energy.elevation_pattern_correction_db). None (the default): the pattern is learnt from the problem. `radcal export-pattern` writes a result's learnt pattern as such a file.")
+    elevation_pattern_correction_db: float = Field(0.0, ge=0, description="With elevation_pattern_file: 0 (the default) holds the given pattern fixed; above 0, the fit learns a smooth correction to it with this prior std (dB) at each knot (radcal.calib.energy.given_pattern says which was measured better).")
     beam_floor: bool = True  # the sidelobe floor of the elevation pattern
     robust: bool = True  # Cauchy on the energy residuals (False: least squares)
     rep_first: bool = True  # staging: reprojection alone first, then the joint fit

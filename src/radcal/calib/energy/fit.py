@@ -16,6 +16,7 @@ from radcal.calib.energy.constraints import (
     beam_summary,
     solve_within_beam,
 )
+from radcal.calib.energy.given_pattern import given_pattern, hold_fixed, init_given_beam, with_pattern
 from radcal.calib.energy.model import (
     FLOOR_INIT_DB,
     KNOT_INIT_MIN_DB,
@@ -222,7 +223,8 @@ def _gain_at_observations(theta: np.ndarray, layout: EnergyLayout, data: EnergyD
 def _layout(num_groups: int, cfg: EnergyConfig) -> EnergyLayout:
     span = cfg.beam_half_width_deg
     n_knots = int(round(2 * span / cfg.beam_knot_spacing_deg)) + 3
-    return EnergyLayout(num_groups, n_knots, cfg.rcs_order, cfg.beam_shape == "gaussian",
+    gaussian = cfg.beam_shape == "gaussian" and cfg.elevation_pattern_file is None  # a given pattern is a spline
+    return EnergyLayout(num_groups, n_knots, cfg.rcs_order, gaussian,
                         knot_x0_deg=-span - cfg.beam_knot_spacing_deg, knot_h_deg=cfg.beam_knot_spacing_deg,
                         rcs_elevation_order=cfg.rcs_elevation_order,
                         rcs_elevation_aspect_order=cfg.rcs_elevation_aspect_order)
@@ -332,6 +334,9 @@ def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None, t
     cfg = config.energy
     peaks = extract_peaks(problem, cfg)
     layout = _layout(peaks.num_groups, cfg)
+    pattern = given_pattern(cfg)  # a bad file is the user's error, raised before any fit
+    if pattern is not None:
+        layout = with_pattern(layout, pattern, cfg)
     plumbing = Plumbing(None, bool(config.estimate_range_offset), bool(config.beam_constraint), tol, max_nfev)
     data = make_energy_data(problem, peaks, problem.T_radar_lidar_initial)
     theta_rep, w_rep, cov_rep = _fit_rep(problem, data, cfg, layout, plumbing)  # the joint fit's start
@@ -372,12 +377,16 @@ def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None, t
     if not cfg.rep_first:
         theta[:6] = theta_of(problem.T_radar_lidar_initial)
     theta = init_beam(theta, layout, data, cfg, float(problem.elevation_beamwidth_deg))
+    if pattern is not None:
+        theta = init_given_beam(theta, layout, data, cfg)
     w = Weights(w_rep.sigma_range_m, w_rep.sigma_azimuth_rad, 2.0, energy=True, floor=cfg.beam_floor)
     # a reflector without a usable peak (a Monte Carlo subset can drop all of its observations)
     # has no information on its amplitude: held, or the scaled trust region steps to infinity
     free = np.ones(plumbing.size(layout), dtype=bool)
     seen = np.bincount(peaks.group[peaks.valid], minlength=layout.num_groups) > 0
     free[layout.slices()["amplitude"]] = seen
+    if pattern is not None:
+        free = hold_fixed(free, layout)
     theta, w, nfev, ob = _joint_passes(problem, layout, data, cfg, theta, w, free, plumbing)
     theta_ref, cov_ref, T_ref = theta_rep, cov_rep, T_rep
     if ob is not None and ob.keep is not None:  # the guard's reference: reprojection on the same observations

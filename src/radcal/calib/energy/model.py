@@ -43,6 +43,10 @@ class EnergyLayout:
     knot_h_deg: float
     rcs_elevation_order: int = 0  # polynomial order of the RCS in the view's elevation (0: none)
     rcs_elevation_aspect_order: int = 0  # Fourier order in aspect of the RCS's slope in that elevation
+    # a given elevation pattern's knots (radcal.calib.energy.given_pattern): the smoothness prior
+    # then holds the correction to it smooth, and pattern_prior_db > 0 pulls each knot towards it
+    pattern_knots_db: np.ndarray | None = None
+    pattern_prior_db: float = 0.0
 
     @property
     def rcs_elevation_size(self) -> int:
@@ -365,7 +369,8 @@ class EnergyModel:
         pr, pj = [], []
         if not L.gaussian:
             c_k = theta[sl["knots"]]
-            pr.append(self.D3 @ c_k / self.d3_sigma)
+            c_0 = 0.0 if L.pattern_knots_db is None else L.pattern_knots_db
+            pr.append(self.D3 @ (c_k - c_0) / self.d3_sigma)
             J = np.zeros((self.D3.shape[0], P))
             J[:, sl["knots"]] = self.D3 / self.d3_sigma[:, None]
             pj.append(J)
@@ -380,6 +385,11 @@ class EnergyModel:
             pr.append(np.maximum(over, 0.0) / 0.1)
             J = np.zeros((int(self.outer.sum()), P))
             J[:, sl["knots"]] = (over > 0)[:, None] * self.B_grid[self.outer] / 0.1
+            pj.append(J)
+        if not L.gaussian and L.pattern_knots_db is not None and L.pattern_prior_db > 0:
+            pr.append((c_k - L.pattern_knots_db) / L.pattern_prior_db)
+            J = np.zeros((L.num_knots, P))
+            J[:, sl["knots"]] = np.eye(L.num_knots) / L.pattern_prior_db
             pj.append(J)
         if L.rcs_order:
             pr.append(theta[sl["rcs"]] / cfg.rcs_prior_db)

@@ -11,10 +11,11 @@ import numpy as np
 import torch
 
 from radcal.calib.energy.fit import EnergyFit, fit_energy
+from radcal.calib.energy.given_pattern import pattern_source
 from radcal.calib.energy.pattern import elevation_pattern
 from radcal.calib.energy.solver import SOLVE_MAX_NFEV, SOLVE_TOL
 from radcal.calib.energy.torch_model import beam_centre_deg
-from radcal.config import CalibConfig
+from radcal.config import CalibConfig, EnergyConfig
 from radcal.geometry import transform_to_xyz_rpy
 from radcal.types import (
     PARAMETER_NAMES,
@@ -162,10 +163,12 @@ def _warnings(problem: CalibrationProblem, fit: EnergyFit, rejection: Rejection,
     return warnings
 
 
-def _energy_info(fit: EnergyFit) -> dict[str, Any]:
-    """extras["energy"]: the guard's figures, which fit was returned, noise levels, beam centre, floor."""
+def _energy_info(fit: EnergyFit, config: EnergyConfig) -> dict[str, Any]:
+    """extras["energy"]: the guard's figures, which fit was returned, noise levels, beam centre, floor,
+    which elevation pattern (learnt or given)."""
     info = dict(fit.info)
-    info.update(used_energy=fit.used_energy, fallback_reason=fit.reason, noise=fit.sigmas, nfev=fit.nfev)
+    info.update(used_energy=fit.used_energy, fallback_reason=fit.reason, noise=fit.sigmas, nfev=fit.nfev,
+                elevation_pattern=pattern_source(config))
     if fit.theta is not None and fit.layout is not None:
         with torch.no_grad():
             info["beam_centre_deg"] = float(beam_centre_deg(torch.as_tensor(fit.theta), fit.layout))
@@ -190,7 +193,7 @@ def _calibrate_energy(problem: CalibrationProblem, config: CalibConfig | None,
                       progress: Callable[[int, int], None] | None) -> CalibrationResult:
     """calibrate_energy's work.
 
-    extras: "elevation_pattern" ({elevation_deg, gain_db, true_gain_db where known,
+    extras: "elevation_pattern" ({elevation_deg, gain_db, source (learnt or the given file), true_gain_db where known,
     observation_elevation_deg, observation_gain_db}), "energy" (noise levels, beam centre,
     guard figures, which fit was returned), "T_radar_lidar_rep" (the reprojection stage's result),
     "rejected_observations" ([{obs_id, scene, stop, target, robust_z, reason}] left out of the refit),
@@ -206,7 +209,7 @@ def _calibrate_energy(problem: CalibrationProblem, config: CalibConfig | None,
         "elevation_pattern": elevation_pattern(fit, fit_problem, config.energy),
         "rejected_observations": rejection.observations,
         "outside_beam": _outside_beam_info(fit_problem, fit),
-        "energy": _energy_info(fit),
+        "energy": _energy_info(fit, config.energy),
         "T_radar_lidar_rep": fit.T_rep.tolist(),
         "range_offset_m": fit.range_offset_m,
         "range_offset": fit.range_offset,
