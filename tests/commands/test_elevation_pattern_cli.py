@@ -5,6 +5,8 @@ from __future__ import annotations
 import sys
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "calib"))
 from problem_factory import make_problem  # noqa: E402
 
@@ -23,3 +25,27 @@ def test_a_bad_elevation_pattern_file_exits_2_with_one_line_naming_it(tmp_path, 
     assert code == 2
     assert err == f"radcal: error: {beam}: line 4: elevation_deg must increase (-1 after -1)\n"
     assert not (tmp_path / "out" / "result.json").exists()
+
+
+def test_a_learnt_pattern_exported_is_the_results_and_calibrates_the_next_problem(tmp_path, capsys):
+    from energy_factory import make_energy_problem
+
+    from radcal.io.elevation_pattern import read_elevation_pattern
+    from radcal.io.result import read_result
+
+    write_problem(make_energy_problem(2, "asymmetric", scenes=3), tmp_path / "p")
+    assert main(["calibrate", str(tmp_path / "p"), "--out", str(tmp_path / "cal")]) == 0
+    learnt = read_result(tmp_path / "cal" / "result.json")["energy"].extras["elevation_pattern"]
+    beam = tmp_path / "beam.csv"
+    assert main(["export-pattern", str(tmp_path / "cal"), "-o", str(beam)]) == 0
+    pattern = read_elevation_pattern(beam)
+    np.testing.assert_allclose(pattern.elevation_deg, learnt["elevation_deg"], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(pattern.gain_db, np.asarray(learnt["gain_db"]) - max(learnt["gain_db"]), atol=1e-12)
+    capsys.readouterr()
+    assert main(["export-pattern", str(tmp_path / "cal"), "-o", str(beam)]) == 2  # no overwrite without --force
+    assert capsys.readouterr().err == f"radcal: error: {beam}: elevation pattern file already exists; pass --force to overwrite it\n"
+    cfg = tmp_path / "cfg.yaml"
+    cfg.write_text(f"calib:\n  energy:\n    elevation_pattern_file: {beam}\n")
+    assert main(["calibrate", str(tmp_path / "p"), "--out", str(tmp_path / "cal2"), "--config", str(cfg)]) == 0
+    again = read_result(tmp_path / "cal2" / "result.json")["energy"].extras
+    assert again["energy"]["elevation_pattern"] == f"given: {beam}, held fixed"

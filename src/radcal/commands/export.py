@@ -1,6 +1,9 @@
 """`radcal export RESULT -o DIR [--radar-frame NAME] [--lidar-frame NAME] [--parent radar|lidar]`: write
 a calibration's exports (calibration.yaml/.json, URDF joint, ROS 1/ROS 2 static transforms, Boreas txt)
 again, with the frame names of your robot's tf tree, from a result.json that calibrate or run wrote.
+
+`radcal export-pattern RESULT -o FILE.csv`: the energy configuration's learnt elevation pattern as an
+elevation pattern file (docs/formats.md), for calib.energy.elevation_pattern_file on the same radar.
 """
 
 from __future__ import annotations
@@ -13,6 +16,9 @@ from radcal.commands.choices import Parent
 from radcal.commands.help import examples
 from radcal.commands.outputs import export_frames, lidar_frame_option, parent_option, radar_frame_option
 
+PATTERN_EXAMPLES = examples(
+    "radcal export-pattern runs/cal -o navtech_elevation.csv",
+)
 EXAMPLES = examples(
     "radcal export runs/cal -o ros/ --radar-frame navtech --lidar-frame os_sensor",
     "radcal export runs/quick/calibrate/result.json -o ros/ --parent lidar --force",
@@ -57,3 +63,25 @@ def register(app: typer.Typer) -> None:
         paths = write_exports(result, out, uncertainty=result.uncertainty, force=force, **frames)  # type: ignore[arg-type]
         console.print(f"wrote {out}: {', '.join(p.name for p in paths.values())} "
                       f"({frames['parent_frame']} -> {frames['child_frame']})", markup=False, highlight=False)
+
+    @app.command("export-pattern", epilog=PATTERN_EXAMPLES)
+    def export_pattern_cmd(
+        result_path: Path = typer.Argument(..., metavar="RESULT", help="A result.json, or the folder holding it, of the energy configuration."),
+        out: Path = typer.Option(..., "--out", "-o", metavar="FILE", help="The elevation pattern CSV to write."),
+        config: str | None = typer.Option(None, "--config", metavar="NAME", help="Which configuration, when the result holds several."),
+        force: bool = typer.Option(False, "--force", help="Overwrite an earlier file."),
+    ) -> None:
+        """Write the learnt elevation pattern of an energy result as a file for calib.energy.elevation_pattern_file."""
+        from radcal.cli import console
+        from radcal.io.elevation_pattern import pattern_from_extras, write_elevation_pattern
+        from radcal.io.outputs import check_output_file, open_output_file
+
+        result = _one_result(result_path, config)
+        extras = result.extras.get("elevation_pattern")
+        pattern = pattern_from_extras(extras, result_path)
+        check_output_file(out, force, "elevation pattern file")
+        open_output_file(out)
+        source = extras.get("source", "learnt") if isinstance(extras, dict) else "learnt"
+        write_elevation_pattern(out, pattern, comment=f"radcal export-pattern of {result_path} ({source})")
+        console.print(f"wrote {out}: {len(pattern.elevation_deg)} elevations, "
+                      f"{pattern.elevation_deg[0]:g} to {pattern.elevation_deg[-1]:g} deg", markup=False, highlight=False)

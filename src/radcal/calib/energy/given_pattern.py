@@ -25,6 +25,7 @@ import torch
 from radcal.calib.energy.model import EnergyData, EnergyLayout, bspline_basis_np
 from radcal.calib.energy.torch_model import geometry
 from radcal.config import EnergyConfig
+from radcal.geometry import transform_to_xyz_rpy
 from radcal.io.elevation_pattern import ElevationPattern, read_elevation_pattern
 
 CLIP_DB = -60.0  # a cubic spline in dB cannot follow a null to -inf: the file is fitted above this
@@ -104,3 +105,20 @@ def pattern_source(cfg: EnergyConfig) -> str:
     how = ("held fixed" if cfg.elevation_pattern_correction_db <= 0
            else f"with a learnt correction (prior std {cfg.elevation_pattern_correction_db:g} dB per knot)")
     return f"given: {cfg.elevation_pattern_file}, {how}"
+
+
+CHECKED = (0, 1, 5)  # roll, pitch, z: what the elevation pattern moves
+
+
+def disagreement(T_given: np.ndarray, T_learnt: np.ndarray, std_learnt: np.ndarray) -> tuple[str, float, float]:
+    """The worst of roll, pitch and z between the fits with the pattern given and learnt: its name,
+    the difference (deg or m) and that in the learnt fit's (honest) std. The learnt fit's std is the
+    scale: were the given pattern right, the two would differ by about the learnt one's noise."""
+    from radcal.types import PARAMETER_NAMES
+
+    xyz_g, rpy_g = transform_to_xyz_rpy(T_given)
+    xyz_l, rpy_l = transform_to_xyz_rpy(T_learnt)
+    diff = np.abs(np.concatenate([rpy_g - rpy_l, xyz_g - xyz_l]))
+    ratio = diff / np.maximum(np.asarray(std_learnt, float), 1e-12)
+    i = max(CHECKED, key=lambda j: ratio[j])
+    return PARAMETER_NAMES[i], float(diff[i]), float(ratio[i])

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 import torch
 
@@ -27,7 +29,7 @@ def true_elevation_pattern(problem: CalibrationProblem) -> dict[str, list[float]
 
 
 def elevation_pattern(fit: EnergyFit, problem: CalibrationProblem, cfg: EnergyConfig, step_deg: float = 0.05
-                      ) -> dict[str, list[float]] | None:
+                      ) -> dict[str, Any] | None:
     """The fit's two-way pattern (dB, peak 0; learnt, or given: "source" says) on a grid, with the
     truth where the problem carries it."""
     if fit.theta is None or fit.layout is None:

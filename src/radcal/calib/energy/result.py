@@ -11,11 +11,11 @@ import numpy as np
 import torch
 
 from radcal.calib.energy.fit import EnergyFit, fit_energy
-from radcal.calib.energy.given_pattern import pattern_source
+from radcal.calib.energy.given_pattern import disagreement, pattern_source
 from radcal.calib.energy.pattern import elevation_pattern
 from radcal.calib.energy.solver import SOLVE_MAX_NFEV, SOLVE_TOL
 from radcal.calib.energy.torch_model import beam_centre_deg
-from radcal.config import CalibConfig, EnergyConfig
+from radcal.config import CalibConfig
 from radcal.geometry import transform_to_xyz_rpy
 from radcal.types import (
     PARAMETER_NAMES,
@@ -26,6 +26,8 @@ from radcal.types import (
 
 if TYPE_CHECKING:
     from radcal.calib.outliers import Rejection
+
+    FitOutcome = tuple[EnergyFit, CalibrationProblem, Rejection, np.ndarray, np.ndarray]
 
 CONFIG_NAME = "energy"
 _Z95 = 1.959963984540054
@@ -114,6 +116,31 @@ def _fit_without_outliers(problem: CalibrationProblem, config: CalibConfig, tol:
     return fit, fit_problem, rejection, dr, daz
 
 
+def _fit_checked(problem: CalibrationProblem, config: CalibConfig) -> tuple[FitOutcome, CalibConfig, str | None]:
+    """_fit_without_outliers; with a given elevation pattern, checked against the fit with the
+    pattern learnt (given_pattern.disagreement): a wrong pattern moves roll, pitch and z with a
+    std that does not show it. Returns the fit, the config it used and, where the given pattern
+    was refused (the learnt fit returned), why."""
+    out = _fit_without_outliers(problem, config)
+    cfg = config.energy
+    if cfg.elevation_pattern_file is None or cfg.elevation_pattern_max_disagreement <= 0 or not out[0].used_energy:
+        return out, config, None
+    learnt_config = config.model_copy(update={"energy": cfg.model_copy(update={"elevation_pattern_file": None})})
+    learnt = _fit_without_outliers(problem, learnt_config)
+    name, diff, ratio = disagreement(out[0].T_radar_lidar, learnt[0].T_radar_lidar, honest_covariance(learnt[0])[1])
+    check = {"parameter": name, "difference": diff, "in_learnt_std": round(ratio, 2),
+             "max": cfg.elevation_pattern_max_disagreement, "refused": ratio > cfg.elevation_pattern_max_disagreement}
+    if not check["refused"]:
+        out[0].info["pattern_check"] = check
+        return out, config, None
+    learnt[0].info["pattern_check"] = check
+    unit = "m" if name in ("x", "y", "z") else "deg"
+    return learnt, learnt_config, (f"the given elevation pattern {cfg.elevation_pattern_file} contradicts this "
+                                   f"problem's peaks: with it {name} differs from the fit with the pattern learnt by "
+                                   f"{diff:.3g} {unit}, {ratio:.1f} times that fit's std (more than "
+                                   f"{cfg.elevation_pattern_max_disagreement:g}): returned the fit with the pattern learnt")
+
+
 def _uncertainty(fit: EnergyFit, config: CalibConfig, too_few: bool) -> tuple[Uncertainty, dict[str, str]]:
     """The curvature uncertainty made honest (honest_covariance), its poorly constrained parameters,
     and {parameter: the note its warning carries}."""
@@ -163,12 +190,11 @@ def _warnings(problem: CalibrationProblem, fit: EnergyFit, rejection: Rejection,
     return warnings
 
 
-def _energy_info(fit: EnergyFit, config: EnergyConfig) -> dict[str, Any]:
+def _energy_info(fit: EnergyFit) -> dict[str, Any]:
     """extras["energy"]: the guard's figures, which fit was returned, noise levels, beam centre, floor,
     which elevation pattern (learnt or given)."""
     info = dict(fit.info)
-    info.update(used_energy=fit.used_energy, fallback_reason=fit.reason, noise=fit.sigmas, nfev=fit.nfev,
-                elevation_pattern=pattern_source(config))
+    info.update(used_energy=fit.used_energy, fallback_reason=fit.reason, noise=fit.sigmas, nfev=fit.nfev)
     if fit.theta is not None and fit.layout is not None:
         with torch.no_grad():
             info["beam_centre_deg"] = float(beam_centre_deg(torch.as_tensor(fit.theta), fit.layout))
@@ -202,14 +228,20 @@ def _calibrate_energy(problem: CalibrationProblem, config: CalibConfig | None,
     """
     config = config or CalibConfig(loss=CONFIG_NAME)
     t0 = time.perf_counter()
-    fit, fit_problem, rejection, dr, daz = _fit_without_outliers(problem, config)
-    unc, weak_notes = _uncertainty(fit, config, fit_problem.num_observations < MIN_OBSERVATIONS)
+    (fit, fit_problem, rejection, dr, daz), used, refused = _fit_checked(problem, config)
+    unc, weak_notes = _uncertainty(fit, used, fit_problem.num_observations < MIN_OBSERVATIONS)
     warnings = _warnings(problem, fit, rejection, fit_problem.num_observations, unc, weak_notes)
+    source = pattern_source(used.energy) + (f" ({refused})" if refused else "")
+    if refused:
+        warnings.insert(0, f"energy: {refused}")
+    pattern = elevation_pattern(fit, fit_problem, used.energy)
+    if pattern is not None:
+        pattern["source"] = source
     extras = {
-        "elevation_pattern": elevation_pattern(fit, fit_problem, config.energy),
+        "elevation_pattern": pattern,
         "rejected_observations": rejection.observations,
         "outside_beam": _outside_beam_info(fit_problem, fit),
-        "energy": _energy_info(fit, config.energy),
+        "energy": {**_energy_info(fit), "elevation_pattern": source},
         "T_radar_lidar_rep": fit.T_rep.tolist(),
         "range_offset_m": fit.range_offset_m,
         "range_offset": fit.range_offset,
