@@ -240,6 +240,10 @@ def with_robust_uncertainty(problem: CalibrationProblem, config: CalibConfig, re
     """result with the jackknife as its primary uncertainty, the curvature kept in
     extras["uncertainties"]; unchanged (curvature primary) when there are too few targets."""
     config = config.model_copy(update={"loss": result.loss})
+    if result.loss == "energy":  # a given elevation pattern the result refused: refit what it returned
+        from radcal.calib.energy.given_pattern import config_for_result
+
+        config = config_for_result(config, result.extras)
     d = jackknife_deviations(problem, config, result, groups)
     unc = None if d is None else jackknife_uncertainty(problem, config, result, groups, deviations=d)
     if unc is None or d is None:

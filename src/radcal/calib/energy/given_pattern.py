@@ -24,7 +24,7 @@ import torch
 
 from radcal.calib.energy.model import EnergyData, EnergyLayout, bspline_basis_np
 from radcal.calib.energy.torch_model import geometry
-from radcal.config import EnergyConfig
+from radcal.config import CalibConfig, EnergyConfig
 from radcal.geometry import transform_to_xyz_rpy
 from radcal.io.elevation_pattern import ElevationPattern, read_elevation_pattern
 
@@ -108,12 +108,15 @@ def pattern_source(cfg: EnergyConfig) -> str:
 
 
 CHECKED = (0, 1, 5)  # roll, pitch, z: what the elevation pattern moves
+WIDEN_TO_DIFFERENCE = 0.5  # a given pattern's roll, pitch, z std is at least this times its difference from the learnt fit
 
 
-def disagreement(T_given: np.ndarray, T_learnt: np.ndarray, std_learnt: np.ndarray) -> tuple[str, float, float]:
-    """The worst of roll, pitch and z between the fits with the pattern given and learnt: its name,
-    the difference (deg or m) and that in the learnt fit's (honest) std. The learnt fit's std is the
-    scale: were the given pattern right, the two would differ by about the learnt one's noise."""
+def disagreement(T_given: np.ndarray, T_learnt: np.ndarray, std_learnt: np.ndarray
+                 ) -> tuple[str, np.ndarray, np.ndarray]:
+    """Between the fits with the pattern given and learnt: the worst of roll, pitch and z by the
+    learnt fit's (honest) std, and every parameter's difference (deg, m) and that in the learnt
+    std. The learnt fit's std is the scale: were the given pattern right, the two would differ by
+    about the learnt one's noise (a known pattern's z bound is about a third of a learnt one's)."""
     from radcal.types import PARAMETER_NAMES
 
     xyz_g, rpy_g = transform_to_xyz_rpy(T_given)
@@ -121,4 +124,24 @@ def disagreement(T_given: np.ndarray, T_learnt: np.ndarray, std_learnt: np.ndarr
     diff = np.abs(np.concatenate([rpy_g - rpy_l, xyz_g - xyz_l]))
     ratio = diff / np.maximum(np.asarray(std_learnt, float), 1e-12)
     i = max(CHECKED, key=lambda j: ratio[j])
-    return PARAMETER_NAMES[i], float(diff[i]), float(ratio[i])
+    return PARAMETER_NAMES[i], diff, ratio
+
+
+def widen_to_difference(inflation: np.ndarray, std_given: np.ndarray, diff: np.ndarray) -> np.ndarray:
+    """The inflation that keeps roll, pitch and z std at least WIDEN_TO_DIFFERENCE times the
+    difference from the learnt fit: a wrong pattern moves them by a bias its own curvature does not
+    show (a sinc datasheet on an asymmetric beam: z 3.6 cm off at a std of 0.9), and a right one
+    differs from the learnt fit by about the learnt fit's noise, which this mostly stays under."""
+    out = np.array(inflation, dtype=float)
+    for i in CHECKED:
+        out[i] *= max(1.0, WIDEN_TO_DIFFERENCE * diff[i] / max(float(std_given[i]), 1e-12))
+    return out
+
+
+def config_for_result(config: CalibConfig, extras: dict) -> CalibConfig:
+    """The config a result's refits (the jackknife) must use: without the given pattern where the
+    result refused it (extras["energy"]["pattern_check"]), so that they refit what was returned."""
+    check = (extras.get("energy") or {}).get("pattern_check") or {}
+    if not check.get("refused"):
+        return config
+    return config.model_copy(update={"energy": config.energy.model_copy(update={"elevation_pattern_file": None})})

@@ -11,7 +11,7 @@ import numpy as np
 import torch
 
 from radcal.calib.energy.fit import EnergyFit, fit_energy
-from radcal.calib.energy.given_pattern import disagreement, pattern_source
+from radcal.calib.energy.given_pattern import disagreement, pattern_source, widen_to_difference
 from radcal.calib.energy.pattern import elevation_pattern
 from radcal.calib.energy.solver import SOLVE_MAX_NFEV, SOLVE_TOL
 from radcal.calib.energy.torch_model import beam_centre_deg
@@ -118,27 +118,37 @@ def _fit_without_outliers(problem: CalibrationProblem, config: CalibConfig, tol:
 
 def _fit_checked(problem: CalibrationProblem, config: CalibConfig) -> tuple[FitOutcome, CalibConfig, str | None]:
     """_fit_without_outliers; with a given elevation pattern, checked against the fit with the
-    pattern learnt (given_pattern.disagreement): a wrong pattern moves roll, pitch and z with a
-    std that does not show it. Returns the fit, the config it used and, where the given pattern
-    was refused (the learnt fit returned), why."""
+    pattern learnt (radcal.calib.energy.given_pattern): a wrong pattern moves roll, pitch and z by
+    a bias its std does not show. The given pattern is refused (the learnt fit returned) where its
+    fit fell back and the learnt one did not, or where they differ by more than
+    elevation_pattern_max_disagreement of the learnt std; else its roll, pitch and z std are kept
+    at least half their difference. Returns the fit, the config it used and why a refusal."""
     out = _fit_without_outliers(problem, config)
     cfg = config.energy
-    if cfg.elevation_pattern_file is None or cfg.elevation_pattern_max_disagreement <= 0 or not out[0].used_energy:
+    if cfg.elevation_pattern_file is None or cfg.elevation_pattern_max_disagreement <= 0:
         return out, config, None
     learnt_config = config.model_copy(update={"energy": cfg.model_copy(update={"elevation_pattern_file": None})})
     learnt = _fit_without_outliers(problem, learnt_config)
-    name, diff, ratio = disagreement(out[0].T_radar_lidar, learnt[0].T_radar_lidar, honest_covariance(learnt[0])[1])
-    check = {"parameter": name, "difference": diff, "in_learnt_std": round(ratio, 2),
-             "max": cfg.elevation_pattern_max_disagreement, "refused": ratio > cfg.elevation_pattern_max_disagreement}
-    if not check["refused"]:
-        out[0].info["pattern_check"] = check
+    if not learnt[0].used_energy:  # nothing to check against: the given pattern's fit as it is
         return out, config, None
-    learnt[0].info["pattern_check"] = check
-    unit = "m" if name in ("x", "y", "z") else "deg"
-    return learnt, learnt_config, (f"the given elevation pattern {cfg.elevation_pattern_file} contradicts this "
-                                   f"problem's peaks: with it {name} differs from the fit with the pattern learnt by "
-                                   f"{diff:.3g} {unit}, {ratio:.1f} times that fit's std (more than "
-                                   f"{cfg.elevation_pattern_max_disagreement:g}): returned the fit with the pattern learnt")
+    name, diff, ratio = disagreement(out[0].T_radar_lidar, learnt[0].T_radar_lidar, honest_covariance(learnt[0])[1])
+    worst = PARAMETER_NAMES.index(name)
+    check = {"parameter": name, "difference": float(diff[worst]), "in_learnt_std": round(float(ratio[worst]), 2),
+             "max": cfg.elevation_pattern_max_disagreement, "refused": False}
+    why = None
+    if not out[0].used_energy:
+        why = f"the energy fit with it fell back to reprojection ({out[0].reason}) where the fit with the pattern learnt did not"
+    elif ratio[worst] > cfg.elevation_pattern_max_disagreement:
+        unit = "m" if name in ("x", "y", "z") else "deg"
+        why = (f"with it {name} differs from the fit with the pattern learnt by {diff[worst]:.3g} {unit}, "
+               f"{ratio[worst]:.1f} times that fit's std (more than {cfg.elevation_pattern_max_disagreement:g})")
+    if why is None:
+        out[0].info["pattern_check"] = check
+        out[0].inflation = widen_to_difference(out[0].inflation, honest_covariance(out[0])[1], diff)
+        return out, config, None
+    learnt[0].info["pattern_check"] = {**check, "refused": True}
+    return learnt, learnt_config, (f"the given elevation pattern {cfg.elevation_pattern_file} does not fit this "
+                                   f"problem's peaks: {why}; returned the fit with the pattern learnt")
 
 
 def _uncertainty(fit: EnergyFit, config: CalibConfig, too_few: bool) -> tuple[Uncertainty, dict[str, str]]:
