@@ -26,19 +26,27 @@ def asymmetric_problem():
     return make_energy_problem(2, "asymmetric")  # seeded: the learnt pattern costs this one 2.7 cm of z
 
 
-def test_the_true_pattern_given_recovers_z_within_tolerance_and_better_than_the_learnt_one(asymmetric_problem,
-                                                                                           tmp_path):
-    problem = asymmetric_problem
+@pytest.fixture(scope="module")
+def learnt_result(asymmetric_problem):
+    return calibrate(asymmetric_problem, _config())
+
+
+def _truth(problem) -> ElevationPattern:
     truth = true_elevation_pattern(problem)
-    path = write_elevation_pattern(tmp_path / "beam.csv", ElevationPattern(np.asarray(truth["elevation_deg"]),
-                                                                           np.asarray(truth["gain_db"])))
-    learnt = calibrate(problem, _config())
+    return ElevationPattern(np.asarray(truth["elevation_deg"]), np.asarray(truth["gain_db"]))
+
+
+def test_the_true_pattern_given_recovers_z_within_tolerance_and_better_than_the_learnt_one(asymmetric_problem,
+                                                                                           learnt_result, tmp_path):
+    problem, learnt = asymmetric_problem, learnt_result
+    truth = true_elevation_pattern(problem)
+    path = write_elevation_pattern(tmp_path / "beam.csv", _truth(problem))
     given = calibrate(problem, _config(elevation_pattern_file=path))
     z_true = problem.T_radar_lidar_true[2, 3]
     z_learnt, z_given = abs(learnt.parameters[5] - z_true), abs(given.parameters[5] - z_true)
     assert z_given < Z_TOLERANCE_M, z_given
     assert z_given < 0.5 * z_learnt, (z_given, z_learnt)
-    assert given.extras["energy"]["used_energy"]
+    assert given.extras["energy"]["used_energy"] and not given.extras["energy"]["pattern_check"]["refused"]
     assert given.extras["energy"]["elevation_pattern"] == f"given: {path}, held fixed"
     assert given.extras["elevation_pattern"]["source"] == f"given: {path}, held fixed"
     assert learnt.extras["elevation_pattern"]["source"] == "learnt from this problem"
@@ -56,3 +64,18 @@ def test_a_bad_pattern_file_is_the_users_error_before_any_fit(asymmetric_problem
         calibrate(asymmetric_problem, _config(elevation_pattern_file=path))
     assert str(exc.value) == (f"{path}: elevation pattern header is 'elevation_deg,gain', expected "
                               "'elevation_deg,two_way_gain_db' or 'elevation_deg,one_way_gain_db'")
+
+
+def test_a_pattern_far_narrower_than_the_true_one_is_refused_and_the_learnt_fit_returned(asymmetric_problem,
+                                                                                          learnt_result, tmp_path):
+    truth = _truth(asymmetric_problem)
+    peak = truth.elevation_deg[np.argmax(truth.gain_db)]
+    narrow = ElevationPattern(peak + 0.6 * (truth.elevation_deg - peak), truth.gain_db)  # 40 % too narrow
+    path = write_elevation_pattern(tmp_path / "narrow.csv", narrow)
+    result = calibrate(asymmetric_problem, _config(elevation_pattern_file=path))
+    np.testing.assert_allclose(result.parameters, learnt_result.parameters, atol=1e-9)
+    check = result.extras["energy"]["pattern_check"]
+    assert check["refused"] and check["in_learnt_std"] > 3.0
+    assert result.warnings[0].startswith(f"energy: the given elevation pattern {path} does not fit this problem's "
+                                         f"peaks: with it {check['parameter']} differs from the fit with the pattern learnt by ")
+    assert result.extras["energy"]["elevation_pattern"].startswith("learnt from this problem (the given elevation pattern")
