@@ -30,12 +30,16 @@ def test_a_bad_elevation_pattern_file_exits_2_with_one_line_naming_it(tmp_path, 
 def test_a_learnt_pattern_exported_is_the_results_and_calibrates_the_next_problem(tmp_path, capsys):
     from energy_factory import make_energy_problem
 
+    from radcal.calib import calibrate
+    from radcal.config import CalibConfig
     from radcal.io.elevation_pattern import read_elevation_pattern
-    from radcal.io.result import read_result
+    from radcal.io.result import write_result
 
-    write_problem(make_energy_problem(2, "asymmetric", scenes=3), tmp_path / "p")
-    assert main(["calibrate", str(tmp_path / "p"), "--out", str(tmp_path / "cal")]) == 0
-    learnt = read_result(tmp_path / "cal" / "result.json")["energy"].extras["elevation_pattern"]
+    problem = make_energy_problem(2, "asymmetric", scenes=3)
+    config = CalibConfig(loss="energy")
+    first = calibrate(problem, config)
+    write_result(first, tmp_path / "cal", exports=False)
+    learnt = first.extras["elevation_pattern"]
     beam = tmp_path / "beam.csv"
     assert main(["export-pattern", str(tmp_path / "cal"), "-o", str(beam)]) == 0
     pattern = read_elevation_pattern(beam)
@@ -44,8 +48,10 @@ def test_a_learnt_pattern_exported_is_the_results_and_calibrates_the_next_proble
     capsys.readouterr()
     assert main(["export-pattern", str(tmp_path / "cal"), "-o", str(beam)]) == 2  # no overwrite without --force
     assert capsys.readouterr().err == f"radcal: error: {beam}: elevation pattern file already exists; pass --force to overwrite it\n"
-    cfg = tmp_path / "cfg.yaml"
-    cfg.write_text(f"calib:\n  energy:\n    elevation_pattern_file: {beam}\n")
-    assert main(["calibrate", str(tmp_path / "p"), "--out", str(tmp_path / "cal2"), "--config", str(cfg)]) == 0
-    again = read_result(tmp_path / "cal2" / "result.json")["energy"].extras
-    assert again["energy"]["elevation_pattern"] == f"given: {beam}, held fixed"
+    config.energy = config.energy.model_copy(update={"elevation_pattern_file": beam})
+    again = calibrate(problem, config)
+    assert again.extras["energy"]["elevation_pattern"] == f"given: {beam}, held fixed"
+    write_result(again, tmp_path / "cal2", exports=False)
+    assert main(["export-pattern", str(tmp_path / "cal"), str(tmp_path / "cal2"), "-o", str(tmp_path / "b2.csv")]) == 2
+    assert capsys.readouterr().err == (f"radcal: error: {tmp_path / 'cal2'}: this result's elevation pattern was not learnt "
+                                       f"(given: {beam}, held fixed)\n")

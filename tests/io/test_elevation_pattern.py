@@ -7,6 +7,7 @@ from radcal.antenna import PatternSpec, two_way_gain_db
 from radcal.errors import ConfigError
 from radcal.io.elevation_pattern import (
     ElevationPattern,
+    mean_pattern,
     pattern_from_extras,
     read_elevation_pattern,
     write_elevation_pattern,
@@ -66,3 +67,12 @@ def test_a_results_learnt_pattern_becomes_a_pattern_and_a_result_without_one_is_
     np.testing.assert_allclose(p.gain_db, [-6.0, 0.0, -5.0])
     with pytest.raises(ConfigError, match="the result holds no learnt elevation pattern"):
         pattern_from_extras(None, "result.json")
+
+
+def test_the_mean_of_learnt_patterns_is_their_mean_in_db_where_they_all_reach_peak_zero():
+    a = ElevationPattern(np.array([-2.0, -1.0, 0.0, 1.0, 2.0]), np.array([-20.0, -6.0, 0.0, -6.0, -20.0]))
+    b = ElevationPattern(np.array([-1.5, -0.5, 0.5, 1.5, 2.5]), np.array([-12.0, -2.0, -2.0, -12.0, -30.0]))
+    m = mean_pattern([a, b])
+    np.testing.assert_array_equal(m.elevation_deg, [-1.0, 0.0, 1.0, 2.0])
+    raw = np.array([(-6.0 - 7.0) / 2, (0.0 - 2.0) / 2, (-6.0 - 7.0) / 2, (-20.0 - 21.0) / 2])
+    np.testing.assert_allclose(m.gain_db, raw - raw.max())

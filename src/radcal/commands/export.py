@@ -2,8 +2,9 @@
 a calibration's exports (calibration.yaml/.json, URDF joint, ROS 1/ROS 2 static transforms, Boreas txt)
 again, with the frame names of your robot's tf tree, from a result.json that calibrate or run wrote.
 
-`radcal export-pattern RESULT -o FILE.csv`: the energy configuration's learnt elevation pattern as an
-elevation pattern file (docs/formats.md), for calib.energy.elevation_pattern_file on the same radar.
+`radcal export-pattern RESULT... -o FILE.csv`: the energy configuration's learnt elevation pattern (the
+mean of several results' on datasets of one radar) as an elevation pattern file (docs/formats.md), for
+calib.energy.elevation_pattern_file on the same radar.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ from radcal.commands.outputs import export_frames, lidar_frame_option, parent_op
 
 PATTERN_EXAMPLES = examples(
     "radcal export-pattern runs/cal -o navtech_elevation.csv",
+    "radcal export-pattern runs/day1/calibrate runs/day2/calibrate runs/day3/calibrate -o navtech_elevation.csv",
 )
 EXAMPLES = examples(
     "radcal export runs/cal -o ros/ --radar-frame navtech --lidar-frame os_sensor",
@@ -66,22 +68,29 @@ def register(app: typer.Typer) -> None:
 
     @app.command("export-pattern", epilog=PATTERN_EXAMPLES)
     def export_pattern_cmd(
-        result_path: Path = typer.Argument(..., metavar="RESULT", help="A result.json, or the folder holding it, of the energy configuration."),
+        result_paths: list[Path] = typer.Argument(..., metavar="RESULT", help="One or more result.json (or the folders holding them) of the energy configuration on datasets of the same radar: the file is the mean of their learnt patterns (dB)."),
         out: Path = typer.Option(..., "--out", "-o", metavar="FILE", help="The elevation pattern CSV to write."),
-        config: str | None = typer.Option(None, "--config", metavar="NAME", help="Which configuration, when the result holds several."),
+        config: str | None = typer.Option(None, "--config", metavar="NAME", help="Which configuration, when a result holds several."),
         force: bool = typer.Option(False, "--force", help="Overwrite an earlier file."),
     ) -> None:
-        """Write the learnt elevation pattern of an energy result as a file for calib.energy.elevation_pattern_file."""
+        """Write the learnt elevation pattern of energy results as a file for calib.energy.elevation_pattern_file."""
         from radcal.cli import console
-        from radcal.io.elevation_pattern import pattern_from_extras, write_elevation_pattern
+        from radcal.errors import ConfigError
+        from radcal.io.elevation_pattern import mean_pattern, pattern_from_extras, write_elevation_pattern
         from radcal.io.outputs import check_output_file, open_output_file
 
-        result = _one_result(result_path, config)
-        extras = result.extras.get("elevation_pattern")
-        pattern = pattern_from_extras(extras, result_path)
+        patterns = []
+        for path in result_paths:
+            extras = _one_result(path, config).extras.get("elevation_pattern")
+            patterns.append(pattern_from_extras(extras, path))
+            source = str(extras.get("source", "learnt")) if isinstance(extras, dict) else "learnt"
+            if not source.startswith("learnt"):  # the file given back: no new information on the radar
+                raise ConfigError(f"this result's elevation pattern was not learnt ({source})", path)
+        pattern = mean_pattern(patterns)
         check_output_file(out, force, "elevation pattern file")
         open_output_file(out)
-        source = extras.get("source", "learnt") if isinstance(extras, dict) else "learnt"
-        write_elevation_pattern(out, pattern, comment=f"radcal export-pattern of {result_path} ({source})")
-        console.print(f"wrote {out}: {len(pattern.elevation_deg)} elevations, "
-                      f"{pattern.elevation_deg[0]:g} to {pattern.elevation_deg[-1]:g} deg", markup=False, highlight=False)
+        names = ", ".join(str(p) for p in result_paths)
+        write_elevation_pattern(out, pattern, comment=f"radcal export-pattern: the mean learnt pattern of {names}")
+        console.print(f"wrote {out}: the learnt pattern of {len(patterns)} result(s), {len(pattern.elevation_deg)} "
+                      f"elevations, {pattern.elevation_deg[0]:g} to {pattern.elevation_deg[-1]:g} deg",
+                      markup=False, highlight=False)

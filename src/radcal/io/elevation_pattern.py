@@ -103,3 +103,15 @@ def pattern_from_extras(extras_pattern: object, source: str | Path | None = None
     el = np.asarray(extras_pattern["elevation_deg"], dtype=float)
     gain = np.asarray(extras_pattern["gain_db"], dtype=float)
     return ElevationPattern(el, gain - gain.max())
+
+
+def mean_pattern(patterns: list[ElevationPattern]) -> ElevationPattern:
+    """The mean in dB of several patterns (each learnt on one dataset of the same radar), on the
+    first one's elevations where they all reach (a pattern learnt on one problem is noisy: the
+    mean of several is the pattern learnt once over them), peak 0 dB."""
+    lo = max(float(p.elevation_deg[0]) for p in patterns)
+    hi = min(float(p.elevation_deg[-1]) for p in patterns)
+    el = patterns[0].elevation_deg
+    el = el[(el >= lo - 1e-9) & (el <= hi + 1e-9)]
+    gain = np.mean([p.at(el) for p in patterns], axis=0)
+    return ElevationPattern(el, gain - gain.max())

@@ -9,7 +9,9 @@ The amplitudes, the RCS, the extrinsic and the floor are learnt as before: the f
 antenna's but the level a peak never falls below (the background in the target's cell, clutter),
 which no datasheet gives (held far below, a true sinc pattern's nulls left the peaks there 4 dB
 MAD unexplained on tests/calib's factory problems where the learnt floor took them to 1.4 dB).
-Why fixed is the default: see BENCHMARKS.md, "issue 17: a known elevation pattern" (dev variants).
+Fixed is the default because the correction (0.5 dB) gave the same figures on the development
+variants (true pattern, 5 seeds each: z median 0.21/0.36/0.29 cm against fixed 0.18/0.36/0.29;
+BENCHMARKS.md, "issue 17: a known elevation pattern"), and fixed is the simpler.
 """
 
 from __future__ import annotations
