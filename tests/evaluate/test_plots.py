@@ -69,6 +69,13 @@ def test_the_elevation_pattern_draws_the_truth_only_when_the_result_has_it(energ
                                                                               "observations (peak energy)"]
     plots.figure_png(fig)
 
+    # a given pattern (calib.energy.elevation_pattern_file) is drawn as given and says which file
+    fig, ax = plots.new_figure()
+    plots.plot_elevation_pattern(ax[0, 0], {**pattern, "source": "given: beam.csv, held fixed"})
+    assert "given (energy)" in [t.get_text() for t in ax[0, 0].get_legend().get_texts()]
+    assert "pattern given: beam.csv, held fixed" in [t.get_text() for t in ax[0, 0].texts]
+    plots.figure_png(fig)
+
 
 def test_the_report_holds_the_elevation_pattern_and_fig_10(energy_run):
     problem, result = energy_run

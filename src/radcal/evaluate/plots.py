@@ -265,7 +265,11 @@ def plot_elevation_pattern(ax: Axes, pattern: Mapping[str, Any] | None, title: s
         true = np.asarray(true, dtype=float)
         lo = min(lo, float(np.nanmin(true)))
         ax.plot(el, true, "k--", lw=1.5, label="true (simulator)")
-    ax.plot(el, learnt, color=colour_of("energy"), lw=2.0, label="learnt (energy)")
+    source = str(pattern.get("source") or "learnt")
+    given = not source.startswith("learnt")  # calib.energy.elevation_pattern_file, used as given
+    ax.plot(el, learnt, color=colour_of("energy"), lw=2.0, label="given (energy)" if given else "learnt (energy)")
+    if pattern.get("source"):
+        ax.text(0.99, 0.02, f"pattern {source}", transform=ax.transAxes, ha="right", va="bottom", fontsize=7, wrap=True)
     ax.set_xlim(float(el.min()), float(el.max()))
     ax.set_ylim(max(lo, -60.0) - 3.0, 4.0)
     ax.axhline(-6.0, color="#bbbbbb", lw=0.8, ls=":")
