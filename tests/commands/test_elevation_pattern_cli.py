@@ -48,10 +48,12 @@ def test_a_learnt_pattern_exported_is_the_results_and_calibrates_the_next_proble
     capsys.readouterr()
     assert main(["export-pattern", str(tmp_path / "cal"), "-o", str(beam)]) == 2  # no overwrite without --force
     assert capsys.readouterr().err == f"radcal: error: {beam}: elevation pattern file already exists; pass --force to overwrite it\n"
-    config.energy = config.energy.model_copy(update={"elevation_pattern_file": beam})
-    again = calibrate(problem, config)
-    assert again.extras["energy"]["elevation_pattern"] == f"given: {beam}, held fixed"
-    write_result(again, tmp_path / "cal2", exports=False)
+    cfg = tmp_path / "cfg.yaml"
+    cfg.write_text(f"calib:\n  energy:\n    elevation_pattern_file: {beam}\n")
+    problem_dir = tmp_path / "p"
+    write_problem(problem, problem_dir)
+    assert main(["calibrate", str(problem_dir), "--out", str(tmp_path / "cal2"), "--config", str(cfg)]) == 0
+    assert f"energy: elevation pattern given: {beam}, held fixed\n" in capsys.readouterr().out
     assert main(["export-pattern", str(tmp_path / "cal"), str(tmp_path / "cal2"), "-o", str(tmp_path / "b2.csv")]) == 2
     assert capsys.readouterr().err == (f"radcal: error: {tmp_path / 'cal2'}: this result's elevation pattern was not learnt "
                                        f"(given: {beam}, held fixed)\n")

@@ -195,6 +195,9 @@ def register(app: typer.Typer) -> None:  # long only by its typer option declara
                 from radcal.calib.energy.constraints import beam_constraint_line
 
                 console.print(f"{name}: {beam_constraint_line(r.extras['beam_constraint'])}", markup=False)
+            source = (r.extras.get("energy") or {}).get("elevation_pattern")
+            if source and source != "learnt from this problem":  # calib.energy.elevation_pattern_file was set
+                console.print(f"{name}: elevation pattern {source}", markup=False, highlight=False)
         console.print(f"wrote {', '.join(str(f / 'result.json') for f in folders.values())}", markup=False)
 
 
