@@ -79,3 +79,14 @@ def test_a_pattern_far_narrower_than_the_true_one_is_refused_and_the_learnt_fit_
     assert result.warnings[0].startswith(f"energy: the given elevation pattern {path} does not fit this problem's "
                                          f"peaks: with it {check['parameter']} differs from the fit with the pattern learnt by ")
     assert result.extras["energy"]["elevation_pattern"].startswith("learnt from this problem (the given elevation pattern")
+
+
+def test_with_a_learnt_correction_the_pattern_moves_from_the_file_but_z_still_holds(asymmetric_problem, tmp_path):
+    path = write_elevation_pattern(tmp_path / "beam.csv", _truth(asymmetric_problem))
+    result = calibrate(asymmetric_problem, _config(elevation_pattern_file=path, elevation_pattern_correction_db=0.5))
+    assert abs(result.parameters[5] - asymmetric_problem.T_radar_lidar_true[2, 3]) < Z_TOLERANCE_M
+    assert result.extras["energy"]["elevation_pattern"] == (f"given: {path}, with a learnt correction "
+                                                            "(prior std 0.5 dB per knot)")
+    fixed = calibrate(asymmetric_problem, _config(elevation_pattern_file=path))
+    gain = np.asarray(result.extras["elevation_pattern"]["gain_db"])
+    assert np.abs(gain - np.asarray(fixed.extras["elevation_pattern"]["gain_db"])).max() > 0.01  # it did learn
