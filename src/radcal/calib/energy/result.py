@@ -11,6 +11,7 @@ import numpy as np
 import torch
 
 from radcal.calib.energy.fit import EnergyFit, fit_energy
+from radcal.calib.energy.given_pattern import disagreement, pattern_source, widen_to_difference
 from radcal.calib.energy.pattern import elevation_pattern
 from radcal.calib.energy.peaks import group_keys
 from radcal.calib.energy.solver import SOLVE_MAX_NFEV, SOLVE_TOL
@@ -26,6 +27,8 @@ from radcal.types import (
 
 if TYPE_CHECKING:
     from radcal.calib.outliers import Rejection
+
+    FitOutcome = tuple[EnergyFit, CalibrationProblem, Rejection, np.ndarray, np.ndarray]
 
 CONFIG_NAME = "energy"
 _Z95 = 1.959963984540054
@@ -121,6 +124,41 @@ def _fit_without_outliers(problem: CalibrationProblem, config: CalibConfig, tol:
     return fit, fit_problem, rejection, dr, daz
 
 
+def _fit_checked(problem: CalibrationProblem, config: CalibConfig) -> tuple[FitOutcome, CalibConfig, str | None]:
+    """_fit_without_outliers; with a given elevation pattern, checked against the fit with the
+    pattern learnt (radcal.calib.energy.given_pattern): a wrong pattern moves roll, pitch and z by
+    a bias its std does not show. The given pattern is refused (the learnt fit returned) where its
+    fit fell back and the learnt one did not, or where they differ by more than
+    elevation_pattern_max_disagreement of the learnt std; else its roll, pitch and z std are kept
+    at least half their difference. Returns the fit, the config it used and why a refusal."""
+    out = _fit_without_outliers(problem, config)
+    cfg = config.energy
+    if cfg.elevation_pattern_file is None or cfg.elevation_pattern_max_disagreement <= 0:
+        return out, config, None
+    learnt_config = config.model_copy(update={"energy": cfg.model_copy(update={"elevation_pattern_file": None})})
+    learnt = _fit_without_outliers(problem, learnt_config)
+    if not learnt[0].used_energy:  # nothing to check against: the given pattern's fit as it is
+        return out, config, None
+    name, diff, ratio = disagreement(out[0].T_radar_lidar, learnt[0].T_radar_lidar, honest_covariance(learnt[0])[1])
+    worst = PARAMETER_NAMES.index(name)
+    check = {"parameter": name, "difference": float(diff[worst]), "in_learnt_std": round(float(ratio[worst]), 2),
+             "max": cfg.elevation_pattern_max_disagreement, "refused": False}
+    why = None
+    if not out[0].used_energy:
+        why = f"the energy fit with it fell back to reprojection ({out[0].reason}) where the fit with the pattern learnt did not"
+    elif ratio[worst] > cfg.elevation_pattern_max_disagreement:
+        unit = "m" if name in ("x", "y", "z") else "deg"
+        why = (f"with it {name} differs from the fit with the pattern learnt by {diff[worst]:.3g} {unit}, "
+               f"{ratio[worst]:.1f} times that fit's std (more than {cfg.elevation_pattern_max_disagreement:g})")
+    if why is None:
+        out[0].info["pattern_check"] = check
+        out[0].inflation = widen_to_difference(out[0].inflation, honest_covariance(out[0])[1], diff)
+        return out, config, None
+    learnt[0].info["pattern_check"] = {**check, "refused": True}
+    return learnt, learnt_config, (f"the given elevation pattern {cfg.elevation_pattern_file} does not fit this "
+                                   f"problem's peaks: {why}; returned the fit with the pattern learnt")
+
+
 def _uncertainty(fit: EnergyFit, config: CalibConfig, too_few: bool) -> tuple[Uncertainty, dict[str, str]]:
     """The curvature uncertainty made honest (honest_covariance), its poorly constrained parameters,
     and {parameter: the note its warning carries}."""
@@ -171,7 +209,8 @@ def _warnings(problem: CalibrationProblem, fit: EnergyFit, rejection: Rejection,
 
 
 def _energy_info(fit: EnergyFit) -> dict[str, Any]:
-    """extras["energy"]: the guard's figures, which fit was returned, noise levels, beam centre, floor."""
+    """extras["energy"]: the guard's figures, which fit was returned, noise levels, beam centre, floor,
+    which elevation pattern (learnt or given)."""
     info = dict(fit.info)
     info.update(used_energy=fit.used_energy, fallback_reason=fit.reason, noise=fit.sigmas, nfev=fit.nfev)
     if fit.theta is not None and fit.layout is not None:
@@ -198,7 +237,7 @@ def _calibrate_energy(problem: CalibrationProblem, config: CalibConfig | None,
                       progress: Callable[[int, int], None] | None) -> CalibrationResult:
     """calibrate_energy's work.
 
-    extras: "elevation_pattern" ({elevation_deg, gain_db, true_gain_db where known,
+    extras: "elevation_pattern" ({elevation_deg, gain_db, source (learnt or the given file), true_gain_db where known,
     observation_elevation_deg, observation_gain_db}), "energy" (noise levels, beam centre,
     guard figures, which fit was returned), "T_radar_lidar_rep" (the reprojection stage's result),
     "rejected_observations" ([{obs_id, scene, stop, target, robust_z, reason}] left out of the refit),
@@ -207,14 +246,20 @@ def _calibrate_energy(problem: CalibrationProblem, config: CalibConfig | None,
     """
     config = config or CalibConfig(loss=CONFIG_NAME)
     t0 = time.perf_counter()
-    fit, fit_problem, rejection, dr, daz = _fit_without_outliers(problem, config)
-    unc, weak_notes = _uncertainty(fit, config, fit_problem.num_observations < MIN_OBSERVATIONS)
+    (fit, fit_problem, rejection, dr, daz), used, refused = _fit_checked(problem, config)
+    unc, weak_notes = _uncertainty(fit, used, fit_problem.num_observations < MIN_OBSERVATIONS)
     warnings = _warnings(problem, fit, rejection, fit_problem.num_observations, unc, weak_notes)
+    source = pattern_source(used.energy) + (f" ({refused})" if refused else "")
+    if refused:
+        warnings.insert(0, f"energy: {refused}")
+    pattern = elevation_pattern(fit, fit_problem, used.energy)
+    if pattern is not None:
+        pattern["source"] = source
     extras = {
-        "elevation_pattern": elevation_pattern(fit, fit_problem, config.energy),
+        "elevation_pattern": pattern,
         "rejected_observations": rejection.observations,
         "outside_beam": _outside_beam_info(fit_problem, fit),
-        "energy": _energy_info(fit),
+        "energy": {**_energy_info(fit), "elevation_pattern": source},
         "T_radar_lidar_rep": fit.T_rep.tolist(),
         "range_offset_m": fit.range_offset_m,
         "range_offset": fit.range_offset,
