@@ -165,3 +165,29 @@ def test_fit_model_both_keeps_the_mesh_pose_when_the_foam_is_as_declared(rng):
     both = find_targets("yard", cloud, [cloud], A, expected=1, config=TargetDetectConfig(fit_model="both"))
     assert len(both.targets) == 1 and np.array_equal(both.targets[0].T_scene_target, mesh.targets[0].T_scene_target)
     assert np.linalg.norm(both.targets[0].T_scene_target[:3, 3] - T[:3, 3]) < 0.01
+
+
+def test_fit_model_both_ranks_candidates_by_one_measure_whichever_fit_they_kept():
+    """Two candidates for one expected target: the issue-16 user build (foam not as declared, 1.5 cm
+    noise; `both` keeps its plate fit, plate RMSE 0.018 m over its inliers) and clutter that the
+    declared foam fits (the default foam blocks without plates; mesh RMSE 0.009 m). Ranked by
+    their RMSEs, which do not compare, the clutter was kept (dev `issue16` did this, BENCHMARKS.md
+    session 25); ranked by the plate cost of the chosen pose (0.026 m against 0.040 m as an RMS),
+    the target is."""
+    from radcal.reflector import reflector_mesh, sample_mesh_surface
+    from radcal.sim.targets import TARGET_BUILDS
+
+    rng = np.random.default_rng(4)
+    v, t, _ = reflector_mesh(A, TARGET_BUILDS["foam_two_other"].foam_blocks)
+    surface, _, _ = sample_mesh_surface(v, t, 0.005, seed=3)
+    T = target_transform(np.array([2.0, 1.0, 1.2]), 0.7)
+    pts = transform_points(T, surface[rng.choice(len(surface), 1500)]) + rng.normal(0, 0.015, (1500, 3))
+    yard = _yard_with(T, pts, rng)
+    fv, ft, part = reflector_mesh(A)
+    foam, _, _ = sample_mesh_surface(fv, ft[part == 1], 0.005, seed=4)
+    T_clutter = target_transform(np.array([-3.0, -2.0, 1.0]), 2.0)
+    clutter = transform_points(T_clutter, foam[rng.choice(len(foam), 60)]) + rng.normal(0, 0.01, (60, 3))
+    cloud = np.concatenate([yard, clutter])
+    found = find_targets("yard", cloud, [cloud], A, expected=1, config=TargetDetectConfig(fit_model="both"))
+    assert found.warnings == ("yard: 2 reflector-like objects found, kept the 1 best fits",)
+    assert len(found.targets) == 1 and np.linalg.norm(found.targets[0].T_scene_target[:3, 3] - T[:3, 3]) < 0.02

@@ -213,8 +213,10 @@ def gather_points(sweeps_scene: Iterable[Sweep], centres: FloatArray, radius_m: 
 def _fit_candidate(
     pts: FloatArray, origins: FloatArray, passing: tuple[FloatArray, FloatArray], plane: FloatArray,
     circumradius_m: float, config: TargetDetectConfig, seed: int, model: ReflectorModel | None = None,
-) -> tuple[FloatArray, float] | str:
-    """(T_scene_target, fit RMSE) of one candidate, or why it is not a reflector (gate and figure).
+) -> tuple[FloatArray, float, float] | str:
+    """(T_scene_target, fit RMSE, ranking cost) of one candidate, or why it is not a reflector (gate
+    and figure). The ranking cost orders the candidates when more pass than targets are expected
+    (find_targets): see _rank_cost.
 
     `both`: the mesh fit and the plate fit; the mesh pose is kept while its plate cost (radcal.frontend.plate_fit:
     it knows nothing of the foam) is within MESH_PLATE_COST_RATIO of the plate fit's, else the plate
@@ -231,20 +233,40 @@ def _fit_candidate(
     plates = None
     if config.fit_model in ("plates", "both"):
         plates = fit_plates(pts, up, circumradius_m, config, origins_scene=origins, passing=passing, kind=kind)
+    cost = float("nan")  # the chosen pose's plate cost, where a plate fit ran
     if mesh is not None and plates is not None:
         cost_mesh = plate_cost(mesh[0], pts, origins, passing, circumradius_m, config, kind)
         cost_plates = plate_cost(plates.T_scene_target, pts, origins, passing, circumradius_m, config, kind)
         if cost_mesh <= MESH_PLATE_COST_RATIO * cost_plates:
-            plates = None
+            plates, cost = None, cost_mesh
         else:
-            mesh = None
+            mesh, cost = None, cost_plates
+    elif plates is not None:
+        cost = plate_cost(plates.T_scene_target, pts, origins, passing, circumradius_m, config, kind)
     if mesh is not None:
         if mesh[1] > config.max_mesh_rmse_m:
             return f"reflector-and-foam RMSE {mesh[1]:.3f} m over max_mesh_rmse_m {config.max_mesh_rmse_m}"
-        return mesh
+        return mesh[0], mesh[1], _rank_cost(config, mesh[1], cost)
     assert plates is not None
     failure = gate_failure(plates, config)
-    return failure if failure is not None else (plates.T_scene_target, plates.plate_rmse_m)
+    return failure if failure is not None else (plates.T_scene_target, plates.plate_rmse_m, _rank_cost(config, plates.plate_rmse_m, cost))
+
+
+def _rank_cost(config: TargetDetectConfig, fit_rmse_m: float, plate_cost_m2: float) -> float:
+    """What find_targets ranks candidates by (lower first) when more pass than are expected.
+
+    `mesh`: the mesh fit's truncated RMSE (every candidate fitted alike). Where a plate fit ran
+    (`plates`, `both`): the plate cost of the chosen pose (mean truncated squared distance to the
+    plates over all the candidate's points, plus the seen-through penalty), as an RMS in metres.
+    Why: `both` keeps a mesh pose for some candidates and a plate pose for others, and their RMSEs
+    do not compare: the plate RMSE counts its inliers only (under plate_inlier_m), the mesh RMSE all
+    points truncated at fit_truncate_m, so sparse clutter fitted by the mesh (0.013 m) ranked over a
+    true target fitted by the plates (0.021 m) and was kept in its place (dev `issue16`, BENCHMARKS.md
+    session 25); the plate cost is one measure of any pose, and there it put the clutter last.
+    """
+    if config.fit_model == "mesh" or not np.isfinite(plate_cost_m2):
+        return fit_rmse_m
+    return float(np.sqrt(plate_cost_m2))
 
 
 def find_targets(
@@ -292,8 +314,8 @@ def find_targets(
         if isinstance(fit, str):
             rejected.append((len(pts), f"{where}: {fit}"))
             continue
-        fits.append((fit[1], fit[0], len(pts)))
-    fits.sort(key=lambda f: f[0])
+        fits.append((fit[2], fit[1], fit[0], len(pts)))
+    fits.sort(key=lambda f: f[0])  # by _rank_cost: one measure for every candidate, whichever fit it kept
     if len(fits) > expected:
         warnings.append(f"{scene}: {len(fits)} reflector-like objects found, kept the {expected} best fits")
         fits = fits[:expected]
@@ -304,8 +326,8 @@ def find_targets(
         for _, why in rejected:  # clutter that passed the shape gates: not worth a warning
             log.debug(why)
     # Stable ids: order by position (x, then y) so the id does not depend on fit order.
-    fits.sort(key=lambda f: (round(float(f[1][0, 3]), 1), float(f[1][1, 3])))
-    targets = tuple(TargetPose(scene, i, T, rmse, n) for i, (rmse, T, n) in enumerate(fits))
+    fits.sort(key=lambda f: (round(float(f[2][0, 3]), 1), float(f[2][1, 3])))
+    targets = tuple(TargetPose(scene, i, T, rmse, n) for i, (_, rmse, T, n) in enumerate(fits))
     for w in warnings:  # info, not warning: they travel in the result, and the CLI prints them once
         log.info(w)
     return SceneTargets(scene, targets, expected, len(cands), tuple(warnings), tuple(why for _, why in rejected))
