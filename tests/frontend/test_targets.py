@@ -169,11 +169,10 @@ def test_fit_model_both_keeps_the_mesh_pose_when_the_foam_is_as_declared(rng):
 
 def test_fit_model_both_ranks_candidates_by_one_measure_whichever_fit_they_kept():
     """Two candidates for one expected target: the issue-16 user build (foam not as declared, 1.5 cm
-    noise; `both` keeps its plate fit, plate RMSE 0.018 m over its inliers) and clutter that the
-    declared foam fits (the default foam blocks without plates; mesh RMSE 0.009 m). Ranked by
-    their RMSEs, which do not compare, the clutter was kept (dev `issue16` did this, BENCHMARKS.md
-    session 25); ranked by the plate cost of the chosen pose (0.026 m against 0.040 m as an RMS),
-    the target is."""
+    noise, 1500 points; `both` keeps its plate fit, plate RMSE 0.018 m over its inliers) and sparse
+    clutter that the declared foam fits (60 points on the default foam blocks, no plates; mesh RMSE
+    0.009 m). Ranked by their RMSEs, which do not compare, the clutter was kept (dev `issue16` did
+    this, BENCHMARKS.md session 25); ranked by the points fitted, the target is."""
     from radcal.reflector import reflector_mesh, sample_mesh_surface
     from radcal.sim.targets import TARGET_BUILDS
 

@@ -233,40 +233,38 @@ def _fit_candidate(
     plates = None
     if config.fit_model in ("plates", "both"):
         plates = fit_plates(pts, up, circumradius_m, config, origins_scene=origins, passing=passing, kind=kind)
-    cost = float("nan")  # the chosen pose's plate cost, where a plate fit ran
     if mesh is not None and plates is not None:
         cost_mesh = plate_cost(mesh[0], pts, origins, passing, circumradius_m, config, kind)
         cost_plates = plate_cost(plates.T_scene_target, pts, origins, passing, circumradius_m, config, kind)
         if cost_mesh <= MESH_PLATE_COST_RATIO * cost_plates:
-            plates, cost = None, cost_mesh
+            plates = None
         else:
-            mesh, cost = None, cost_plates
-    elif plates is not None:
-        cost = plate_cost(plates.T_scene_target, pts, origins, passing, circumradius_m, config, kind)
+            mesh = None
     if mesh is not None:
         if mesh[1] > config.max_mesh_rmse_m:
             return f"reflector-and-foam RMSE {mesh[1]:.3f} m over max_mesh_rmse_m {config.max_mesh_rmse_m}"
-        return mesh[0], mesh[1], _rank_cost(config, mesh[1], cost)
+        return mesh[0], mesh[1], _rank_cost(config, mesh[1], len(pts))
     assert plates is not None
     failure = gate_failure(plates, config)
-    return failure if failure is not None else (plates.T_scene_target, plates.plate_rmse_m, _rank_cost(config, plates.plate_rmse_m, cost))
+    return failure if failure is not None else (plates.T_scene_target, plates.plate_rmse_m, _rank_cost(config, plates.plate_rmse_m, len(pts)))
 
 
-def _rank_cost(config: TargetDetectConfig, fit_rmse_m: float, plate_cost_m2: float) -> float:
+def _rank_cost(config: TargetDetectConfig, fit_rmse_m: float, num_points: int) -> float:
     """What find_targets ranks candidates by (lower first) when more pass than are expected.
 
     `mesh`: the mesh fit's truncated RMSE (every candidate fitted alike). Where a plate fit ran
-    (`plates`, `both`): the plate cost of the chosen pose (mean truncated squared distance to the
-    plates over all the candidate's points, plus the seen-through penalty), as an RMS in metres.
-    Why: `both` keeps a mesh pose for some candidates and a plate pose for others, and their RMSEs
-    do not compare: the plate RMSE counts its inliers only (under plate_inlier_m), the mesh RMSE all
-    points truncated at fit_truncate_m, so sparse clutter fitted by the mesh (0.013 m) ranked over a
-    true target fitted by the plates (0.021 m) and was kept in its place (dev `issue16`, BENCHMARKS.md
-    session 25); the plate cost is one measure of any pose, and there it put the clutter last.
+    (`plates`, `both`): minus the number of points fitted (after the fit's own gates passed). Why:
+    `both` keeps a mesh pose for some candidates and a plate pose for others, and their RMSEs do not
+    compare (a plate fit's counts its inliers, a mesh fit's all points truncated): sparse clutter
+    that the mesh fitted (35 points, 0.013 m) ranked over a true target fitted by the plates (441
+    points, 0.021 m) and was kept in its place (dev `issue16`). One residual for every pose does
+    not do either: the plate cost of the chosen pose weighs the declared foam as unexplained, and
+    ranked by it `both` kept 4-8 clutter objects over true targets on the tuned `default`,
+    `tripod` and `specular` builds; any residual rewards sparse clutter, which a model with many
+    starts fits closely. The points count is the same for any fit, and on every tuned build it
+    kept what the RMSE did (BENCHMARKS.md, session 25).
     """
-    if config.fit_model == "mesh" or not np.isfinite(plate_cost_m2):
-        return fit_rmse_m
-    return float(np.sqrt(plate_cost_m2))
+    return fit_rmse_m if config.fit_model == "mesh" else -float(num_points)
 
 
 def find_targets(
