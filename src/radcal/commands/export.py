@@ -75,17 +75,10 @@ def register(app: typer.Typer) -> None:
     ) -> None:
         """Write the learnt elevation pattern of energy results as a file for calib.energy.elevation_pattern_file."""
         from radcal.cli import console
-        from radcal.errors import ConfigError
-        from radcal.io.elevation_pattern import mean_pattern, pattern_from_extras, write_elevation_pattern
+        from radcal.io.elevation_pattern import learnt_pattern, mean_pattern, write_elevation_pattern
         from radcal.io.outputs import check_output_file, open_output_file
 
-        patterns = []
-        for path in result_paths:
-            extras = _one_result(path, config).extras.get("elevation_pattern")
-            patterns.append(pattern_from_extras(extras, path))
-            source = str(extras.get("source", "learnt")) if isinstance(extras, dict) else "learnt"
-            if not source.startswith("learnt"):  # the file given back: no new information on the radar
-                raise ConfigError(f"this result's elevation pattern was not learnt ({source})", path)
+        patterns = [learnt_pattern(_one_result(path, config).extras.get("elevation_pattern"), path) for path in result_paths]
         pattern = mean_pattern(patterns)
         check_output_file(out, force, "elevation pattern file")
         open_output_file(out)

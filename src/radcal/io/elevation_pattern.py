@@ -105,6 +105,16 @@ def pattern_from_extras(extras_pattern: object, source: str | Path | None = None
     return ElevationPattern(el, gain - gain.max())
 
 
+def learnt_pattern(extras_pattern: object, source: str | Path | None = None) -> ElevationPattern:
+    """pattern_from_extras, refused (ConfigError) where the result's pattern was not learnt: a given
+    file handed back carries no new information on the radar (`radcal export-pattern`)."""
+    pattern = pattern_from_extras(extras_pattern, source)
+    how = str(extras_pattern.get("source", "learnt")) if isinstance(extras_pattern, dict) else "learnt"
+    if not how.startswith("learnt"):
+        raise ConfigError(f"this result's elevation pattern was not learnt ({how})", source)
+    return pattern
+
+
 def mean_pattern(patterns: list[ElevationPattern]) -> ElevationPattern:
     """The mean in dB of several patterns (each learnt on one dataset of the same radar), on the
     first one's elevations where they all reach (a pattern learnt on one problem is noisy: the
