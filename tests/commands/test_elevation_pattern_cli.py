@@ -57,3 +57,37 @@ def test_a_learnt_pattern_exported_is_the_results_and_calibrates_the_next_proble
     assert main(["export-pattern", str(tmp_path / "cal"), str(tmp_path / "cal2"), "-o", str(tmp_path / "b2.csv")]) == 2
     assert capsys.readouterr().err == (f"radcal: error: {tmp_path / 'cal2'}: this result's elevation pattern was not learnt "
                                        f"(given: {beam}, held fixed)\n")
+
+
+def test_a_pattern_learnt_on_two_datasets_of_one_radar_and_reused_recovers_z_on_a_third(tmp_path):
+    """The intended workflow: calibrate two datasets, `radcal export-pattern` both, calibrate a
+    third with the file. Measured (asymmetric beam, 5 scenes, learnt on seeds 3 and 4): z 0.31 cm
+    off on seed 2 with the reused pattern against 2.68 cm learnt (seeds 5, 6: 0.54 / 0.29 and
+    0.33 / 1.66); the learnt patterns are 1.1-1.3 dB RMS off the truth in its top 10 dB."""
+    from energy_factory import make_energy_problem
+
+    from radcal.calib import calibrate
+    from radcal.config import CalibConfig
+    from radcal.io.elevation_pattern import learnt_pattern, mean_pattern, read_elevation_pattern
+    from radcal.io.result import write_result
+
+    learnt_on = []
+    for seed in (3, 4):
+        result = calibrate(make_energy_problem(seed, "asymmetric"), CalibConfig(loss="energy"))
+        write_result(result, tmp_path / f"cal{seed}", exports=False)
+        learnt_on.append(learnt_pattern(result.extras["elevation_pattern"]))
+    beam = tmp_path / "beam.csv"
+    assert main(["export-pattern", str(tmp_path / "cal3"), str(tmp_path / "cal4"), "-o", str(beam)]) == 0
+    exported, mean = read_elevation_pattern(beam), mean_pattern(learnt_on)
+    np.testing.assert_allclose(exported.gain_db, mean.gain_db, atol=1e-12)  # the mean of the two, in dB
+    problem = make_energy_problem(2, "asymmetric")
+    config = CalibConfig(loss="energy")
+    learnt = calibrate(problem, config)
+    config.energy = config.energy.model_copy(update={"elevation_pattern_file": beam})
+    reused = calibrate(problem, config)
+    assert reused.extras["energy"]["elevation_pattern"] == f"given: {beam}, held fixed"
+    assert not reused.extras["energy"]["pattern_check"]["refused"]
+    z_true = problem.T_radar_lidar_true[2, 3]
+    z_learnt, z_reused = abs(learnt.parameters[5] - z_true), abs(reused.parameters[5] - z_true)
+    assert z_reused < 0.005, z_reused  # issue 17's z aim; measured 0.0031
+    assert z_reused < 0.5 * z_learnt, (z_reused, z_learnt)  # measured 0.11 times
