@@ -71,13 +71,10 @@ def validate_config(model: type[M], data: object, source: str | Path | None = No
 
 def read_yaml(path: str | Path) -> Any:
     """Read a YAML file; a missing or malformed file is a ConfigError naming it."""
+    from radcal.io.text import read_user_text
+
     path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError("file not found", path) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"cannot read file ({exc.__class__.__name__}: {exc})", path) from None
+    text = read_user_text(path)
     try:
         return yaml.safe_load(text)
     except yaml.YAMLError as exc:

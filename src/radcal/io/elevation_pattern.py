@@ -14,6 +14,7 @@ import numpy as np
 
 from radcal.errors import ConfigError
 from radcal.io.atomic import write_text_atomic
+from radcal.io.text import read_user_text
 
 TWO_WAY_HEADER = "elevation_deg,two_way_gain_db"
 ONE_WAY_HEADER = "elevation_deg,one_way_gain_db"
@@ -47,12 +48,7 @@ def write_elevation_pattern(path: str | Path, pattern: ElevationPattern, comment
 
 def _rows(path: Path) -> tuple[str, list[tuple[int, str]]]:
     """The header and the (line number, text) of every data row; `#` lines and blank lines skipped."""
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ConfigError("elevation pattern file not found", path) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(f"cannot read elevation pattern file ({exc.__class__.__name__})", path) from None
+    text = read_user_text(path, "elevation pattern file")
     lines = [(i + 1, ln.strip()) for i, ln in enumerate(text.splitlines())]
     lines = [(i, ln) for i, ln in lines if ln and not ln.startswith("#")]
     if not lines:
