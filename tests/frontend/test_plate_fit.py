@@ -57,11 +57,36 @@ def test_gates_allow_for_few_points_but_not_for_many():
     cfg = TargetDetectConfig()
     T = np.eye(4)
     sparse = PlateFit(T, 0.026, 0.5, (9, 20, 15), 88)  # a 32-beam target: the quick preset's (4.12, -1.40) one
-    assert gate_failure(sparse, cfg) is None
+    assert gate_failure(sparse, cfg.model_copy(update={"max_apex_sigma_m": 1.0})) is None  # the RMSE limit allows for few points
+    # ...but its apex is known to 0.026 * sqrt(1/9 + 1/20 + 1/15) = 12.4 mm only: not within the centre aim.
+    assert gate_failure(sparse, cfg) == "apex standard error 12.4 mm over max_apex_sigma_m 0.005 (inliers per plate [9, 20, 15], plate RMSE 0.026 m)"  # noqa: E501
     dense = PlateFit(T, 0.026, 0.5, (900, 2000, 1500), 8800)
     assert gate_failure(dense, cfg) == "plate RMSE 0.026 m over max_fit_rmse_m 0.025 (0.026 m for 4400 points)"
     one_plate_bare = PlateFit(T, 0.015, 0.5, (2, 20, 15), 74)
     assert gate_failure(one_plate_bare, cfg) == "plates seen 2 of 3 (inliers per plate [2, 20, 15], min_plate_points 10, 4 at this density)"
+
+
+def test_sparse_clutter_that_the_plates_fit_is_refused_by_its_apex_error():
+    """A small box (30 cm) on a mast seen from one side, 40 points (1.5 cm noise): three faces at
+    right angles meeting at a corner, which the plate fit fits (plate RMSE 0.021 m, 8-12 inliers a
+    plate: every other gate passes, and without the apex gate it is a target). Its apex is known to
+    11 mm only (plate_fit.apex_sigma_m), and it is named with that gate (the clutter that `both`
+    kept on the simulator's dev builds had 15-55 plate inliers, apex errors 8-17 mm)."""
+    rng = np.random.default_rng(4)
+    face, uv = rng.integers(0, 3, 40), rng.uniform(0, 0.3, (40, 2))
+    box = np.zeros((40, 3))
+    for k in range(3):
+        box[np.ix_(face == k, [i for i in range(3) if i != k])] = uv[face == k]
+    box = box + [2.0, 1.0, 1.0] + rng.normal(0, 0.015, (40, 3))
+    ground = np.column_stack([rng.uniform(-6, 6, 20000), rng.uniform(-6, 6, 20000), rng.normal(0, 0.01, 20000)])
+    mast = np.column_stack([np.full(40, 2.05), np.full(40, 1.05), np.linspace(0.0, 1.0, 40)])
+    cloud = np.concatenate([ground, box, mast])
+    cfg = TargetDetectConfig(fit_model="plates")
+    found = find_targets("yard", cloud, [cloud], A, expected=1, config=cfg)
+    assert found.targets == ()
+    assert found.warnings[0].startswith("yard: candidate at (2.11, 1.10, 1.06) not fitted: apex standard error 11.2 mm over max_apex_sigma_m 0.005")  # noqa: E501
+    without = find_targets("yard", cloud, [cloud], A, expected=1, config=cfg.model_copy(update={"max_apex_sigma_m": 1.0}))
+    assert len(without.targets) == 1  # what the plate gates let through before
 
 
 def test_a_trihedral_is_fitted_to_its_apex_by_both_fits(rng):

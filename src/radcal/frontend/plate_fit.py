@@ -409,7 +409,25 @@ def gate_failure(fit: PlateFit, config: TargetDetectConfig) -> str | None:
     seen = sum(c >= min_plate for c in fit.plate_inliers)
     if seen < 3:
         return f"plates seen {seen} of 3 (inliers per plate {list(fit.plate_inliers)}, min_plate_points {config.min_plate_points}, {min_plate} at this density)"  # noqa: E501
+    sigma = apex_sigma_m(fit)
+    if sigma > config.max_apex_sigma_m:
+        return f"apex standard error {1000 * sigma:.1f} mm over max_apex_sigma_m {config.max_apex_sigma_m} (inliers per plate {list(fit.plate_inliers)}, plate RMSE {fit.plate_rmse_m:.3f} m)"  # noqa: E501
     return None
+
+
+def apex_sigma_m(fit: PlateFit) -> float:
+    """Standard error (m) of the fitted apex from the points on the plates.
+
+    Why: the apex is where the three plates' planes meet, and the planes are orthogonal, so the apex's
+    error along each plate's normal is that plane's offset error alone, sigma / sqrt(n_k) for the
+    n_k points on plate k with residual sigma (the plate RMSE): the apex's error is
+    sigma * sqrt(sum 1 / n_k). Clutter that passes the other gates does so with a few points per
+    "plate" (15-55 inliers in all), and its apex is then unknown to 8-17 mm; a reflector's is
+    known to 1-3 mm (BENCHMARKS.md, session 25 e). A pose that cannot place its apex within the
+    issue's centre aim is not a target whatever it fits.
+    """
+    counts = np.maximum(np.asarray(fit.plate_inliers, float), 1.0)
+    return float(fit.plate_rmse_m * np.sqrt(np.sum(1.0 / counts)))
 
 
 def refine_plates(

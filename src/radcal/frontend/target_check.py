@@ -29,7 +29,7 @@ from radcal.types import SceneTargets
 FloatArray = NDArray[np.float64]
 MIN_STOP_POINTS = 15  # a stop with fewer points on the target says nothing about its apex
 # The gates a rejected candidate can fail, as the targets stage names them in its warnings.
-GATES = ("min_points", "max_mesh_rmse_m", "max_fit_rmse_m", "min_plate_inlier_fraction", "min_plate_points")
+GATES = ("min_points", "max_mesh_rmse_m", "max_fit_rmse_m", "min_plate_inlier_fraction", "min_plate_points", "max_apex_sigma_m")
 _REJECTED = re.compile(r"^(?P<scene>[^:]+): candidate at \((?P<xyz>[^)]*)\) not fitted: (?P<why>.*)$")
 
 
