@@ -220,7 +220,8 @@ def _fit_candidate(
 
     `both`: the mesh fit and the plate fit; the mesh pose is kept while its plate cost (radcal.frontend.plate_fit:
     it knows nothing of the foam) is within MESH_PLATE_COST_RATIO of the plate fit's, else the plate
-    fit's pose; the winner passes its own fit's gates.
+    fit's pose; the winner passes its own fit's gates (a plate pose also max_apex_sigma_m: sparse
+    clutter fits plates closely but cannot place their apex; radcal.frontend.plate_fit.apex_sigma_m).
     """
     up = plane[:3] if config.mounting == "catch_rain" else None
     kind = model.kind if model is not None else "octahedral"
