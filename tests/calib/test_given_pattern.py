@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from energy_factory import make_energy_problem
 
-from radcal.calib import calibrate
+from radcal.calib import calibrate, calibrate_with_uncertainty, monte_carlo
 from radcal.calib.energy import true_elevation_pattern
-from radcal.config import CalibConfig
+from radcal.config import CalibConfig, MonteCarloConfig
 from radcal.errors import ConfigError
 from radcal.io.elevation_pattern import ElevationPattern, write_elevation_pattern
 
@@ -90,3 +90,17 @@ def test_with_a_learnt_correction_the_pattern_moves_from_the_file_but_z_still_ho
     fixed = calibrate(asymmetric_problem, _config(elevation_pattern_file=path))
     gain = np.asarray(result.extras["elevation_pattern"]["gain_db"])
     assert np.abs(gain - np.asarray(fixed.extras["elevation_pattern"]["gain_db"])).max() > 0.01  # it did learn
+
+
+def test_the_monte_carlo_of_a_refused_pattern_refits_with_the_pattern_learnt(asymmetric_problem, tmp_path):
+    truth = _truth(asymmetric_problem)
+    peak = truth.elevation_deg[np.argmax(truth.gain_db)]
+    narrow = ElevationPattern(peak + 0.6 * (truth.elevation_deg - peak), truth.gain_db)  # refused, as above
+    path = write_elevation_pattern(tmp_path / "narrow.csv", narrow)
+    mc = MonteCarloConfig(runs=2, max_evaluations=10)
+    result = calibrate_with_uncertainty(asymmetric_problem, _config(elevation_pattern_file=path), mc, robust=False)
+    assert result.extras["energy"]["pattern_check"]["refused"]
+    learnt_runs = monte_carlo(asymmetric_problem, _config(), mc).parameters
+    given_runs = monte_carlo(asymmetric_problem, _config(elevation_pattern_file=path), mc).parameters
+    np.testing.assert_array_equal(result.monte_carlo, learnt_runs)
+    assert np.abs(given_runs - learnt_runs).max() > 1e-6  # the runs would differ with the refused pattern

@@ -227,6 +227,10 @@ def calibrate_with_uncertainty(
         result = with_robust_uncertainty(problem, config, result)
     if mc.runs <= 0:
         return result
+    if result.loss == "energy":  # a given elevation pattern the result refused: the runs refit what it returned
+        from radcal.calib.energy.given_pattern import config_for_result
+
+        config = config_for_result(config, result.extras)
     if mc_progress is not None:
         mc_progress(0, mc.runs)
     mcr = monte_carlo(problem, config, mc, progress=mc_progress)
