@@ -422,8 +422,9 @@ def apex_sigma_m(fit: PlateFit) -> float:
     error along each plate's normal is that plane's offset error alone, sigma / sqrt(n_k) for the
     n_k points on plate k with residual sigma (the plate RMSE): the apex's error is
     sigma * sqrt(sum 1 / n_k). Clutter that passes the other gates does so with a few points per
-    "plate" (15-55 inliers in all), and its apex is then unknown to 8-17 mm; a reflector's is
-    known to 1-3 mm (BENCHMARKS.md, session 25 e). A pose that cannot place its apex within the
+    "plate" (15-55 inliers in all), and its apex is then unknown to 8-17 mm; true plate poses
+    measured 1.4-15 mm, and those over 5 mm were 7-54 mm off or on the specular offset build
+    (BENCHMARKS.md, "a plate pose must place its apex"). A pose that cannot place its apex within the
     issue's centre aim is not a target whatever it fits.
     """
     counts = np.maximum(np.asarray(fit.plate_inliers, float), 1.0)

@@ -213,10 +213,8 @@ def gather_points(sweeps_scene: Iterable[Sweep], centres: FloatArray, radius_m: 
 def _fit_candidate(
     pts: FloatArray, origins: FloatArray, passing: tuple[FloatArray, FloatArray], plane: FloatArray,
     circumradius_m: float, config: TargetDetectConfig, seed: int, model: ReflectorModel | None = None,
-) -> tuple[FloatArray, float, float] | str:
-    """(T_scene_target, fit RMSE, ranking cost) of one candidate, or why it is not a reflector (gate
-    and figure). The ranking cost orders the candidates when more pass than targets are expected
-    (find_targets): see _rank_cost.
+) -> tuple[FloatArray, float] | str:
+    """(T_scene_target, fit RMSE) of one candidate, or why it is not a reflector (gate and figure).
 
     `both`: the mesh fit and the plate fit; the mesh pose is kept while its plate cost (radcal.frontend.plate_fit:
     it knows nothing of the foam) is within MESH_PLATE_COST_RATIO of the plate fit's, else the plate
@@ -244,10 +242,10 @@ def _fit_candidate(
     if mesh is not None:
         if mesh[1] > config.max_mesh_rmse_m:
             return f"reflector-and-foam RMSE {mesh[1]:.3f} m over max_mesh_rmse_m {config.max_mesh_rmse_m}"
-        return mesh[0], mesh[1], _rank_cost(config, mesh[1], len(pts))
+        return mesh
     assert plates is not None
     failure = gate_failure(plates, config)
-    return failure if failure is not None else (plates.T_scene_target, plates.plate_rmse_m, _rank_cost(config, plates.plate_rmse_m, len(pts)))
+    return failure if failure is not None else (plates.T_scene_target, plates.plate_rmse_m)
 
 
 def _rank_cost(config: TargetDetectConfig, fit_rmse_m: float, num_points: int) -> float:
@@ -313,8 +311,8 @@ def find_targets(
         if isinstance(fit, str):
             rejected.append((len(pts), f"{where}: {fit}"))
             continue
-        fits.append((fit[2], fit[1], fit[0], len(pts)))
-    fits.sort(key=lambda f: f[0])  # by _rank_cost: one measure for every candidate, whichever fit it kept
+        fits.append((fit[1], fit[0], len(pts)))
+    fits.sort(key=lambda f: _rank_cost(config, f[0], f[2]))  # one measure for every candidate, whichever fit it kept
     if len(fits) > expected:
         warnings.append(f"{scene}: {len(fits)} reflector-like objects found, kept the {expected} best fits")
         fits = fits[:expected]
@@ -325,8 +323,8 @@ def find_targets(
         for _, why in rejected:  # clutter that passed the shape gates: not worth a warning
             log.debug(why)
     # Stable ids: order by position (x, then y) so the id does not depend on fit order.
-    fits.sort(key=lambda f: (round(float(f[2][0, 3]), 1), float(f[2][1, 3])))
-    targets = tuple(TargetPose(scene, i, T, rmse, n) for i, (_, rmse, T, n) in enumerate(fits))
+    fits.sort(key=lambda f: (round(float(f[1][0, 3]), 1), float(f[1][1, 3])))
+    targets = tuple(TargetPose(scene, i, T, rmse, n) for i, (rmse, T, n) in enumerate(fits))
     for w in warnings:  # info, not warning: they travel in the result, and the CLI prints them once
         log.info(w)
     return SceneTargets(scene, targets, expected, len(cands), tuple(warnings), tuple(why for _, why in rejected))
