@@ -140,10 +140,14 @@ def widen_to_difference(inflation: np.ndarray, std_given: np.ndarray, diff: np.n
     return out
 
 
-def config_for_result(config: CalibConfig, extras: dict) -> CalibConfig:
-    """The config a result's refits (the jackknife) must use: without the given pattern where the
-    result refused it (extras["energy"]["pattern_check"]), so that they refit what was returned."""
-    check = (extras.get("energy") or {}).get("pattern_check") or {}
-    if not check.get("refused"):
-        return config
+def without_given_pattern(config: CalibConfig) -> CalibConfig:
+    """config with the elevation pattern learnt (no calib.energy.elevation_pattern_file)."""
     return config.model_copy(update={"energy": config.energy.model_copy(update={"elevation_pattern_file": None})})
+
+
+def config_for_result(config: CalibConfig, extras: dict) -> CalibConfig:
+    """The config a result's refits (the jackknife, the Monte Carlo) must use: without the given
+    pattern where the result refused it (extras["energy"]["pattern_check"]), so that they refit
+    what was returned."""
+    check = (extras.get("energy") or {}).get("pattern_check") or {}
+    return without_given_pattern(config) if check.get("refused") else config

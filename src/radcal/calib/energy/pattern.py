@@ -9,7 +9,6 @@ import torch
 
 from radcal.antenna import PatternSpec, two_way_gain_db
 from radcal.calib.energy.fit import EnergyFit
-from radcal.calib.energy.given_pattern import pattern_source
 from radcal.calib.energy.torch_model import beam_gain_db, geometry
 from radcal.config import EnergyConfig
 from radcal.types import CalibrationProblem
@@ -30,15 +29,15 @@ def true_elevation_pattern(problem: CalibrationProblem) -> dict[str, list[float]
 
 def elevation_pattern(fit: EnergyFit, problem: CalibrationProblem, cfg: EnergyConfig, step_deg: float = 0.05
                       ) -> dict[str, Any] | None:
-    """The fit's two-way pattern (dB, peak 0; learnt, or given: "source" says) on a grid, with the
-    truth where the problem carries it."""
+    """The fit's two-way pattern (dB, peak 0; learnt, or given) on a grid, with the truth where the
+    problem carries it (the result adds its "source": radcal.calib.energy.result)."""
     if fit.theta is None or fit.layout is None:
         return None
     span = cfg.beam_half_width_deg
     grid = np.arange(-span, span + 1e-9, step_deg)
     with torch.no_grad():
         G = beam_gain_db(torch.as_tensor(fit.theta), fit.layout, torch.as_tensor(grid), floor=cfg.beam_floor).numpy()
-    out = {"elevation_deg": grid.round(6).tolist(), "gain_db": (G - G.max()).tolist(), "source": pattern_source(cfg)}
+    out: dict[str, Any] = {"elevation_deg": grid.round(6).tolist(), "gain_db": (G - G.max()).tolist()}
     truth = true_elevation_pattern(problem)
     if truth:
         t = np.interp(grid, np.asarray(truth["elevation_deg"], float), np.asarray(truth["gain_db"], float))

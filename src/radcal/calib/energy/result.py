@@ -11,7 +11,7 @@ import numpy as np
 import torch
 
 from radcal.calib.energy.fit import EnergyFit, fit_energy
-from radcal.calib.energy.given_pattern import disagreement, pattern_source, widen_to_difference
+from radcal.calib.energy.given_pattern import disagreement, pattern_source, widen_to_difference, without_given_pattern
 from radcal.calib.energy.pattern import elevation_pattern
 from radcal.calib.energy.peaks import group_keys
 from radcal.calib.energy.solver import SOLVE_MAX_NFEV, SOLVE_TOL
@@ -135,7 +135,7 @@ def _fit_checked(problem: CalibrationProblem, config: CalibConfig) -> tuple[FitO
     cfg = config.energy
     if cfg.elevation_pattern_file is None or cfg.elevation_pattern_max_disagreement <= 0:
         return out, config, None
-    learnt_config = config.model_copy(update={"energy": cfg.model_copy(update={"elevation_pattern_file": None})})
+    learnt_config = without_given_pattern(config)
     learnt = _fit_without_outliers(problem, learnt_config)
     if not learnt[0].used_energy:  # nothing to check against: the given pattern's fit as it is
         return out, config, None
