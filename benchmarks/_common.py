@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import os
 import platform
+import resource
 import subprocess
 import time
 
@@ -17,3 +18,10 @@ def machine_info() -> dict:
         cpu = platform.processor()
     return {"nproc": os.cpu_count(), "cpu": cpu, "date": time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()),
             "load_avg_start": round(os.getloadavg()[0], 1)}
+
+
+def cpu_s_with_workers() -> float:
+    """CPU seconds (user + system) of this process and of its ended worker processes (a process
+    pool's runs count too)."""
+    own, workers = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return own.ru_utime + own.ru_stime + workers.ru_utime + workers.ru_stime

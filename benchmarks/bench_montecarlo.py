@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
 import sys
 import time
 from pathlib import Path
@@ -29,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import machine_info  # noqa: E402
+from _common import cpu_s_with_workers, machine_info  # noqa: E402
 
 STD_RTOL = 0.10
 MEAN_IN_STD = 0.1
@@ -107,11 +106,9 @@ def main() -> None:
     problem = load_problem(args.problem, args.problem_dir)
     mc = _mc_config(args.budget, args.runs, args.warm_refit)
     load0 = os.getloadavg()
-    t0, r0, c0 = time.perf_counter(), resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    t0, c0 = time.perf_counter(), cpu_s_with_workers()
     runs = monte_carlo_sequential(problem, CalibConfig(loss="energy"), mc, jobs=args.jobs, refit=True)
-    wall = time.perf_counter() - t0
-    r1, c1 = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
-    cpu = (r1.ru_utime + r1.ru_stime - r0.ru_utime - r0.ru_stime) + (c1.ru_utime + c1.ru_stime - c0.ru_utime - c0.ru_stime)
+    wall, cpu = time.perf_counter() - t0, cpu_s_with_workers() - c0
     out = {**info, "problem": args.problem, "observations": problem.num_observations, "runs": args.runs,
            "budget": {"max_evaluations": mc.max_evaluations, "tol": mc.tol, "warm_refit": mc.warm_refit}, "jobs": args.jobs,
            "wall_s": round(wall, 1), "cpu_s": round(cpu, 1), "idle_estimate_s": round(cpu / max(args.jobs, 1), 1),

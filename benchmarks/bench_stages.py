@@ -28,7 +28,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from _common import machine_info
+from _common import cpu_s_with_workers, machine_info
 
 
 def _status_mb(key: str) -> float | None:
@@ -112,18 +112,13 @@ def child(job: dict) -> dict:
         return {"wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0, "rss_start_mb": rss0,
                 "observations": problem.num_observations, "converged": bool(r.converged)}
     if kind == "monte_carlo":
-        import resource
-
         from radcal.calib import monte_carlo
         from radcal.config import MonteCarloConfig
 
-        def children_cpu_s() -> float:  # energy's runs go over worker processes: theirs count too
-            ru = resource.getrusage(resource.RUSAGE_CHILDREN)
-            return ru.ru_utime + ru.ru_stime
-
-        rss0, t0, c0, w0 = _rss_now_mb(), time.perf_counter(), time.process_time(), children_cpu_s()
+        # energy's runs go over worker processes: theirs count too
+        rss0, t0, c0 = _rss_now_mb(), time.perf_counter(), cpu_s_with_workers()
         m = monte_carlo(problem, config, MonteCarloConfig(runs=job["runs"]))
-        return {"wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0 + children_cpu_s() - w0,
+        return {"wall_s": time.perf_counter() - t0, "cpu_s": cpu_s_with_workers() - c0,
                 "rss_start_mb": rss0, "runs": job["runs"], "converged": int(m.converged.sum())}
     raise ValueError(kind)
 
