@@ -14,6 +14,7 @@ import yaml
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from radcal.errors import ConfigError
+from radcal.io.text import read_user_text
 
 M = TypeVar("M", bound="StrictModel")
 
@@ -71,8 +72,6 @@ def validate_config(model: type[M], data: object, source: str | Path | None = No
 
 def read_yaml(path: str | Path) -> Any:
     """Read a YAML file; a missing or malformed file is a ConfigError naming it."""
-    from radcal.io.text import read_user_text
-
     path = Path(path)
     text = read_user_text(path)
     try:
