@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import sys
 from pathlib import Path
 
@@ -48,6 +49,12 @@ def test_a_learnt_pattern_exported_is_the_results_and_calibrates_the_next_proble
     capsys.readouterr()
     assert main(["export-pattern", str(tmp_path / "cal"), "-o", str(beam)]) == 2  # no overwrite without --force
     assert capsys.readouterr().err == f"radcal: error: {beam}: elevation pattern file already exists; pass --force to overwrite it\n"
+    result_json = tmp_path / "cal" / "result.json"
+    before = hashlib.sha256(result_json.read_bytes()).hexdigest()
+    assert main(["export-pattern", str(tmp_path / "cal"), "-o", str(result_json), "--force"]) == 2  # its own input
+    assert capsys.readouterr().err == (f"radcal: error: {result_json}: the output is the result {result_json}: radcal "
+                                       "never writes into, over or above its input; choose another output\n")
+    assert hashlib.sha256(result_json.read_bytes()).hexdigest() == before
     cfg = tmp_path / "cfg.yaml"
     cfg.write_text(f"calib:\n  energy:\n    elevation_pattern_file: {beam}\n")
     problem_dir = tmp_path / "p"

@@ -80,7 +80,9 @@ def register(app: typer.Typer) -> None:
 
         patterns = [learnt_pattern(_one_result(path, config).extras.get("elevation_pattern"), path) for path in result_paths]
         pattern = mean_pattern(patterns)
-        check_output_file(out, force, "elevation pattern file")
+        # never over a result it reads, --force or not (a folder's result.json is the input)
+        inputs = [("result", p / "result.json" if p.is_dir() else p) for p in result_paths]
+        check_output_file(out, force, "elevation pattern file", inputs=inputs)
         open_output_file(out)
         names = ", ".join(str(p) for p in result_paths)
         write_elevation_pattern(out, pattern, comment=f"radcal export-pattern: the mean learnt pattern of {names}")
