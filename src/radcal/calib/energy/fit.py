@@ -17,6 +17,7 @@ from radcal.calib.energy.constraints import (
     solve_within_beam,
 )
 from radcal.calib.energy.given_pattern import given_pattern, hold_fixed, init_given_beam, with_pattern
+from radcal.calib.energy.guard import apply_lack_of_fit, fallback_reason
 from radcal.calib.energy.model import (
     FLOOR_INIT_DB,
     KNOT_INIT_MIN_DB,
@@ -271,46 +272,6 @@ def _joint_passes(problem: CalibrationProblem, layout: EnergyLayout, data: Energ
     return theta, w, nfev, ob
 
 
-def _guard_reason(fit: EnergyFit, theta_rep: np.ndarray, cov: np.ndarray, cov_rep: np.ndarray, mainlobe: int,
-                  cfg: EnergyConfig) -> str | None:
-    """Why the energy fit must not be returned (None: it may); records the guard's figures in fit.info."""
-    assert fit.theta is not None
-    d = fit.theta[:6] - theta_rep[:6]
-    try:
-        chi2 = float(d @ np.linalg.solve(cov_rep, d))
-    except np.linalg.LinAlgError:
-        chi2 = float("inf")
-    fit.info["consistency_chi2"] = chi2
-    std_rep = np.sqrt(np.diag(cov_rep))[[0, 1, 5]]
-    std_e = np.sqrt(np.diag(cov))[[0, 1, 5]]
-    gain = float(np.min(std_rep / np.maximum(std_e, 1e-12)))
-    fit.info["information_gain"] = gain
-    sigma_energy_db = fit.sigmas["energy_db"]
-    if mainlobe < cfg.min_mainlobe_observations:
-        return f"only {mainlobe} observations lie in the main lobe of the learnt beam (need {cfg.min_mainlobe_observations})"
-    if sigma_energy_db > cfg.max_energy_std_db:
-        return f"the peaks do not follow the energy model (robust std {sigma_energy_db:.1f} dB > {cfg.max_energy_std_db} dB)"
-    if chi2 > cfg.max_consistency_chi2:
-        return f"the energy fit contradicts the reprojection fit (chi-square {chi2:.1f} > {cfg.max_consistency_chi2})"
-    if gain < cfg.min_information_gain:
-        return f"the energy adds too little information (roll/pitch/z std only {gain:.2f}x smaller than reprojection's)"
-    return None
-
-
-def _apply_lack_of_fit(fit: EnergyFit, cfg: EnergyConfig) -> None:
-    """Records the lack-of-fit guard's figures and inflation in the fit (the covariance is left as
-    the curvature gave it: result.py widens it)."""
-    from radcal.calib.energy.guard import lack_of_fit
-
-    assert fit.theta is not None and fit.layout is not None and fit.data is not None
-    lof = lack_of_fit(fit.theta, fit.layout, fit.data, cfg)
-    fit.inflation = lof.inflation
-    fit.info["lack_of_fit"] = {"statistic": {k: f for k, f in lof.statistic.items() if math.isfinite(f)},
-                               "threshold": round(lof.threshold, 2) if math.isfinite(lof.threshold) else None,
-                               "inflation": round(float(lof.inflation.max()), 3), "flagged": list(lof.flagged),
-                               "reason": lof.reason}
-
-
 def _range_offset_mode(problem: CalibrationProblem, config: CalibConfig, data: EnergyData, layout: EnergyLayout,
                        plumbing: Plumbing) -> tuple[dict, tuple[np.ndarray, Weights, np.ndarray] | None]:
     """Whether the fit estimates the range offset and why, and (auto, estimated) the reprojection
@@ -420,12 +381,12 @@ def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None, t
                                                      "valid_peaks": int(peaks.valid.sum())}, outside_beam=ob,
                     weights=w)
     if lack_of_fit:
-        _apply_lack_of_fit(fit, cfg)
+        apply_lack_of_fit(fit, cfg)
     ml_rows = np.flatnonzero(peaks.valid & (G >= -cfg.mainlobe_db))
     how = "the observations the learnt beam puts in its main lobe"
     if not cfg.guard:
         return finish(fit, theta, ml_rows, how)
-    reason = _guard_reason(fit, theta_ref, cov, cov_ref, mainlobe, cfg)
+    reason = fallback_reason(fit, theta_ref, cov, cov_ref, mainlobe, cfg)
     if reason is not None:
         fb = fallback(reason, **fit.info)
         fb.theta, fb.layout, fb.data, fb.nfev, fb.weights = theta, layout, data, nfev, w

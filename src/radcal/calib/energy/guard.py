@@ -18,12 +18,17 @@ says its noise model is too optimistic: on the development variants the fit's z 
 A sandwich covariance clustered by reflector was tried as the inflation and measured at 1.0-1.15
 where the fit's z was 1.3-2.3 of its std off (BENCHMARKS.md): the shared RCS error is not what
 makes the fit overconfident, the structure the model cannot follow is.
+
+The other guard, `fallback_reason`, is fit_energy's exit to reprojection: too few main-lobe
+observations, peaks that do not follow the model, a contradiction with the reprojection fit, or
+too little information gained.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.stats import chi2 as chi2_dist
@@ -31,6 +36,9 @@ from scipy.stats import chi2 as chi2_dist
 from radcal.calib.energy.model import RCS_ELEVATION_UNIT_DEG, EnergyData, EnergyLayout, EnergyModel, Weights
 from radcal.config import EnergyConfig
 from radcal.types import PARAMETER_NAMES
+
+if TYPE_CHECKING:
+    from radcal.calib.energy.fit import EnergyFit
 
 BINS = 5  # quantile bins per covariate: 5-10 main-lobe observations each on a small fit
 MIN_PER_BIN = 5
@@ -107,3 +115,40 @@ def lack_of_fit(theta: np.ndarray, layout: EnergyLayout, data: EnergyData, cfg: 
               f"{finite[worst]:.1f} > {threshold:.1f}): {', '.join(names)} widened {inflation[GUARDED[0]]:.1f}x")
     return LackOfFit(stat, threshold, inflation, names, reason)
 
+
+def fallback_reason(fit: EnergyFit, theta_rep: np.ndarray, cov: np.ndarray, cov_rep: np.ndarray, mainlobe: int,
+                  cfg: EnergyConfig) -> str | None:
+    """Why the energy fit must not be returned (None: it may); records the guard's figures in fit.info."""
+    assert fit.theta is not None
+    d = fit.theta[:6] - theta_rep[:6]
+    try:
+        chi2 = float(d @ np.linalg.solve(cov_rep, d))
+    except np.linalg.LinAlgError:
+        chi2 = float("inf")
+    fit.info["consistency_chi2"] = chi2
+    std_rep = np.sqrt(np.diag(cov_rep))[[0, 1, 5]]
+    std_e = np.sqrt(np.diag(cov))[[0, 1, 5]]
+    gain = float(np.min(std_rep / np.maximum(std_e, 1e-12)))
+    fit.info["information_gain"] = gain
+    sigma_energy_db = fit.sigmas["energy_db"]
+    if mainlobe < cfg.min_mainlobe_observations:
+        return f"only {mainlobe} observations lie in the main lobe of the learnt beam (need {cfg.min_mainlobe_observations})"
+    if sigma_energy_db > cfg.max_energy_std_db:
+        return f"the peaks do not follow the energy model (robust std {sigma_energy_db:.1f} dB > {cfg.max_energy_std_db} dB)"
+    if chi2 > cfg.max_consistency_chi2:
+        return f"the energy fit contradicts the reprojection fit (chi-square {chi2:.1f} > {cfg.max_consistency_chi2})"
+    if gain < cfg.min_information_gain:
+        return f"the energy adds too little information (roll/pitch/z std only {gain:.2f}x smaller than reprojection's)"
+    return None
+
+
+def apply_lack_of_fit(fit: EnergyFit, cfg: EnergyConfig) -> None:
+    """Records the lack-of-fit guard's figures and inflation in the fit (the covariance is left as
+    the curvature gave it: result.py widens it)."""
+    assert fit.theta is not None and fit.layout is not None and fit.data is not None
+    lof = lack_of_fit(fit.theta, fit.layout, fit.data, cfg)
+    fit.inflation = lof.inflation
+    fit.info["lack_of_fit"] = {"statistic": {k: f for k, f in lof.statistic.items() if math.isfinite(f)},
+                               "threshold": round(lof.threshold, 2) if math.isfinite(lof.threshold) else None,
+                               "inflation": round(float(lof.inflation.max()), 3), "flagged": list(lof.flagged),
+                               "reason": lof.reason}
