@@ -77,7 +77,12 @@ def run_task(preset: str, variant: str, seed: int, methods: list[str], cache: st
 
     # a paper loss cached before its loss profile existed is recomputed (its fit is cheap)
     todo = [m for m in methods if m not in row["methods"] or (m not in _solvers and "loss_profile" not in row["methods"][m])]
-    if not todo:
+    # a paper loss cached before its stand term existed gets that alone (its fit redone and checked against the cache's)
+    from radcal.calib.robust_covariance import STAND_TERM_AXES
+
+    stand = [m for m in methods if m not in todo and m in STAND_TERM_AXES and "failed" not in row["methods"][m]
+             and "stand_shift" not in row["methods"][m]]
+    if not todo and not stand:
         return row
     from _loss_profile import loss_profile_uncertainty
     from radcal.calib import calibrate
@@ -89,6 +94,8 @@ def run_task(preset: str, variant: str, seed: int, methods: list[str], cache: st
     problem = simulate_problem(None, preset, seed, **overrides(preset, variant))
     truth = _params(problem.T_radar_lidar_true)
     row["observations"] = problem.num_observations
+    for name in stand:
+        row["methods"][name].update(_stand_entry(problem, CalibConfig(loss=name), truth, row["methods"][name]["error"]))
     for name in todo:
         config = CalibConfig(loss=name)
         t0 = time.perf_counter()
@@ -112,11 +119,30 @@ def run_task(preset: str, variant: str, seed: int, methods: list[str], cache: st
             if lp is not None:
                 m["loss_profile"] = _estimator(lp, truth, result.parameters)
             m["loss_profile_s"] = round(time.perf_counter() - t2, 2)
+        if name in STAND_TERM_AXES:
+            m.update(_stand_entry(problem, config, truth, None, result))
         row["methods"][name] = m
     if path:
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(row))
     return row
+
+
+def _stand_entry(problem, config, truth: np.ndarray, cached_error: list[float] | None, result=None) -> dict:
+    """The stand term's shift (radcal.calib.stand_bias), its seconds, and, where the fit is redone
+    for it, how far the redone fit's error is from the cached one (0: the same fit)."""
+    from radcal.calib import calibrate
+    from radcal.calib.stand_bias import stand_bias_shift
+
+    out: dict = {}
+    if result is None:
+        result = calibrate(problem, config)
+        out["refit_vs_cache"] = float(np.max(np.abs(_error(result.parameters, truth) - np.asarray(cached_error))))
+    t0 = time.perf_counter()
+    shift = stand_bias_shift(problem, config, result)
+    out["stand_shift"] = None if shift is None else np.round(shift, 6).tolist()
+    out["stand_s"] = round(time.perf_counter() - t0, 2)
+    return out
 
 
 def _quantile_ratio(z95: np.ndarray, level: float) -> np.ndarray:
@@ -135,7 +161,8 @@ def _quantile_ratio(z95: np.ndarray, level: float) -> np.ndarray:
 ESTIMATORS = ("stated", "jackknife", "curvature", "max", "loss_profile", "max_profile", "jackknife_mad", "robust")
 """What the summary compares: "stated", what radcal states now (with_robust_uncertainty: "max" for
 the paper's losses, "robust" for energy, each with robust_covariance.SYSTEMATIC_STD added in
-quadrature where it has a term: rep's pitch and x, energy's x); the jackknife and the curvature as such; "max", per axis the wider
+quadrature where it has a term: rep's pitch and x, energy's x; rep also its stand term on roll and
+pitch, robust_covariance.systematic_std); the jackknife and the curvature as such; "max", per axis the wider
 of the two (the curvature where the estimate follows the guess, which no refit sees; rep's stated
 before its systematic term); "loss_profile", the distance to the L1 loss's own minimum plus its
 cluster-robust width (benchmarks/_loss_profile.py), and "max_profile", "max" widened to it (both
@@ -173,11 +200,11 @@ PLOTTED = {"curvature": "curvature (stated before issue 18)", "jackknife": "plai
 
 def derive(h: dict, estimator: str, method: str) -> tuple[np.ndarray, np.ndarray, list[str]] | None:
     """(std, 95 % quantile, flagged parameters) of one method's figures under an estimator."""
-    from radcal.calib.robust_covariance import SYSTEMATIC_STD, at_least_curvature_applies
+    from radcal.calib.robust_covariance import at_least_curvature_applies, systematic_std
 
-    if estimator == "stated":  # as with_robust_uncertainty: "max" or "robust", then the systematic term
+    if estimator == "stated":  # as with_robust_uncertainty: "max" or "robust", then the systematic terms
         base = derive(h, "max" if at_least_curvature_applies(method) else "robust", method)
-        return None if base is None else _with_systematic(base, SYSTEMATIC_STD.get(method))
+        return None if base is None else _with_systematic(base, tuple(systematic_std(method, h.get("stand_shift"))))
     if estimator == "max_profile":
         base = derive(h, "max", method)
         return None if base is None or "loss_profile" not in h else _wider(base, h["loss_profile"])

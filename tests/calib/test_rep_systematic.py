@@ -34,8 +34,8 @@ def test_a_systematic_std_adds_in_quadrature_and_zero_changes_nothing():
 def test_rep_pitch_interval_holds_the_truth_on_a_simulated_problem():
     """paper preset, 7 stops, seed 1 (98 observations; the benchmark's `paper` problem 1): rep's pitch
     is 1.67 deg off; the jackknife widened to the curvature said +-0.83 deg (the code before this
-    fails here), the stated interval now holds the truth, and yaw, x, y (what reprojection fixes)
-    keep their width."""
+    fails here), the stated interval now holds the truth (the constant and the stand term, 1.44 deg
+    here), and yaw, x, y (what reprojection fixes) keep their width."""
     from radcal.sim import simulate_problem
 
     problem = simulate_problem(None, "paper", 1, scene={"stops": 7})
@@ -47,7 +47,7 @@ def test_rep_pitch_interval_holds_the_truth_on_a_simulated_problem():
     assert 1.2 < -error[PITCH] < 2.2, error  # the bias this is about (measured 1.67 deg)
     stated = with_robust_uncertainty(problem, config, result).uncertainty
     assert stated.ci95_low[PITCH] <= truth[PITCH] <= stated.ci95_high[PITCH], (stated.ci95_low, stated.ci95_high)
-    assert stated.ci95_high[PITCH] - result.parameters[PITCH] < 4.0  # a bound, not a shrug
+    assert stated.ci95_high[PITCH] - result.parameters[PITCH] < 4.5  # a bound, not a shrug (4.09 deg with the stand term)
     assert "pitch" in stated.poorly_constrained  # and the verdict is told so
     jk, curvature = jackknife_uncertainty(problem, config, result), result.uncertainty
     assert jk is not None and curvature is not None

@@ -88,6 +88,9 @@ def test_rep_flag_warning_quotes_its_stated_std_with_the_systematic_term(fitted,
     d = np.random.default_rng(5).normal(0.0, [0.01, 0.6, 0.01, 1e-4, 1e-4, 1e-4], size=(8, 6))
     out = _stated(fitted, monkeypatch, d, loss="rep")
     stated = out.uncertainty.std[PITCH]
-    assert stated == pytest.approx(np.hypot(_plain_std(d)[PITCH], SYSTEMATIC_STD["rep"][PITCH]), rel=1e-9)
+    shift = out.extras["stand_bias_shift"]  # rep's stand term (radcal.calib.stand_bias), in quadrature with the constant
+    assert shift is not None
+    systematic = np.hypot(SYSTEMATIC_STD["rep"][PITCH], shift[PITCH])
+    assert stated == pytest.approx(np.hypot(_plain_std(d)[PITCH], systematic), rel=1e-9)
     (warning,) = [w for w in out.warnings if w.startswith("pitch ")]
     assert warning == f"pitch is barely constrained by the data (jackknife std {stated:.3g} deg, with rep systematic error)"

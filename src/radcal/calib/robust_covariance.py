@@ -169,6 +169,24 @@ def at_least_curvature(jk: Uncertainty, curvature: Uncertainty | None) -> Uncert
 # The other axes' tuned medians are under 0.711: no term. The other paper losses get none (not measured).
 SYSTEMATIC_STD: dict[str, tuple[float, ...]] = {"rep": (0.0, 1.45, 0.0, 0.0012, 0.0, 0.0),
                                                 "energy": (0.0, 0.0, 0.0, 0.002, 0.0, 0.0)}
+# rep's stated std also takes, per problem, how far its estimate moves when the off-beam ranges and
+# azimuths are the stands' (radcal.calib.stand_bias), on the axes given here (BENCHMARKS.md "rep's
+# systematic term from the stands"). Why a term from the data on top of the constant: with the
+# stands' scatterers switched off rep's pitch error halved (1.7-2.6 -> 0.8-1.1 deg) and seed 1's roll
+# miss vanished (2.0 -> 0.4 deg), so the stands are a per-problem part of the bias, and the only
+# data-driven one; what remains (~0.9 deg pitch without stands) is the constant's. Roll and pitch
+# only: on the tuned problems the term on x or z made them 2x too wide (medians 0.37, 0.47).
+STAND_TERM_AXES: dict[str, tuple[float, ...]] = {"rep": (1.0, 1.0, 0.0, 0.0, 0.0, 0.0)}
+
+
+def systematic_std(loss: str, stand_shift: np.ndarray | list[float] | None = None) -> np.ndarray:
+    """(6,) the systematic std added to `loss`'s stated one: SYSTEMATIC_STD, and in quadrature the
+    stand term |stand_shift| on STAND_TERM_AXES where the loss has one and the shift is known."""
+    s = np.asarray(SYSTEMATIC_STD.get(loss, (0.0,) * 6), dtype=float)
+    axes = STAND_TERM_AXES.get(loss)
+    if axes is None or stand_shift is None:
+        return s
+    return np.hypot(s, np.abs(np.asarray(stand_shift, dtype=float)) * np.asarray(axes))
 
 
 def with_systematic(unc: Uncertainty, systematic_std: np.ndarray | tuple[float, ...]) -> Uncertainty:
@@ -254,18 +272,25 @@ def with_robust_uncertainty(problem: CalibrationProblem, config: CalibConfig, re
     else:  # the flags as below: the plain jackknife's and the fit's
         fit_flags = tuple(result.uncertainty.poorly_constrained) if result.uncertainty is not None else ()
         unc = robust_jackknife(unc, d, result.uncertainty, tuple(unc.poorly_constrained) + fit_flags)
-    if result.loss in SYSTEMATIC_STD:
+    extras = dict(result.extras)
+    stand_shift = None
+    if result.loss in STAND_TERM_AXES:
+        from radcal.calib.stand_bias import stand_bias_shift
+
+        stand_shift = stand_bias_shift(problem, config, result)
+        extras["stand_bias_shift"] = None if stand_shift is None else [float(v) for v in stand_shift]
+    systematic = systematic_std(result.loss, stand_shift)
+    if np.any(systematic > 0):
         from radcal.calib.uncertainty import weak_parameters
 
-        unc = with_systematic(unc, SYSTEMATIC_STD[result.loss])
+        unc = with_systematic(unc, systematic)
         # an axis the systematic term made weak is flagged (the verdict calls it poor)
-        widened = {n for n, s in zip(PARAMETER_NAMES, SYSTEMATIC_STD[result.loss]) if s > 0}
+        widened = {n for n, s in zip(PARAMETER_NAMES, systematic) if s > 0}
         weak = set(unc.poorly_constrained) | (set(weak_parameters(np.asarray(unc.std), config)) & widened)
         unc = dataclasses.replace(unc, poorly_constrained=tuple(n for n in PARAMETER_NAMES if n in weak))
     # the flags' warnings quote the std that result.json and the table state (energy: the robust
     # jackknife's, not the plain one's; with the systematic term where there is one)
     stated_std = np.asarray(unc.std, dtype=float)
-    extras = dict(result.extras)
     extras["uncertainties"] = {**extras.get("uncertainties", {}), "jackknife": unc}
     # a parameter the fit itself flagged stays flagged (an energy fit that fell back flags roll, pitch
     # and z whatever the spread says): the jackknife may only add flags, never clear one
@@ -274,17 +299,17 @@ def with_robust_uncertainty(problem: CalibrationProblem, config: CalibConfig, re
     unc = dataclasses.replace(unc, poorly_constrained=tuple(n for n in PARAMETER_NAMES if n in jk_flagged or n in fit_flags))
     warnings = [w for w in result.warnings
                 if not any(w.startswith(f"{n} is barely constrained by the data (curvature std") for n in jk_flagged)]
-    warnings += [_flag_warning(result.loss, n, stated_std, plain_std) for n in jk_flagged]
+    warnings += [_flag_warning(result.loss, n, stated_std, plain_std, systematic) for n in jk_flagged]
     return dataclasses.replace(result, uncertainty=unc, warnings=tuple(warnings), extras=extras)
 
 
-def _flag_warning(loss: str, name: str, stated_std: np.ndarray, plain_std: np.ndarray) -> str:
+def _flag_warning(loss: str, name: str, stated_std: np.ndarray, plain_std: np.ndarray, systematic: np.ndarray) -> str:
     """The warning of a parameter the jackknife flagged. It quotes the std that the result states;
     where the robust jackknife set refits aside (energy) and the plain spread that raised the flag is
     wider, that one too, so that a stated std under the threshold does not read as a contradiction."""
     i = PARAMETER_NAMES.index(name)
     unit = "deg" if i < 3 else "m"
-    systematic = f", with {loss} systematic error" if SYSTEMATIC_STD.get(loss, (0.0,) * 6)[i] > 0 else ""
+    with_systematic_text = f", with {loss} systematic error" if systematic[i] > 0 else ""
     plain = f"; {plain_std[i]:.3g} {unit} with the outlying refits" if f"{plain_std[i]:.3g}" != f"{stated_std[i]:.3g}" \
         and plain_std[i] > stated_std[i] else ""
-    return f"{name} is barely constrained by the data (jackknife std {stated_std[i]:.3g} {unit}{systematic}{plain})"
+    return f"{name} is barely constrained by the data (jackknife std {stated_std[i]:.3g} {unit}{with_systematic_text}{plain})"
