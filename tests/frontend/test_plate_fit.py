@@ -113,3 +113,60 @@ def test_a_trihedral_is_fitted_to_its_apex_by_both_fits(rng):
         assert gate_failure(fit, TargetDetectConfig()) is None
         T_mesh, rmse = fit_target_hung(pts, up, A, TargetDetectConfig(), ReflectorModel("trihedral", A, ()))
         assert np.linalg.norm(T_mesh[:3, 3] - T[:3, 3]) < 0.005 and angle(T_mesh[:3, :3], T[:3, :3]) < 1.0 and rmse < 0.015
+
+
+def _seen_from(rng, foam, range_noise_m, n=600):
+    """A reflector (and its foam) as a lidar 6 m off sees it: the nearest surface along each ray (a
+    2 mrad grid; the plates inside the foam hidden), with range noise along the ray, and the rays'
+    origin: (T_scene_target, points, origins)."""
+    T = target_transform(np.array([0.0, 0.0, 1.0]), rng.uniform(-np.pi, np.pi))
+    v, t, _ = reflector_mesh(A, foam)
+    p, _, _ = sample_mesh_surface(v, t, 0.004, seed=1)
+    for lo, hi in foam:
+        p = p[~np.all((p > np.array(lo) * A + 1e-6) & (p < np.array(hi) * A - 1e-6), axis=1)]
+    p = transform_points(T, p)
+    az = rng.uniform(0, 2 * np.pi)
+    s = np.array([6.0 * np.cos(az), 6.0 * np.sin(az), 1.3])
+    rho = np.linalg.norm(p - s, axis=1)
+    u = (p - s) / rho[:, None]
+    ray = np.round(np.arctan2(u[:, 1], u[:, 0]) / 0.002).astype(int) * 100000 + np.round(np.arcsin(u[:, 2]) / 0.002).astype(int)
+    order = np.lexsort((rho, ray))
+    first = order[np.r_[True, ray[order][1:] != ray[order][:-1]]]
+    first = rng.choice(first, min(n, len(first)), replace=False)
+    pts = s + u[first] * (rho[first] + rng.normal(0, range_noise_m, len(first)))[:, None]
+    return T, pts, np.broadcast_to(s, pts.shape).copy()
+
+
+def test_the_noise_band_is_read_behind_the_plates_and_not_widened_by_foam_in_front():
+    """plate_fit.noise_band at the true pose: two sigmas of the residuals behind the plates, which
+    only range noise puts there. It follows the lidar's range noise (x2 for twice the noise, to 15 %)
+    and the foam face 6 cm in front of a plate (issue16's first block) does not widen it: the band
+    is 1.0-1.3 range sigmas (the noise along the plates' normals is the range noise times the cosine
+    of incidence) with the foam and without."""
+    from radcal.frontend.plate_fit import Plates, _Rays, noise_band
+    from radcal.geometry import invert_transform
+
+    foam = (((0.0, -0.4, -0.3), (0.8, 0.4, 0.3)),)
+    bands = {}
+    for blocks in (foam, ()):
+        for sigma in (0.01, 0.02):
+            T, pts, origins = _seen_from(np.random.default_rng(1), blocks, sigma)
+            rays = _Rays(pts, origins, np.zeros((0, 3)), np.zeros((0, 3)))
+            bands[len(blocks), sigma] = noise_band(rays, invert_transform(T), Plates(A), 0.05)
+    for (_, sigma), band in bands.items():
+        assert 0.9 * sigma < band < 1.5 * sigma
+    assert abs(bands[1, 0.02] / bands[1, 0.01] - 2.0) < 0.3
+    assert abs(bands[1, 0.02] / bands[0, 0.02] - 1.0) < 0.15
+    # without the rays' origins nothing tells behind from in front: the fit's own band stays
+    assert noise_band(_Rays(pts, None, np.zeros((0, 3)), np.zeros((0, 3))), invert_transform(T), Plates(A), 0.05) == 0.05
+
+
+def test_bare_plates_seen_from_their_sensor_keep_their_apex_through_the_noise_band_polish():
+    """Bare plates as one lidar sees them (1 cm range noise, ~500 points, with the rays' origins, so
+    the polish at the noise band runs; it must not cost a clean target its apex: the band is
+    symmetric about the plates, measured 1.2-1.4 mm here, 0.9-1.0 mm without the polish): the apex
+    within 3 mm, the orientation within 1.5 deg."""
+    T, pts, origins = _seen_from(np.random.default_rng(0), (), 0.01)
+    fit = fit_plates(pts, np.array([0.0, 0.0, 1.0]), A, TargetDetectConfig(fit_model="plates"), origins_scene=origins)
+    assert np.linalg.norm(fit.T_scene_target[:3, 3] - T[:3, 3]) < 0.003
+    assert _symmetric_angle_deg(fit.T_scene_target[:3, :3], T[:3, :3]) < 1.5

@@ -12,9 +12,10 @@ up to that symmetry, which nothing downstream can tell apart.
 
 Search: the best cells of a yaw x apex grid (num_plate_starts) and the corners of orthogonal
 plane triples segmented from the points (num_triple_starts) are each descended, and the best few
-polished on more points; the plate cost decides. Next to large foam the cost's minimum can still
-sit on a foam face a centimetre off (BENCHMARKS.md, target builds): the cost, not only the search,
-is the limit there.
+polished on more points; the plate cost decides. Next to foam the cost's minimum sits 1-2 cm off
+the apex, towards the foam and the sensor, at the plate_inlier_m band (BENCHMARKS.md, session 26):
+the cost, not only the search, is the limit there, so the pose is last refitted with the band
+narrowed to the range noise seen behind the plates (noise_band_polish).
 
 Residual of a point q (target frame): its signed distance to the nearest plate whose square
 footprint (|u| + |v| <= a in the plate's plane) contains q's projection; a point over no plate is
@@ -44,6 +45,7 @@ BEHIND_CAP = 3.0  # x cap: the truncation of residuals behind a plate (as its se
 BEHIND_NOISE = 0.6  # x cap: behind a plate by less than this is range noise, costed as in front
 BEHIND_WEIGHT = 2.0  # beyond that, the cost grows this much faster: the metal cannot be seen through
 SEEN_THROUGH_COST = 9.0  # x cap^2: a passing ray (it ended far beyond the target) that crosses a plate
+NOISE_BAND = 2.0  # the final polish's inlier band, in sigmas of the range noise seen behind the plates
 
 
 @dataclass(frozen=True)
@@ -110,15 +112,15 @@ def seen_through(q: FloatArray, s: FloatArray, circumradius_m: float | Plates, m
         return rho > first + margin_m
 
 
-def _pose_cost(T_ts: FloatArray, rays: _Rays, a: Plates, cap_m: float) -> float:
+def _pose_cost(T_ts: FloatArray, rays: _Rays, a: Plates, cap_m: float, front_m: float | None = None) -> float:
     """_truncated_cost of the rays' points at T_target_scene, plus SEEN_THROUGH_COST cap^2 for every
     passing ray (one that ended far beyond the target) that crosses a plate, per target point."""
     R, t = T_ts[:3, :3], T_ts[:3, 3]
     s = None if rays.origins is None else rays.origins @ R.T + t
-    total = float(_truncated_cost(rays.points @ R.T + t, s, a, cap_m)) * len(rays.points)
+    total = float(_truncated_cost(rays.points @ R.T + t, s, a, cap_m, front_m)) * len(rays.points)
     if len(rays.passing_points):
         crossed = seen_through(rays.passing_points @ R.T + t, rays.passing_origins @ R.T + t, a, 0.0)
-        total += SEEN_THROUGH_COST * cap_m**2 * float(crossed.sum())
+        total += SEEN_THROUGH_COST * (cap_m if front_m is None else front_m) ** 2 * float(crossed.sum())
     return total / max(len(rays.points), 1)
 
 
@@ -159,14 +161,17 @@ def sided_residuals(q: FloatArray, s: FloatArray | None, a: Plates, margin_m: fl
     return r, np.where(blocked, first, k), valid | blocked
 
 
-def _point_costs(q: FloatArray, s: FloatArray | None, a: Plates, cap_m: float) -> FloatArray:
+def _point_costs(q: FloatArray, s: FloatArray | None, a: Plates, cap_m: float, front_m: float | None = None) -> FloatArray:
     """(N,) cost of target-frame points q (N, 3) seen from s (sided_residuals): in front of the
     plates min(r^2, cap^2) (foam and stands stand in front of the metal, so they weigh no more than
-    cap^2), behind a plate min(r^2, (BEHIND_CAP cap)^2), over no plate cap^2."""
+    cap^2), behind a plate min(r^2, (BEHIND_CAP cap)^2), over no plate cap^2. front_m (default
+    cap_m): the band in front of the plates alone (behind them only noise lies, never foam)."""
+    f = cap_m if front_m is None else front_m
     r, _, valid = sided_residuals(q, s, a, 0.5 * cap_m)
-    behind = r**2 + BEHIND_WEIGHT * np.maximum(-r - BEHIND_NOISE * cap_m, 0.0) ** 2
-    c = np.where(r >= 0, np.minimum(r**2, cap_m**2), np.minimum(behind, _behind_max(cap_m)))
-    return np.where(valid, c, cap_m**2)
+    near = r**2 if front_m is None else np.minimum(r**2, f**2)  # a narrowed band: noise alike on both sides
+    behind = near + BEHIND_WEIGHT * np.maximum(-r - BEHIND_NOISE * cap_m, 0.0) ** 2
+    c = np.where(r >= 0, np.minimum(r**2, f**2), np.minimum(behind, _behind_max(cap_m)))
+    return np.where(valid, c, f**2)
 
 
 def _behind_max(cap_m: float) -> float:
@@ -174,37 +179,41 @@ def _behind_max(cap_m: float) -> float:
     return float(BEHIND_CAP**2 + BEHIND_WEIGHT * (BEHIND_CAP - BEHIND_NOISE) ** 2) * cap_m**2
 
 
-def _truncated_cost(q: FloatArray, s: FloatArray | None, a: Plates, cap_m: float) -> FloatArray:
+def _truncated_cost(q: FloatArray, s: FloatArray | None, a: Plates, cap_m: float, front_m: float | None = None) -> FloatArray:
     """Mean of _point_costs over the last-but-one axis of q (..., N, 3) (s alike, or None)."""
-    flat = _point_costs(q.reshape(-1, 3), None if s is None else s.reshape(-1, 3), a, cap_m)
+    flat = _point_costs(q.reshape(-1, 3), None if s is None else s.reshape(-1, 3), a, cap_m, front_m)
     return flat.reshape(q.shape[:-1]).mean(axis=-1)
 
 
-def _descend(rays: _Rays, T_ts: FloatArray, a: Plates, cap_m: float, up_scene: FloatArray | None, iterations: int = 40) -> FloatArray:
+def _descend(
+    rays: _Rays, T_ts: FloatArray, a: Plates, cap_m: float, up_scene: FloatArray | None, iterations: int = 40, front_m: float | None = None,
+) -> FloatArray:
     """Minimise _pose_cost from T_target_scene: Gauss-Newton steps with the weights of _point_costs
     (Tukey in front of the plates, steeper behind them), each accepted only where the cost falls
     (halved up to six times): the sided residuals switch plates as the pose moves, which plain
     Gauss-Newton overshoots. up_scene: only the yaw about it and the apex are free (catch-rain)."""
-    cost = _pose_cost(T_ts, rays, a, cap_m)
+    f = cap_m if front_m is None else front_m
+    cost = _pose_cost(T_ts, rays, a, cap_m, front_m)
     for _ in range(iterations):
         up_target = None if up_scene is None else T_ts[:3, :3] @ up_scene
         q = rays.points @ T_ts[:3, :3].T + T_ts[:3, 3]
         s = None if rays.origins is None else rays.origins @ T_ts[:3, :3].T + T_ts[:3, 3]
         rs, k, valid = sided_residuals(q, s, a, 0.5 * cap_m)
-        keep = valid & (rs < cap_m) & (rs > -BEHIND_CAP * cap_m)
+        keep = valid & (rs < f) & (rs > -BEHIND_CAP * cap_m)
         if keep.sum() < 10:
             break
         q, rs, axis = q[keep], rs[keep], _NORMAL_AXIS[k[keep]]
         r, n = q[np.arange(len(q)), axis], np.eye(3)[axis]  # the signed coordinate along the plate's normal
         excess = np.maximum(-rs - BEHIND_NOISE * cap_m, 0.0)  # behind: the IRLS weight of r^2 + W (|r| - m)^2
-        w = np.where(rs >= 0, (1.0 - (rs / cap_m) ** 2) ** 2, 1.0 + BEHIND_WEIGHT * excess / np.maximum(-rs, 1e-9))
+        tukey = np.maximum(1.0 - (rs / f) ** 2, 0.0) ** 2
+        w = np.where(rs >= 0, tukey, (1.0 if front_m is None else tukey) + BEHIND_WEIGHT * excess / np.maximum(-rs, 1e-9))
         qxn = np.cross(q, n)
         J = np.c_[qxn @ up_target, n] if up_target is not None else np.c_[qxn, n]
         x = -np.linalg.solve(J.T @ (J * w[:, None]) + 1e-9 * np.eye(J.shape[1]), J.T @ (w * r))
         for scale in 0.5 ** np.arange(7):
             omega = scale * (x[0] * up_target if up_target is not None else x[:3])
             T_new = make_transform(Rotation.from_rotvec(omega).as_matrix(), scale * x[-3:]) @ T_ts
-            c_new = _pose_cost(T_new, rays, a, cap_m)
+            c_new = _pose_cost(T_new, rays, a, cap_m, front_m)
             if c_new < cost:
                 break
         else:
@@ -225,17 +234,17 @@ def rotation_z_to(up: FloatArray) -> FloatArray:
     return Rotation.from_rotvec(axis / np.linalg.norm(axis) * angle).as_matrix()
 
 
-def _costs(R: FloatArray, t: FloatArray, rays: _Rays, a: Plates, cap_m: float) -> FloatArray:
+def _costs(R: FloatArray, t: FloatArray, rays: _Rays, a: Plates, cap_m: float, front_m: float | None = None) -> FloatArray:
     """_pose_cost of C poses at once: R (C, 3, 3) R_scene_target, t (C, 3) apex in the scene frame."""
 
     def local(x: FloatArray) -> FloatArray:
         return np.einsum("cnj,cjk->cnk", x[None] - t[:, None], R)
 
     s = None if rays.origins is None else local(rays.origins)
-    cost = _truncated_cost(local(rays.points), s, a, cap_m)
+    cost = _truncated_cost(local(rays.points), s, a, cap_m, front_m)
     if len(rays.passing_points):
         crossed = seen_through(local(rays.passing_points), local(rays.passing_origins), a, 0.0).sum(axis=-1)
-        cost = cost + SEEN_THROUGH_COST * cap_m**2 * crossed / max(len(rays.points), 1)
+        cost = cost + SEEN_THROUGH_COST * (cap_m if front_m is None else front_m) ** 2 * crossed / max(len(rays.points), 1)
     return cost
 
 
@@ -358,7 +367,43 @@ def fit_plates(
     final = rays.subsample(4 * config.max_fit_points, 4 * config.max_fit_points, seed=2)
     polished = [_descend(final, T, a, cap, up) for _, T in descended[: config.num_polish]]
     best = min(polished, key=lambda T: _pose_cost(T, final, a, cap))
-    return _figures(pts, best, a, cap)
+    return _figures(pts, noise_band_polish(final, best, a, cap, up), a, cap)
+
+
+def noise_band(rays: _Rays, T_ts: FloatArray, a: Plates, cap_m: float) -> float:
+    """The inlier band (m) that the points' own range noise sets: NOISE_BAND sigma, at most cap_m.
+
+    Why behind: a point whose ray crossed a plate before it ends can only be there by range noise
+    (nothing is seen through metal), while in front of the plates foam and stands add their faces;
+    so the residuals behind the plates are the noise alone, a half-normal whose median is 0.674 sigma.
+    """
+    if rays.origins is None:
+        return cap_m
+    q = rays.points @ T_ts[:3, :3].T + T_ts[:3, 3]
+    r, _, valid = sided_residuals(q, rays.origins @ T_ts[:3, :3].T + T_ts[:3, 3], a, 0.5 * cap_m)
+    behind = -r[valid & (r < 0) & (r > -cap_m)]
+    if len(behind) < 20:
+        return cap_m
+    return float(min(cap_m, NOISE_BAND * np.median(behind) / 0.674))
+
+
+def noise_band_polish(rays: _Rays, T_ts: FloatArray, a: Plates, cap_m: float, up_scene: FloatArray | None) -> FloatArray:
+    """The pose refitted with the inlier band narrowed to the range noise (noise_band), from the
+    best cell of a +-2 cm apex grid about T_ts (4 mm steps).
+
+    Why: at the fit's band (plate_inlier_m, 5 cm) a foam face 5-8 cm in front of a plate, blurred by
+    2 cm of range noise, still pulls the plate 1-2 cm towards it (the cost's minimum, not only the
+    search, sits off the apex: BENCHMARKS.md, session 26); at two sigmas of the noise it does not.
+    The band changes the cost's landscape, so the grid first finds the narrowed cost's valley.
+    """
+    band = noise_band(rays, T_ts, a, cap_m)
+    if band >= cap_m:
+        return T_ts
+    R, apex = invert_transform(T_ts)[:3, :3], invert_transform(T_ts)[:3, 3]
+    g = np.arange(-5, 6) * 0.004
+    t = apex + np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+    cost = np.concatenate([_costs(np.broadcast_to(R, (len(c), 3, 3)), c, rays, a, cap_m, band) for c in np.array_split(t, 8)])
+    return _descend(rays, invert_transform(make_transform(R, t[int(np.argmin(cost))])), a, cap_m, up_scene, front_m=band)
 
 
 def plate_cost(
