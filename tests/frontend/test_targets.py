@@ -190,3 +190,25 @@ def test_fit_model_both_ranks_candidates_by_one_measure_whichever_fit_they_kept(
     found = find_targets("yard", cloud, [cloud], A, expected=1, config=TargetDetectConfig(fit_model="both"))
     assert found.warnings == ("yard: 2 reflector-like objects found, kept the 1 best fits",)
     assert len(found.targets) == 1 and np.linalg.norm(found.targets[0].T_scene_target[:3, 3] - T[:3, 3]) < 0.02
+
+
+def test_fit_model_both_gives_a_plate_pose_refused_by_its_apex_back_to_the_declared_model_only_beyond_chance():
+    """`both` keeps the mesh pose where the plate pose fails its apex gate alone, the mesh fit passes
+    its gate, and the declared model fits all points more closely than the plates fit their inliers
+    by an F-test at DECLARED_MODEL_LEVEL. The figures are three candidates of the simulator's dev
+    builds (BENCHMARKS.md, session 26): a default_r015 target (mesh pose 7.9 mm off, the plate pose
+    5.4 cm), a three_small target whose mesh pose was 3 cm off, and issue16 clutter 21 m from any
+    target; then the first with another plate gate failing, and with the mesh RMSE over its gate."""
+    from radcal.frontend.plate_fit import PlateFit, gate_failure
+    from radcal.frontend.targets import _declared_model_explains_better
+
+    config = TargetDetectConfig(fit_model="both")
+    r015 = PlateFit(np.eye(4), 0.02339, 0.633, (42, 55, 48), 229)
+    assert gate_failure(r015, config).startswith("apex standard error 5.9 mm")
+    assert _declared_model_explains_better(0.01128, 229, r015, config)  # p 4e-23
+    assert not _declared_model_explains_better(0.01974, 139, PlateFit(np.eye(4), 0.02498, 0.597, (24, 28, 31), 139), config)  # p 0.007
+    assert not _declared_model_explains_better(0.01617, 36, PlateFit(np.eye(4), 0.01736, 0.722, (10, 8, 8), 36), config)
+    few_on_plates = PlateFit(np.eye(4), 0.02339, 0.25, (42, 55, 48), 229)
+    assert gate_failure(few_on_plates, config).startswith("25% of 229 points on the plates")
+    assert not _declared_model_explains_better(0.01128, 229, few_on_plates, config)
+    assert not _declared_model_explains_better(0.026, 229, r015, config)

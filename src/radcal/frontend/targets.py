@@ -32,7 +32,7 @@ from radcal.frontend.mesh_fit import (  # noqa: F401  (public here before the sp
     fit_target_hung,
     target_model_points,
 )
-from radcal.frontend.plate_fit import fit_plates, gate_failure, plate_cost
+from radcal.frontend.plate_fit import PlateFit, fit_plates, gate_failure, plate_cost
 from radcal.reflector import ReflectorModel
 from radcal.types import (
     SceneTargets,  # defined in radcal.types since issue 21 (io reads it back)
@@ -53,6 +53,16 @@ under the true pose's, and the mesh fit, which the foam pins, is right (measured
 `default` and `specular` builds: the mesh pose's cost at most 1.33 times the plate fit's). Where the
 foam is not as declared, the mesh pose is 7-13 cm off and its plate cost 2.5-6 times the plate fit's
 (the dev build `issue16`). BENCHMARKS.md, session 24."""
+
+DECLARED_MODEL_LEVEL = 0.001
+"""fit_model `both`: where the plate pose is refused by its apex gate alone, the declared model's pose
+is kept if its RMSE (all points) is under max_mesh_rmse_m and below the plate RMSE (the plates'
+inliers) by an F-test of the two mean squares at this level. Why: a plate fit in a wrong minimum
+next to declared foam can cost less on the plates than the right pose and not place its apex (dev
+`default_r015`: plate pose 5.4 cm off, plate RMSE 0.023 m on 145 inliers; declared model 8 mm off,
+0.011 m on 229 points: p 4e-23), while sparse clutter and foam not as declared fit the declared model
+about as closely as the plates or worse (p 0.007 and over on every tuned and dev build). A test, not
+a ratio: the ratio of two residuals of a few dozen points varies widely by chance. BENCHMARKS.md, session 26."""
 
 
 @dataclass(frozen=True)
@@ -220,6 +230,8 @@ def _fit_candidate(
     it knows nothing of the foam) is within MESH_PLATE_COST_RATIO of the plate fit's, else the plate
     fit's pose; the winner passes its own fit's gates (a plate pose also max_apex_sigma_m: sparse
     clutter fits plates closely but cannot place their apex; radcal.frontend.plate_fit.apex_sigma_m).
+    A plate pose refused by that gate alone gives way to the mesh pose where the declared model
+    explains the points better (_declared_model_explains_better).
     """
     up = plane[:3] if config.mounting == "catch_rain" else None
     kind = model.kind if model is not None else "octahedral"
@@ -232,20 +244,35 @@ def _fit_candidate(
     plates = None
     if config.fit_model in ("plates", "both"):
         plates = fit_plates(pts, up, circumradius_m, config, origins_scene=origins, passing=passing, kind=kind)
+    declared = None  # the mesh pose set aside for the plate pose
     if mesh is not None and plates is not None:
         cost_mesh = plate_cost(mesh[0], pts, origins, passing, circumradius_m, config, kind)
         cost_plates = plate_cost(plates.T_scene_target, pts, origins, passing, circumradius_m, config, kind)
         if cost_mesh <= MESH_PLATE_COST_RATIO * cost_plates:
             plates = None
         else:
-            mesh = None
+            mesh, declared = None, mesh
     if mesh is not None:
         if mesh[1] > config.max_mesh_rmse_m:
             return f"reflector-and-foam RMSE {mesh[1]:.3f} m over max_mesh_rmse_m {config.max_mesh_rmse_m}"
         return mesh
     assert plates is not None
     failure = gate_failure(plates, config)
+    if failure is not None and declared is not None and _declared_model_explains_better(declared[1], len(pts), plates, config):
+        return declared
     return failure if failure is not None else (plates.T_scene_target, plates.plate_rmse_m)
+
+
+def _declared_model_explains_better(mesh_rmse_m: float, num_points: int, plates: PlateFit, config: TargetDetectConfig) -> bool:
+    """Whether `both` keeps the declared model's pose where the plate pose is refused (DECLARED_MODEL_LEVEL):
+    the plate fit fails its apex gate only, the mesh fit passes its gate, and the declared model fits all
+    the points more closely than the plates fit their inliers, beyond chance."""
+    from scipy.stats import f as f_distribution
+
+    if mesh_rmse_m > config.max_mesh_rmse_m or gate_failure(plates, config.model_copy(update={"max_apex_sigma_m": np.inf})) is not None:
+        return False
+    variance_ratio = (plates.plate_rmse_m / max(mesh_rmse_m, 1e-9)) ** 2
+    return float(f_distribution.sf(variance_ratio, sum(plates.plate_inliers), num_points)) < DECLARED_MODEL_LEVEL
 
 
 def _rank_cost(config: TargetDetectConfig, fit_rmse_m: float, num_points: int) -> float:
