@@ -258,9 +258,11 @@ class TargetDetectConfig(StrictModel):
     num_icp_starts: int = Field(8, ge=1, description='Fit: best-scoring starts refined by ICP.')
     # mesh: the plates and the default foam blocks (radcal.reflector.reflector_mesh) by ICP; plates:
     # the plates alone, robust to unmodelled foam and stands (radcal.frontend.plate_fit; issue 16);
-    # both: each, the mesh pose unless its plate cost is over MESH_PLATE_COST_RATIO times the plate fit's (radcal.frontend.targets).
+    # both (the default since session 26): each, the mesh pose unless its plate cost is over MESH_PLATE_COST_RATIO
+    # times the plate fit's (radcal.frontend.targets); no worse than mesh on every tuned build, far better where
+    # the foam is not as declared, about 4x its CPU (BENCHMARKS.md, sessions 25-26).
     fit_model: Literal["mesh", "plates", "both"] = Field(
-        "mesh", description='Target model fitted: the plates with the default foam, the plates alone, or both and the better on the plates.'
+        "both", description='Target model fitted: the plates with the declared foam (mesh), the plates alone, or both, the declared pose kept while its plates fit about as well.'
     )
     max_mesh_rmse_m: float = Field(0.025, gt=0)  # mesh gate: true targets fit to 0.010-0.022 m, clutter that passed the gates 0.027-0.04 m
     # The plate fit (radcal.frontend.plate_fit): gates measured on the plates only.

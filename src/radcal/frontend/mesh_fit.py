@@ -1,4 +1,4 @@
-"""The mesh fit of a reflector (TargetDetectConfig.fit_model `mesh`, the default): the reflector as
+"""The mesh fit of a reflector (TargetDetectConfig.fit_model `mesh`, and `both` with the plate fit): the reflector as
 dataset.yaml describes it (radcal.reflector.ReflectorModel: its plates and its foam, by default the
 paper's two blocks) fitted to the raw points near a candidate.
 

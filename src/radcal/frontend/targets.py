@@ -6,13 +6,15 @@ thin mast (or on nothing), unlike poles (thin and tall), bushes (wide down to th
 walls and vehicles (large). The fit runs on the raw points of every stop's sweep near the head,
 so the map's voxel size does not limit the accuracy.
 
-Two fits (TargetDetectConfig.fit_model). `mesh` (the default): the reflector as dataset.yaml
-describes it (radcal.reflector.ReflectorModel: kind, circumradius, foam; by default the paper's
-two foam blocks) by point-to-plane ICP from many starting orientations, scored by the truncated
+Two fits (TargetDetectConfig.fit_model). `mesh`: the reflector as dataset.yaml describes it
+(radcal.reflector.ReflectorModel: kind, circumradius, foam; by default the paper's two foam
+blocks) by point-to-plane ICP from many starting orientations, scored by the truncated
 data-to-model distance; the foam makes the orientation unique, and a reflector whose foam differs
-from the declared one fails it (issue 16). `plates`: the plates alone,
-robust to whatever else is on the target (radcal.frontend.plate_fit); it stays an option until
-it matches `mesh` on the default build (BENCHMARKS.md, target builds).
+from the declared one fails it (issue 16). `plates`: the plates alone, robust to whatever else is
+on the target (radcal.frontend.plate_fit). `both` (the default): each, and the declared model's
+pose while its plates fit about as well as the plate fit's (_fit_candidate): on the simulator no
+worse than `mesh` where the foam is as declared, far better where it is not (BENCHMARKS.md,
+sessions 25-26).
 A candidate that is not fitted is named in the warnings with the gate and the figure.
 """
 
