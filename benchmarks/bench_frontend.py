@@ -1,6 +1,7 @@
 """Front-end benchmark: raw dataset files -> calibration, timed per stage, checked against truth.
 
     .venv/bin/python benchmarks/bench_frontend.py --preset paper [--dataset DIR] [--direct] [--icp-compare 10]
+        [--fit-model mesh|plates|both] [--build NAME] [--sim JSON]
 
 Simulates the preset (unless --dataset names one already simulated; simulation time is not
 counted), runs `radcal.pipeline.run_pipeline` up to the calibration into a fresh run folder, and
@@ -9,6 +10,9 @@ pipeline runs in it), and the front-end errors of radcal.frontend.check (issue 5
 --direct also calibrates the simulator's direct problem for the same seed (same CalibConfig) and
 reports both extrinsic errors. --icp-compare N registers N consecutive stop pairs with both ICP
 backends from the same FPFH starts and reports their error against truth and their time.
+--fit-model sets the run config's targets.fit_model (else its default); --build simulates one of
+bench_targets.BUILDS (target builds, issue 16) and --sim further simulator overrides (JSON, e.g. a
+lower lidar resolution), for the dataset and the direct problem alike.
 """
 
 from __future__ import annotations
@@ -79,6 +83,18 @@ def icp_compare(dataset, stops: dict, pairs: int) -> dict:
     }  # fmt: skip
 
 
+def _sim_overrides(build: str | None, extra: dict) -> dict:
+    """The simulator overrides of a bench_targets build, with `extra` merged section by section over them."""
+    merged: dict = {}
+    if build is not None:
+        from bench_targets import BUILDS
+
+        merged = json.loads(json.dumps(BUILDS[build][1]))
+    for section, values in extra.items():
+        merged.setdefault(section, {}).update(values)
+    return merged
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--preset", default="paper")
@@ -87,7 +103,11 @@ def main() -> None:
     ap.add_argument("--run", type=Path, default=None, help="run folder (default: a temp folder, removed)")
     ap.add_argument("--direct", action="store_true", help="also calibrate the simulator's direct problem")
     ap.add_argument("--icp-compare", type=int, default=0, metavar="N")
+    ap.add_argument("--fit-model", choices=("mesh", "plates", "both"), default=None, help="targets.fit_model (default: the run config's)")
+    ap.add_argument("--build", default=None, help="a target build of bench_targets.BUILDS (simulator overrides)")
+    ap.add_argument("--sim", default="{}", help="more simulator overrides, JSON (merged over the build's)")
     args = ap.parse_args()
+    overrides = _sim_overrides(args.build, json.loads(args.sim))
 
     from radcal.config import RunConfig
     from radcal.frontend.check import check_run
@@ -95,14 +115,15 @@ def main() -> None:
     from radcal.pipeline import run_pipeline
 
     tmp = Path(tempfile.mkdtemp(prefix="bench_frontend_"))
-    report: dict = {"benchmark": "frontend", "preset": args.preset, "seed": args.seed, "machine": {**machine_info(), "python": platform.python_version()}}  # noqa: E501
+    report: dict = {"benchmark": "frontend", "preset": args.preset, "seed": args.seed, "build": args.build, "sim_overrides": overrides,
+                    "machine": {**machine_info(), "python": platform.python_version()}}  # fmt: skip
     try:
         dataset_root = args.dataset
         if dataset_root is None:
             from radcal.sim import simulate_dataset
 
             t0 = time.perf_counter()
-            dataset_root = simulate_dataset(tmp / "dataset", preset=args.preset, seed=args.seed)
+            dataset_root = simulate_dataset(tmp / "dataset", preset=args.preset, seed=args.seed, **overrides)
             report["simulate_s"] = round(time.perf_counter() - t0, 1)
         run_dir = args.run or tmp / "run"
         if run_dir.exists():
@@ -120,6 +141,9 @@ def main() -> None:
                 stage_cpu_s[stage] = round(time.process_time() - marks[stage][1], 2)
 
         config = RunConfig()
+        if args.fit_model is not None:
+            config = config.model_copy(update={"targets": config.targets.model_copy(update={"fit_model": args.fit_model})})
+        report["fit_model"] = config.targets.fit_model
         t0 = time.perf_counter()
         result = run_pipeline(dataset_root, run_dir, config, to_stage="calibrate", on_stage=on_stage)
         report["total_s"] = round(time.perf_counter() - t0, 1)
@@ -140,7 +164,7 @@ def main() -> None:
             from radcal.calib.optimize import calibrate
             from radcal.sim import simulate_problem
 
-            problem = simulate_problem(None, args.preset, args.seed)
+            problem = simulate_problem(None, args.preset, args.seed, **overrides)
             res = calibrate(problem, config.calib)
             report["direct_problem"] = {"observations": problem.num_observations, **_extrinsic_error(res.T_radar_lidar, problem.T_radar_lidar_true)}
         if args.icp_compare:
