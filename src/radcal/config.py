@@ -275,6 +275,7 @@ class TargetDetectConfig(StrictModel):
     num_plate_starts: int = Field(72, ge=1)  # plate fit: best cells of the yaw/apex grid descended (radcal.frontend.plate_fit)
     num_triple_starts: int = Field(6, ge=0)  # plate fit: starts at corners of orthogonal plane triples
     num_polish: int = Field(3, ge=1)  # plate fit: best descents refined on more points, the best of them kept
+    jobs: int = Field(0, ge=0, description='Worker processes fitting the scenes side by side (0: one per core, at most 2; 1: one scene after another); the targets are the same for any number.')
     mounting: Literal["catch_rain", "any"] = "catch_rain"  # catch_rain: the kind's standard mounting (octahedral a body diagonal vertical, trihedral axis level; radcal.reflector.mounting_rotation), only yaw free
 
 

@@ -81,37 +81,42 @@ def stage_targets(dataset: Dataset, stops: dict[str, StopsResult], maps: dict[st
                   progress: Progress = noop) -> dict[str, SceneTargets]:  # fmt: skip
     """Reflectors of every scene (radcal.frontend.targets), fitted on all static sweeps of its stops.
 
-    Open3D (ground RANSAC, DBSCAN, the fit's ICP) runs on config.map.num_threads threads, like the
-    map: one (the default) makes the targets the same run after run (radcal.frontend.registration).
+    The scenes are independent: config.targets.jobs worker processes (0: one per core, up to 2)
+    fit them side by side, each loading its scene's sweeps, with the same targets as one after
+    another (radcal.pipeline.scene_pool). Open3D (ground RANSAC, DBSCAN, the fit's ICP) runs on
+    config.map.num_threads threads, like the map: one (the default) makes the targets the same
+    run after run (radcal.frontend.registration).
     """
-    from radcal.frontend.registration import open3d_threads
-
-    with open3d_threads(config.map.num_threads):
-        return _find_all_targets(dataset, maps, stops, config, progress)
-
-
-def _find_all_targets(dataset: Any, maps: dict[str, SceneMap], stops: dict[str, StopsResult], config: RunConfig,
-                      progress: Progress) -> dict[str, SceneTargets]:  # fmt: skip
     from radcal.frontend.target_model import reflector_model
-    from radcal.frontend.targets import find_targets
-    from radcal.geometry import transform_points
+    from radcal.pipeline.scene_pool import run_per_scene, scene_jobs
 
-    spec = dataset.config.targets
-    model = reflector_model(spec, dataset.root)  # a bad body mesh fails here, before any scene
-    out = {}
-    for scene, m in maps.items():
-        progress("targets", scene)
-        by_index = {s.index: s for s in stops[scene].stops}
-
-        def sweeps(scene: str = scene, m: SceneMap = m, by_index: dict = by_index) -> Iterator[tuple[np.ndarray, np.ndarray]]:
-            for i, T in zip(m.stop_index, m.T_scene_lidar):
-                for t_us in by_index[i].lidar_timestamps_us:
-                    yield transform_points(T, dataset.load_lidar(scene, t_us).xyz), T[:3, 3]  # points, sensor origin
-
-        out[scene] = find_targets(scene, m.points.astype(np.float64), sweeps(), spec.circumradius_m, spec.count, config.targets, model=model)
+    model = reflector_model(dataset.config.targets, dataset.root)  # a bad body mesh fails here, before any scene
+    scenes = list(maps)
+    # what a worker needs: the dataset to reopen (its folder and dataset.yaml, no sweep), the map, the stops' sweep times
+    tasks = [(dataset, s, maps[s], {p.index: p.lidar_timestamps_us for p in stops[s].stops}, model, config) for s in scenes]
+    found = run_per_scene(_scene_targets, tasks, scene_jobs(config.targets.jobs, len(tasks)),
+                          lambda i: progress("targets", scenes[i]))
+    out = dict(zip(scenes, found))
     if not any(st.targets for st in out.values()):
         raise PipelineError("no target found in any scene map (check targets.circumradius_m and the targets gates)", dataset.root)
     return out
+
+
+def _scene_targets(dataset: Any, scene: str, m: SceneMap, sweep_times: dict[int, tuple[int, ...]], model: Any,
+                   config: RunConfig) -> SceneTargets:  # fmt: skip
+    """One scene's targets (in this process or a worker's): its sweeps are read here, one at a time."""
+    from radcal.frontend.registration import open3d_threads
+    from radcal.frontend.targets import find_targets
+    from radcal.geometry import transform_points
+
+    def sweeps() -> Iterator[tuple[np.ndarray, np.ndarray]]:
+        for i, T in zip(m.stop_index, m.T_scene_lidar):
+            for t_us in sweep_times[i]:
+                yield transform_points(T, dataset.load_lidar(scene, t_us).xyz), T[:3, 3]  # points, sensor origin
+
+    spec = dataset.config.targets
+    with open3d_threads(config.map.num_threads):
+        return find_targets(scene, m.points.astype(np.float64), sweeps(), spec.circumradius_m, spec.count, config.targets, model=model)
 
 
 class _Sightings:

@@ -155,11 +155,16 @@ STAGES: tuple[Stage, ...] = (
 STAGE_NAMES: tuple[str, ...] = tuple(s.name for s in STAGES)
 
 
+RESULT_FREE_SETTINGS = (("targets", "jobs"),)  # the same artefacts whatever their value (radcal.pipeline.scene_pool)
+
+
 def config_hash(config: RunConfig, stage: str) -> str:
     """The hash of the config sections a stage depends on (its own and every upstream one)."""
     doc = config.model_dump(mode="json")
     upto = STAGE_NAMES.index(stage) + 1
     part = {s.section: doc[s.section] for s in STAGES[:upto]}
+    for section, key in RESULT_FREE_SETTINGS:  # how a stage runs, not what it finds: a run folder stays current
+        part.get(section, {}).pop(key, None)
     # calibrate runs the Monte Carlo only when the run's config names it (stage_calibrate): then its
     # settings decide the result too; unnamed, the hash stays what it was, so old runs stay current
     if upto > STAGE_NAMES.index("calibrate") and "monte_carlo" in config.model_fields_set:

@@ -1,0 +1,89 @@
+"""Independent per-scene work of a stage over worker processes, or one scene after another.
+
+Each scene's result is a deterministic function of its inputs (every RANSAC, DBSCAN and
+subsample is seeded per call), so a worker computes what the main process would, bit for bit;
+the results come back in the scenes' order. Workers start by spawn (no fork of a process that
+may hold Open3D/BLAS threads) with one BLAS thread each: the workers, not the threads, fill
+the cores, and the figures do not depend on a thread count.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Sequence
+from typing import Any, TypeVar
+
+from radcal.errors import PipelineError
+
+R = TypeVar("R")
+
+MAX_AUTO_JOBS = 2  # each worker holds a scene's sweeps and map (~0.4 GB at full resolution)
+
+
+def available_cores() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+def scene_jobs(setting: int, num_scenes: int) -> int:
+    """Worker processes for `num_scenes` scenes: `setting` (0: automatic, one per core up to
+    MAX_AUTO_JOBS), never more than there are scenes; 1 runs them in this process."""
+    wanted = setting if setting > 0 else min(MAX_AUTO_JOBS, available_cores())
+    return max(1, min(wanted, num_scenes))
+
+
+def _worker_start() -> None:
+    import signal
+
+    from threadpoolctl import threadpool_limits
+
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the main process's to handle: it ends the workers
+    threadpool_limits(limits=1)
+
+
+def run_per_scene(work: Callable[..., R], tasks: Sequence[tuple[Any, ...]], jobs: int,
+                  on_start: Callable[[int], None]) -> list[R]:  # fmt: skip
+    """[work(*task) for task in tasks], over `jobs` spawned workers when jobs > 1 (work must be a
+    module-level function and the tasks picklable). on_start(i) is called in this process, in
+    order, as task i is begun (sequential) or waited for (pool). A RadcalError raised in a worker
+    is raised here as it is."""
+    if jobs <= 1:
+        from threadpoolctl import threadpool_limits
+
+        out = []
+        with threadpool_limits(limits=1):  # as in a worker: the same figures either way
+            for i, task in enumerate(tasks):
+                on_start(i)
+                out.append(work(*task))
+        return out
+    return _run_in_pool(work, tasks, jobs, on_start)
+
+
+def _run_in_pool(work: Callable[..., R], tasks: Sequence[tuple[Any, ...]], jobs: int,
+                 on_start: Callable[[int], None]) -> list[R]:  # fmt: skip
+    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures.process import BrokenProcessPool
+    from multiprocessing import get_context
+
+    pool = ProcessPoolExecutor(jobs, mp_context=get_context("spawn"), initializer=_worker_start)
+    try:
+        futures = [pool.submit(work, *task) for task in tasks]
+        out = []
+        for i, future in enumerate(futures):
+            on_start(i)
+            out.append(future.result())
+    except BrokenProcessPool as e:  # a worker killed (out of memory, a signal): no result of it to show
+        _stop(pool)
+        raise PipelineError(f"a worker process ended without a result ({e}); with jobs: 1 the stage runs in one process") from None
+    except BaseException:  # a RadcalError from a worker, or an interrupt: end the rest now, not after their scenes
+        _stop(pool)
+        raise
+    pool.shutdown()
+    return out
+
+
+def _stop(pool: Any) -> None:
+    processes = list((pool._processes or {}).values())  # shutdown() forgets them
+    pool.shutdown(wait=False, cancel_futures=True)
+    for process in processes:
+        process.terminate()
+        process.join(5)
