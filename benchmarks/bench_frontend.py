@@ -132,13 +132,17 @@ def main() -> None:
         stage_cpu_s: dict[str, float] = {}
         marks: dict[str, tuple[float, float]] = {}
 
+        def cpu_s() -> float:  # this process's and its ended workers' (the targets stage's pool)
+            children = resource.getrusage(resource.RUSAGE_CHILDREN)
+            return time.process_time() + children.ru_utime + children.ru_stime
+
         def on_stage(stage: str, what: str) -> None:
             # CPU seconds too: on a shared machine the wall time says more about the neighbours.
             if what == "start":
-                marks[stage] = (time.perf_counter(), time.process_time())
+                marks[stage] = (time.perf_counter(), cpu_s())
             elif what == "done":
                 stage_s[stage] = round(time.perf_counter() - marks[stage][0], 2)
-                stage_cpu_s[stage] = round(time.process_time() - marks[stage][1], 2)
+                stage_cpu_s[stage] = round(cpu_s() - marks[stage][1], 2)
 
         config = RunConfig()
         if args.fit_model is not None:
@@ -152,6 +156,7 @@ def main() -> None:
         report["cpu_s"] = round(sum(stage_cpu_s.values()), 1)
         report["load_average_1min"] = os.getloadavg()[0]
         report["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
+        report["peak_rss_worker_mb"] = round(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024, 1)
         dataset = open_dataset(dataset_root)
         errors = check_run(run_dir, dataset)
         report["frontend"] = errors.summary()
