@@ -64,17 +64,17 @@ def test_two_workers_find_the_targets_of_one_bit_for_bit(quick_stages):
 @pytest.mark.slow
 def test_an_error_in_a_worker_is_the_same_one_line_error(quick_stages):
     _, stops, _ = quick_stages
-    last = list(stops)[-1]
-    bad = stops[last].stops[0]
-    broken = dict(stops)  # a stop whose sweep is not in the dataset: the worker of the last scene fails reading it
-    broken[last] = dataclasses.replace(stops[last], stops=(dataclasses.replace(bad, lidar_timestamps_us=(123,)),) + stops[last].stops[1:])
+    first = list(stops)[0]  # the first scene: one after another, nothing is fitted before it fails
+    bad = stops[first].stops[0]
+    broken = dict(stops)  # a stop whose sweep is not in the dataset: the worker of that scene fails reading it
+    broken[first] = dataclasses.replace(stops[first], stops=(dataclasses.replace(bad, lidar_timestamps_us=(123,)),) + stops[first].stops[1:])
     errors = []
     for jobs in (1, 2):
         with pytest.raises(DatasetError) as e:
             _targets(quick_stages, jobs, broken)
         errors.append(str(e.value))
     assert errors[0] == errors[1]
-    assert f"no lidar frame at 123 us in scene '{last}'" in errors[0] and "\n" not in errors[0]
+    assert f"no lidar frame at 123 us in scene '{first}'" in errors[0] and "\n" not in errors[0]
 
 
 def test_jobs_automatic_is_one_per_core_at_most_two_and_never_more_than_the_scenes(monkeypatch):
