@@ -31,7 +31,6 @@ import dataclasses
 import numpy as np
 
 from radcal.config import CalibConfig
-from radcal.geometry import wrap_angle
 from radcal.types import CalibrationProblem, CalibrationResult
 
 MIN_OFF_BEAM = 3  # fewer observations outside the main lobe: no stand bias worth refitting for
@@ -51,8 +50,15 @@ def stand_bias(problem: CalibrationProblem, T_radar_lidar: np.ndarray) -> tuple[
     mast = (elevation_deg > problem.elevation_beamwidth_deg / 2.0) & (abs(up[2]) > 0.5)
     m = c - (c[:, 2] / up[2])[:, None] * up  # the mast's point in the radar's plane
     d_range = np.linalg.norm(m, axis=1) - np.linalg.norm(c, axis=1)
-    d_az = wrap_angle(np.arctan2(m[:, 1], m[:, 0]) - np.arctan2(c[:, 1], c[:, 0]))
+    d_az = (np.arctan2(m[:, 1], m[:, 0]) - np.arctan2(c[:, 1], c[:, 0]) + np.pi) % (2 * np.pi) - np.pi
     return np.where(mast, d_range, 0.0), np.where(mast, d_az, 0.0)
+
+
+def _parameters(T: np.ndarray) -> np.ndarray:
+    from radcal.geometry import transform_to_xyz_rpy
+
+    xyz, rpy = transform_to_xyz_rpy(T)
+    return np.concatenate([rpy, xyz])
 
 
 def stand_bias_shift(problem: CalibrationProblem, config: CalibConfig, result: CalibrationResult) -> np.ndarray | None:
@@ -62,7 +68,6 @@ def stand_bias_shift(problem: CalibrationProblem, config: CalibConfig, result: C
     samples or a solver of its own (only rep and rep+ray are refitted this way)."""
     from radcal.calib.losses import needs_samples
     from radcal.calib.optimize import optimise_batch
-    from radcal.calib.robust_covariance import _parameters, _wrap
     from radcal.calib.solvers import SOLVERS
 
     if config.loss in SOLVERS or needs_samples(config.loss):  # the refit is of ranges and azimuths alone
@@ -79,4 +84,6 @@ def stand_bias_shift(problem: CalibrationProblem, config: CalibConfig, result: C
     masks = np.zeros((2, 2 * K), dtype=bool)
     masks[0, :K] = masks[1, K:] = True
     fit = optimise_batch(both, config, masks, [config.seed] * 2)
-    return _wrap(_parameters(fit.T_radar_lidar[1]) - _parameters(fit.T_radar_lidar[0]))
+    d = _parameters(fit.T_radar_lidar[1]) - _parameters(fit.T_radar_lidar[0])
+    d[:3] = (d[:3] + 180.0) % 360.0 - 180.0
+    return d
