@@ -236,7 +236,7 @@ BENCHES = (
           ("--seeds", "6", "--methods", "rep,energy", "--plot", "docs/img/uncertainty_calibration.png"),
           ("--preset", "quick", "--seeds", "1", "--variants", "paper", "--methods", "rep"), render_uncertainty),
     Bench("throughput", "Optimiser throughput: batched vs plain loop", "bench_throughput.py", (),
-          ("--reps", "3", "--samples", "2000", "--runs", "8"), render_throughput),
+          ("--reps", "2", "--samples", "1000", "--runs", "4", "--threads", "1"), render_throughput),
 )  # fmt: skip
 
 

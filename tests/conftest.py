@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import numpy as np
@@ -9,6 +10,22 @@ import pytest
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 REALDATA = REPO_ROOT.parent / "shared" / "realdata"
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """One compute thread per test process, and for the CLI runs it starts.
+
+    Why: `make test` runs one xdist worker per core, and torch's and BLAS's own thread pools on top
+    of them oversubscribe the cores: tests/calib/test_uncertainty_coverage.py took 325 s with the
+    default threads on a loaded 2-core machine and 59 s with one (session 27). Results do not
+    depend on it beyond rounding; the docs' CLI runs were on one thread already.
+    """
+    import torch
+    from threadpoolctl import threadpool_limits
+
+    os.environ["OMP_NUM_THREADS"] = "1"  # inherited by the subprocesses (radcal CLI) the tests start
+    torch.set_num_threads(1)
+    threadpool_limits(limits=1)
 
 
 @pytest.fixture
