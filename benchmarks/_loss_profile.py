@@ -108,8 +108,9 @@ def l1_sandwich(problem: CalibrationProblem, theta: np.ndarray, config: CalibCon
 def loss_profile_uncertainty(problem: CalibrationProblem, result: CalibrationResult,
                              config: CalibConfig) -> Uncertainty | None:
     """The interval of the module doc, symmetric about result's estimate; None below MIN_GROUPS clusters."""
-    from radcal.calib.robust_covariance import MIN_GROUPS, _t975, _wrap
+    from radcal.calib.robust_covariance import MIN_GROUPS, _t975
     from radcal.calib.uncertainty import weak_parameters
+    from radcal.geometry import wrap_parameter_angles
 
     offset = float(result.extras.get("range_offset_m") or 0.0)
     est = np.asarray(result.parameters, dtype=float)
@@ -119,7 +120,7 @@ def loss_profile_uncertainty(problem: CalibrationProblem, result: CalibrationRes
     if K < MIN_GROUPS:
         return None
     t = _t975(K - 1)
-    lag = np.abs(_wrap(theta_min - est))
+    lag = np.abs(wrap_parameter_angles(theta_min - est))
     half = lag + t * np.sqrt(np.clip(np.diag(V), 0.0, None))
     std = half / t
     scale_v = std / np.maximum(np.sqrt(np.clip(np.diag(V), 0.0, None)), 1e-300)

@@ -126,6 +126,21 @@ def transform_to_xyz_rpy(T: ArrayLike) -> tuple[FloatArray, FloatArray]:
     return T[:3, 3].copy(), np.degrees(matrix_to_euler(T[:3, :3]))
 
 
+def transform_to_parameters(T: ArrayLike) -> FloatArray:
+    """(6,) (roll, pitch, yaw) in degrees then (x, y, z) in metres of T: the order of
+    radcal.types.PARAMETER_NAMES and of CalibrationResult.parameters."""
+    xyz, rpy = transform_to_xyz_rpy(T)
+    return np.concatenate([rpy, xyz])
+
+
+def wrap_parameter_angles(d: ArrayLike) -> FloatArray:
+    """A copy of d (..., 6), differences of transform_to_parameters, with roll, pitch and yaw
+    wrapped to [-180, 180) degrees; x, y, z as they are."""
+    out = np.array(d, dtype=float)
+    out[..., :3] = (out[..., :3] + 180.0) % 360.0 - 180.0
+    return out
+
+
 def rotation_angle_deg(R_a: ArrayLike, R_b: ArrayLike) -> float:
     """Geodesic angle between two rotations, in degrees."""
     R = np.asarray(R_a, dtype=float).T @ np.asarray(R_b, dtype=float)

@@ -94,3 +94,27 @@ def test_rep_flag_warning_quotes_its_stated_std_with_the_systematic_term(fitted,
     assert stated == pytest.approx(np.hypot(_plain_std(d)[PITCH], systematic), rel=1e-9)
     (warning,) = [w for w in out.warnings if w.startswith("pitch ")]
     assert warning == f"pitch is barely constrained by the data (jackknife std {stated:.3g} deg, with rep systematic error)"
+
+
+def test_jackknife_deviations_wrap_angles_across_the_seam(fitted, monkeypatch):
+    """A replicate on the other side of +-180 deg differs by the short way round, in degrees; x, y, z
+    are plain differences (radcal.geometry.wrap_parameter_angles, shared with stand_bias)."""
+    problem, result = fitted
+    est = np.asarray(result.parameters, dtype=float)
+    rpy = np.array([179.75, est[1], -179.5])  # the full fit's roll and yaw next to the seam
+    result = dataclasses.replace(result, T_radar_lidar=_transform(est[3:], rpy))
+    replicate = np.array([-179.5, est[1] + 0.25, 179.5, est[3] + 0.01, est[4], est[5] - 0.02])
+
+    def replicates(problem, config, folds):
+        return np.tile(replicate, (int(folds.max()) + 1, 1))
+
+    monkeypatch.setattr(robust_covariance, "replicate_estimates", replicates)
+    d = robust_covariance.jackknife_deviations(problem, CalibConfig(loss="rep"), result)
+    assert d is not None
+    np.testing.assert_allclose(d[0], [0.75, 0.25, -1.0, 0.01, 0.0, -0.02], atol=1e-9)
+
+
+def _transform(xyz: np.ndarray, rpy_deg: np.ndarray) -> np.ndarray:
+    from radcal.geometry import transform_from_xyz_rpy
+
+    return transform_from_xyz_rpy(xyz, rpy_deg)

@@ -28,7 +28,7 @@ import functools
 import numpy as np
 
 from radcal.config import CalibConfig
-from radcal.geometry import transform_to_xyz_rpy
+from radcal.geometry import transform_to_parameters, wrap_parameter_angles
 from radcal.types import PARAMETER_NAMES, CalibrationProblem, CalibrationResult, Uncertainty
 
 # 8 groups: 7 degrees of freedom (a t quantile of 2.36 instead of 1.96) for 8 refits; fewer makes
@@ -73,17 +73,6 @@ def jackknife_folds(problem: CalibrationProblem, groups: int = JACKKNIFE_GROUPS,
     return fold_of_cluster[clusters]
 
 
-def _parameters(T: np.ndarray) -> np.ndarray:
-    xyz, rpy = transform_to_xyz_rpy(T)
-    return np.concatenate([rpy, xyz])
-
-
-def _wrap(d: np.ndarray) -> np.ndarray:
-    d = np.array(d, dtype=float)
-    d[..., :3] = (d[..., :3] + 180.0) % 360.0 - 180.0
-    return d
-
-
 def replicate_estimates(problem: CalibrationProblem, config: CalibConfig, folds: np.ndarray) -> np.ndarray:
     """(G, 6) parameters of the fit without each fold, by the same calibrate() the full fit used
     (the batched optimiser for the paper's losses: the replicates in one batch), or the solver's
@@ -95,11 +84,11 @@ def replicate_estimates(problem: CalibrationProblem, config: CalibConfig, folds:
     keep = np.stack([folds != g for g in range(G)])
     if config.loss in REFITS:
         refit = REFITS[config.loss]
-        return np.stack([_parameters(refit(problem.subset(np.flatnonzero(k)), config)) for k in keep])
+        return np.stack([transform_to_parameters(refit(problem.subset(np.flatnonzero(k)), config)) for k in keep])
     if config.loss in SOLVERS:
         return np.stack([optimize.calibrate(problem.subset(np.flatnonzero(k)), config).parameters for k in keep])
     fit = optimize.optimise_batch(problem, config, keep, [config.seed] * G)
-    return np.stack([_parameters(T) for T in fit.T_radar_lidar])
+    return np.stack([transform_to_parameters(T) for T in fit.T_radar_lidar])
 
 
 def jackknife_deviations(problem: CalibrationProblem, config: CalibConfig, result: CalibrationResult,
@@ -109,7 +98,7 @@ def jackknife_deviations(problem: CalibrationProblem, config: CalibConfig, resul
     G = int(folds.max()) + 1 if len(folds) else 0
     if G < MIN_GROUPS:
         return None
-    return _wrap(replicate_estimates(problem, config, folds) - np.asarray(result.parameters, dtype=float))
+    return wrap_parameter_angles(replicate_estimates(problem, config, folds) - np.asarray(result.parameters, dtype=float))
 
 
 def jackknife_uncertainty(problem: CalibrationProblem, config: CalibConfig, result: CalibrationResult,

@@ -31,6 +31,7 @@ import dataclasses
 import numpy as np
 
 from radcal.config import CalibConfig
+from radcal.geometry import transform_to_parameters, wrap_parameter_angles
 from radcal.types import CalibrationProblem, CalibrationResult
 
 MIN_OFF_BEAM = 3  # fewer observations outside the main lobe: no stand bias worth refitting for
@@ -52,13 +53,6 @@ def stand_bias(problem: CalibrationProblem, T_radar_lidar: np.ndarray) -> tuple[
     d_range = np.linalg.norm(m, axis=1) - np.linalg.norm(c, axis=1)
     d_az = (np.arctan2(m[:, 1], m[:, 0]) - np.arctan2(c[:, 1], c[:, 0]) + np.pi) % (2 * np.pi) - np.pi
     return np.where(mast, d_range, 0.0), np.where(mast, d_az, 0.0)
-
-
-def _parameters(T: np.ndarray) -> np.ndarray:
-    from radcal.geometry import transform_to_xyz_rpy
-
-    xyz, rpy = transform_to_xyz_rpy(T)
-    return np.concatenate([rpy, xyz])
 
 
 def stand_bias_shift(problem: CalibrationProblem, config: CalibConfig, result: CalibrationResult) -> np.ndarray | None:
@@ -84,6 +78,4 @@ def stand_bias_shift(problem: CalibrationProblem, config: CalibConfig, result: C
     masks = np.zeros((2, 2 * K), dtype=bool)
     masks[0, :K] = masks[1, K:] = True
     fit = optimise_batch(both, config, masks, [config.seed] * 2)
-    d = _parameters(fit.T_radar_lidar[1]) - _parameters(fit.T_radar_lidar[0])
-    d[:3] = (d[:3] + 180.0) % 360.0 - 180.0
-    return d
+    return wrap_parameter_angles(transform_to_parameters(fit.T_radar_lidar[1]) - transform_to_parameters(fit.T_radar_lidar[0]))
