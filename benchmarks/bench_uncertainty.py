@@ -323,7 +323,7 @@ def plot(summary: dict, path: Path) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--preset", default="paper")
-    ap.add_argument("--seeds", type=int, default=6)
+    ap.add_argument("--seeds", type=int, default=6, help="seeds 0..N-1 of every variant (the cache is keyed by variant and seed)")
     ap.add_argument("--variants", default="tuned,held_out")
     ap.add_argument("--methods", default="rep,energy")
     ap.add_argument("--jobs", type=int, default=os.cpu_count() or 1)
