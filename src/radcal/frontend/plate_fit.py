@@ -41,6 +41,7 @@ FloatArray = NDArray[np.float64]
 # Plate k lies in the plane coordinate _NORMAL_AXIS[k] = 0 (the order of radcal.reflector.PLATE_NORMALS).
 _NORMAL_AXIS = np.array([2, 0, 1])
 _IN_PLANE = np.array([[0, 1], [1, 2], [0, 2]])
+_U, _V = _IN_PLANE[:, 0], _IN_PLANE[:, 1]  # plate k's in-plane coordinates are q[_U[k]], q[_V[k]]
 BEHIND_CAP = 3.0  # x cap: the truncation of residuals behind a plate (as its sensor sees it)
 BEHIND_NOISE = 0.6  # x cap: behind a plate by less than this is range noise, costed as in front
 BEHIND_WEIGHT = 2.0  # beyond that, the cost grows this much faster: the metal cannot be seen through
@@ -89,11 +90,11 @@ def plate_residuals(
     """(signed residual (N,), plate index (N,), valid (N,)) of target-frame points q (N, 3)."""
     plates = as_plates(circumradius_m, kind)
     w = q[:, _NORMAL_AXIS]  # (N, 3): signed distance to each plate's plane
-    on = plates.footprint(q[:, _IN_PLANE[:, 0]], q[:, _IN_PLANE[:, 1]], margin_m)  # (N, 3)
+    on = plates.footprint(q[:, _U], q[:, _V], margin_m)  # (N, 3)
     d = np.where(on, np.abs(w), np.inf)
     k = np.argmin(d, axis=1)
-    r = w[np.arange(len(q)), k]
-    return r, k, np.isfinite(d[np.arange(len(q)), k])
+    i = np.arange(len(q))
+    return w[i, k], k, np.isfinite(d[i, k])
 
 
 def seen_through(q: FloatArray, s: FloatArray, circumradius_m: float | Plates, margin_m: float) -> NDArray[np.bool_]:
@@ -101,13 +102,12 @@ def seen_through(q: FloatArray, s: FloatArray, circumradius_m: float | Plates, m
     its sensor origin s crosses (target frame, (..., 3) each): the lidar cannot see through metal.
     False where s is NaN (origin unknown)."""
     d = q - s
-    rho = np.linalg.norm(d, axis=-1)
+    rho = np.sqrt(np.add.reduce(d * d, axis=-1))  # np.linalg.norm's own sum, without its call overhead
     d = d / np.maximum(rho, 1e-12)[..., None]
     with np.errstate(divide="ignore", invalid="ignore"):
         t = -s[..., _NORMAL_AXIS] / d[..., _NORMAL_AXIS]  # (..., 3): ray parameter at each plate's plane
-        x = s[..., None, :] + t[..., None] * d[..., None, :]  # (..., 3 plates, 3)
-        u = np.take_along_axis(x, np.broadcast_to(_IN_PLANE[:, :1], x.shape[:-1] + (1,)), -1)[..., 0]
-        v = np.take_along_axis(x, np.broadcast_to(_IN_PLANE[:, 1:], x.shape[:-1] + (1,)), -1)[..., 0]
+        u = s[..., _U] + t * d[..., _U]  # the crossing's in-plane coordinates, plate by plate
+        v = s[..., _V] + t * d[..., _V]
         first = np.where((t > 0) & as_plates(circumradius_m).footprint(u, v, 0.0), t, np.inf).min(axis=-1)
         return rho > first + margin_m
 
@@ -148,16 +148,15 @@ def sided_residuals(q: FloatArray, s: FloatArray | None, a: Plates, margin_m: fl
     r = np.abs(r)
     if s is None:
         return r, k, valid
-    i = np.arange(len(q))
     with np.errstate(divide="ignore", invalid="ignore"):
         sm, qm = s[:, _NORMAL_AXIS], q[:, _NORMAL_AXIS]  # (N, 3)
         f = sm / (sm - qm)  # where the ray crosses each plate's plane, as a fraction of the way to q
-        x = s[:, None, :] + f[:, :, None] * (q - s)[:, None, :]  # (N, 3 plates, 3)
-        on = a.footprint(x[:, [0, 1, 2], _IN_PLANE[:, 0]], x[:, [0, 1, 2], _IN_PLANE[:, 1]], 0.0)  # (N, 3) at the crossing
+        d = q - s
+        on = a.footprint(s[:, _U] + f * d[:, _U], s[:, _V] + f * d[:, _V], 0.0)  # (N, 3) at the crossing
         crossed = (f > 0) & (f < 1) & on
     first = np.argmin(np.where(crossed, f, np.inf), axis=1)
-    blocked = crossed[i, first]
-    r = np.where(blocked, -np.abs(qm[i, first]), r)
+    blocked = crossed.any(axis=1)  # the first crossing is a crossing wherever there is one
+    r = np.where(blocked, -np.abs(qm[np.arange(len(q)), first]), r)
     return r, np.where(blocked, first, k), valid | blocked
 
 
@@ -168,10 +167,12 @@ def _point_costs(q: FloatArray, s: FloatArray | None, a: Plates, cap_m: float, f
     cap_m): the band in front of the plates alone (behind them only noise lies, never foam)."""
     f = cap_m if front_m is None else front_m
     r, _, valid = sided_residuals(q, s, a, 0.5 * cap_m)
-    near = r**2 if front_m is None else np.minimum(r**2, f**2)  # a narrowed band: noise alike on both sides
-    behind = near + BEHIND_WEIGHT * np.maximum(-r - BEHIND_NOISE * cap_m, 0.0) ** 2
-    c = np.where(r >= 0, np.minimum(r**2, f**2), np.minimum(behind, _behind_max(cap_m)))
-    return np.where(valid, c, f**2)
+    r2, f2 = r * r, f * f
+    near = r2 if front_m is None else np.minimum(r2, f2)  # a narrowed band: noise alike on both sides
+    excess = np.maximum(-r - BEHIND_NOISE * cap_m, 0.0)
+    behind = near + BEHIND_WEIGHT * (excess * excess)
+    c = np.where(r >= 0, np.minimum(r2, f2), np.minimum(behind, _behind_max(cap_m)))
+    return np.where(valid, c, f2)
 
 
 def _behind_max(cap_m: float) -> float:
