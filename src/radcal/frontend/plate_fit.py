@@ -115,12 +115,22 @@ def seen_through(q: FloatArray, s: FloatArray, circumradius_m: float | Plates, m
 def _pose_cost(T_ts: FloatArray, rays: _Rays, a: Plates, cap_m: float, front_m: float | None = None) -> float:
     """_truncated_cost of the rays' points at T_target_scene, plus SEEN_THROUGH_COST cap^2 for every
     passing ray (one that ended far beyond the target) that crosses a plate, per target point."""
-    R, t = T_ts[:3, :3], T_ts[:3, 3]
-    s = None if rays.origins is None else rays.origins @ R.T + t
-    total = float(_truncated_cost(rays.points @ R.T + t, s, a, cap_m, front_m)) * len(rays.points)
+    return float(_pose_costs([T_ts], rays, a, cap_m, front_m)[0])
+
+
+def _pose_costs(Ts: list[FloatArray], rays: _Rays, a: Plates, cap_m: float, front_m: float | None = None) -> FloatArray:
+    """(S,) _pose_cost of S poses T_target_scene in one batch, equal to S calls bit for bit: each pose
+    moves the points by its own matrix product as one call would, and the rest is elementwise or a
+    per-row mean (the same pairwise sum as one row's)."""
+
+    def local(x: FloatArray) -> FloatArray:
+        return _moved(x, Ts)
+
+    s = None if rays.origins is None else local(rays.origins)
+    total = _truncated_cost(local(rays.points), s, a, cap_m, front_m) * len(rays.points)
     if len(rays.passing_points):
-        crossed = seen_through(rays.passing_points @ R.T + t, rays.passing_origins @ R.T + t, a, 0.0)
-        total += SEEN_THROUGH_COST * (cap_m if front_m is None else front_m) ** 2 * float(crossed.sum())
+        crossed = seen_through(local(rays.passing_points), local(rays.passing_origins), a, 0.0).sum(axis=-1)
+        total = total + SEEN_THROUGH_COST * (cap_m if front_m is None else front_m) ** 2 * crossed.astype(float)
     return total / max(len(rays.points), 1)
 
 
@@ -189,20 +199,83 @@ def _truncated_cost(q: FloatArray, s: FloatArray | None, a: Plates, cap_m: float
 def _descend(
     rays: _Rays, T_ts: FloatArray, a: Plates, cap_m: float, up_scene: FloatArray | None, iterations: int = 40, front_m: float | None = None,
 ) -> FloatArray:
-    """Minimise _pose_cost from T_target_scene: Gauss-Newton steps with the weights of _point_costs
-    (Tukey in front of the plates, steeper behind them), each accepted only where the cost falls
-    (halved up to six times): the sided residuals switch plates as the pose moves, which plain
-    Gauss-Newton overshoots. up_scene: only the yaw about it and the apex are free (catch-rain)."""
-    f = cap_m if front_m is None else front_m
-    cost = _pose_cost(T_ts, rays, a, cap_m, front_m)
+    """Minimise _pose_cost from T_target_scene (_descend_all of one start)."""
+    return _descend_all(rays, [T_ts], a, cap_m, up_scene, iterations, front_m)[0]
+
+
+def _descend_all(
+    rays: _Rays, starts: list[FloatArray], a: Plates, cap_m: float, up_scene: FloatArray | None, iterations: int = 40,
+    front_m: float | None = None,
+) -> list[FloatArray]:
+    """Minimise _pose_cost from each T_target_scene start: Gauss-Newton steps with the weights of
+    _point_costs (Tukey in front of the plates, steeper behind them), each accepted only where the
+    cost falls (halved up to six times): the sided residuals switch plates as the pose moves, which
+    plain Gauss-Newton overshoots. up_scene: only the yaw about it and the apex are free (catch-rain).
+
+    Why in lockstep: each start keeps its own steps, acceptance and stop, but the residuals and the
+    line search's costs of all starts still moving are one batched call each (a start's few hundred
+    points cost numpy's per-call overhead more than flops); the poses equal one-at-a-time descents."""
+    Ts = list(starts)
+    cost = _pose_costs(Ts, rays, a, cap_m, front_m)
+    active = list(range(len(Ts)))
     for _ in range(iterations):
+        if not active:
+            break
+        steps = _gauss_newton_steps([Ts[i] for i in active], rays, a, cap_m, up_scene, front_m)
+        pending = [(i, x, up_t) for i, (x, up_t) in zip(active, steps) if x is not None]
+        moved: list[tuple[int, FloatArray, float]] = []
+        for scale in 0.5 ** np.arange(7):
+            if not pending:
+                break
+            T_new = _stepped([Ts[i] for i, _, _ in pending], scale, [(x, up_t) for _, x, up_t in pending])
+            c_new = _pose_costs(T_new, rays, a, cap_m, front_m)
+            still = []
+            for (i, x, up_t), T, c in zip(pending, T_new, c_new):
+                if c < cost[i]:
+                    Ts[i], cost[i] = T, c
+                    omega = scale * (x[0] * up_t if up_t is not None else x[:3])
+                    moved.append((i, scale * x[-3:], omega))
+                else:
+                    still.append((i, x, up_t))
+            pending = still
+        active = [i for i, dt, omega in moved if not (np.linalg.norm(dt) < 1e-5 and np.linalg.norm(omega) < 1e-5)]
+        active.sort()
+    return Ts
+
+
+def _moved(x: FloatArray, Ts: list[FloatArray]) -> FloatArray:
+    """(S, N, 3): points x (N, 3) moved by each of S poses, as x @ R.T + t would one pose at a time
+    (a stacked matrix product makes the same BLAS call per pose)."""
+    Ts_stack = np.stack(Ts)
+    return np.matmul(x[None], np.stack([T[:3, :3].T for T in Ts])) + Ts_stack[:, None, :3, 3]
+
+
+def _stepped(Ts: list[FloatArray], scale: float, steps: list[tuple[FloatArray, FloatArray | None]]) -> list[FloatArray]:
+    """Each T_ts moved by its step x (rotation vector about up_target or free, then translation) times scale."""
+    omega = np.stack([scale * (x[0] * up_t if up_t is not None else x[:3]) for x, up_t in steps])
+    M = np.zeros((len(Ts), 4, 4))
+    M[:, :3, :3] = Rotation.from_rotvec(omega).as_matrix()
+    M[:, :3, 3] = [scale * x[-3:] for x, _ in steps]
+    M[:, 3, 3] = 1.0
+    return list(M @ np.stack(Ts))
+
+
+def _gauss_newton_steps(
+    Ts: list[FloatArray], rays: _Rays, a: Plates, cap_m: float, up_scene: FloatArray | None, front_m: float | None,
+) -> list[tuple[FloatArray | None, FloatArray | None]]:
+    """(step, up in the target frame) of each pose: one IRLS Gauss-Newton step on the sided residuals
+    (of all poses in one call); step None where under 10 points are kept (the descent stops)."""
+    f = cap_m if front_m is None else front_m
+    q_all = _moved(rays.points, Ts)
+    s_all = None if rays.origins is None else _moved(rays.origins, Ts).reshape(-1, 3)
+    rs_all, k_all, valid_all = (x.reshape(len(Ts), -1) for x in sided_residuals(q_all.reshape(-1, 3), s_all, a, 0.5 * cap_m))
+    out: list[tuple[FloatArray | None, FloatArray | None]] = []
+    for T_ts, q, rs, k, valid in zip(Ts, q_all, rs_all, k_all, valid_all):
         up_target = None if up_scene is None else T_ts[:3, :3] @ up_scene
-        q = rays.points @ T_ts[:3, :3].T + T_ts[:3, 3]
-        s = None if rays.origins is None else rays.origins @ T_ts[:3, :3].T + T_ts[:3, 3]
-        rs, k, valid = sided_residuals(q, s, a, 0.5 * cap_m)
         keep = valid & (rs < f) & (rs > -BEHIND_CAP * cap_m)
         if keep.sum() < 10:
-            break
+            out.append((None, up_target))
+            continue
         q, rs, axis = q[keep], rs[keep], _NORMAL_AXIS[k[keep]]
         r, n = q[np.arange(len(q)), axis], np.eye(3)[axis]  # the signed coordinate along the plate's normal
         excess = np.maximum(-rs - BEHIND_NOISE * cap_m, 0.0)  # behind: the IRLS weight of r^2 + W (|r| - m)^2
@@ -210,19 +283,8 @@ def _descend(
         w = np.where(rs >= 0, tukey, (1.0 if front_m is None else tukey) + BEHIND_WEIGHT * excess / np.maximum(-rs, 1e-9))
         qxn = np.cross(q, n)
         J = np.c_[qxn @ up_target, n] if up_target is not None else np.c_[qxn, n]
-        x = -np.linalg.solve(J.T @ (J * w[:, None]) + 1e-9 * np.eye(J.shape[1]), J.T @ (w * r))
-        for scale in 0.5 ** np.arange(7):
-            omega = scale * (x[0] * up_target if up_target is not None else x[:3])
-            T_new = make_transform(Rotation.from_rotvec(omega).as_matrix(), scale * x[-3:]) @ T_ts
-            c_new = _pose_cost(T_new, rays, a, cap_m, front_m)
-            if c_new < cost:
-                break
-        else:
-            break
-        T_ts, cost = T_new, c_new
-        if np.linalg.norm(scale * x[-3:]) < 1e-5 and np.linalg.norm(omega) < 1e-5:
-            break
-    return T_ts
+        out.append((-np.linalg.solve(J.T @ (J * w[:, None]) + 1e-9 * np.eye(J.shape[1]), J.T @ (w * r)), up_target))
+    return out
 
 
 def rotation_z_to(up: FloatArray) -> FloatArray:
@@ -363,11 +425,12 @@ def fit_plates(
     starts = _hung_starts(rays, up, a, cap, n) if up is not None else _free_starts(rays, a, cap, n)
     starts += _triple_starts(rays, up, a, cap, config.num_triple_starts)
     fit = rays.subsample(config.max_fit_points, 2 * config.max_fit_points, seed=1)
-    descended = sorted(((_pose_cost(T, fit, a, cap), T) for T in (_descend(fit, T0, a, cap, up) for T0 in starts)), key=lambda c: c[0])
+    ends = _descend_all(fit, starts, a, cap, up)
+    descended = sorted(zip(_pose_costs(ends, fit, a, cap).tolist(), ends), key=lambda c: c[0])
     # The best few on more points (descent on the subsample stops short by a few mm), chosen on those.
     final = rays.subsample(4 * config.max_fit_points, 4 * config.max_fit_points, seed=2)
-    polished = [_descend(final, T, a, cap, up) for _, T in descended[: config.num_polish]]
-    best = min(polished, key=lambda T: _pose_cost(T, final, a, cap))
+    polished = _descend_all(final, [T for _, T in descended[: config.num_polish]], a, cap, up)
+    best = polished[int(np.argmin(_pose_costs(polished, final, a, cap)))]
     return _figures(pts, noise_band_polish(final, best, a, cap, up), a, cap)
 
 
