@@ -299,16 +299,49 @@ def rotation_z_to(up: FloatArray) -> FloatArray:
 
 def _costs(R: FloatArray, t: FloatArray, rays: _Rays, a: Plates, cap_m: float, front_m: float | None = None) -> FloatArray:
     """_pose_cost of C poses at once: R (C, 3, 3) R_scene_target, t (C, 3) apex in the scene frame."""
+    cost = _point_part(R, t, rays, a, cap_m, front_m)
+    return cost + _passing_part(R, t, rays, cap_m, front_m, a) if len(rays.passing_points) else cost
 
-    def local(x: FloatArray) -> FloatArray:
-        return np.einsum("cnj,cjk->cnk", x[None] - t[:, None], R)
 
-    s = None if rays.origins is None else local(rays.origins)
-    cost = _truncated_cost(local(rays.points), s, a, cap_m, front_m)
-    if len(rays.passing_points):
-        crossed = seen_through(local(rays.passing_points), local(rays.passing_origins), a, 0.0).sum(axis=-1)
-        cost = cost + SEEN_THROUGH_COST * (cap_m if front_m is None else front_m) ** 2 * crossed / max(len(rays.points), 1)
-    return cost
+def _local(x: FloatArray, R: FloatArray, t: FloatArray) -> FloatArray:
+    return np.einsum("cnj,cjk->cnk", x[None] - t[:, None], R)
+
+
+def _point_part(R: FloatArray, t: FloatArray, rays: _Rays, a: Plates, cap_m: float, front_m: float | None) -> FloatArray:
+    s = None if rays.origins is None else _local(rays.origins, R, t)
+    return _truncated_cost(_local(rays.points, R, t), s, a, cap_m, front_m)
+
+
+def _passing_part(R: FloatArray, t: FloatArray, rays: _Rays, cap_m: float, front_m: float | None, a: Plates) -> FloatArray:
+    """_costs' share of the passing rays that cross a plate (never negative)."""
+    crossed = seen_through(_local(rays.passing_points, R, t), _local(rays.passing_origins, R, t), a, 0.0).sum(axis=-1)
+    return SEEN_THROUGH_COST * (cap_m if front_m is None else front_m) ** 2 * crossed / max(len(rays.points), 1)
+
+
+def _lowest_costs(R: FloatArray, t: FloatArray, rays: _Rays, a: Plates, cap_m: float, keep: int) -> tuple[NDArray[np.int64], FloatArray]:
+    """(np.argsort(cost)[:keep], cost) of cost = _costs(R, t, ...), where cost holds the true cost of
+    every cell that can be among the `keep` lowest and a lower bound elsewhere.
+
+    Why: the passing rays' share is most of the cost's work and never negative, so it is computed
+    only for the cells (cheapest points' share first) whose points' share is under the keep-th
+    lowest cost found so far. Where the keep + 1 lowest are not all distinct (a tie, whose order
+    np.argsort leaves to the other cells' values), every cell is costed, so the answer is always
+    that of _costs."""
+    cost = _point_part(R, t, rays, a, cap_m, None)
+    if not len(rays.passing_points):
+        return np.argsort(cost)[:keep], cost
+    order, done, pos = np.argsort(cost, kind="stable"), np.zeros(len(cost), bool), 0
+    while pos < len(order):
+        i = order[pos : pos + 16]
+        cost[i] = cost[i] + _passing_part(R[i], t[i], rays, cap_m, None, a)
+        done[i], pos = True, pos + 16
+        if done.sum() >= keep and pos < len(order) and cost[order[pos]] > np.sort(cost[done])[keep - 1]:
+            break
+    lowest = np.sort(cost)[: keep + 1]
+    if not (np.isfinite(lowest).all() and (np.diff(lowest) > 0).all()):
+        rest = order[pos:]
+        cost[rest] = cost[rest] + _passing_part(R[rest], t[rest], rays, cap_m, None, a)
+    return np.argsort(cost)[:keep], cost
 
 
 def _hung_starts(rays: _Rays, up_scene: FloatArray, a: Plates, cap_m: float, keep: int) -> list[FloatArray]:
@@ -324,8 +357,8 @@ def _hung_starts(rays: _Rays, up_scene: FloatArray, a: Plates, cap_m: float, kee
     scored = []
     for yaw in np.radians(np.arange(0.0, 360.0 if a.one_octant else 120.0, 5.0)):
         R = R_up @ yaw_matrix(yaw) @ C  # R_scene_target
-        cost = _costs(np.broadcast_to(R, (len(t), 3, 3)), t, sub, a, 2 * cap_m)
-        for o in np.argsort(cost)[:3]:
+        lowest, cost = _lowest_costs(np.broadcast_to(R, (len(t), 3, 3)), t, sub, a, 2 * cap_m, 3)
+        for o in lowest:
             scored.append((float(cost[o]), invert_transform(make_transform(R, t[o]))))
     scored.sort(key=lambda s: s[0])
     return [T for _, T in scored[:keep]]
