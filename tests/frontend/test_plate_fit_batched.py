@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from radcal.frontend.plate_fit import (
+from radcal.frontend.plate_descent import (
     BEHIND_CAP,
     BEHIND_NOISE,
     BEHIND_WEIGHT,
