@@ -131,6 +131,9 @@ def test_pruned_grid_picks_what_the_full_grid_does():
     for keep in (1, 3, 5):
         lowest, cost = _lowest_costs(Rs, t, rays, A, 2 * CAP, keep)
         assert np.array_equal(lowest, np.argsort(full)[:keep]) and np.array_equal(cost[lowest], full[lowest])
+    band = np.concatenate([_costs(Rs[:1].repeat(len(c), 0), c, rays, A, CAP, 0.02) for c in np.array_split(t, 8)])
+    _, cost = _lowest_costs(Rs, t, rays, A, CAP, 1, 0.02)  # noise_band_polish's narrowed band, its grid's best cell
+    assert int(np.argmin(cost)) == int(np.argmin(band)) and cost.min() == band.min()
     # Far from any point every cell costs the same (no point on a plate): a tie, resolved as np.argsort does.
     t_far = t + 50.0
     full = _costs(Rs, t_far, rays, A, 2 * CAP)

@@ -282,7 +282,9 @@ def _passing_part(R: FloatArray, t: FloatArray, rays: _Rays, cap_m: float, front
     return SEEN_THROUGH_COST * (cap_m if front_m is None else front_m) ** 2 * crossed / max(len(rays.points), 1)
 
 
-def _lowest_costs(R: FloatArray, t: FloatArray, rays: _Rays, a: Plates, cap_m: float, keep: int) -> tuple[NDArray[np.int64], FloatArray]:
+def _lowest_costs(
+    R: FloatArray, t: FloatArray, rays: _Rays, a: Plates, cap_m: float, keep: int, front_m: float | None = None,
+) -> tuple[NDArray[np.int64], FloatArray]:
     """(np.argsort(cost)[:keep], cost) of cost = _costs(R, t, ...), where cost holds the true cost of
     every cell that can be among the `keep` lowest and a lower bound elsewhere.
 
@@ -290,19 +292,19 @@ def _lowest_costs(R: FloatArray, t: FloatArray, rays: _Rays, a: Plates, cap_m: f
     only for the cells (cheapest points' share first) whose points' share is under the keep-th
     lowest cost found so far. Where the keep + 1 lowest are not all distinct (a tie, whose order
     np.argsort leaves to the other cells' values), every cell is costed, so the answer is always
-    that of _costs."""
-    cost = _point_part(R, t, rays, a, cap_m, None)
+    that of _costs (and np.argmin of the cost returned is that of _costs' too)."""
+    cost = _point_part(R, t, rays, a, cap_m, front_m)
     if not len(rays.passing_points):
         return np.argsort(cost)[:keep], cost
     order, done, pos = np.argsort(cost, kind="stable"), np.zeros(len(cost), bool), 0
     while pos < len(order):
         i = order[pos : pos + 16]
-        cost[i] = cost[i] + _passing_part(R[i], t[i], rays, cap_m, None, a)
+        cost[i] = cost[i] + _passing_part(R[i], t[i], rays, cap_m, front_m, a)
         done[i], pos = True, pos + 16
         if done.sum() >= keep and pos < len(order) and cost[order[pos]] > np.sort(cost[done])[keep - 1]:
             break
     lowest = np.sort(cost)[: keep + 1]
     if not (np.isfinite(lowest).all() and (np.diff(lowest) > 0).all()):
         rest = order[pos:]
-        cost[rest] = cost[rest] + _passing_part(R[rest], t[rest], rays, cap_m, None, a)
+        cost[rest] = cost[rest] + _passing_part(R[rest], t[rest], rays, cap_m, front_m, a)
     return np.argsort(cost)[:keep], cost

@@ -125,7 +125,7 @@ def _triple_starts(rays: _Rays, up_scene: FloatArray | None, a: Plates, cap_m: f
     cube = Rotation.create_group("O").as_matrix()
     C = mounting_rotation(a.kind)
     R_up = None if up_scene is None else rotation_z_to(up_scene)
-    scored: list[tuple[float, FloatArray]] = []
+    poses: list[FloatArray] = []
     for i in range(len(planes)):
         for j in range(i + 1, len(planes)):
             for k in range(j + 1, len(planes)):
@@ -138,10 +138,10 @@ def _triple_starts(rays: _Rays, up_scene: FloatArray | None, a: Plates, cap_m: f
                 U, _, Vt = np.linalg.svd(N.T)  # the nearest rotation whose columns are the normals
                 R = U @ Vt
                 R = R if np.linalg.det(R) > 0 else R @ np.diag([1.0, 1.0, -1.0])
-                for R_k in _mounted_like(R, R_up, C, cube, a.one_octant):
-                    T = invert_transform(make_transform(R_k, corner))
-                    scored.append((_pose_cost(T, rays.subsample(400, 600, seed=0), a, 2 * cap_m), T))
-    scored.sort(key=lambda s: s[0])
+                poses += [invert_transform(make_transform(R_k, corner)) for R_k in _mounted_like(R, R_up, C, cube, a.one_octant)]
+    if not poses:
+        return []
+    scored = sorted(zip(_pose_costs(poses, rays.subsample(400, 600, seed=0), a, 2 * cap_m).tolist(), poses), key=lambda s: s[0])
     return [T for _, T in scored[:keep]]
 
 
@@ -227,7 +227,7 @@ def noise_band_polish(rays: _Rays, T_ts: FloatArray, a: Plates, cap_m: float, up
     R, apex = invert_transform(T_ts)[:3, :3], invert_transform(T_ts)[:3, 3]
     g = np.arange(-5, 6) * 0.004
     t = apex + np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
-    cost = np.concatenate([_costs(np.broadcast_to(R, (len(c), 3, 3)), c, rays, a, cap_m, band) for c in np.array_split(t, 8)])
+    _, cost = _lowest_costs(np.broadcast_to(R, (len(t), 3, 3)), t, rays, a, cap_m, 1, band)
     return _descend(rays, invert_transform(make_transform(R, t[int(np.argmin(cost))])), a, cap_m, up_scene, front_m=band)
 
 
