@@ -17,11 +17,7 @@ the apex, towards the foam and the sensor, at the plate_inlier_m band (BENCHMARK
 the cost, not only the search, is the limit there, so the pose is last refitted with the band
 narrowed to the range noise seen behind the plates (noise_band_polish).
 
-Residual of a point q (target frame): its signed distance to the nearest plate whose square
-footprint (|u| + |v| <= a in the plate's plane) contains q's projection; a point over no plate is
-an outlier. Gates are measured on the plates only (see PlateFit). A trihedral (Plates.one_octant)
-is the same fit with each plate's footprint the first quadrant's triangle (u, v >= 0, u + v <= a):
-its apex is the radar phase centre as well, and its plates repeat only under three turns.
+The cost, its residuals and the descent (batched over starts): radcal.frontend.plate_descent.
 """
 
 from __future__ import annotations
@@ -33,42 +29,25 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from radcal.config import TargetDetectConfig
+from radcal.frontend.plate_descent import (
+    Plates,
+    _costs,
+    _descend,
+    _descend_all,
+    _lowest_costs,
+    _pose_cost,
+    _pose_costs,
+    _Rays,
+    as_plates,
+    plate_residuals,
+    sided_residuals,
+)
 from radcal.geometry import invert_transform, make_transform
 from radcal.reflector import ReflectorKind, mounting_rotation, yaw_matrix
 
 FloatArray = NDArray[np.float64]
 
-# Plate k lies in the plane coordinate _NORMAL_AXIS[k] = 0 (the order of radcal.reflector.PLATE_NORMALS).
-_NORMAL_AXIS = np.array([2, 0, 1])
-_IN_PLANE = np.array([[0, 1], [1, 2], [0, 2]])
-BEHIND_CAP = 3.0  # x cap: the truncation of residuals behind a plate (as its sensor sees it)
-BEHIND_NOISE = 0.6  # x cap: behind a plate by less than this is range noise, costed as in front
-BEHIND_WEIGHT = 2.0  # beyond that, the cost grows this much faster: the metal cannot be seen through
-SEEN_THROUGH_COST = 9.0  # x cap^2: a passing ray (it ended far beyond the target) that crosses a plate
 NOISE_BAND = 2.0  # the final polish's inlier band, in sigmas of the range noise seen behind the plates
-
-
-@dataclass(frozen=True)
-class Plates:
-    """The plates fitted: circumradius (or trihedral edge) a, and whether they are one octant's
-    triangles (a trihedral) rather than the octahedral reflector's three squares."""
-
-    a: float
-    one_octant: bool = False
-
-    @property
-    def kind(self) -> ReflectorKind:
-        return "trihedral" if self.one_octant else "octahedral"
-
-    def footprint(self, u: FloatArray, v: FloatArray, margin_m: float) -> NDArray[np.bool_]:
-        """Whether in-plane coordinates (u, v) lie on a plate (widened by margin_m)."""
-        if self.one_octant:
-            return (u >= -margin_m) & (v >= -margin_m) & (u + v <= self.a + margin_m)
-        return np.abs(u) + np.abs(v) <= self.a + margin_m
-
-
-def as_plates(circumradius_m: float | Plates, kind: ReflectorKind = "octahedral") -> Plates:
-    return circumradius_m if isinstance(circumradius_m, Plates) else Plates(float(circumradius_m), kind == "trihedral")
 
 
 @dataclass(frozen=True)
@@ -83,147 +62,6 @@ class PlateFit:
     num_points: int
 
 
-def plate_residuals(
-    q: FloatArray, circumradius_m: float | Plates, margin_m: float, kind: ReflectorKind = "octahedral",
-) -> tuple[FloatArray, NDArray[np.int64], NDArray[np.bool_]]:
-    """(signed residual (N,), plate index (N,), valid (N,)) of target-frame points q (N, 3)."""
-    plates = as_plates(circumradius_m, kind)
-    w = q[:, _NORMAL_AXIS]  # (N, 3): signed distance to each plate's plane
-    on = plates.footprint(q[:, _IN_PLANE[:, 0]], q[:, _IN_PLANE[:, 1]], margin_m)  # (N, 3)
-    d = np.where(on, np.abs(w), np.inf)
-    k = np.argmin(d, axis=1)
-    r = w[np.arange(len(q)), k]
-    return r, k, np.isfinite(d[np.arange(len(q)), k])
-
-
-def seen_through(q: FloatArray, s: FloatArray, circumradius_m: float | Plates, margin_m: float) -> NDArray[np.bool_]:
-    """(...,) True where the point q lies more than margin_m beyond the first plate that the ray from
-    its sensor origin s crosses (target frame, (..., 3) each): the lidar cannot see through metal.
-    False where s is NaN (origin unknown)."""
-    d = q - s
-    rho = np.linalg.norm(d, axis=-1)
-    d = d / np.maximum(rho, 1e-12)[..., None]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        t = -s[..., _NORMAL_AXIS] / d[..., _NORMAL_AXIS]  # (..., 3): ray parameter at each plate's plane
-        x = s[..., None, :] + t[..., None] * d[..., None, :]  # (..., 3 plates, 3)
-        u = np.take_along_axis(x, np.broadcast_to(_IN_PLANE[:, :1], x.shape[:-1] + (1,)), -1)[..., 0]
-        v = np.take_along_axis(x, np.broadcast_to(_IN_PLANE[:, 1:], x.shape[:-1] + (1,)), -1)[..., 0]
-        first = np.where((t > 0) & as_plates(circumradius_m).footprint(u, v, 0.0), t, np.inf).min(axis=-1)
-        return rho > first + margin_m
-
-
-def _pose_cost(T_ts: FloatArray, rays: _Rays, a: Plates, cap_m: float, front_m: float | None = None) -> float:
-    """_truncated_cost of the rays' points at T_target_scene, plus SEEN_THROUGH_COST cap^2 for every
-    passing ray (one that ended far beyond the target) that crosses a plate, per target point."""
-    R, t = T_ts[:3, :3], T_ts[:3, 3]
-    s = None if rays.origins is None else rays.origins @ R.T + t
-    total = float(_truncated_cost(rays.points @ R.T + t, s, a, cap_m, front_m)) * len(rays.points)
-    if len(rays.passing_points):
-        crossed = seen_through(rays.passing_points @ R.T + t, rays.passing_origins @ R.T + t, a, 0.0)
-        total += SEEN_THROUGH_COST * (cap_m if front_m is None else front_m) ** 2 * float(crossed.sum())
-    return total / max(len(rays.points), 1)
-
-
-@dataclass(frozen=True)
-class _Rays:
-    points: FloatArray
-    origins: FloatArray | None
-    passing_points: FloatArray
-    passing_origins: FloatArray
-
-    def subsample(self, n: int, m: int, seed: int) -> _Rays:
-        rng = np.random.default_rng(seed)
-        i = rng.choice(len(self.points), min(len(self.points), n), replace=False)
-        j = rng.choice(len(self.passing_points), min(len(self.passing_points), m), replace=False)
-        return _Rays(self.points[i], None if self.origins is None else self.origins[i], self.passing_points[j], self.passing_origins[j])
-
-
-def sided_residuals(q: FloatArray, s: FloatArray | None, a: Plates, margin_m: float) -> tuple[FloatArray, NDArray[np.int64], NDArray[np.bool_]]:
-    """plate_residuals signed by what the sensor can see: where the ray from a point's sensor s to
-    it (target frame) crosses a plate first, the point lies behind metal, which hides everything:
-    its residual is minus its distance from that plate's plane, and that plate is its plate. Every
-    other point gets its unsigned distance to the nearest plate. Points with unknown s (NaN rows,
-    or s None) are unsigned."""
-    r, k, valid = plate_residuals(q, a, margin_m)
-    r = np.abs(r)
-    if s is None:
-        return r, k, valid
-    i = np.arange(len(q))
-    with np.errstate(divide="ignore", invalid="ignore"):
-        sm, qm = s[:, _NORMAL_AXIS], q[:, _NORMAL_AXIS]  # (N, 3)
-        f = sm / (sm - qm)  # where the ray crosses each plate's plane, as a fraction of the way to q
-        x = s[:, None, :] + f[:, :, None] * (q - s)[:, None, :]  # (N, 3 plates, 3)
-        on = a.footprint(x[:, [0, 1, 2], _IN_PLANE[:, 0]], x[:, [0, 1, 2], _IN_PLANE[:, 1]], 0.0)  # (N, 3) at the crossing
-        crossed = (f > 0) & (f < 1) & on
-    first = np.argmin(np.where(crossed, f, np.inf), axis=1)
-    blocked = crossed[i, first]
-    r = np.where(blocked, -np.abs(qm[i, first]), r)
-    return r, np.where(blocked, first, k), valid | blocked
-
-
-def _point_costs(q: FloatArray, s: FloatArray | None, a: Plates, cap_m: float, front_m: float | None = None) -> FloatArray:
-    """(N,) cost of target-frame points q (N, 3) seen from s (sided_residuals): in front of the
-    plates min(r^2, cap^2) (foam and stands stand in front of the metal, so they weigh no more than
-    cap^2), behind a plate min(r^2, (BEHIND_CAP cap)^2), over no plate cap^2. front_m (default
-    cap_m): the band in front of the plates alone (behind them only noise lies, never foam)."""
-    f = cap_m if front_m is None else front_m
-    r, _, valid = sided_residuals(q, s, a, 0.5 * cap_m)
-    near = r**2 if front_m is None else np.minimum(r**2, f**2)  # a narrowed band: noise alike on both sides
-    behind = near + BEHIND_WEIGHT * np.maximum(-r - BEHIND_NOISE * cap_m, 0.0) ** 2
-    c = np.where(r >= 0, np.minimum(r**2, f**2), np.minimum(behind, _behind_max(cap_m)))
-    return np.where(valid, c, f**2)
-
-
-def _behind_max(cap_m: float) -> float:
-    """The most a point behind a plate costs (at BEHIND_CAP cap behind it)."""
-    return float(BEHIND_CAP**2 + BEHIND_WEIGHT * (BEHIND_CAP - BEHIND_NOISE) ** 2) * cap_m**2
-
-
-def _truncated_cost(q: FloatArray, s: FloatArray | None, a: Plates, cap_m: float, front_m: float | None = None) -> FloatArray:
-    """Mean of _point_costs over the last-but-one axis of q (..., N, 3) (s alike, or None)."""
-    flat = _point_costs(q.reshape(-1, 3), None if s is None else s.reshape(-1, 3), a, cap_m, front_m)
-    return flat.reshape(q.shape[:-1]).mean(axis=-1)
-
-
-def _descend(
-    rays: _Rays, T_ts: FloatArray, a: Plates, cap_m: float, up_scene: FloatArray | None, iterations: int = 40, front_m: float | None = None,
-) -> FloatArray:
-    """Minimise _pose_cost from T_target_scene: Gauss-Newton steps with the weights of _point_costs
-    (Tukey in front of the plates, steeper behind them), each accepted only where the cost falls
-    (halved up to six times): the sided residuals switch plates as the pose moves, which plain
-    Gauss-Newton overshoots. up_scene: only the yaw about it and the apex are free (catch-rain)."""
-    f = cap_m if front_m is None else front_m
-    cost = _pose_cost(T_ts, rays, a, cap_m, front_m)
-    for _ in range(iterations):
-        up_target = None if up_scene is None else T_ts[:3, :3] @ up_scene
-        q = rays.points @ T_ts[:3, :3].T + T_ts[:3, 3]
-        s = None if rays.origins is None else rays.origins @ T_ts[:3, :3].T + T_ts[:3, 3]
-        rs, k, valid = sided_residuals(q, s, a, 0.5 * cap_m)
-        keep = valid & (rs < f) & (rs > -BEHIND_CAP * cap_m)
-        if keep.sum() < 10:
-            break
-        q, rs, axis = q[keep], rs[keep], _NORMAL_AXIS[k[keep]]
-        r, n = q[np.arange(len(q)), axis], np.eye(3)[axis]  # the signed coordinate along the plate's normal
-        excess = np.maximum(-rs - BEHIND_NOISE * cap_m, 0.0)  # behind: the IRLS weight of r^2 + W (|r| - m)^2
-        tukey = np.maximum(1.0 - (rs / f) ** 2, 0.0) ** 2
-        w = np.where(rs >= 0, tukey, (1.0 if front_m is None else tukey) + BEHIND_WEIGHT * excess / np.maximum(-rs, 1e-9))
-        qxn = np.cross(q, n)
-        J = np.c_[qxn @ up_target, n] if up_target is not None else np.c_[qxn, n]
-        x = -np.linalg.solve(J.T @ (J * w[:, None]) + 1e-9 * np.eye(J.shape[1]), J.T @ (w * r))
-        for scale in 0.5 ** np.arange(7):
-            omega = scale * (x[0] * up_target if up_target is not None else x[:3])
-            T_new = make_transform(Rotation.from_rotvec(omega).as_matrix(), scale * x[-3:]) @ T_ts
-            c_new = _pose_cost(T_new, rays, a, cap_m, front_m)
-            if c_new < cost:
-                break
-        else:
-            break
-        T_ts, cost = T_new, c_new
-        if np.linalg.norm(scale * x[-3:]) < 1e-5 and np.linalg.norm(omega) < 1e-5:
-            break
-    return T_ts
-
-
 def rotation_z_to(up: FloatArray) -> FloatArray:
     """The smallest rotation taking +z onto the unit vector `up`."""
     up = np.asarray(up, float) / np.linalg.norm(up)
@@ -232,20 +70,6 @@ def rotation_z_to(up: FloatArray) -> FloatArray:
     if np.linalg.norm(axis) < 1e-12:
         return np.eye(3)
     return Rotation.from_rotvec(axis / np.linalg.norm(axis) * angle).as_matrix()
-
-
-def _costs(R: FloatArray, t: FloatArray, rays: _Rays, a: Plates, cap_m: float, front_m: float | None = None) -> FloatArray:
-    """_pose_cost of C poses at once: R (C, 3, 3) R_scene_target, t (C, 3) apex in the scene frame."""
-
-    def local(x: FloatArray) -> FloatArray:
-        return np.einsum("cnj,cjk->cnk", x[None] - t[:, None], R)
-
-    s = None if rays.origins is None else local(rays.origins)
-    cost = _truncated_cost(local(rays.points), s, a, cap_m, front_m)
-    if len(rays.passing_points):
-        crossed = seen_through(local(rays.passing_points), local(rays.passing_origins), a, 0.0).sum(axis=-1)
-        cost = cost + SEEN_THROUGH_COST * (cap_m if front_m is None else front_m) ** 2 * crossed / max(len(rays.points), 1)
-    return cost
 
 
 def _hung_starts(rays: _Rays, up_scene: FloatArray, a: Plates, cap_m: float, keep: int) -> list[FloatArray]:
@@ -261,8 +85,8 @@ def _hung_starts(rays: _Rays, up_scene: FloatArray, a: Plates, cap_m: float, kee
     scored = []
     for yaw in np.radians(np.arange(0.0, 360.0 if a.one_octant else 120.0, 5.0)):
         R = R_up @ yaw_matrix(yaw) @ C  # R_scene_target
-        cost = _costs(np.broadcast_to(R, (len(t), 3, 3)), t, sub, a, 2 * cap_m)
-        for o in np.argsort(cost)[:3]:
+        lowest, cost = _lowest_costs(np.broadcast_to(R, (len(t), 3, 3)), t, sub, a, 2 * cap_m, 3)
+        for o in lowest:
             scored.append((float(cost[o]), invert_transform(make_transform(R, t[o]))))
     scored.sort(key=lambda s: s[0])
     return [T for _, T in scored[:keep]]
@@ -301,7 +125,7 @@ def _triple_starts(rays: _Rays, up_scene: FloatArray | None, a: Plates, cap_m: f
     cube = Rotation.create_group("O").as_matrix()
     C = mounting_rotation(a.kind)
     R_up = None if up_scene is None else rotation_z_to(up_scene)
-    scored: list[tuple[float, FloatArray]] = []
+    poses: list[FloatArray] = []
     for i in range(len(planes)):
         for j in range(i + 1, len(planes)):
             for k in range(j + 1, len(planes)):
@@ -314,10 +138,10 @@ def _triple_starts(rays: _Rays, up_scene: FloatArray | None, a: Plates, cap_m: f
                 U, _, Vt = np.linalg.svd(N.T)  # the nearest rotation whose columns are the normals
                 R = U @ Vt
                 R = R if np.linalg.det(R) > 0 else R @ np.diag([1.0, 1.0, -1.0])
-                for R_k in _mounted_like(R, R_up, C, cube, a.one_octant):
-                    T = invert_transform(make_transform(R_k, corner))
-                    scored.append((_pose_cost(T, rays.subsample(400, 600, seed=0), a, 2 * cap_m), T))
-    scored.sort(key=lambda s: s[0])
+                poses += [invert_transform(make_transform(R_k, corner)) for R_k in _mounted_like(R, R_up, C, cube, a.one_octant)]
+    if not poses:
+        return []
+    scored = sorted(zip(_pose_costs(poses, rays.subsample(400, 600, seed=0), a, 2 * cap_m).tolist(), poses), key=lambda s: s[0])
     return [T for _, T in scored[:keep]]
 
 
@@ -362,11 +186,12 @@ def fit_plates(
     starts = _hung_starts(rays, up, a, cap, n) if up is not None else _free_starts(rays, a, cap, n)
     starts += _triple_starts(rays, up, a, cap, config.num_triple_starts)
     fit = rays.subsample(config.max_fit_points, 2 * config.max_fit_points, seed=1)
-    descended = sorted(((_pose_cost(T, fit, a, cap), T) for T in (_descend(fit, T0, a, cap, up) for T0 in starts)), key=lambda c: c[0])
+    ends = _descend_all(fit, starts, a, cap, up)
+    descended = sorted(zip(_pose_costs(ends, fit, a, cap).tolist(), ends), key=lambda c: c[0])
     # The best few on more points (descent on the subsample stops short by a few mm), chosen on those.
     final = rays.subsample(4 * config.max_fit_points, 4 * config.max_fit_points, seed=2)
-    polished = [_descend(final, T, a, cap, up) for _, T in descended[: config.num_polish]]
-    best = min(polished, key=lambda T: _pose_cost(T, final, a, cap))
+    polished = _descend_all(final, [T for _, T in descended[: config.num_polish]], a, cap, up)
+    best = polished[int(np.argmin(_pose_costs(polished, final, a, cap)))]
     return _figures(pts, noise_band_polish(final, best, a, cap, up), a, cap)
 
 
@@ -402,7 +227,7 @@ def noise_band_polish(rays: _Rays, T_ts: FloatArray, a: Plates, cap_m: float, up
     R, apex = invert_transform(T_ts)[:3, :3], invert_transform(T_ts)[:3, 3]
     g = np.arange(-5, 6) * 0.004
     t = apex + np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
-    cost = np.concatenate([_costs(np.broadcast_to(R, (len(c), 3, 3)), c, rays, a, cap_m, band) for c in np.array_split(t, 8)])
+    _, cost = _lowest_costs(np.broadcast_to(R, (len(t), 3, 3)), t, rays, a, cap_m, 1, band)
     return _descend(rays, invert_transform(make_transform(R, t[int(np.argmin(cost))])), a, cap_m, up_scene, front_m=band)
 
 
