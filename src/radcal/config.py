@@ -218,6 +218,7 @@ class StopsConfig(StrictModel):
     lidar_voxel_m: float = Field(0.25, gt=0)  # downsampling for the lidar motion check (GICP stays at mm level)
     smoothing_s: float = Field(0.1, gt=0)  # IMU smoothing; windows are shrunk by it at each end
     verify_with_lidar: bool = True  # an IMU cannot tell rest from constant velocity
+    jobs: int = Field(0, ge=0, description="Worker processes finding the scenes' stops side by side (0: one per core, at most 2; 1: one scene after another); the stops are the same for any number.")
 
 
 class MapConfig(StrictModel):
@@ -238,6 +239,7 @@ class MapConfig(StrictModel):
     loop_closure_radius_m: float = Field(20.0, gt=0, description='Stops closer than this are tried as extra pose-graph edges.')
     max_loop_closures: int = Field(2, ge=0)  # extra pose-graph edges per stop, to its nearest earlier stops
     num_threads: int = Field(1, ge=1, description='Threads of Open3D and small_gicp in the map and targets stages; more than 1 is not bit-reproducible run to run.')
+    jobs: int = Field(0, ge=0, description='Worker processes building the scene maps side by side (0: one per core, at most 2; 1: one scene after another); the maps are the same for any number.')
 
 
 class TargetDetectConfig(StrictModel):

@@ -32,21 +32,18 @@ def noop(stage: str, text: str) -> None:
 
 
 def stage_stops(dataset: Dataset, config: RunConfig, progress: Progress = noop) -> dict[str, StopsResult]:
-    """Static stops of every scene (radcal.frontend.stops)."""
-    from radcal.frontend.stops import find_stops
+    """Static stops of every scene (radcal.frontend.stops).
 
-    out = {}
-    for scene in dataset.scenes:
-        progress("stops", scene)
+    The scenes are independent: config.stops.jobs worker processes (0: one per core, up to 2) find
+    them side by side, each reading its scene's IMU and sweeps, with the same stops as one after
+    another (radcal.pipeline.scene_pool).
+    """
+    from radcal.pipeline.scene_pool import run_per_scene, scene_jobs
 
-        def span(t_us: int, scene: str = scene) -> tuple[int, int]:
-            t = dataset.load_radar(scene, t_us).timestamps_us
-            return int(t.min()), int(t.max())
-
-        out[scene] = find_stops(
-            scene, dataset.load_imu(scene), dataset.radar_timestamps(scene), span,
-            dataset.lidar_timestamps(scene), lambda t, scene=scene: dataset.load_lidar(scene, t), config.stops,  # type: ignore[misc]  # mypy cannot infer a lambda with a default argument
-        )  # fmt: skip
+    scenes = list(dataset.scenes)
+    tasks = [(dataset, s, config) for s in scenes]
+    found = run_per_scene(_scene_stops, tasks, scene_jobs(config.stops.jobs, len(tasks)), lambda i: progress("stops", scenes[i]))
+    out = dict(zip(scenes, found))
     if not any(r.stops for r in out.values()):
         if all(r.method == "lidar" for r in out.values()):  # no scene has an IMU: the lidar was the only motion information
             raise PipelineError("no static stop found in any scene: there is no IMU (imu.csv) and the lidar never stayed "
@@ -56,25 +53,43 @@ def stage_stops(dataset: Dataset, config: RunConfig, progress: Progress = noop) 
     return out
 
 
+def _scene_stops(dataset: Any, scene: str, config: RunConfig) -> StopsResult:
+    """One scene's stops (in this process or a worker's)."""
+    from radcal.frontend.stops import find_stops
+
+    def span(t_us: int) -> tuple[int, int]:
+        t = dataset.load_radar(scene, t_us).timestamps_us
+        return int(t.min()), int(t.max())
+
+    return find_stops(scene, dataset.load_imu(scene), dataset.radar_timestamps(scene), span, dataset.lidar_timestamps(scene),
+                      lambda t: dataset.load_lidar(scene, t), config.stops)  # fmt: skip
+
+
 def _middle(values: tuple[int, ...]) -> int:
     return values[len(values) // 2]
 
 
 def stage_map(dataset: Dataset, stops: dict[str, StopsResult], config: RunConfig, progress: Progress = noop) -> dict[str, SceneMap]:
-    """One registered map per scene (radcal.frontend.registration); each stop uses its middle sweep."""
+    """One registered map per scene (radcal.frontend.registration); each stop uses its middle sweep.
+
+    The scenes are independent: config.map.jobs worker processes (0: one per core, up to 2) build
+    them side by side, each loading its scene's sweeps, with the same maps as one after another
+    (radcal.pipeline.scene_pool). Progress is per scene, as it is begun or waited for.
+    """
+    from radcal.pipeline.scene_pool import run_per_scene, scene_jobs
+
+    scenes = [s for s, r in stops.items() if r.stops]
+    # what a worker needs: the dataset to reopen (its folder and dataset.yaml, no sweep), each stop's middle sweep time
+    tasks = [(dataset, s, {p.index: _middle(p.lidar_timestamps_us) for p in stops[s].stops}, config) for s in scenes]
+    maps = run_per_scene(_scene_map, tasks, scene_jobs(config.map.jobs, len(tasks)), lambda i: progress("map", scenes[i]))
+    return dict(zip(scenes, maps))
+
+
+def _scene_map(dataset: Any, scene: str, sweep_times: dict[int, int], config: RunConfig) -> SceneMap:
+    """One scene's map (in this process or a worker's): its stops' sweeps are read here, one at a time."""
     from radcal.frontend.registration import build_scene_map
 
-    out = {}
-    for scene, r in stops.items():
-        if not r.stops:
-            continue
-        by_index = {s.index: s for s in r.stops}
-
-        def load(i: int, scene: str = scene) -> np.ndarray:
-            return dataset.load_lidar(scene, _middle(by_index[i].lidar_timestamps_us)).xyz  # noqa: B023
-
-        out[scene] = build_scene_map(scene, list(by_index), load, config.map, progress=lambda text: progress("map", text))
-    return out
+    return build_scene_map(scene, list(sweep_times), lambda i: dataset.load_lidar(scene, sweep_times[i]).xyz, config.map)
 
 
 def stage_targets(dataset: Dataset, stops: dict[str, StopsResult], maps: dict[str, SceneMap], config: RunConfig,

@@ -155,7 +155,8 @@ STAGES: tuple[Stage, ...] = (
 STAGE_NAMES: tuple[str, ...] = tuple(s.name for s in STAGES)
 
 
-RESULT_FREE_SETTINGS = (("targets", "jobs"),)  # the same artefacts whatever their value (radcal.pipeline.scene_pool)
+# the same artefacts whatever their value (radcal.pipeline.scene_pool)
+RESULT_FREE_SETTINGS = (("stops", "jobs"), ("map", "jobs"), ("targets", "jobs"))
 
 
 def config_hash(config: RunConfig, stage: str) -> str:
