@@ -5,6 +5,7 @@ the same one-line RadcalError."""
 from __future__ import annotations
 
 import dataclasses
+import logging
 import struct
 
 import numpy as np
@@ -51,9 +52,15 @@ def _bits(x: object) -> object:
 
 
 @pytest.mark.slow
-def test_two_workers_find_the_targets_of_one_bit_for_bit(quick_stages):
+def test_two_workers_find_the_targets_of_one_bit_for_bit(quick_stages, caplog):
+    caplog.set_level(logging.DEBUG, logger="radcal")
     one, progress_one = _targets(quick_stages, 1)
+    notes_one = [(r.name, r.levelno, r.getMessage()) for r in caplog.records if r.name.startswith("radcal.frontend")]
+    caplog.clear()
     two, progress_two = _targets(quick_stages, 2)
+    notes_two = [(r.name, r.levelno, r.getMessage()) for r in caplog.records if r.name.startswith("radcal.frontend")]
+    # what the scenes log reaches this process (`--verbose`) from the workers too, in the same order
+    assert notes_two == notes_one and any("not fitted" in m for _, _, m in notes_one), notes_one
     scenes = list(quick_stages[2])
     assert len(scenes) == 2 and all(t.targets for t in one.values())  # two scenes, targets in both: a real test
     assert list(two) == list(one) == scenes

@@ -9,6 +9,7 @@ the cores, and the figures do not depend on a thread count.
 
 from __future__ import annotations
 
+import logging
 import os
 from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
@@ -64,13 +65,17 @@ def _run_in_pool(work: Callable[..., R], tasks: Sequence[tuple[Any, ...]], jobs:
     from concurrent.futures.process import BrokenProcessPool
     from multiprocessing import get_context
 
+    level = logging.getLogger("radcal").getEffectiveLevel()
     pool = ProcessPoolExecutor(jobs, mp_context=get_context("spawn"), initializer=_worker_start)
     try:
-        futures = [pool.submit(work, *task) for task in tasks]
+        futures = [pool.submit(_logged, work, level, task) for task in tasks]
         out = []
         for i, future in enumerate(futures):
             on_start(i)
-            out.append(future.result())
+            result, records = future.result()
+            for record in records:  # as if the scene had run here: the CLI's handlers (--verbose) see them
+                logging.getLogger(record.name).handle(record)
+            out.append(result)
     except BrokenProcessPool as e:  # a worker killed (out of memory, a signal): no result of it to show
         _stop(pool)
         raise PipelineError(f"a worker process ended without a result ({e}); with jobs: 1 the stage runs in one process") from None
@@ -79,6 +84,34 @@ def _run_in_pool(work: Callable[..., R], tasks: Sequence[tuple[Any, ...]], jobs:
         raise
     pool.shutdown()
     return out
+
+
+class _Collect(logging.Handler):
+    """Keeps a worker's log records, made picklable (the message formatted, no traceback object)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.records: list[logging.LogRecord] = []
+
+    def emit(self, record: logging.LogRecord) -> None:
+        record.msg, record.args, record.exc_info = record.getMessage(), None, None
+        self.records.append(record)
+
+
+def _logged(work: Callable[..., R], level: int, task: tuple[Any, ...]) -> tuple[R, list[logging.LogRecord]]:
+    """work(*task) in a worker, with the radcal log records it emitted at `level` or above.
+
+    Why: a spawned worker has no logging set up, so without this the notes a scene logs (stops
+    rejected, a stop's sweep not registered, candidates not fitted) were lost under `--verbose`.
+    They are handed back in the main process after the scene's result, in order.
+    """
+    logger, handler = logging.getLogger("radcal"), _Collect()
+    logger.addHandler(handler)
+    logger.setLevel(level)
+    try:
+        return work(*task), handler.records
+    finally:
+        logger.removeHandler(handler)
 
 
 def _stop(pool: Any) -> None:
