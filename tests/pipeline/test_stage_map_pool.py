@@ -5,13 +5,12 @@ is the same one-line RadcalError."""
 from __future__ import annotations
 
 import dataclasses
-import struct
 
-import numpy as np
 import pytest
+from exact import bits, missing_sweep_error, same_error_with_1_and_2_workers
 
 from radcal.config import RunConfig, validate_config
-from radcal.errors import ConfigError, DatasetError
+from radcal.errors import ConfigError
 from radcal.io.dataset import open_dataset
 from radcal.pipeline.stages import stage_map, stage_stops
 
@@ -34,21 +33,6 @@ def _maps(quick_stops, jobs: int, stops=None):
     return out, seen
 
 
-def _bits(x: object) -> object:
-    """x with every float and array as its bytes (NaN == NaN, -0.0 != 0.0), for an exact comparison."""
-    if dataclasses.is_dataclass(x) and not isinstance(x, type):
-        return type(x).__name__, tuple((f.name, _bits(getattr(x, f.name))) for f in dataclasses.fields(x))
-    if isinstance(x, dict):
-        return tuple((_bits(k), _bits(v)) for k, v in x.items())
-    if isinstance(x, (list, tuple)):
-        return tuple(_bits(v) for v in x)
-    if isinstance(x, np.ndarray):
-        return x.dtype.str, x.shape, x.strides, x.tobytes()
-    if isinstance(x, (float, np.floating)):
-        return struct.pack("<d", float(x))
-    return x
-
-
 @pytest.mark.slow
 def test_two_workers_build_the_maps_of_one_bit_for_bit(quick_stops):
     one, progress_one = _maps(quick_stops, 1)
@@ -56,7 +40,7 @@ def test_two_workers_build_the_maps_of_one_bit_for_bit(quick_stops):
     scenes = list(quick_stops[1])
     assert len(scenes) == 2 and all(len(m.stop_index) == 3 and len(m.points) > 1000 for m in one.values())  # two real maps: both workers busy
     assert list(two) == list(one) == scenes
-    assert _bits(two) == _bits(one)  # every pose, fitness, edge and map point, to the bit (and the arrays' layout)
+    assert bits(two, layout=True) == bits(one, layout=True)  # every pose, fitness, edge and map point, to the bit (and the arrays' layout)
     assert progress_two == progress_one == [("map", s) for s in scenes]
 
 
@@ -69,17 +53,7 @@ def test_a_scene_without_a_stop_gets_no_map(quick_stops):
 @pytest.mark.slow
 def test_an_error_in_a_worker_is_the_same_one_line_error(quick_stops):
     _, stops = quick_stops
-    first = list(stops)[0]  # the first scene: one after another, nothing is built before it fails
-    bad = stops[first].stops[0]
-    broken = dict(stops)  # a stop whose sweep is not in the dataset: the worker of that scene fails reading it, at once
-    broken[first] = dataclasses.replace(stops[first], stops=(dataclasses.replace(bad, lidar_timestamps_us=(123,)),) + stops[first].stops[1:])
-    errors = []
-    for jobs in (1, 2):
-        with pytest.raises(DatasetError) as e:
-            _maps(quick_stops, jobs, broken)
-        errors.append(str(e.value))
-    assert errors[0] == errors[1]
-    assert f"no lidar frame at 123 us in scene '{first}'" in errors[0] and "\n" not in errors[0]
+    missing_sweep_error(lambda jobs, s: _maps(quick_stops, jobs, s), stops)  # the first scene: nothing is done before it fails
 
 
 def _stops(dataset, jobs: int):
@@ -94,7 +68,7 @@ def test_two_workers_find_the_stops_of_one_bit_for_bit(quick_stops):
     one, progress_one = _stops(dataset, 1)
     two, progress_two = _stops(dataset, 2)
     assert list(two) == list(one) == list(dataset.scenes) and all(len(r.stops) == 3 for r in one.values())
-    assert _bits(two) == _bits(one)  # every window, stop, sweep time and note
+    assert bits(two, layout=True) == bits(one, layout=True)  # every window, stop, sweep time and note
     assert progress_two == progress_one == [("stops", s) for s in dataset.scenes]
 
 
@@ -112,13 +86,7 @@ def test_an_error_in_a_stops_worker_is_the_same_one_line_error(quick_stops, tmp_
     imu.unlink()
     imu.write_text("not an IMU file\n")
     broken = Dataset(tmp_path, dataset.config, dataset.scenes)
-    errors = []
-    for jobs in (1, 2):
-        with pytest.raises(DatasetError) as e:
-            _stops(broken, jobs)
-        errors.append(str(e.value))
-    assert errors[0] == errors[1]
-    assert str(imu) in errors[0] and "\n" not in errors[0]
+    assert str(imu) in same_error_with_1_and_2_workers(lambda jobs: _stops(broken, jobs))
 
 
 def test_the_number_of_stops_and_map_jobs_leaves_the_stage_hashes_alone():

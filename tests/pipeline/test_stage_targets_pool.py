@@ -4,15 +4,12 @@ the same one-line RadcalError."""
 
 from __future__ import annotations
 
-import dataclasses
 import logging
-import struct
 
-import numpy as np
 import pytest
+from exact import bits, missing_sweep_error
 
 from radcal.config import RunConfig, validate_config
-from radcal.errors import DatasetError
 from radcal.io.dataset import open_dataset
 from radcal.pipeline.scene_pool import scene_jobs
 from radcal.pipeline.stages import stage_map, stage_stops, stage_targets
@@ -36,21 +33,6 @@ def _targets(quick_stages, jobs: int, stops=None):
     return out, seen
 
 
-def _bits(x: object) -> object:
-    """x with every float and array as its bytes (NaN == NaN, -0.0 != 0.0), for an exact comparison."""
-    if dataclasses.is_dataclass(x) and not isinstance(x, type):
-        return type(x).__name__, tuple((f.name, _bits(getattr(x, f.name))) for f in dataclasses.fields(x))
-    if isinstance(x, dict):
-        return tuple((_bits(k), _bits(v)) for k, v in x.items())
-    if isinstance(x, (list, tuple)):
-        return tuple(_bits(v) for v in x)
-    if isinstance(x, np.ndarray):
-        return x.dtype.str, x.shape, x.tobytes()
-    if isinstance(x, (float, np.floating)):
-        return struct.pack("<d", float(x))
-    return x
-
-
 @pytest.mark.slow
 def test_two_workers_find_the_targets_of_one_bit_for_bit(quick_stages, caplog):
     caplog.set_level(logging.DEBUG, logger="radcal")
@@ -64,24 +46,14 @@ def test_two_workers_find_the_targets_of_one_bit_for_bit(quick_stages, caplog):
     scenes = list(quick_stages[2])
     assert len(scenes) == 2 and all(t.targets for t in one.values())  # two scenes, targets in both: a real test
     assert list(two) == list(one) == scenes
-    assert _bits(two) == _bits(one)  # every pose, residual and note, to the bit
+    assert bits(two) == bits(one)  # every pose, residual and note, to the bit
     assert progress_two == progress_one == [("targets", s) for s in scenes]
 
 
 @pytest.mark.slow
 def test_an_error_in_a_worker_is_the_same_one_line_error(quick_stages):
     _, stops, _ = quick_stages
-    first = list(stops)[0]  # the first scene: one after another, nothing is fitted before it fails
-    bad = stops[first].stops[0]
-    broken = dict(stops)  # a stop whose sweep is not in the dataset: the worker of that scene fails reading it
-    broken[first] = dataclasses.replace(stops[first], stops=(dataclasses.replace(bad, lidar_timestamps_us=(123,)),) + stops[first].stops[1:])
-    errors = []
-    for jobs in (1, 2):
-        with pytest.raises(DatasetError) as e:
-            _targets(quick_stages, jobs, broken)
-        errors.append(str(e.value))
-    assert errors[0] == errors[1]
-    assert f"no lidar frame at 123 us in scene '{first}'" in errors[0] and "\n" not in errors[0]
+    missing_sweep_error(lambda jobs, s: _targets(quick_stages, jobs, s), stops)  # the first scene: nothing is done before it fails
 
 
 def test_jobs_automatic_is_one_per_core_at_most_two_and_never_more_than_the_scenes(monkeypatch):
