@@ -11,7 +11,9 @@ from __future__ import annotations
 
 import logging
 import os
-from collections.abc import Callable, Sequence
+import signal
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import contextmanager
 from typing import Any, TypeVar
 
 from radcal.errors import PipelineError
@@ -33,12 +35,35 @@ def scene_jobs(setting: int, num_scenes: int) -> int:
 
 
 def _worker_start() -> None:
-    import signal
-
     from threadpoolctl import threadpool_limits
 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the main process's to handle: it ends the workers
+    if hasattr(signal, "pthread_sigmask"):  # started with them held (_signals_held): a pending SIGTERM ends it here
+        signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)
     threadpool_limits(limits=1)
+
+
+_STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
+
+
+@contextmanager
+def _signals_held() -> Iterator[None]:
+    """SIGINT and SIGTERM held back (POSIX) while the workers are started, then delivered.
+
+    Why: a Ctrl-C or SIGTERM that interrupts the main process while it writes a worker's start-up
+    data cuts the data short, and that worker prints an EOFError traceback (the interrupted-run
+    test caught it when the map stage was pooled). Held, the signal arrives once the workers are
+    whole, and the pool is stopped as on any interrupt. The workers inherit the mask and lift it
+    in _worker_start.
+    """
+    if not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    previous = signal.pthread_sigmask(signal.SIG_BLOCK, _STOP_SIGNALS)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 def run_per_scene(work: Callable[..., R], tasks: Sequence[tuple[Any, ...]], jobs: int,
@@ -68,7 +93,8 @@ def _run_in_pool(work: Callable[..., R], tasks: Sequence[tuple[Any, ...]], jobs:
     level = logging.getLogger("radcal").getEffectiveLevel()
     pool = ProcessPoolExecutor(jobs, mp_context=get_context("spawn"), initializer=_worker_start)
     try:
-        futures = [pool.submit(_logged, work, level, task) for task in tasks]
+        with _signals_held():  # submit starts the workers
+            futures = [pool.submit(_logged, work, level, task) for task in tasks]
         out = []
         for i, future in enumerate(futures):
             on_start(i)
