@@ -296,10 +296,9 @@ class CalibrationResult:
     @property
     def parameters(self) -> FloatArray:
         """(roll, pitch, yaw) in degrees and (x, y, z) in metres of T_radar_lidar."""
-        from radcal.geometry import transform_to_xyz_rpy
+        from radcal.geometry import transform_to_parameters
 
-        xyz, rpy = transform_to_xyz_rpy(self.T_radar_lidar)
-        return np.concatenate([rpy, xyz])
+        return transform_to_parameters(self.T_radar_lidar)
 
 
 @dataclass(frozen=True)

@@ -29,7 +29,7 @@ from radcal.calib.solvers import REFITS, SOLVERS, Progress
 from radcal.calib.uncertainty import monte_carlo_uncertainty
 from radcal.config import CalibConfig, MonteCarloConfig
 from radcal.errors import ProblemError
-from radcal.geometry import transform_to_xyz_rpy
+from radcal.geometry import transform_to_parameters
 from radcal.types import (
     PARAMETER_NAMES,
     CalibrationProblem,
@@ -66,11 +66,7 @@ def _seeds(config: CalibConfig, runs: int) -> np.ndarray:
 
 
 def _parameters(T: np.ndarray) -> np.ndarray:
-    out = []
-    for Tk in T:
-        xyz, rpy = transform_to_xyz_rpy(Tk)
-        out.append(np.concatenate([rpy, xyz]))
-    return np.array(out)
+    return np.array([transform_to_parameters(Tk) for Tk in T])
 
 
 def monte_carlo(

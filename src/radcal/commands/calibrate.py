@@ -100,19 +100,17 @@ def _calibrate_with_bar(problem: Any, names: list[str], calib: Any, mc: Any) -> 
 
 
 def _table(console: Any, results: dict[str, Any], truth: Any) -> None:
-    import numpy as np
     from rich import box
     from rich.table import Table
 
-    from radcal.geometry import transform_to_xyz_rpy
+    from radcal.geometry import transform_to_parameters
 
     table = Table(title="T_radar_lidar: roll, pitch, yaw in deg; x, y, z in m", box=box.SIMPLE_HEAD, pad_edge=False)
     for col in ("", "roll", "pitch", "yaw", "x", "y", "z", "s", "conv"):
         table.add_column(col, justify="left" if not col else "right", no_wrap=True)
     ref = None
     if truth is not None:
-        xyz, rpy = transform_to_xyz_rpy(truth)
-        ref = np.concatenate([rpy, xyz])
+        ref = transform_to_parameters(truth)
         table.add_row("truth", *[f"{v:.3f}" for v in ref], "", "")
     for name, r in results.items():
         p = r.parameters

@@ -24,10 +24,9 @@ PARAMETER_UNITS = ("deg", "deg", "deg", "m", "m", "m")
 
 def parameters_of(T_radar_lidar: ArrayLike) -> FloatArray:
     """(roll, pitch, yaw) in degrees and (x, y, z) in metres of a T_radar_lidar, shape (6,)."""
-    from radcal.geometry import transform_to_xyz_rpy
+    from radcal.geometry import transform_to_parameters
 
-    xyz, rpy = transform_to_xyz_rpy(np.asarray(T_radar_lidar, dtype=float))
-    return np.concatenate([rpy, xyz])
+    return transform_to_parameters(np.asarray(T_radar_lidar, dtype=float))
 
 
 @dataclass(frozen=True)
