@@ -95,14 +95,10 @@ def _pose_costs(Ts: list[FloatArray], rays: _Rays, a: Plates, cap_m: float, fron
     """(S,) _pose_cost of S poses T_target_scene in one batch, equal to S calls bit for bit: each pose
     moves the points by its own matrix product as one call would, and the rest is elementwise or a
     per-row mean (the same pairwise sum as one row's)."""
-
-    def local(x: FloatArray) -> FloatArray:
-        return _moved(x, Ts)
-
-    s = None if rays.origins is None else local(rays.origins)
-    total = _truncated_cost(local(rays.points), s, a, cap_m, front_m) * len(rays.points)
+    s = None if rays.origins is None else _moved(rays.origins, Ts)
+    total = _truncated_cost(_moved(rays.points, Ts), s, a, cap_m, front_m) * len(rays.points)
     if len(rays.passing_points):
-        crossed = seen_through(local(rays.passing_points), local(rays.passing_origins), a, 0.0).sum(axis=-1)
+        crossed = seen_through(_moved(rays.passing_points, Ts), _moved(rays.passing_origins, Ts), a, 0.0).sum(axis=-1)
         total = total + SEEN_THROUGH_COST * (cap_m if front_m is None else front_m) ** 2 * crossed.astype(float)
     return total / max(len(rays.points), 1)
 

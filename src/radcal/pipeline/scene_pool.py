@@ -21,6 +21,7 @@ from radcal.errors import PipelineError
 R = TypeVar("R")
 
 MAX_AUTO_JOBS = 2  # each worker holds a scene's sweeps and map (~0.4 GB at full resolution)
+_STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}  # held while the workers start (_signals_held)
 
 
 def available_cores() -> int:
@@ -41,9 +42,6 @@ def _worker_start() -> None:
     if hasattr(signal, "pthread_sigmask"):  # started with them held (_signals_held): a pending SIGTERM ends it here
         signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)
     threadpool_limits(limits=1)
-
-
-_STOP_SIGNALS = {signal.SIGINT, signal.SIGTERM}
 
 
 @contextmanager
