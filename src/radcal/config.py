@@ -252,7 +252,7 @@ class TargetDetectConfig(StrictModel):
     min_size_factor: float = Field(1.0, gt=0)  # head's least horizontal size, in circumradii (octahedral; scaled by the declared kind's plate footprint)
     max_size_factor: float = Field(3.5, gt=0, description='Largest horizontal size of a head, in circumradii.')
     max_mast_radius_m: float = Field(0.1, gt=0)  # what is just under the head must be this thin
-    neck_height_m: float = Field(0.3, gt=0)  # the mast test looks this far under the head (a tripod splays lower)
+    neck_height_m: float = Field(0.15, gt=0)  # the mast test looks this far under the head: a low tripod's legs splay from 0.2 m under it (0.3 lost them)
     gather_radius_factor: float = Field(2.0, gt=0)  # raw points within this many circumradii are fitted
     model_spacing_m: float = Field(0.01, gt=0, description='Point spacing of the reflector model that is fitted.')
     fit_truncate_m: float = Field(0.05, gt=0, description='Fit: point-to-model distances are truncated at this (robust).')

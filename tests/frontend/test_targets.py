@@ -128,6 +128,38 @@ def test_head_gates_follow_the_declared_kind_and_are_the_old_ones_for_the_defaul
     assert t.mast_offset_m == pytest.approx(0.3 * 2 / (3 * np.sqrt(3)))  # the plates' centroid 2a/9 (1, 1, 1) from the apex, axis level
 
 
+def _rod(p0, p1, n, rng, radius=0.012):
+    t = rng.uniform(0, 1, n)[:, None]
+    return p0 + t * (p1 - p0) + rng.normal(0, radius, (n, 3))
+
+
+def test_a_low_target_on_a_tripod_is_a_candidate_a_bush_is_not():
+    """The mast test looks neck_height_m (0.15 m) under the head: on a tripod whose hub is half way
+    up the stand (as the simulator's), a target with its apex 0.64 m up has its hub 0.22 m up and
+    the legs splay within 0.3 m under the head (the old default), where the map's points reached
+    0.11-0.15 m out and 6 of 30 tripod targets were no candidates (dev build issue16). A bush, as
+    wide under its top as the head, stays out. The map is voxelised as the pipeline's (0.1 m)."""
+    import open3d as o3d
+
+    from radcal.frontend.targets import detect_candidates
+
+    rng = np.random.default_rng(3)
+    ground = np.column_stack([rng.uniform(-6, 6, 40000), rng.uniform(-6, 6, 40000), rng.normal(0, 0.01, 40000)])
+    T = target_transform(np.array([2.0, 1.0, 0.55]), 0.3)
+    hub = np.array([2.0, 1.0, 0.22])
+    stand = [_rod(hub, np.array([2.0, 1.0, 0.55 - A]), 60, rng)]
+    stand += [_rod(hub, hub + [0.5 * np.cos(a), 0.5 * np.sin(a), -hub[2]], 80, rng) for a in (0.3, 2.4, 4.5)]
+    bush = rng.normal(0, 1, (3000, 3))
+    bush = bush / np.linalg.norm(bush, axis=1, keepdims=True) * [0.25, 0.25, 0.35] * rng.uniform(0, 1, (3000, 1)) ** (1 / 3)
+    bush += [-3.0, 2.0, 0.4]
+    cloud = np.concatenate([ground, _target_points(T, rng, 1500), *stand, bush])
+    map_points = np.asarray(o3d.geometry.PointCloud(o3d.utility.Vector3dVector(cloud)).voxel_down_sample(0.1).points)
+    found, _ = detect_candidates(map_points, A, TargetDetectConfig())
+    assert [np.round(c.centre[:2]).tolist() for c in found] == [[2.0, 1.0]]
+    old, _ = detect_candidates(map_points, A, TargetDetectConfig(neck_height_m=0.3))
+    assert old == []  # the legs in the neck
+
+
 def _yard_with(T, surface_points, rng):
     ground = np.column_stack([rng.uniform(-6, 6, 20000), rng.uniform(-6, 6, 20000), rng.normal(0, 0.01, 20000)])
     mast = np.column_stack([np.full(40, T[0, 3]), np.full(40, T[1, 3]), np.linspace(0.0, T[2, 3] - A, 40)])
