@@ -50,6 +50,9 @@ BUILDS: dict[str, tuple[str, dict[str, Any]]] = {
                                        "lidar": {"range_noise_m": 0.02}}),
     "default_r015": ("dev", {"scene": {"circumradius_m": 0.15}}),
     "default_r030": ("dev", {"scene": {"circumradius_m": 0.3}}),
+    # Session 28: the declared default target under the worst lidar noise (4 cm), to tell the
+    # noise from the foam in large_noisy; looked at while the gates were studied: dev.
+    "default_noise4": ("dev", {"lidar": {"range_noise_m": 0.04, "range_noise_weak_m": 0.04}}),
     # Fresh held-out builds, session 24 (fixed 2026-12-17 09:53 UTC, before any tuning): a foam layout
     # and a stand used nowhere else (one block in a cup, off the apex; an 8 cm post), a circumradius
     # and lidar noise not used elsewhere; a trihedral of another size on that post.

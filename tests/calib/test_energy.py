@@ -260,3 +260,19 @@ def test_the_beam_ray_hinge_is_zero_inside_half_beam_plus_angular_radius_and_gro
     assert inside.any() and (~inside).any()
     assert np.all(r["ray"][inside] == 0.0)
     np.testing.assert_allclose(r["ray"][~inside] * 0.05, np.abs(el[~inside]) - bound[~inside], rtol=1e-4, atol=1e-6)
+
+
+def test_geometry_of_a_centre_straight_above_the_radar_is_finite_and_silent():
+    """A guess far off can put a target centre on the radar's vertical axis (docs/running.md, the
+    guess 15 deg off): elevation 90 deg, no azimuth. Its derivatives stay finite, with no numpy
+    warning printed to the user; the other centre's are as before."""
+    import warnings
+
+    model = en.EnergyModel.__new__(en.EnergyModel)  # geometry() needs only the lidar centres
+    model.p_l = np.array([[0.0, 0.0, 5.0], [10.0, 0.0, 0.0]])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        g = model.geometry(np.zeros(6))
+    assert g["el"][0] == pytest.approx(90.0) and np.isfinite(g["d_el"]).all() and np.isfinite(g["d_az"]).all()
+    assert g["d_el"][1] == pytest.approx(np.degrees([0, -1, 0, 0, 0, 0.1]))  # d(el)/d(pitch) = -1, d(el)/dz = 1/r
+    assert g["d_az"][1] == pytest.approx([0, 0, 1, 0, 0.1, 0])  # d(az)/d(yaw) = 1, d(az)/dy = 1/r

@@ -245,11 +245,12 @@ class EnergyModel:
         rho2 = p[:, 0] ** 2 + p[:, 1] ** 2
         s = p[:, 2] / rng
         d_rng = np.einsum("ki,kij->kj", p / rng[:, None], dp)
-        d_az = np.einsum("ki,kij->kj", np.stack([-p[:, 1], p[:, 0], 0 * rho2], 1) / rho2[:, None], dp)
+        d_az = np.einsum("ki,kij->kj", np.stack([-p[:, 1], p[:, 0], 0 * rho2], 1) / np.maximum(rho2, 1e-12)[:, None], dp)
         ds_dp = -p * (p[:, 2] / rng**3)[:, None]
         ds_dp[:, 2] += 1.0 / rng
         el = np.degrees(np.arcsin(s))
-        d_el = np.degrees(np.einsum("ki,kij->kj", ds_dp, dp) / np.sqrt(1 - s**2)[:, None])
+        # a centre straight above or below the radar (a guess far off) has no finite slope: kept finite, no warning
+        d_el = np.degrees(np.einsum("ki,kij->kj", ds_dp, dp) / np.sqrt(np.maximum(1 - s**2, 1e-12))[:, None])
         return {"range": rng, "az": np.arctan2(p[:, 1], p[:, 0]), "el": el, "d_range": d_rng, "d_az": d_az, "d_el": d_el}
 
     def beam(self, theta: np.ndarray, el: np.ndarray, floor: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
