@@ -81,7 +81,7 @@ def symmetric_angle_deg(R_fit: np.ndarray, R_true: np.ndarray, kind: str = "octa
 def run_scene(cfg, name: str, seed: int, k: int, frames_per_stop: int, fit_model: str, detect: dict[str, Any] | None = None):
     from radcal.config import TargetDetectConfig, TargetSpec
     from radcal.frontend.target_model import reflector_model
-    from radcal.frontend.targets import find_targets
+    from radcal.frontend.targets import find_targets_with_inputs
     from radcal.geometry import transform_points
     from radcal.sim.lidar import LidarSimulator
     from radcal.sim.scene import build_scene
@@ -98,8 +98,9 @@ def run_scene(cfg, name: str, seed: int, k: int, frames_per_stop: int, fit_model
     map_points = _voxel(np.concatenate([_voxel(s, 0.2) for s, _ in sweeps]), 0.1)
     spec = TargetSpec(kind=scene.target_kind, circumradius_m=cfg.scene.circumradius_m)  # what a user declares: no foam
     config = TargetDetectConfig(**{"fit_model": fit_model, **(detect or {})})
-    found = find_targets(name, map_points, sweeps, cfg.scene.circumradius_m, cfg.scene.targets, config, model=reflector_model(spec))
-    return scene, found
+    found, inputs = find_targets_with_inputs(name, map_points, sweeps, cfg.scene.circumradius_m, cfg.scene.targets, config,
+                                             model=reflector_model(spec))  # fmt: skip
+    return scene, found, inputs, config
 
 
 def evaluate(scene, found) -> dict[str, Any]:
@@ -118,6 +119,8 @@ def evaluate(scene, found) -> dict[str, Any]:
 
 
 def bench_build(name: str, args) -> dict[str, Any]:
+    from radcal.frontend.registration import open3d_threads
+    from radcal.frontend.target_template import refine_scene_targets
     from radcal.sim.presets import make_config
 
     overrides = json.loads(json.dumps(BUILDS[name][1]))
@@ -127,10 +130,13 @@ def bench_build(name: str, args) -> dict[str, Any]:
     cfg = make_config(args.preset, overrides)
     rows = []
     t0 = time.process_time()
-    for seed in range(args.seeds):
-        for k in range(cfg.scene.scenes):
-            scene, found = run_scene(cfg, f"scene_{k:02d}", seed, k, args.frames_per_stop, args.fit_model, json.loads(args.detect))
-            rows.append(evaluate(scene, found))
+    for seed in range(args.seeds):  # a seed is one dataset: the template pass runs over its scenes, as stage_targets does
+        runs = [run_scene(cfg, f"scene_{k:02d}", seed, k, args.frames_per_stop, args.fit_model, json.loads(args.detect))
+                for k in range(cfg.scene.scenes)]  # fmt: skip
+        with open3d_threads(1):
+            refined = refine_scene_targets([r[1] for r in runs], [r[2] for r in runs], cfg.scene.circumradius_m, runs[0][3],
+                                           runs[0][0].target_kind)  # fmt: skip
+        rows += [evaluate(r[0], found) for r, found in zip(runs, refined)]
     ce = np.array([e for r in rows for e in r["centre_err_m"]]) * 1000
     re = np.array([e for r in rows for e in r["rot_err_deg"]])
     expected = sum(r["expected"] for r in rows)

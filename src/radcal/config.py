@@ -266,6 +266,9 @@ class TargetDetectConfig(StrictModel):
     fit_model: Literal["mesh", "plates", "both"] = Field(
         "both", description='Target model fitted: the plates with the declared foam (mesh), the plates alone, or both, the declared pose kept while its plates fit about as well.'
     )
+    template_refit: bool = Field(
+        True, description="fit_model plates/both: refit every target without the body (foam) learnt from all targets' sightings pooled in the target frame (radcal.frontend.target_template)."
+    )
     max_mesh_rmse_m: float = Field(0.025, gt=0)  # mesh gate: true targets fit to 0.010-0.022 m, clutter that passed the gates 0.027-0.04 m
     # The plate fit (radcal.frontend.plate_fit): gates measured on the plates only.
     plate_inlier_m: float = Field(0.05, gt=0, description='Plate fit: points farther than this from every plate (foam, stands) weigh nothing.')

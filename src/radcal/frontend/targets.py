@@ -35,6 +35,7 @@ from radcal.frontend.mesh_fit import (  # noqa: F401  (public here before the sp
     target_model_points,
 )
 from radcal.frontend.plate_fit import PlateFit, fit_plates, gate_failure, plate_cost
+from radcal.frontend.target_template import Sighting
 from radcal.reflector import ReflectorModel
 from radcal.types import (
     SceneTargets,  # defined in radcal.types since issue 21 (io reads it back)
@@ -225,8 +226,9 @@ def gather_points(sweeps_scene: Iterable[Sweep], centres: FloatArray, radius_m: 
 def _fit_candidate(
     pts: FloatArray, origins: FloatArray, passing: tuple[FloatArray, FloatArray], plane: FloatArray,
     circumradius_m: float, config: TargetDetectConfig, seed: int, model: ReflectorModel | None = None,
-) -> tuple[FloatArray, float] | str:
-    """(T_scene_target, fit RMSE) of one candidate, or why it is not a reflector (gate and figure).
+) -> tuple[FloatArray, float, bool] | str:
+    """(T_scene_target, fit RMSE, whether the pose is the declared model's (the mesh fit's)) of one
+    candidate, or why it is not a reflector (gate and figure).
 
     `both`: the mesh fit and the plate fit; the mesh pose is kept while its plate cost (radcal.frontend.plate_fit:
     it knows nothing of the foam) is within MESH_PLATE_COST_RATIO of the plate fit's, else the plate
@@ -257,12 +259,12 @@ def _fit_candidate(
     if mesh is not None:
         if mesh[1] > config.max_mesh_rmse_m:
             return f"reflector-and-foam RMSE {mesh[1]:.3f} m over max_mesh_rmse_m {config.max_mesh_rmse_m}"
-        return mesh
+        return mesh[0], mesh[1], True
     assert plates is not None
     failure = gate_failure(plates, config)
     if failure is not None and declared is not None and _declared_model_explains_better(declared[1], len(pts), plates, config):
-        return declared
-    return failure if failure is not None else (plates.T_scene_target, plates.plate_rmse_m)
+        return declared[0], declared[1], True
+    return failure if failure is not None else (plates.T_scene_target, plates.plate_rmse_m, False)
 
 
 def _declared_model_explains_better(mesh_rmse_m: float, num_points: int, plates: PlateFit, config: TargetDetectConfig) -> bool:
@@ -312,6 +314,20 @@ def find_targets(
     Keeps the `expected` best fits when more candidates pass (the rest are clutter that happened
     to pass the gates); says so when fewer are found.
     """
+    return find_targets_with_inputs(scene, map_points, sweeps_scene, circumradius_m, expected, config, model)[0]
+
+
+def find_targets_with_inputs(
+    scene: str,
+    map_points: FloatArray,
+    sweeps_scene: Iterable[Sweep],
+    circumradius_m: float,
+    expected: int,
+    config: TargetDetectConfig,
+    model: ReflectorModel | None = None,
+) -> tuple[SceneTargets, tuple[Sighting, ...]]:
+    """find_targets, and what each kept target was fitted on (one Sighting per target, in target_id
+    order): the template pass over all scenes refits them (radcal.frontend.target_template)."""
     if model is None:
         model = ReflectorModel(circumradius_m=circumradius_m)
     cands, plane = detect_candidates(map_points, circumradius_m, config, model)
@@ -322,7 +338,7 @@ def find_targets(
     # trihedral (a quarter of the octahedral's plate area) drowns in it (BENCHMARKS.md, session 23).
     head_m = head_gates(model, config).height_m
     fit_depth_m = min(head_m, model.mounted_height_m() + config.fit_truncate_m) if config.mounting == "catch_rain" else head_m
-    fits = []
+    fits: list[tuple[float, FloatArray, int, Sighting]] = []
     warnings: list[str] = []
     rejected: list[tuple[int, str]] = []  # (points, why): named only when targets are missing
     for k, (cand, got) in enumerate(zip(cands, near)):
@@ -340,7 +356,7 @@ def find_targets(
         if isinstance(fit, str):
             rejected.append((len(pts), f"{where}: {fit}"))
             continue
-        fits.append((fit[1], fit[0], len(pts)))
+        fits.append((fit[1], fit[0], len(pts), Sighting(fit[0], pts, origins, got.passing_points, got.passing_origins, plane, fit[2])))
     fits.sort(key=lambda f: _rank_cost(config, f[0], f[2]))  # one measure for every candidate, whichever fit it kept
     if len(fits) > expected:
         warnings.append(f"{scene}: {len(fits)} reflector-like objects found, kept the {expected} best fits")
@@ -353,10 +369,11 @@ def find_targets(
             log.debug(why)
     # Stable ids: order by position (x, then y) so the id does not depend on fit order.
     fits.sort(key=lambda f: (round(float(f[1][0, 3]), 1), float(f[1][1, 3])))
-    targets = tuple(TargetPose(scene, i, T, rmse, n) for i, (rmse, T, n) in enumerate(fits))
+    targets = tuple(TargetPose(scene, i, T, rmse, n) for i, (rmse, T, n, _) in enumerate(fits))
     for w in warnings:  # info, not warning: they travel in the result, and the CLI prints them once
         log.info(w)
-    return SceneTargets(scene, targets, expected, len(cands), tuple(warnings), tuple(why for _, why in rejected))
+    found = SceneTargets(scene, targets, expected, len(cands), tuple(warnings), tuple(why for _, why in rejected))
+    return found, tuple(f[3] for f in fits)
 
 
 def _on_the_stand(pts: FloatArray, h: FloatArray, cand: TargetCandidate, model: ReflectorModel, config: TargetDetectConfig) -> NDArray[np.bool_]:

@@ -102,7 +102,9 @@ def stage_targets(dataset: Dataset, stops: dict[str, StopsResult], maps: dict[st
     config.map.num_threads threads, like the map: one (the default) makes the targets the same
     run after run (radcal.frontend.registration).
     """
+    from radcal.frontend.registration import open3d_threads
     from radcal.frontend.target_model import reflector_model
+    from radcal.frontend.target_template import refine_scene_targets
     from radcal.pipeline.scene_pool import run_per_scene, scene_jobs
 
     model = reflector_model(dataset.config.targets, dataset.root)  # a bad body mesh fails here, before any scene
@@ -111,17 +113,24 @@ def stage_targets(dataset: Dataset, stops: dict[str, StopsResult], maps: dict[st
     tasks = [(dataset, s, maps[s], {p.index: p.lidar_timestamps_us for p in stops[s].stops}, model, config) for s in scenes]
     found = run_per_scene(_scene_targets, tasks, scene_jobs(config.targets.jobs, len(tasks)),
                           lambda i: progress("targets", scenes[i]))
-    out = dict(zip(scenes, found))
+    # The template pass needs every scene's targets at once (radcal.frontend.target_template); the fit
+    # inputs come back from the workers beside each SceneTargets and are not kept.
+    with open3d_threads(config.map.num_threads):  # its plate fits segment planes as find_targets' do
+        refined = refine_scene_targets([f[0] for f in found], [f[1] for f in found], dataset.config.targets.circumradius_m,
+                                       config.targets, model.kind)  # fmt: skip
+    out = dict(zip(scenes, refined))
     if not any(st.targets for st in out.values()):
         raise PipelineError("no target found in any scene map (check targets.circumradius_m and the targets gates)", dataset.root)
     return out
 
 
 def _scene_targets(dataset: Any, scene: str, m: SceneMap, sweep_times: dict[int, tuple[int, ...]], model: Any,
-                   config: RunConfig) -> SceneTargets:  # fmt: skip
-    """One scene's targets (in this process or a worker's): its sweeps are read here, one at a time."""
+                   config: RunConfig) -> tuple[SceneTargets, tuple[Any, ...]]:  # fmt: skip
+    """One scene's targets (in this process or a worker's), with each target's fit inputs
+    (radcal.frontend.target_template.Sighting; empty where no template pass runs): its sweeps are read
+    here, one at a time."""
     from radcal.frontend.registration import open3d_threads
-    from radcal.frontend.targets import find_targets
+    from radcal.frontend.targets import find_targets_with_inputs
     from radcal.geometry import transform_points
 
     def sweeps() -> Iterator[tuple[np.ndarray, np.ndarray]]:
@@ -131,7 +140,10 @@ def _scene_targets(dataset: Any, scene: str, m: SceneMap, sweep_times: dict[int,
 
     spec = dataset.config.targets
     with open3d_threads(config.map.num_threads):
-        return find_targets(scene, m.points.astype(np.float64), sweeps(), spec.circumradius_m, spec.count, config.targets, model=model)
+        found, inputs = find_targets_with_inputs(scene, m.points.astype(np.float64), sweeps(), spec.circumradius_m, spec.count,
+                                                 config.targets, model=model)  # fmt: skip
+    wanted = config.targets.template_refit and config.targets.fit_model != "mesh"
+    return found, inputs if wanted else ()
 
 
 class _Sightings:
