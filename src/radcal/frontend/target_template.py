@@ -187,35 +187,40 @@ def _in_body(aligned: Sequence[FloatArray], mirrored: Sequence[FloatArray], fram
     return np.asarray(n_front > BODY_RATIO * n_behind + BODY_MARGIN)
 
 
+def learn_body(
+    sightings: Sequence[Sighting], circumradius_m: float, config: TargetDetectConfig, kind: ReflectorKind = "octahedral",
+) -> tuple[list[NDArray[np.bool_]], list[float]]:
+    """Per sighting: (N_i,) whether each of its points lies in the body learnt from the other sightings
+    (module docstring, steps 1-2), and the share of its off-plate points that do (1 where it has fewer
+    than MIN_OFF_PLATE_POINTS: it says nothing about the body)."""
+    frames = [_frame(s, circumradius_m, kind, config.plate_inlier_m) for s in sightings]
+    G = mounting_symmetries(kind, config.mounting)
+    choice = _choose_symmetries(frames, G)
+    aligned = [f.q @ G[c].T for f, c in zip(frames, choice)]
+    mirrored = [f.mirrored @ G[c].T for f, c in zip(frames, choice)]
+    masks = [_in_body(aligned, mirrored, frames, i) for i in range(len(frames))]
+    explained = [float(m[f.off_plate].mean()) if f.off_plate.sum() >= MIN_OFF_PLATE_POINTS else 1.0 for m, f in zip(masks, frames)]
+    return masks, explained
+
+
 def learn_template_refits(
     sightings: Sequence[Sighting], circumradius_m: float, config: TargetDetectConfig, kind: ReflectorKind = "octahedral",
 ) -> TemplateRefits:
     """Refit every sighting of a dataset's targets (all built alike) with the body learnt from the
     others removed (module docstring). Sightings the template does not describe keep pass 1."""
-    cap = config.plate_inlier_m
-    frames = [_frame(s, circumradius_m, kind, cap) for s in sightings]
-    G = mounting_symmetries(kind, config.mounting)
-    choice = _choose_symmetries(frames, G)
-    aligned = [f.q @ G[c].T for f, c in zip(frames, choice)]
-    mirrored = [f.mirrored @ G[c].T for f, c in zip(frames, choice)]
-    refits: list[SightingRefit] = []
-    agree: list[bool] = []
-    body_points = 0
-    for i, (s, f) in enumerate(zip(sightings, frames)):
-        in_body = _in_body(aligned, mirrored, frames, i)
-        body_points += int(in_body.sum())
-        n_off = int(f.off_plate.sum())
-        explained = float(in_body[f.off_plate].mean()) if n_off else 1.0
-        agree.append(n_off < MIN_OFF_PLATE_POINTS or explained >= MIN_EXPLAINED)
-        refits.append(_refit(s, in_body, explained, agree[-1], circumradius_m, config, kind))
-    warnings: list[str] = []
+    masks, explained = learn_body(sightings, circumradius_m, config, kind)
+    agree = [e >= MIN_EXPLAINED for e in explained]
+    body_points = int(sum(m.sum() for m in masks))
     if body_points and sum(agree) < 0.5 * len(agree):
-        warnings.append(
+        warning = (
             f"target template: {len(agree) - sum(agree)} of {len(agree)} sightings do not agree on where the targets' body lies "
             "(targets built differently?): kept every pass-1 pose"
         )
-        refits = [_kept(s, f"pass 1 kept: the sightings do not agree on a template ({r.note})", a) for s, r, a in zip(sightings, refits, agree)]
-    return TemplateRefits(tuple(refits), body_points, tuple(warnings))
+        kept = [_kept(s, f"pass 1 kept: the sightings do not agree on a template ({e:.0%} of its off-plate points in the others' body)", a)
+                for s, e, a in zip(sightings, explained, agree)]  # fmt: skip
+        return TemplateRefits(tuple(kept), body_points, (warning,))
+    refits = [_refit(s, m, e, a, circumradius_m, config, kind) for s, m, e, a in zip(sightings, masks, explained, agree)]
+    return TemplateRefits(tuple(refits), body_points, ())
 
 
 def _refit(
