@@ -16,6 +16,8 @@ pose while its plates fit about as well as the plate fit's (_fit_candidate): on 
 worse than `mesh` where the foam is as declared, far better where it is not (BENCHMARKS.md,
 sessions 25-26).
 A candidate that is not fitted is named in the warnings with the gate and the figure.
+After all scenes, the plate poses are refitted without the body learnt from every target's
+sightings (radcal.frontend.target_template; find_targets_with_inputs returns what it needs).
 """
 
 from __future__ import annotations
