@@ -104,7 +104,23 @@ def test_targets_built_differently_are_named_and_left_at_pass_1():
     drawn = [_sighting(rng, OTHER_FOAM if i % 2 else FOAM) for i in range(6)]
     out = learn_template_refits([s for s, _ in drawn], A, TargetDetectConfig())
     assert not any(r.refitted for r in out.refits)
-    assert len(out.warnings) == 1 and "do not agree on where the targets' body lies" in out.warnings[0]
+    assert len(out.warnings) == 1
+    assert out.warnings[0].startswith("target template: not used: ") and out.warnings[0].endswith(
+        " of 6 sightings have most of their off-plate points outside the body the others share "
+        "(targets built differently, or too little of the body seen): pass-1 poses kept")
+
+
+def test_declared_model_poses_alone_are_not_refitted_and_say_nothing():
+    """Where every pose is the declared model's (the foam as declared: the quick preset), no pose
+    would be refitted, so whether the sightings agree is not worth a line: the sightings of the
+    test above, built differently, give no warning then."""
+    from dataclasses import replace
+
+    rng = np.random.default_rng(7)
+    drawn = [replace(s, declared_pose=True) for s, _ in (_sighting(rng, OTHER_FOAM if i % 2 else FOAM) for i in range(6))]
+    out = learn_template_refits(drawn, A, TargetDetectConfig())
+    assert not any(r.refitted for r in out.refits) and out.warnings == ()
+    assert all(np.array_equal(r.T_scene_target, s.T_scene_target) for r, s in zip(out.refits, drawn))
 
 
 def test_scene_targets_are_unchanged_without_a_template_pass():

@@ -26,6 +26,7 @@ How (learn_template_refits):
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 
@@ -40,6 +41,7 @@ from radcal.reflector import ReflectorKind, mounting_rotation, symmetry_rotation
 from radcal.types import SceneTargets
 
 FloatArray = NDArray[np.float64]
+log = logging.getLogger(__name__)
 
 VOXEL_M = 0.02
 """Voxel edge (m) of the symmetry choice's overlap count."""
@@ -211,10 +213,17 @@ def learn_template_refits(
     masks, explained = learn_body(sightings, circumradius_m, config, kind)
     agree = [e >= MIN_EXPLAINED for e in explained]
     body_points = int(sum(m.sum() for m in masks))
+    if all(s.declared_pose for s in sightings):
+        # Nothing would be refitted: whether the sightings agree changes no pose, so it is not worth a
+        # line (the quick preset's six sparse sightings "disagreed" and printed seven lines).
+        return TemplateRefits(tuple(_kept(s, "pass 1 kept: the declared model's pose (its foam fits as declared)") for s in sightings),
+                              body_points, ())  # fmt: skip
     if body_points and sum(agree) < 0.5 * len(agree):
+        # Neutral on the cause: targets built differently, or a body seen too little to agree on (tuned
+        # small_offset seed 0, built alike, half its poses the declared model's, BENCHMARKS.md session 28).
         warning = (
-            f"target template: {len(agree) - sum(agree)} of {len(agree)} sightings do not agree on where the targets' body lies "
-            "(targets built differently?): kept every pass-1 pose"
+            f"target template: not used: {len(agree) - sum(agree)} of {len(agree)} sightings have most of their off-plate points "
+            "outside the body the others share (targets built differently, or too little of the body seen): pass-1 poses kept"
         )
         kept = [_kept(s, f"pass 1 kept: the sightings do not agree on a template ({e:.0%} of its off-plate points in the others' body)", a)
                 for s, e, a in zip(sightings, explained, agree)]  # fmt: skip
@@ -255,18 +264,6 @@ def _kept(s: Sighting, note: str, agrees: bool = True) -> SightingRefit:
     return SightingRefit(s.T_scene_target, False, 0, None, note, agrees)
 
 
-def _summed(counts: Sequence[dict[int, int]]) -> dict[int, int]:
-    out: dict[int, int] = {}
-    for c in counts:
-        for key, n in c.items():
-            out[key] = out.get(key, 0) + n
-    return out
-
-
-def _minus(total: dict[int, int], part: dict[int, int]) -> dict[int, int]:
-    return {key: n - part.get(key, 0) for key, n in total.items() if n - part.get(key, 0) > 0}
-
-
 MIN_SIGHTINGS = 4
 """Fewer sightings than this learn no template (the leave-one-out body of two or three is mostly noise)."""
 
@@ -278,8 +275,8 @@ def refine_scene_targets(
     """Every scene's targets with their poses refitted by one template learnt from all of them
     (learn_template_refits); sightings[k] holds scene k's Sightings in target_id order. Unchanged
     under fit_model `mesh` (its foam is the declared one), with `template_refit` off, or with fewer
-    than MIN_SIGHTINGS targets in all. Sightings that do not agree, and a template the sightings do
-    not agree on, are named in their scene's warnings."""
+    than MIN_SIGHTINGS targets in all. A template the sightings do not agree on is named in the first
+    scene's warnings (where each sighting stands: logged)."""
     flat = [(k, i, s) for k, ss in enumerate(sightings) for i, s in enumerate(ss)]
     if config.fit_model == "mesh" or not config.template_refit or len(flat) < MIN_SIGHTINGS:
         return list(found)
@@ -289,8 +286,8 @@ def refine_scene_targets(
     for (k, i, _), r in zip(flat, result.refits):
         if r.refitted:
             poses[k][i] = replace(poses[k][i], T_scene_target=r.T_scene_target, fit_rmse_m=float(r.plate_rmse_m or np.nan))
-        if not r.agrees:
-            notes[k].append(f"{found[k].scene}: target {poses[k][i].target_id}: {r.note}")
+        if not r.agrees:  # logged, not a warning: one line says the template was not used; this says where
+            log.info(f"{found[k].scene}: target {poses[k][i].target_id}: {r.note}")
     if result.warnings and found:
         notes[0] = [*result.warnings, *notes[0]]
     return [replace(st, targets=tuple(p), warnings=st.warnings + tuple(n)) for st, p, n in zip(found, poses, notes)]
