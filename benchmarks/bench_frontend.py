@@ -1,7 +1,7 @@
 """Front-end benchmark: raw dataset files -> calibration, timed per stage, checked against truth.
 
     .venv/bin/python benchmarks/bench_frontend.py --preset paper [--dataset DIR] [--direct] [--icp-compare 10]
-        [--fit-model mesh|plates|both] [--build NAME] [--sim JSON]
+        [--fit-model mesh|plates|both] [--build NAME] [--sim JSON] [--jobs N]
 
 Simulates the preset (unless --dataset names one already simulated; simulation time is not
 counted), runs `radcal.pipeline.run_pipeline` up to the calibration into a fresh run folder, and
@@ -12,7 +12,9 @@ reports both extrinsic errors. --icp-compare N registers N consecutive stop pair
 backends from the same FPFH starts and reports their error against truth and their time.
 --fit-model sets the run config's targets.fit_model (else its default); --build simulates one of
 bench_targets.BUILDS (target builds, issue 16) and --sim further simulator overrides (JSON, e.g. a
-lower lidar resolution), for the dataset and the direct problem alike.
+lower lidar resolution), for the dataset and the direct problem alike; --jobs sets the pooled
+stages' jobs. Each calibration's entry has its signed per-axis errors and its stated 1-sigma too.
+bench_end_to_end.py runs frontend_report over seeds.
 """
 
 from __future__ import annotations
@@ -95,37 +97,49 @@ def _sim_overrides(build: str | None, extra: dict) -> dict:
     return merged
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--preset", default="paper")
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--dataset", type=Path, default=None, help="an already simulated dataset (else simulated into a temp folder)")
-    ap.add_argument("--run", type=Path, default=None, help="run folder (default: a temp folder, removed)")
-    ap.add_argument("--direct", action="store_true", help="also calibrate the simulator's direct problem")
-    ap.add_argument("--icp-compare", type=int, default=0, metavar="N")
-    ap.add_argument("--fit-model", choices=("mesh", "plates", "both"), default=None, help="targets.fit_model (default: the run config's)")
-    ap.add_argument("--build", default=None, help="a target build of bench_targets.BUILDS (simulator overrides)")
-    ap.add_argument("--sim", default="{}", help="more simulator overrides, JSON (merged over the build's)")
-    args = ap.parse_args()
-    overrides = _sim_overrides(args.build, json.loads(args.sim))
+def _with_fit_and_jobs(config, fit_model: str | None, jobs: int | None):
+    """The run config with targets.fit_model and every pooled stage's jobs set where given."""
+    if fit_model is not None:
+        config = config.model_copy(update={"targets": config.targets.model_copy(update={"fit_model": fit_model})})
+    if jobs is not None:
+        config = config.model_copy(update={s: getattr(config, s).model_copy(update={"jobs": jobs}) for s in ("stops", "map", "targets")})
+    return config
 
+
+def _calibration_error(result, T_true) -> dict:
+    """_extrinsic_error plus the signed per-axis errors (estimate minus truth) and the result's stated 1-sigma."""
+    from radcal.geometry import transform_to_parameters, wrap_parameter_angles
+
+    signed = wrap_parameter_angles(transform_to_parameters(result.T_radar_lidar) - transform_to_parameters(T_true))
+    unc = result.uncertainty
+    return {"loss": result.loss, **_extrinsic_error(result.T_radar_lidar, T_true),
+            "signed_rpy_deg": signed[:3].round(6).tolist(), "signed_xyz_m": signed[3:].round(7).tolist(),
+            "std": None if unc is None else np.asarray(unc.std).round(7).tolist(),
+            "std_source": None if unc is None else unc.source}  # fmt: skip
+
+
+def frontend_report(preset: str = "paper", seed: int = 0, overrides: dict | None = None, dataset: Path | None = None,
+                    run: Path | None = None, direct: bool = False, icp_pairs: int = 0, fit_model: str | None = None,
+                    jobs: int | None = None) -> dict:  # fmt: skip
+    """Simulate (unless `dataset`), run the pipeline to the calibration, check it; the report main prints."""
+    overrides = overrides or {}
     from radcal.config import RunConfig
     from radcal.frontend.check import check_run
     from radcal.io.dataset import open_dataset
     from radcal.pipeline import run_pipeline
 
     tmp = Path(tempfile.mkdtemp(prefix="bench_frontend_"))
-    report: dict = {"benchmark": "frontend", "preset": args.preset, "seed": args.seed, "build": args.build, "sim_overrides": overrides,
+    report: dict = {"benchmark": "frontend", "preset": preset, "seed": seed, "sim_overrides": overrides,
                     "machine": {**machine_info(), "python": platform.python_version()}}  # fmt: skip
     try:
-        dataset_root = args.dataset
+        dataset_root = dataset
         if dataset_root is None:
             from radcal.sim import simulate_dataset
 
             t0 = time.perf_counter()
-            dataset_root = simulate_dataset(tmp / "dataset", preset=args.preset, seed=args.seed, **overrides)
+            dataset_root = simulate_dataset(tmp / "dataset", preset=preset, seed=seed, **overrides)
             report["simulate_s"] = round(time.perf_counter() - t0, 1)
-        run_dir = args.run or tmp / "run"
+        run_dir = run or tmp / "run"
         if run_dir.exists():
             shutil.rmtree(run_dir)
         stage_s: dict[str, float] = {}
@@ -144,9 +158,7 @@ def main() -> None:
                 stage_s[stage] = round(time.perf_counter() - marks[stage][0], 2)
                 stage_cpu_s[stage] = round(cpu_s() - marks[stage][1], 2)
 
-        config = RunConfig()
-        if args.fit_model is not None:
-            config = config.model_copy(update={"targets": config.targets.model_copy(update={"fit_model": args.fit_model})})
+        config = _with_fit_and_jobs(RunConfig(), fit_model, jobs)
         report["fit_model"] = config.targets.fit_model
         t0 = time.perf_counter()
         result = run_pipeline(dataset_root, run_dir, config, to_stage="calibrate", on_stage=on_stage)
@@ -157,27 +169,45 @@ def main() -> None:
         report["load_average_1min"] = os.getloadavg()[0]
         report["peak_rss_mb"] = round(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, 1)
         report["peak_rss_worker_mb"] = round(resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss / 1024, 1)
-        dataset = open_dataset(dataset_root)
-        errors = check_run(run_dir, dataset)
+        opened = open_dataset(dataset_root)
+        errors = check_run(run_dir, opened)
         report["frontend"] = errors.summary()
         report["frontend_notes"] = errors.notes[:20]
         report["warnings"] = result.warnings[:30]
-        gt = dataset.ground_truth
+        gt = opened.ground_truth
         if result.result is not None and gt is not None:
-            report["calibration"] = {"loss": result.result.loss, **_extrinsic_error(result.result.T_radar_lidar, gt.T_radar_lidar)}
-        if args.direct:
+            report["calibration"] = _calibration_error(result.result, gt.T_radar_lidar)
+        if direct:
             from radcal.calib.optimize import calibrate
             from radcal.sim import simulate_problem
 
-            problem = simulate_problem(None, args.preset, args.seed, **overrides)
+            problem = simulate_problem(None, preset, seed, **overrides)
             res = calibrate(problem, config.calib)
-            report["direct_problem"] = {"observations": problem.num_observations, **_extrinsic_error(res.T_radar_lidar, problem.T_radar_lidar_true)}
-        if args.icp_compare:
+            report["direct_problem"] = {"observations": problem.num_observations, **_calibration_error(res, problem.T_radar_lidar_true)}
+        if icp_pairs:
             from radcal.pipeline import load_stops
 
-            report["icp_compare"] = icp_compare(dataset, load_stops(run_dir / "stops"), args.icp_compare)
+            report["icp_compare"] = icp_compare(opened, load_stops(run_dir / "stops"), icp_pairs)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+    return report
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--preset", default="paper")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--dataset", type=Path, default=None, help="an already simulated dataset (else simulated into a temp folder)")
+    ap.add_argument("--run", type=Path, default=None, help="run folder (default: a temp folder, removed)")
+    ap.add_argument("--direct", action="store_true", help="also calibrate the simulator's direct problem")
+    ap.add_argument("--icp-compare", type=int, default=0, metavar="N")
+    ap.add_argument("--fit-model", choices=("mesh", "plates", "both"), default=None, help="targets.fit_model (default: the run config's)")
+    ap.add_argument("--build", default=None, help="a target build of bench_targets.BUILDS (simulator overrides)")
+    ap.add_argument("--sim", default="{}", help="more simulator overrides, JSON (merged over the build's)")
+    ap.add_argument("--jobs", type=int, default=None, help="stops/map/targets.jobs (default: the run config's)")
+    args = ap.parse_args()
+    report = {"build": args.build, **frontend_report(args.preset, args.seed, _sim_overrides(args.build, json.loads(args.sim)), args.dataset,
+                                                     args.run, args.direct, args.icp_compare, args.fit_model, args.jobs)}  # fmt: skip
     json.dump(report, sys.stdout, indent=1)
     print()
 

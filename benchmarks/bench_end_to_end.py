@@ -1,0 +1,146 @@
+"""End to end against the direct problem, per axis, over seeds (issue 16: "`radcal run` on each build
+is within 1.5x of the direct problem's error per axis", 5 seeds of a paper-size dataset).
+
+    PYTHONPATH=src:benchmarks .venv/bin/python benchmarks/bench_end_to_end.py --build default --seeds 5 \
+        [--sim JSON] [--fit-model mesh|plates|both] [--jobs 1] --out e2e_default.json [--resume]
+    PYTHONPATH=src:benchmarks .venv/bin/python benchmarks/bench_end_to_end.py --rescore e2e_default.json
+
+For each seed, bench_frontend.frontend_report with --direct: simulate the build, run the pipeline to
+the calibration, calibrate the simulator's direct problem of the same seed. The JSON (rewritten
+after every seed, so a stopped run keeps the seeds it finished; --resume skips them) holds each
+seed's report whole and the summary: per axis (roll, pitch, yaw in deg; x, y, z in mm) the RMSE
+and median |error| of `radcal run` and of the direct problem over the seeds, their ratio (the
+check: <= 1.5), the run's mean signed error (a bias shows there), the RMS of the direct problem's
+stated 1-sigma and the run's RMSE over it (reads a ratio over tiny direct errors), and the targets
+found. A seed whose run ended without a calibration is counted and left out of the axes.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+AXES = ("roll_deg", "pitch_deg", "yaw_deg", "x_mm", "y_mm", "z_mm")
+RATIO_LIMIT = 1.5
+_TO_REPORTED = np.array([1.0, 1.0, 1.0, 1000.0, 1000.0, 1000.0])  # deg stay deg, m -> mm
+
+
+def _rmse(e: np.ndarray) -> np.ndarray:
+    return np.sqrt(np.mean(np.square(e), axis=0))
+
+
+def axis_summary(run_err: np.ndarray, direct_err: np.ndarray, direct_std: np.ndarray | None = None) -> dict[str, dict[str, float | None]]:
+    """Per axis over seeds: run and direct RMSE and median |error|, run/direct RMSE ratio, the run's
+    mean signed error, and (with direct_std) the RMS of the direct 1-sigma and run RMSE over it.
+    Inputs (seeds, 6) in (roll, pitch, yaw) deg and (x, y, z) m; outputs in deg and mm."""
+    run = np.asarray(run_err, dtype=float).reshape(-1, 6) * _TO_REPORTED
+    direct = np.asarray(direct_err, dtype=float).reshape(-1, 6) * _TO_REPORTED
+    run_rmse, direct_rmse = _rmse(run), _rmse(direct)
+    sigma = None if direct_std is None else _rmse(np.asarray(direct_std, dtype=float).reshape(-1, 6) * _TO_REPORTED)
+    out: dict[str, dict[str, float | None]] = {}
+    for i, axis in enumerate(AXES):
+        out[axis] = {
+            "run_rmse": float(run_rmse[i]), "direct_rmse": float(direct_rmse[i]),
+            "ratio": float(run_rmse[i] / direct_rmse[i]) if direct_rmse[i] > 0 else None,
+            "run_median_abs": float(np.median(np.abs(run[:, i]))), "direct_median_abs": float(np.median(np.abs(direct[:, i]))),
+            "run_mean": float(np.mean(run[:, i])),
+            "direct_sigma_rms": None if sigma is None else float(sigma[i]),
+            "run_over_direct_sigma": None if sigma is None or sigma[i] <= 0 else float(run_rmse[i] / sigma[i]),
+        }  # fmt: skip
+    return out
+
+
+def _signed(entry: dict) -> list[float]:
+    return [*entry["signed_rpy_deg"], *entry["signed_xyz_m"]]
+
+
+def summarise(seeds: list[dict]) -> dict:
+    """The summary of bench_frontend reports (with --direct), one per seed."""
+    done = [r for r in seeds if "calibration" in r and "direct_problem" in r]
+    found = sum(int(r["frontend"]["targets_found"]) for r in seeds)
+    expected = sum(int(r["frontend"]["targets_expected"]) for r in seeds)
+    summary: dict = {"seeds": [r["seed"] for r in seeds], "seeds_without_calibration": [r["seed"] for r in seeds if r not in done],
+                     "targets_found": found, "targets_expected": expected}  # fmt: skip
+    if done:
+        stds = [r["direct_problem"]["std"] for r in done]
+        direct_std = np.array(stds) if all(s is not None for s in stds) else None
+        summary["axes"] = axis_summary(np.array([_signed(r["calibration"]) for r in done]),
+                                       np.array([_signed(r["direct_problem"]) for r in done]), direct_std)  # fmt: skip
+        ratios = [a["ratio"] for a in summary["axes"].values()]
+        summary["within_1_5x"] = all(r is not None and r <= RATIO_LIMIT for r in ratios)
+    return summary
+
+
+def table(summary: dict) -> str:
+    """The per-axis markdown table of a summary."""
+    lines = ["| axis | run RMSE | direct RMSE | ratio | run median abs | direct median abs | run mean | direct 1-sigma (RMS) | run RMSE / sigma |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]  # fmt: skip
+
+    def f(v: float | None) -> str:
+        return "-" if v is None else f"{v:.4g}"
+
+    for axis, a in summary.get("axes", {}).items():
+        ratio = f(a["ratio"]) if a["ratio"] is None or a["ratio"] <= RATIO_LIMIT else f"**{f(a['ratio'])}**"
+        cells = [f(a["run_rmse"]), f(a["direct_rmse"]), ratio, f(a["run_median_abs"]), f(a["direct_median_abs"]),
+                 f(a["run_mean"]), f(a["direct_sigma_rms"]), f(a["run_over_direct_sigma"])]  # fmt: skip
+        lines.append(f"| {axis} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def _write(path: Path, doc: dict) -> None:
+    """Atomically: a stopped run leaves the previous seed's file whole."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".")
+    with os.fdopen(fd, "w") as fh:
+        json.dump(doc, fh, indent=1)
+    os.replace(tmp, path)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--build", default="default", help="a target build of bench_targets.BUILDS")
+    ap.add_argument("--preset", default="paper")
+    ap.add_argument("--seeds", type=int, default=5, help="seeds 0..N-1")
+    ap.add_argument("--sim", default="{}", help="more simulator overrides, JSON (merged over the build's)")
+    ap.add_argument("--fit-model", choices=("mesh", "plates", "both"), default=None)
+    ap.add_argument("--jobs", type=int, default=None, help="stops/map/targets.jobs (default: the run config's)")
+    ap.add_argument("--out", type=Path, default=None, help="JSON written after every seed")
+    ap.add_argument("--resume", action="store_true", help="keep the seeds already in --out and run the others")
+    ap.add_argument("--rescore", type=Path, default=None, help="only summarise an earlier --out file")
+    args = ap.parse_args()
+    if args.rescore is not None:
+        doc = json.loads(args.rescore.read_text())
+        doc["summary"] = summarise(doc["runs"])
+    else:
+        from bench_frontend import _sim_overrides, frontend_report
+        from bench_targets import BUILDS
+
+        overrides = _sim_overrides(args.build, json.loads(args.sim))
+        doc = {"benchmark": "end_to_end", "build": args.build, "set": BUILDS[args.build][0], "preset": args.preset,
+               "sim_overrides": overrides, "fit_model": args.fit_model, "jobs": args.jobs, "runs": []}  # fmt: skip
+        if args.resume and args.out is not None and args.out.exists():
+            doc["runs"] = json.loads(args.out.read_text())["runs"]
+        for seed in range(args.seeds):
+            if any(r["seed"] == seed for r in doc["runs"]):
+                continue
+            report = frontend_report(args.preset, seed, overrides, direct=True, fit_model=args.fit_model, jobs=args.jobs)
+            doc["runs"].append(report)
+            doc["summary"] = summarise(doc["runs"])
+            if args.out is not None:
+                _write(args.out, doc)
+            print(f"seed {seed} done: {json.dumps(doc['summary'].get('axes', {}).get('z_mm'))}", file=sys.stderr, flush=True)
+        doc["summary"] = summarise(doc["runs"])
+    if args.out is not None and args.rescore is None:
+        _write(args.out, doc)
+    json.dump(doc["summary"], sys.stdout, indent=1)
+    print()
+    print(table(doc["summary"]))
+
+
+if __name__ == "__main__":
+    main()
