@@ -10,7 +10,7 @@ the calibration, calibrate the simulator's direct problem of the same seed. The 
 after every seed, so a stopped run keeps the seeds it finished; --resume skips them) holds each
 seed's report whole and the summary: per axis (roll, pitch, yaw in deg; x, y, z in mm) the RMSE
 and median |error| of `radcal run` and of the direct problem over the seeds, their ratio (the
-check: <= 1.5), the run's mean signed error (a bias shows there), the RMS of the direct problem's
+check: <= 1.5), the run's mean signed error (a bias shows there), the median of the direct problem's
 stated 1-sigma and the run's RMSE over it (reads a ratio over tiny direct errors), and the targets
 found. A seed whose run ended without a calibration is counted and left out of the axes.
 """
@@ -37,12 +37,13 @@ def _rmse(e: np.ndarray) -> np.ndarray:
 
 def axis_summary(run_err: np.ndarray, direct_err: np.ndarray, direct_std: np.ndarray | None = None) -> dict[str, dict[str, float | None]]:
     """Per axis over seeds: run and direct RMSE and median |error|, run/direct RMSE ratio, the run's
-    mean signed error, and (with direct_std) the RMS of the direct 1-sigma and run RMSE over it.
+    mean signed error, and (with direct_std) the median direct 1-sigma and the run RMSE over it.
     Inputs (seeds, 6) in (roll, pitch, yaw) deg and (x, y, z) m; outputs in deg and mm."""
     run = np.asarray(run_err, dtype=float).reshape(-1, 6) * _TO_REPORTED
     direct = np.asarray(direct_err, dtype=float).reshape(-1, 6) * _TO_REPORTED
     run_rmse, direct_rmse = _rmse(run), _rmse(direct)
-    sigma = None if direct_std is None else _rmse(np.asarray(direct_std, dtype=float).reshape(-1, 6) * _TO_REPORTED)
+    # the median: one seed's curvature can call an axis barely constrained and state a sigma 40x the others'
+    sigma = None if direct_std is None else np.median(np.asarray(direct_std, dtype=float).reshape(-1, 6) * _TO_REPORTED, axis=0)
     out: dict[str, dict[str, float | None]] = {}
     for i, axis in enumerate(AXES):
         out[axis] = {
@@ -50,7 +51,7 @@ def axis_summary(run_err: np.ndarray, direct_err: np.ndarray, direct_std: np.nda
             "ratio": float(run_rmse[i] / direct_rmse[i]) if direct_rmse[i] > 0 else None,
             "run_median_abs": float(np.median(np.abs(run[:, i]))), "direct_median_abs": float(np.median(np.abs(direct[:, i]))),
             "run_mean": float(np.mean(run[:, i])),
-            "direct_sigma_rms": None if sigma is None else float(sigma[i]),
+            "direct_sigma_median": None if sigma is None else float(sigma[i]),
             "run_over_direct_sigma": None if sigma is None or sigma[i] <= 0 else float(run_rmse[i] / sigma[i]),
         }  # fmt: skip
     return out
@@ -79,7 +80,7 @@ def summarise(seeds: list[dict]) -> dict:
 
 def table(summary: dict) -> str:
     """The per-axis markdown table of a summary."""
-    lines = ["| axis | run RMSE | direct RMSE | ratio | run median abs | direct median abs | run mean | direct 1-sigma (RMS) | run RMSE / sigma |",
+    lines = ["| axis | run RMSE | direct RMSE | ratio | run median abs | direct median abs | run mean | direct 1-sigma (median) | run RMSE / sigma |",
              "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]  # fmt: skip
 
     def f(v: float | None) -> str:
@@ -88,8 +89,25 @@ def table(summary: dict) -> str:
     for axis, a in summary.get("axes", {}).items():
         ratio = f(a["ratio"]) if a["ratio"] is None or a["ratio"] <= RATIO_LIMIT else f"**{f(a['ratio'])}**"
         cells = [f(a["run_rmse"]), f(a["direct_rmse"]), ratio, f(a["run_median_abs"]), f(a["direct_median_abs"]),
-                 f(a["run_mean"]), f(a["direct_sigma_rms"]), f(a["run_over_direct_sigma"])]  # fmt: skip
+                 f(a["run_mean"]), f(a["direct_sigma_median"]), f(a["run_over_direct_sigma"])]  # fmt: skip
         lines.append(f"| {axis} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
+def seed_table(seeds: list[dict]) -> str:
+    """One row per seed: targets found, centre median, observations, signed errors of run and direct."""
+    lines = ["| seed | targets found | centre median (mm) | obs. run / direct | run roll / pitch / yaw (deg) | run x / y / z (mm) | "
+             "direct roll / pitch / yaw (deg) | direct x / y / z (mm) |", "| ---: | ---: | ---: | ---: | --- | --- | --- | --- |"]  # fmt: skip
+
+    def errs(entry: dict | None, scale: float, key: str) -> str:
+        return "-" if entry is None else " / ".join(f"{v * scale:+.4f}" if scale == 1 else f"{v * scale:+.2f}" for v in entry[key])
+
+    for r in seeds:
+        fe, run, direct = r["frontend"], r.get("calibration"), r.get("direct_problem")
+        centre = "-" if fe["target_median_m"] is None else f"{fe['target_median_m'] * 1000:.2f}"
+        obs = f"{fe['observations']} / {direct['observations'] if direct else '-'}"
+        lines.append(f"| {r['seed']} | {fe['targets_found']} of {fe['targets_expected']} | {centre} | {obs} | {errs(run, 1, 'signed_rpy_deg')} | "
+                     f"{errs(run, 1000, 'signed_xyz_m')} | {errs(direct, 1, 'signed_rpy_deg')} | {errs(direct, 1000, 'signed_xyz_m')} |")  # fmt: skip
     return "\n".join(lines)
 
 
@@ -140,6 +158,8 @@ def main() -> None:
     json.dump(doc["summary"], sys.stdout, indent=1)
     print()
     print(table(doc["summary"]))
+    print()
+    print(seed_table(doc["runs"]))
 
 
 if __name__ == "__main__":

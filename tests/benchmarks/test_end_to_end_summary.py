@@ -36,8 +36,8 @@ def test_axis_summary_rmse_ratio_and_units():
     assert s["roll_deg"]["ratio"] == pytest.approx(2.5, rel=1e-12)
     assert s["roll_deg"]["run_median_abs"] == pytest.approx(4.0, rel=1e-12)
     assert s["roll_deg"]["run_mean"] == pytest.approx(4.0, rel=1e-12)
-    assert s["roll_deg"]["direct_sigma_rms"] == pytest.approx(5.0, rel=1e-12)  # sqrt((1 + 49) / 2)
-    assert s["roll_deg"]["run_over_direct_sigma"] == pytest.approx(1.0, rel=1e-12)
+    assert s["roll_deg"]["direct_sigma_median"] == pytest.approx(4.0, rel=1e-12)  # median of 1 and 7
+    assert s["roll_deg"]["run_over_direct_sigma"] == pytest.approx(1.25, rel=1e-12)
     assert s["pitch_deg"]["ratio"] == pytest.approx(0.75, rel=1e-12)
     assert s["pitch_deg"]["run_mean"] == pytest.approx(0.0, abs=1e-15)  # a sign flip: no bias, same RMSE
     assert s["yaw_deg"]["ratio"] == 0.0
@@ -53,7 +53,7 @@ def test_axis_summary_rmse_ratio_and_units():
 def test_axis_summary_without_direct_error_or_sigma():
     s = _load().axis_summary(RUN, np.zeros_like(DIRECT))
     assert s["roll_deg"]["ratio"] is None  # no ratio to a zero error, rather than inf
-    assert s["roll_deg"]["direct_sigma_rms"] is None and s["roll_deg"]["run_over_direct_sigma"] is None
+    assert s["roll_deg"]["direct_sigma_median"] is None and s["roll_deg"]["run_over_direct_sigma"] is None
 
 
 def _report(seed: int, run: np.ndarray | None, direct: np.ndarray, found: int) -> dict:
