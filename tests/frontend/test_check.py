@@ -46,3 +46,28 @@ def test_an_occluded_sighting_is_not_counted_as_in_the_beam() -> None:
     check = check_sightings([{"scene": "s", "stop": 0, "target": 0}], stops, targets, gt, {"s": np.eye(4)}, HALF_BEAM, behind_a_wall)
     assert (check.occluded, check.in_beam_visible, check.missed) == (1, 0, [])
     assert seen == [("s", [0.0, 0.0, 0.1], [20.0, 0.0, 0.2])]  # the radar's origin in the scene frame, the true centre
+
+
+def test_a_target_orientation_is_checked_modulo_the_plates_symmetry() -> None:
+    """A plate-only pose is one of the plates' symmetric orientations (here a third of a turn about
+    the body diagonal): its orientation error is 0, not 120 deg (bench_frontend reported 117-121 deg
+    on every plate-pose build); a real tilt of 2 deg stays 2 deg."""
+    from types import SimpleNamespace
+
+    from scipy.spatial.transform import Rotation
+
+    from radcal.frontend.check import FrontendErrors, check_maps_and_targets
+    from radcal.geometry import rotation_angle_deg
+
+    stops, targets, gt = _world([0.2, 0.5])
+    turn = Rotation.from_rotvec(np.radians(120.0) * np.ones(3) / np.sqrt(3)).as_matrix()
+    tilt = Rotation.from_rotvec(np.radians([2.0, 0.0, 0.0])).as_matrix()
+    T0, T1 = (np.asarray(gt.T_scene_target["s"][k]) for k in (0, 1))
+    fitted = (TargetPose("s", 0, make_transform(T0[:3, :3] @ turn, T0[:3, 3])), TargetPose("s", 1, make_transform(T1[:3, :3] @ tilt, T1[:3, 3])))
+    targets = {"s": SceneTargets("s", fitted, 2, 2)}
+    maps = {"s": SimpleNamespace(stop_index=np.array([0]), T_scene_lidar=np.eye(4)[None])}
+    out = FrontendErrors()
+    check_maps_and_targets(stops, maps, targets, gt, out, "octahedral")
+    assert abs(rotation_angle_deg(turn, np.eye(3)) - 120.0) < 1e-9  # the fitted frame is a third of a turn off
+    assert out.targets_found == 2
+    assert out.target_err_deg[0] < 1e-6 and abs(out.target_err_deg[1] - 2.0) < 1e-6

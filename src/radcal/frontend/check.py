@@ -88,8 +88,14 @@ def _true_pose(gt: GroundTruth, scene: str, stop) -> FloatArray | None:
     return None
 
 
-def check_maps_and_targets(stops: dict, maps: dict, targets: dict | None, gt: GroundTruth, out: FrontendErrors) -> dict[str, FloatArray]:
-    """Pose and target errors; returns the alignment G per scene (true scene <- estimated scene)."""
+def check_maps_and_targets(stops: dict, maps: dict, targets: dict | None, gt: GroundTruth, out: FrontendErrors,
+                           kind: str = "octahedral") -> dict[str, FloatArray]:  # fmt: skip
+    """Pose and target errors; returns the alignment G per scene (true scene <- estimated scene).
+    A target's orientation error is taken modulo its plates' symmetries (radcal.reflector.symmetry_rotations
+    of `kind`): a plate-only pose cannot tell them apart, and the radar sees them alike."""
+    from radcal.reflector import symmetry_rotations
+
+    symmetries = symmetry_rotations(kind)  # type: ignore[arg-type]
     G_of: dict[str, FloatArray] = {}
     for scene, m in maps.items():
         by_index = {s.index: s for s in stops[scene].stops}
@@ -122,7 +128,7 @@ def check_maps_and_targets(stops: dict, maps: dict, targets: dict | None, gt: Gr
                 continue
             out.targets_found += 1
             out.target_err_m.append(err)
-            out.target_err_deg.append(rotation_angle_deg(Ta[:3, :3], Tt[:3, :3]))
+            out.target_err_deg.append(min(rotation_angle_deg(Ta[:3, :3], Tt[:3, :3] @ g) for g in symmetries))
     return G_of
 
 
@@ -180,7 +186,7 @@ def check_run(run_dir, dataset) -> FrontendErrors:
         return out
     maps = art.load_maps(run_dir / "map")
     targets = art.load_targets(run_dir / "targets") if art.stage_done(run_dir / "targets") else None
-    G_of = check_maps_and_targets(stops, maps, targets, gt, out)
+    G_of = check_maps_and_targets(stops, maps, targets, gt, out, dataset.config.targets.kind)
     if targets is not None and art.stage_done(run_dir / "radar"):
         check_radar(read_problem(run_dir / "problem"), stops, maps, targets, gt, G_of, out)
     return out
