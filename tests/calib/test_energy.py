@@ -276,3 +276,16 @@ def test_geometry_of_a_centre_straight_above_the_radar_is_finite_and_silent():
     assert g["el"][0] == pytest.approx(90.0) and np.isfinite(g["d_el"]).all() and np.isfinite(g["d_az"]).all()
     assert g["d_el"][1] == pytest.approx(np.degrees([0, -1, 0, 0, 0, 0.1]))  # d(el)/d(pitch) = -1, d(el)/dz = 1/r
     assert g["d_az"][1] == pytest.approx([0, 0, 1, 0, 0.1, 0])  # d(az)/d(yaw) = 1, d(az)/dy = 1/r
+
+
+def test_huber_rho_at_zero_residual_is_exact_and_silent():
+    """scipy's Huber (rho, rho', rho'') of squared residuals; at z = 0 the outer branch, unused, once
+    divided by an underflowed 0 and printed a RuntimeWarning."""
+    import warnings
+
+    from radcal.calib.energy.solver import robust_rho
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        rho = robust_rho("huber", np.array([0.0, 0.5, 4.0]))
+    np.testing.assert_array_equal(rho, [[0.0, 0.5, 3.0], [1.0, 1.0, 0.5], [0.0, 0.0, -0.0625]])

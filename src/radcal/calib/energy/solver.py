@@ -22,10 +22,11 @@ def robust_rho(kind: str, z: np.ndarray) -> np.ndarray:
         rho[0], rho[1], rho[2] = np.log1p(z), 1.0 / t, -1.0 / t**2
     elif kind == "huber":
         inner = z <= 1.0
-        sz = np.sqrt(np.maximum(z, 1e-300))
+        z_out = np.maximum(z, 1.0)  # the outer branch is used only where z > 1: no underflow to 0 and no divide warning at z = 0
+        sz = np.sqrt(z_out)
         rho[0] = np.where(inner, z, 2.0 * sz - 1.0)
         rho[1] = np.where(inner, 1.0, 1.0 / sz)
-        rho[2] = np.where(inner, 0.0, -0.5 / (sz * np.maximum(z, 1e-300)))
+        rho[2] = np.where(inner, 0.0, -0.5 / (sz * z_out))
     else:
         rho[0], rho[1], rho[2] = z, 1.0, 0.0
     return rho
