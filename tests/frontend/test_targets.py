@@ -244,3 +244,24 @@ def test_fit_model_both_gives_a_plate_pose_refused_by_its_apex_back_to_the_decla
     assert gate_failure(few_on_plates, config).startswith("25% of 229 points on the plates")
     assert not _declared_model_explains_better(0.01128, 229, few_on_plates, config)
     assert not _declared_model_explains_better(0.026, 229, r015, config)
+
+
+def test_a_trihedrals_mast_is_measured_apart_from_the_shape_gates_neck():
+    """_on_the_stand measures the mast STAND_NECK_M (0.3 m) under the head whatever neck_height_m
+    the shape gates use: cut to 0.15 m for low tripods, it measured the mast on half the points and
+    moved held-out trihedral fits (BENCHMARKS.md, session 28). Here the mast's points at 0.15-0.3 m
+    under the head lean 3 cm off its axis below, so a 0.15 m window would place the mast elsewhere."""
+    from radcal.frontend.targets import TargetCandidate, _on_the_stand
+    from radcal.reflector import ReflectorModel
+
+    rng = np.random.default_rng(5)
+    model = ReflectorModel("trihedral", A, ())
+    z = rng.uniform(0.0, 1.0, 600)
+    lean = np.where(z < 0.55, 0.03, 0.0)  # the lower part of the neck sits 3 cm off in x
+    mast = np.column_stack([3.0 + lean + rng.normal(0, 0.005, 600), rng.normal(1.0, 0.005, 600), z])
+    h = mast[:, 2]
+    cand = TargetCandidate(np.array([3.0, 1.0, 1.1]), 0.7, np.array([0.2, 0.2, 0.3]), 100)
+    wide = _on_the_stand(mast, h, cand, model, TargetDetectConfig(neck_height_m=0.3))
+    narrow = _on_the_stand(mast, h, cand, model, TargetDetectConfig(neck_height_m=0.15))
+    np.testing.assert_array_equal(wide, narrow)
+    assert wide.sum() > 0

@@ -59,6 +59,11 @@ under the true pose's, and the mesh fit, which the foam pins, is right (measured
 foam is not as declared, the mesh pose is 7-13 cm off and its plate cost 2.5-6 times the plate fit's
 (the dev build `issue16`). BENCHMARKS.md, session 24."""
 
+STAND_NECK_M = 0.3
+"""How far under the head the raw points measure a trihedral's mast (_on_the_stand). Not the shape
+gates' neck_height_m: that was cut to 0.15 m for low tripods (session 28), and measuring the mast on
+half as many points moved held-out trihedral fits (fresh_trihedral_post worst 8.0 -> 14.0 mm)."""
+
 DECLARED_MODEL_LEVEL = 0.001
 """fit_model `both`: where the plate pose is refused by its apex gate alone, the declared model's pose
 is kept if its RMSE (all points) is under max_mesh_rmse_m and below the plate RMSE (the plates'
@@ -381,7 +386,7 @@ def find_targets_with_inputs(
 def _on_the_stand(pts: FloatArray, h: FloatArray, cand: TargetCandidate, model: ReflectorModel, config: TargetDetectConfig) -> NDArray[np.bool_]:
     """(N,) True for the raw points on the mast that carries the target, up to the plates.
 
-    The mast is measured where the shape gates found it, in the neck under the head (its axis: the
+    The mast is measured where the shape gates found it, STAND_NECK_M under the head (its axis: the
     median of those points, its radius: their 90 % spread, range noise included), and followed up
     to the declared target's lowest point (the raw points' top less its mounted height): a level
     trihedral's mast reaches its lower corners (0.41 of its edge under the apex), 5 cm of it lies
@@ -395,7 +400,7 @@ def _on_the_stand(pts: FloatArray, h: FloatArray, cand: TargetCandidate, model: 
     if model.apex_offset_m() <= 0.0:
         return out
     centre_xy = cand.centre[:2]
-    neck = (h < cand.bottom_height_m) & (h >= cand.bottom_height_m - config.neck_height_m) & (h > config.ground_distance_m)
+    neck = (h < cand.bottom_height_m) & (h >= cand.bottom_height_m - STAND_NECK_M) & (h > config.ground_distance_m)
     neck &= np.linalg.norm(pts[:, :2] - centre_xy, axis=1) < config.max_mast_radius_m + model.apex_offset_m()
     if neck.sum() < 5 or len(h) == 0:
         return out
