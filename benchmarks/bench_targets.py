@@ -71,16 +71,6 @@ def _voxel(points: np.ndarray, size_m: float) -> np.ndarray:
     return np.asarray(pcd.voxel_down_sample(size_m).points)
 
 
-def symmetric_angle_deg(R_fit: np.ndarray, R_true: np.ndarray, kind: str = "octahedral") -> float:
-    """Rotation error modulo the plates' symmetry (radcal.reflector.symmetry_rotations: the 24 cube
-    rotations of the octahedral reflector, whose radar lobes look the same under them too; a
-    trihedral's three turns about its axis)."""
-    from radcal.geometry import rotation_angle_deg
-    from radcal.reflector import symmetry_rotations
-
-    return min(rotation_angle_deg(R_fit, R_true @ g) for g in symmetry_rotations(kind))  # type: ignore[arg-type]
-
-
 def run_scene(cfg, name: str, seed: int, k: int, frames_per_stop: int, fit_model: str, detect: dict[str, Any] | None = None):
     from radcal.config import TargetDetectConfig, TargetSpec
     from radcal.frontend.target_model import reflector_model
@@ -107,6 +97,8 @@ def run_scene(cfg, name: str, seed: int, k: int, frames_per_stop: int, fit_model
 
 
 def evaluate(scene, found) -> dict[str, Any]:
+    from radcal.reflector import symmetric_angle_deg
+
     truth = scene.T_scene_target
     fits = [t.T_scene_target for t in found.targets]
     centre_err, rot_err, matched = [], [], set()

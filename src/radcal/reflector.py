@@ -35,7 +35,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
-from radcal.geometry import make_transform
+from radcal.geometry import make_transform, rotation_angle_deg
 
 FloatArray = NDArray[np.float64]
 Box = tuple[tuple[float, float, float], tuple[float, float, float]]
@@ -154,6 +154,12 @@ def symmetry_rotations(kind: ReflectorKind = "octahedral") -> FloatArray:
     if kind == "trihedral":
         return np.stack([np.eye(3), np.eye(3)[[2, 0, 1]], np.eye(3)[[1, 2, 0]]])
     return Rotation.create_group("O").as_matrix()
+
+
+def symmetric_angle_deg(R_fit: FloatArray, R_true: FloatArray, kind: ReflectorKind = "octahedral") -> float:
+    """Angle (deg) between two orientations (3, 3) of a reflector modulo its plates' symmetries
+    (symmetry_rotations): a plate fit cannot tell them apart, and the radar sees them alike."""
+    return min(rotation_angle_deg(R_fit, R_true @ g) for g in symmetry_rotations(kind))
 
 
 def yaw_matrix(yaw_rad: float) -> FloatArray:

@@ -1,24 +1,20 @@
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from radcal.config import TargetDetectConfig
 from radcal.frontend.plate_fit import fit_plates, gate_failure
 from radcal.frontend.targets import find_targets
-from radcal.geometry import rotation_angle_deg, transform_points
+from radcal.geometry import transform_points
 from radcal.reflector import (
     plate_mesh,
     reflector_mesh,
     sample_mesh_surface,
+    symmetric_angle_deg,
     target_transform,
 )
 
 A = 0.2
-
-
-def _symmetric_angle_deg(R_fit, R_true) -> float:
-    return min(rotation_angle_deg(R_fit, R_true @ g) for g in Rotation.create_group("O").as_matrix())
 
 
 def _points(T, rng, foam=(), noise=0.01, n=2500):
@@ -33,7 +29,7 @@ def test_plate_fit_finds_the_apex_of_plates_alone(rng):
         T = target_transform(np.array([rng.uniform(-5, 5), rng.uniform(-5, 5), 1.0]), rng.uniform(-np.pi, np.pi))
         fit = fit_plates(_points(T, rng), np.array([0.0, 0.0, 1.0]), A, TargetDetectConfig(fit_model="plates"))
         assert np.linalg.norm(fit.T_scene_target[:3, 3] - T[:3, 3]) < 0.004
-        assert _symmetric_angle_deg(fit.T_scene_target[:3, :3], T[:3, :3]) < 1.0
+        assert symmetric_angle_deg(fit.T_scene_target[:3, :3], T[:3, :3]) < 1.0
         assert gate_failure(fit, TargetDetectConfig()) is None and fit.plate_rmse_m < 0.012
 
 
@@ -96,10 +92,10 @@ def test_a_trihedral_is_fitted_to_its_apex_by_both_fits(rng):
     that does not cancel as it does on the octahedral's; measured 1.7-5.5 mm), the orientation
     within 1 deg (mesh) and 3 deg (plates, measured up to 2.4) modulo its three turns."""
     from radcal.frontend.mesh_fit import fit_target_hung
-    from radcal.reflector import ReflectorModel, symmetry_rotations
+    from radcal.reflector import ReflectorModel
 
     def angle(R_fit, R_true):
-        return min(rotation_angle_deg(R_fit, R_true @ g) for g in symmetry_rotations("trihedral"))
+        return symmetric_angle_deg(R_fit, R_true, "trihedral")
 
     up = np.array([0.0, 0.0, 1.0])
     v, t, _ = reflector_mesh(A, (), "trihedral")
@@ -169,4 +165,4 @@ def test_bare_plates_seen_from_their_sensor_keep_their_apex_through_the_noise_ba
     T, pts, origins = _seen_from(np.random.default_rng(0), (), 0.01)
     fit = fit_plates(pts, np.array([0.0, 0.0, 1.0]), A, TargetDetectConfig(fit_model="plates"), origins_scene=origins)
     assert np.linalg.norm(fit.T_scene_target[:3, 3] - T[:3, 3]) < 0.003
-    assert _symmetric_angle_deg(fit.T_scene_target[:3, :3], T[:3, :3]) < 1.5
+    assert symmetric_angle_deg(fit.T_scene_target[:3, :3], T[:3, :3]) < 1.5

@@ -17,6 +17,7 @@ from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation
 
 from radcal.geometry import invert_transform, make_transform, rotation_angle_deg, transform_points, wrap_angle
+from radcal.reflector import ReflectorKind, symmetric_angle_deg
 from radcal.types import GroundTruth
 
 FloatArray = NDArray[np.float64]
@@ -89,13 +90,10 @@ def _true_pose(gt: GroundTruth, scene: str, stop) -> FloatArray | None:
 
 
 def check_maps_and_targets(stops: dict, maps: dict, targets: dict | None, gt: GroundTruth, out: FrontendErrors,
-                           kind: str = "octahedral") -> dict[str, FloatArray]:  # fmt: skip
+                           kind: ReflectorKind = "octahedral") -> dict[str, FloatArray]:  # fmt: skip
     """Pose and target errors; returns the alignment G per scene (true scene <- estimated scene).
-    A target's orientation error is taken modulo its plates' symmetries (radcal.reflector.symmetry_rotations
+    A target's orientation error is taken modulo its plates' symmetries (radcal.reflector.symmetric_angle_deg
     of `kind`): a plate-only pose cannot tell them apart, and the radar sees them alike."""
-    from radcal.reflector import symmetry_rotations
-
-    symmetries = symmetry_rotations(kind)  # type: ignore[arg-type]
     G_of: dict[str, FloatArray] = {}
     for scene, m in maps.items():
         by_index = {s.index: s for s in stops[scene].stops}
@@ -128,7 +126,7 @@ def check_maps_and_targets(stops: dict, maps: dict, targets: dict | None, gt: Gr
                 continue
             out.targets_found += 1
             out.target_err_m.append(err)
-            out.target_err_deg.append(min(rotation_angle_deg(Ta[:3, :3], Tt[:3, :3] @ g) for g in symmetries))
+            out.target_err_deg.append(symmetric_angle_deg(Ta[:3, :3], Tt[:3, :3], kind))
     return G_of
 
 
