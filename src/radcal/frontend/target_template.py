@@ -95,7 +95,8 @@ class SightingRefit:
 @dataclass(frozen=True)
 class TemplateRefits:
     """learn_template_refits' result: one SightingRefit per sighting (in order), how many of all
-    sightings' points lie in the body learnt from the others, and warnings (no template agreed on)."""
+    sightings' points lie in the body learnt from the others (0 where none was learnt: every pose the
+    declared model's), and warnings (no template agreed on)."""
 
     refits: tuple[SightingRefit, ...]
     body_points: int
@@ -210,14 +211,14 @@ def learn_template_refits(
 ) -> TemplateRefits:
     """Refit every sighting of a dataset's targets (all built alike) with the body learnt from the
     others removed (module docstring). Sightings the template does not describe keep pass 1."""
+    if all(s.declared_pose for s in sightings):
+        # Nothing would be refitted: no body is learnt, and whether the sightings agree is not worth a
+        # line (the quick preset's six sparse sightings "disagreed" and printed seven lines).
+        return TemplateRefits(tuple(_kept(s, "pass 1 kept: the declared model's pose (its foam fits as declared)") for s in sightings),
+                              0, ())  # fmt: skip
     masks, explained = learn_body(sightings, circumradius_m, config, kind)
     agree = [e >= MIN_EXPLAINED for e in explained]
     body_points = int(sum(m.sum() for m in masks))
-    if all(s.declared_pose for s in sightings):
-        # Nothing would be refitted: whether the sightings agree changes no pose, so it is not worth a
-        # line (the quick preset's six sparse sightings "disagreed" and printed seven lines).
-        return TemplateRefits(tuple(_kept(s, "pass 1 kept: the declared model's pose (its foam fits as declared)") for s in sightings),
-                              body_points, ())  # fmt: skip
     if body_points and sum(agree) < 0.5 * len(agree):
         # Neutral on the cause: targets built differently, or a body seen too little to agree on (tuned
         # small_offset seed 0, built alike, half its poses the declared model's, BENCHMARKS.md session 28).
@@ -268,6 +269,13 @@ MIN_SIGHTINGS = 4
 """Fewer sightings than this learn no template (the leave-one-out body of two or three is mostly noise)."""
 
 
+def template_pass_runs(config: TargetDetectConfig) -> bool:
+    """Whether refine_scene_targets refits anything under `config`: not under fit_model `mesh` (its
+    foam is the declared one), nor with `template_refit` off. The targets stage's workers send the
+    fit inputs back only then."""
+    return config.template_refit and config.fit_model != "mesh"
+
+
 def refine_scene_targets(
     found: Sequence[SceneTargets], sightings: Sequence[Sequence[Sighting]], circumradius_m: float,
     config: TargetDetectConfig, kind: ReflectorKind = "octahedral",
@@ -278,7 +286,7 @@ def refine_scene_targets(
     than MIN_SIGHTINGS targets in all. A template the sightings do not agree on is named in the first
     scene's warnings (where each sighting stands: logged)."""
     flat = [(k, i, s) for k, ss in enumerate(sightings) for i, s in enumerate(ss)]
-    if config.fit_model == "mesh" or not config.template_refit or len(flat) < MIN_SIGHTINGS:
+    if not template_pass_runs(config) or len(flat) < MIN_SIGHTINGS:
         return list(found)
     result = learn_template_refits([s for _, _, s in flat], circumradius_m, config, kind)
     poses = [list(st.targets) for st in found]

@@ -130,6 +130,7 @@ def _scene_targets(dataset: Any, scene: str, m: SceneMap, sweep_times: dict[int,
     (radcal.frontend.target_template.Sighting; empty where no template pass runs): its sweeps are read
     here, one at a time."""
     from radcal.frontend.registration import open3d_threads
+    from radcal.frontend.target_template import template_pass_runs
     from radcal.frontend.targets import find_targets_with_inputs
     from radcal.geometry import transform_points
 
@@ -142,8 +143,7 @@ def _scene_targets(dataset: Any, scene: str, m: SceneMap, sweep_times: dict[int,
     with open3d_threads(config.map.num_threads):
         found, inputs = find_targets_with_inputs(scene, m.points.astype(np.float64), sweeps(), spec.circumradius_m, spec.count,
                                                  config.targets, model=model)  # fmt: skip
-    wanted = config.targets.template_refit and config.targets.fit_model != "mesh"
-    return found, inputs if wanted else ()
+    return found, inputs if template_pass_runs(config.targets) else ()
 
 
 class _Sightings:
