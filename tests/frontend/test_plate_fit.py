@@ -80,7 +80,7 @@ def test_sparse_clutter_that_the_plates_fit_is_refused_by_its_apex_error():
     cfg = TargetDetectConfig(fit_model="plates")
     found = find_targets("yard", cloud, [cloud], A, expected=1, config=cfg)
     assert found.targets == ()
-    assert found.warnings[0].startswith("yard: candidate at (2.11, 1.10, 1.06) not fitted: apex standard error 11.2 mm over max_apex_sigma_m 0.005")  # noqa: E501
+    assert found.warnings[0].startswith("yard: candidate at (2.11, 1.10, 1.06) not fitted: apex standard error 10.0 mm over max_apex_sigma_m 0.005")  # noqa: E501
     without = find_targets("yard", cloud, [cloud], A, expected=1, config=cfg.model_copy(update={"max_apex_sigma_m": 1.0}))
     assert len(without.targets) == 1  # what the plate gates let through before
 
@@ -111,9 +111,9 @@ def test_a_trihedral_is_fitted_to_its_apex_by_both_fits(rng):
         assert np.linalg.norm(T_mesh[:3, 3] - T[:3, 3]) < 0.005 and angle(T_mesh[:3, :3], T[:3, :3]) < 1.0 and rmse < 0.015
 
 
-def _seen_from(rng, foam, range_noise_m, n=600):
+def _seen_from(rng, foam, range_noise_m, n=600, step_rad=0.002):
     """A reflector (and its foam) as a lidar 6 m off sees it: the nearest surface along each ray (a
-    2 mrad grid; the plates inside the foam hidden), with range noise along the ray, and the rays'
+    step_rad grid; the plates inside the foam hidden), with range noise along the ray, and the rays'
     origin: (T_scene_target, points, origins)."""
     T = target_transform(np.array([0.0, 0.0, 1.0]), rng.uniform(-np.pi, np.pi))
     v, t, _ = reflector_mesh(A, foam)
@@ -125,7 +125,7 @@ def _seen_from(rng, foam, range_noise_m, n=600):
     s = np.array([6.0 * np.cos(az), 6.0 * np.sin(az), 1.3])
     rho = np.linalg.norm(p - s, axis=1)
     u = (p - s) / rho[:, None]
-    ray = np.round(np.arctan2(u[:, 1], u[:, 0]) / 0.002).astype(int) * 100000 + np.round(np.arcsin(u[:, 2]) / 0.002).astype(int)
+    ray = np.round(np.arctan2(u[:, 1], u[:, 0]) / step_rad).astype(int) * 100000 + np.round(np.arcsin(u[:, 2]) / step_rad).astype(int)
     order = np.lexsort((rho, ray))
     first = order[np.r_[True, ray[order][1:] != ray[order][:-1]]]
     first = rng.choice(first, min(n, len(first)), replace=False)
@@ -134,11 +134,11 @@ def _seen_from(rng, foam, range_noise_m, n=600):
 
 
 def test_the_noise_band_is_read_behind_the_plates_and_not_widened_by_foam_in_front():
-    """plate_fit.noise_band at the true pose: two sigmas of the residuals behind the plates, which
-    only range noise puts there. It follows the lidar's range noise (x2 for twice the noise, to 15 %)
-    and the foam face 6 cm in front of a plate (issue16's first block) does not widen it: the band
-    is 1.0-1.3 range sigmas (the noise along the plates' normals is the range noise times the cosine
-    of incidence) with the foam and without."""
+    """plate_fit.noise_band at the true pose: two sigmas of the range errors (residual over the
+    cosine of incidence) behind the plates, which only range noise puts there. It follows the
+    lidar's range noise (x2 for twice the noise, to 15 %) and the foam face 6 cm in front of a plate
+    (issue16's first block) does not widen it: the band is 1.8-2.6 range sigmas (measured 2.2-2.3)
+    with the foam and without."""
     from radcal.frontend.plate_fit import Plates, _Rays, noise_band
     from radcal.geometry import invert_transform
 
@@ -150,7 +150,7 @@ def test_the_noise_band_is_read_behind_the_plates_and_not_widened_by_foam_in_fro
             rays = _Rays(pts, origins, np.zeros((0, 3)), np.zeros((0, 3)))
             bands[len(blocks), sigma] = noise_band(rays, invert_transform(T), Plates(A), 0.05)
     for (_, sigma), band in bands.items():
-        assert 0.9 * sigma < band < 1.5 * sigma
+        assert 1.8 * sigma < band < 2.6 * sigma
     assert abs(bands[1, 0.02] / bands[1, 0.01] - 2.0) < 0.3
     assert abs(bands[1, 0.02] / bands[0, 0.02] - 1.0) < 0.15
     # without the rays' origins nothing tells behind from in front: the fit's own band stays

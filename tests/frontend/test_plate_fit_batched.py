@@ -18,6 +18,7 @@ from radcal.frontend.plate_descent import (
     _pose_costs,
     _Rays,
     _truncated_cost,
+    incidence_cos,
     seen_through,
     sided_residuals,
 )
@@ -51,8 +52,13 @@ def _naive_descend(rays, T_ts, a, cap_m, up_scene, iterations=40, front_m=None):
         q, rs, axis = q[keep], rs[keep], np.array([2, 0, 1])[k[keep]]
         r, n = q[np.arange(len(q)), axis], np.eye(3)[axis]
         excess = np.maximum(-rs - BEHIND_NOISE * cap_m, 0.0)
-        tukey = np.maximum(1.0 - (rs / f) ** 2, 0.0) ** 2
-        w = np.where(rs >= 0, tukey, (1.0 if front_m is None else tukey) + BEHIND_WEIGHT * excess / np.maximum(-rs, 1e-9))
+        if front_m is None:
+            tukey = np.maximum(1.0 - (rs / f) ** 2, 0.0) ** 2
+            w = np.where(rs >= 0, tukey, 1.0 + BEHIND_WEIGHT * excess / np.maximum(-rs, 1e-9))
+        else:  # the polish: Tukey on the range error along the ray (residual / cos of incidence)
+            cos = incidence_cos(q, None if s is None else s[keep], k[keep])
+            tukey = np.maximum(1.0 - (rs / (cos * f)) ** 2, 0.0) ** 2 / cos**2
+            w = np.where(rs >= 0, tukey, tukey + BEHIND_WEIGHT * excess / np.maximum(-rs, 1e-9))
         qxn = np.cross(q, n)
         J = np.c_[qxn @ up_target, n] if up_target is not None else np.c_[qxn, n]
         x = -np.linalg.solve(J.T @ (J * w[:, None]) + 1e-9 * np.eye(J.shape[1]), J.T @ (w * r))

@@ -32,6 +32,7 @@ BEHIND_CAP = 3.0  # x cap: the truncation of residuals behind a plate (as its se
 BEHIND_NOISE = 0.6  # x cap: behind a plate by less than this is range noise, costed as in front
 BEHIND_WEIGHT = 2.0  # beyond that, the cost grows this much faster: the metal cannot be seen through
 SEEN_THROUGH_COST = 9.0  # x cap^2: a passing ray (it ended far beyond the target) that crosses a plate
+MIN_INCIDENCE_COS = 0.1  # the polish's range-noise scaling: rays more grazing than this count as this
 
 
 @dataclass(frozen=True)
@@ -139,13 +140,31 @@ def sided_residuals(q: FloatArray, s: FloatArray | None, a: Plates, margin_m: fl
     return r, np.where(blocked, first, k), valid | blocked
 
 
+def incidence_cos(q: FloatArray, s: FloatArray | None, k: NDArray[np.int64]) -> FloatArray:
+    """(N,) |cos| of the angle between each point's ray (from its sensor s to q, target frame) and
+    its plate k's normal, at least MIN_INCIDENCE_COS; ones where s is None or a row of s is NaN.
+
+    Why: lidar noise lies along the ray, so a plate point's residual (along the plate's normal) is
+    its range error times this cosine: a point seen at a grazing angle places its plate far more
+    closely than one seen head-on, and range noise sigma is sigma |cos| off the plate."""
+    if s is None:
+        return np.ones(len(q))
+    d = q - s
+    c = np.abs(d[np.arange(len(q)), _NORMAL_AXIS[k]]) / np.maximum(np.sqrt(np.add.reduce(d * d, axis=-1)), 1e-12)
+    return np.where(np.isfinite(c), np.maximum(c, MIN_INCIDENCE_COS), 1.0)
+
+
 def _point_costs(q: FloatArray, s: FloatArray | None, a: Plates, cap_m: float, front_m: float | None = None) -> FloatArray:
     """(N,) cost of target-frame points q (N, 3) seen from s (sided_residuals): in front of the
     plates min(r^2, cap^2) (foam and stands stand in front of the metal, so they weigh no more than
     cap^2), behind a plate min(r^2, (BEHIND_CAP cap)^2), over no plate cap^2. front_m (default
-    cap_m): the band in front of the plates alone (behind them only noise lies, never foam)."""
+    cap_m): the polish's band, in range error along the ray (incidence_cos): each point's residual
+    is divided by its cosine there, so the band is each point's own noise (behind the plates only
+    noise lies, never foam)."""
     f = cap_m if front_m is None else front_m
-    r, _, valid = sided_residuals(q, s, a, 0.5 * cap_m)
+    r, k, valid = sided_residuals(q, s, a, 0.5 * cap_m)
+    if front_m is not None:
+        r = r / incidence_cos(q, s, k)  # a range error: the band is each point's noise, head-on or grazing
     r2, f2 = r * r, f * f
     near = r2 if front_m is None else np.minimum(r2, f2)  # a narrowed band: noise alike on both sides
     excess = np.maximum(-r - BEHIND_NOISE * cap_m, 0.0)
@@ -240,7 +259,8 @@ def _gauss_newton_steps(
     rs_flat, k_flat, valid_flat = sided_residuals(q_all.reshape(-1, 3), s_all, a, 0.5 * cap_m)
     rs_all, k_all, valid_all = rs_flat.reshape(len(Ts), -1), k_flat.reshape(len(Ts), -1), valid_flat.reshape(len(Ts), -1)
     out: list[tuple[FloatArray | None, FloatArray | None]] = []
-    for T_ts, q, rs, k, valid in zip(Ts, q_all, rs_all, k_all, valid_all):
+    s_poses = [None] * len(Ts) if s_all is None else list(s_all.reshape(len(Ts), -1, 3))
+    for T_ts, q, rs, k, valid, s_pose in zip(Ts, q_all, rs_all, k_all, valid_all, s_poses):
         up_target = None if up_scene is None else T_ts[:3, :3] @ up_scene
         keep = valid & (rs < f) & (rs > -BEHIND_CAP * cap_m)
         if keep.sum() < 10:
@@ -249,8 +269,13 @@ def _gauss_newton_steps(
         q, rs, axis = q[keep], rs[keep], _NORMAL_AXIS[k[keep]]
         r, n = q[np.arange(len(q)), axis], np.eye(3)[axis]  # the signed coordinate along the plate's normal
         excess = np.maximum(-rs - BEHIND_NOISE * cap_m, 0.0)  # behind: the IRLS weight of r^2 + W (|r| - m)^2
-        tukey = np.maximum(1.0 - (rs / f) ** 2, 0.0) ** 2
-        w = np.where(rs >= 0, tukey, (1.0 if front_m is None else tukey) + BEHIND_WEIGHT * excess / np.maximum(-rs, 1e-9))
+        if front_m is None:
+            tukey = np.maximum(1.0 - (rs / f) ** 2, 0.0) ** 2
+            w = np.where(rs >= 0, tukey, 1.0 + BEHIND_WEIGHT * excess / np.maximum(-rs, 1e-9))
+        else:  # the polish: Tukey on the range error r / cos (_point_costs), i.e. weight / cos^2 on r
+            cos = incidence_cos(q, None if s_all is None else s_pose[keep], k[keep])
+            tukey = np.maximum(1.0 - (rs / (cos * f)) ** 2, 0.0) ** 2 / cos**2
+            w = np.where(rs >= 0, tukey, tukey + BEHIND_WEIGHT * excess / np.maximum(-rs, 1e-9))
         qxn = np.cross(q, n)
         J = np.c_[qxn @ up_target, n] if up_target is not None else np.c_[qxn, n]
         out.append((-np.linalg.solve(J.T @ (J * w[:, None]) + 1e-9 * np.eye(J.shape[1]), J.T @ (w * r)), up_target))

@@ -22,6 +22,7 @@ The cost, its residuals and the descent (batched over starts): radcal.frontend.p
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,6 +40,7 @@ from radcal.frontend.plate_descent import (
     _pose_costs,
     _Rays,
     as_plates,
+    incidence_cos,
     plate_residuals,
     sided_residuals,
 )
@@ -48,6 +50,7 @@ from radcal.reflector import ReflectorKind, mounting_rotation, yaw_matrix
 FloatArray = NDArray[np.float64]
 
 NOISE_BAND = 2.0  # the final polish's inlier band, in sigmas of the range noise seen behind the plates
+MAX_BAND = 2.0  # x plate_inlier_m: the widest polish band (range error along the ray; past it noise is not measured)
 
 
 @dataclass(frozen=True)
@@ -191,8 +194,8 @@ def fit_plates(
     # The best few on more points (descent on the subsample stops short by a few mm), chosen on those.
     final = rays.subsample(4 * config.max_fit_points, 4 * config.max_fit_points, seed=2)
     polished = _descend_all(final, [T for _, T in descended[: config.num_polish]], a, cap, up)
-    best = polished[int(np.argmin(_pose_costs(polished, final, a, cap)))]
-    return _figures(pts, noise_band_polish(final, best, a, cap, up), a, cap)
+    best = int(np.argmin(_pose_costs(polished, final, a, cap)))
+    return _figures(pts, noise_band_polish(final, polished[best], a, cap, up, polished[:best] + polished[best + 1 :]), a, cap)
 
 
 def noise_band(rays: _Rays, T_ts: FloatArray, a: Plates, cap_m: float) -> float:
@@ -204,31 +207,42 @@ def noise_band(rays: _Rays, T_ts: FloatArray, a: Plates, cap_m: float) -> float:
     """
     if rays.origins is None:
         return cap_m
-    q = rays.points @ T_ts[:3, :3].T + T_ts[:3, 3]
-    r, _, valid = sided_residuals(q, rays.origins @ T_ts[:3, :3].T + T_ts[:3, 3], a, 0.5 * cap_m)
+    q, s = rays.points @ T_ts[:3, :3].T + T_ts[:3, 3], rays.origins @ T_ts[:3, :3].T + T_ts[:3, 3]
+    r, k, valid = sided_residuals(q, s, a, 0.5 * cap_m)
+    r = r / incidence_cos(q, s, k)  # the range error along the ray (the polish's residual)
     behind = -r[valid & (r < 0) & (r > -cap_m)]
     if len(behind) < 20:
         return cap_m
-    return float(min(cap_m, NOISE_BAND * np.median(behind) / 0.674))
+    return float(min(MAX_BAND * cap_m, NOISE_BAND * np.median(behind) / 0.674))
 
 
-def noise_band_polish(rays: _Rays, T_ts: FloatArray, a: Plates, cap_m: float, up_scene: FloatArray | None) -> FloatArray:
-    """The pose refitted with the inlier band narrowed to the range noise (noise_band), from the
-    best cell of a +-2 cm apex grid about T_ts (4 mm steps).
+def noise_band_polish(
+    rays: _Rays, T_ts: FloatArray, a: Plates, cap_m: float, up_scene: FloatArray | None, others: Sequence[FloatArray] = (),
+) -> FloatArray:
+    """The pose refitted with the inlier band narrowed to the range noise (noise_band, measured at
+    T_ts), from the best cell of a +-2 cm apex grid about T_ts and about each of `others` (4 mm
+    steps); the lowest narrowed cost wins.
 
     Why: at the fit's band (plate_inlier_m, 5 cm) a foam face 5-8 cm in front of a plate, blurred by
     2 cm of range noise, still pulls the plate 1-2 cm towards it (the cost's minimum, not only the
-    search, sits off the apex: BENCHMARKS.md, session 26); at two sigmas of the noise it does not.
-    The band changes the cost's landscape, so the grid first finds the narrowed cost's valley.
+    search, sits off the apex: BENCHMARKS.md, session 26); at two sigmas of each point's own noise
+    (_point_costs: the range error along its ray) it does not. The band changes the cost's
+    landscape, so the grid first finds the narrowed cost's valley, and the runner-up poses of the
+    wide band (a few degrees apart) are refitted too: the narrowed cost tells them apart where the
+    wide one, pulled by the foam, did not (session 29).
     """
     band = noise_band(rays, T_ts, a, cap_m)
-    if band >= cap_m:
+    if band >= MAX_BAND * cap_m:
         return T_ts
-    R, apex = invert_transform(T_ts)[:3, :3], invert_transform(T_ts)[:3, 3]
     g = np.arange(-5, 6) * 0.004
-    t = apex + np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
-    _, cost = _lowest_costs(np.broadcast_to(R, (len(t), 3, 3)), t, rays, a, cap_m, 1, band)
-    return _descend(rays, invert_transform(make_transform(R, t[int(np.argmin(cost))])), a, cap_m, up_scene, front_m=band)
+    grid = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+    starts = []
+    for T in [T_ts, *others]:
+        R, apex = invert_transform(T)[:3, :3], invert_transform(T)[:3, 3]
+        _, cost = _lowest_costs(np.broadcast_to(R, (len(grid), 3, 3)), apex + grid, rays, a, cap_m, 1, band)
+        starts.append(invert_transform(make_transform(R, apex + grid[int(np.argmin(cost))])))
+    ends = _descend_all(rays, starts, a, cap_m, up_scene, front_m=band)
+    return ends[int(np.argmin(_pose_costs(ends, rays, a, cap_m, band)))]
 
 
 def plate_cost(
