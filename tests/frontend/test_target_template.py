@@ -131,35 +131,3 @@ def test_scene_targets_are_unchanged_without_a_template_pass():
     assert refine_scene_targets(found, sightings, A, TargetDetectConfig(fit_model="mesh")) == found
     assert refine_scene_targets(found, sightings, A, TargetDetectConfig(template_refit=False)) == found
     assert refine_scene_targets(found[:-1], sightings[:-1], A, TargetDetectConfig()) == found[:-1]  # too few sightings
-
-
-def test_declared_poses_are_refitted_only_where_the_learnt_body_holds_foam_the_declared_model_lacks():
-    """Declared-model poses (fit_model `both` kept the mesh fit), 1.5 cm off the true apex (the
-    declared foam half-fits the foam built). Where the declared model has both blocks that were built,
-    the body learnt is its foam and every pose stays; where it declares only the second block, the
-    first (a body the declared model lacks) holds over a tenth of the points, the poses are
-    refitted by the plates without the body, and their apexes come to half the error (median 4.7 mm
-    measured; 2 cm range noise, 480 points a sighting)."""
-    from dataclasses import replace
-
-    from radcal.frontend.target_template import declared_body_mask
-    from radcal.reflector import ReflectorModel
-
-    rng = np.random.default_rng(11)
-    drawn = [_sighting(rng, FOAM) for _ in range(7)]
-    off = np.eye(4)
-    off[:3, 3] = [0.0, 0.0, 0.015]
-    errors = {}
-    for declared in (FOAM, FOAM[1:]):
-        model = ReflectorModel(circumradius_m=A, foam_blocks=declared)
-        sightings = [replace(s, T_scene_target=off @ T, declared_pose=True,
-                             declared_body=declared_body_mask(s.points, off @ T, model, 0.05)) for s, T in drawn]  # fmt: skip
-        out = learn_template_refits(sightings, A, TargetDetectConfig())
-        errors[len(declared)] = [1e3 * np.linalg.norm(r.T_scene_target[:3, 3] - T[:3, 3]) for r, (_, T) in zip(out.refits, drawn)]
-        if len(declared) == 2:
-            assert not any(r.refitted for r in out.refits) and out.warnings == ()
-        else:
-            assert sum(r.refitted for r in out.refits) >= 6
-            assert all(r.note.endswith("(the learnt body holds foam the declared model lacks)") for r in out.refits if r.refitted)
-    assert np.allclose(errors[2], 15.0)
-    assert np.median(errors[1]) < 7.5

@@ -37,7 +37,7 @@ from radcal.config import TargetDetectConfig
 from radcal.frontend.plate_descent import _NORMAL_AXIS, as_plates, sided_residuals
 from radcal.frontend.plate_fit import fit_plates, gate_failure, plate_cost
 from radcal.geometry import invert_transform
-from radcal.reflector import ReflectorKind, ReflectorModel, mounting_rotation, sample_mesh_surface, symmetry_rotations
+from radcal.reflector import ReflectorKind, mounting_rotation, symmetry_rotations
 from radcal.types import SceneTargets
 
 FloatArray = NDArray[np.float64]
@@ -76,8 +76,7 @@ class Sighting:
     passing_points: FloatArray
     passing_origins: FloatArray
     plane: FloatArray
-    declared_pose: bool = False  # pass 1 kept the declared model's pose (the foam as declared pins it)
-    declared_body: NDArray[np.bool_] | None = None  # (N,) a declared pose's points on or near its declared foam
+    declared_pose: bool = False  # pass 1 kept the declared model's pose (the foam as declared pins it): not refitted
 
 
 @dataclass(frozen=True)
@@ -212,18 +211,14 @@ def learn_template_refits(
 ) -> TemplateRefits:
     """Refit every sighting of a dataset's targets (all built alike) with the body learnt from the
     others removed (module docstring). Sightings the template does not describe keep pass 1."""
-    if all(s.declared_pose and s.declared_body is None for s in sightings):
-        # Nothing could be refitted (no declared foam to compare the body with): no body is learnt, and
-        # whether the sightings agree is not worth a line (the quick preset's six sparse sightings
-        # "disagreed" and printed seven lines).
+    if all(s.declared_pose for s in sightings):
+        # Nothing would be refitted: no body is learnt, and whether the sightings agree is not worth a
+        # line (the quick preset's six sparse sightings "disagreed" and printed seven lines).
         return TemplateRefits(tuple(_kept(s, "pass 1 kept: the declared model's pose (its foam fits as declared)") for s in sightings),
                               0, ())  # fmt: skip
     masks, explained = learn_body(sightings, circumradius_m, config, kind)
     agree = [e >= MIN_EXPLAINED for e in explained]
     body_points = int(sum(m.sum() for m in masks))
-    if body_points and sum(agree) < 0.5 * len(agree) and all(s.declared_pose for s in sightings):
-        return TemplateRefits(tuple(_kept(s, "pass 1 kept: the declared model's pose (no template agreed on)", a)
-                                    for s, a in zip(sightings, agree)), body_points, ())  # fmt: skip
     if body_points and sum(agree) < 0.5 * len(agree):
         # Neutral on the cause: targets built differently, or a body seen too little to agree on (tuned
         # small_offset seed 0, built alike, half its poses the declared model's, BENCHMARKS.md session 28).
@@ -247,10 +242,8 @@ def _refit(
     if not agrees:
         return _kept(s, f"pass 1 kept: {explained:.0%} of its off-plate points in the others' body (targets built differently?)", False)
     if s.declared_pose:
-        undeclared = int((in_body & ~s.declared_body).sum()) if s.declared_body is not None else 0
-        if undeclared < MIN_REMOVED_FRACTION * len(s.points):
-            return _kept(s, "pass 1 kept: the declared model's pose (its foam fits as declared)")
-    elif removed < MIN_REMOVED_FRACTION * len(s.points):
+        return _kept(s, "pass 1 kept: the declared model's pose (its foam fits as declared)")
+    if removed < MIN_REMOVED_FRACTION * len(s.points):
         return _kept(s, f"pass 1 kept: {removed} of its {len(s.points)} points in the learnt body")
     keep = ~in_body
     up = s.plane[:3] if config.mounting == "catch_rain" else None
@@ -265,23 +258,7 @@ def _refit(
     kept_inputs = (s.points[keep], s.origins[keep], (s.passing_points, s.passing_origins), circumradius_m, config, kind)
     if plate_cost(fit.T_scene_target, *kept_inputs) > plate_cost(s.T_scene_target, *kept_inputs):
         return _kept(s, "pass 1 kept: it fits the points outside the body better than the refit (its search missed)")
-    why = " (the learnt body holds foam the declared model lacks)" if s.declared_pose else ""
-    return SightingRefit(fit.T_scene_target, True, removed, fit.plate_rmse_m, f"refitted without {removed} body points{why}")
-
-
-def declared_body_mask(points_scene: FloatArray, T_scene_target: FloatArray, model: ReflectorModel, margin_m: float) -> NDArray[np.bool_]:
-    """(N,) whether each point lies within margin_m of the declared model's foam (or body mesh) at
-    T_scene_target: what a declared pose's foam explains (all False where it declares none)."""
-    from scipy.spatial import cKDTree
-
-    v, t, part = model.mesh()
-    if not (part == 1).any():
-        return np.zeros(len(points_scene), bool)
-    surface, _, _ = sample_mesh_surface(v, t[part == 1], 0.25 * margin_m, seed=0)
-    T_ts = invert_transform(T_scene_target)
-    q = np.asarray(points_scene, float) @ T_ts[:3, :3].T + T_ts[:3, 3]
-    distance, _ = cKDTree(surface).query(q, distance_upper_bound=margin_m)
-    return np.asarray(np.isfinite(distance))
+    return SightingRefit(fit.T_scene_target, True, removed, fit.plate_rmse_m, f"refitted without {removed} body points")
 
 
 def _kept(s: Sighting, note: str, agrees: bool = True) -> SightingRefit:

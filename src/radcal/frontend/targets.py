@@ -37,7 +37,7 @@ from radcal.frontend.mesh_fit import (  # noqa: F401  (public here before the sp
     target_model_points,
 )
 from radcal.frontend.plate_fit import PlateFit, fit_plates, gate_failure, plate_cost
-from radcal.frontend.target_template import Sighting, declared_body_mask, template_pass_runs
+from radcal.frontend.target_template import Sighting
 from radcal.reflector import ReflectorModel
 from radcal.types import (
     SceneTargets,  # defined in radcal.types since issue 21 (io reads it back)
@@ -363,8 +363,7 @@ def find_targets_with_inputs(
         if isinstance(fit, str):
             rejected.append((len(pts), f"{where}: {fit}"))
             continue
-        declared_body = declared_body_mask(pts, fit[0], model, config.plate_inlier_m) if fit[2] and template_pass_runs(config) else None
-        fits.append((fit[1], fit[0], len(pts), Sighting(fit[0], pts, origins, got.passing_points, got.passing_origins, plane, fit[2], declared_body)))
+        fits.append((fit[1], fit[0], len(pts), Sighting(fit[0], pts, origins, got.passing_points, got.passing_origins, plane, fit[2])))
     fits.sort(key=lambda f: _rank_cost(config, f[0], f[2]))  # one measure for every candidate, whichever fit it kept
     if len(fits) > expected:
         warnings.append(f"{scene}: {len(fits)} reflector-like objects found, kept the {expected} best fits")
