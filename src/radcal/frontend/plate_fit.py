@@ -15,7 +15,10 @@ plane triples segmented from the points (num_triple_starts) are each descended, 
 polished on more points; the plate cost decides. Next to foam the cost's minimum sits 1-2 cm off
 the apex, towards the foam and the sensor, at the plate_inlier_m band (BENCHMARKS.md, session 26):
 the cost, not only the search, is the limit there, so the pose is last refitted with the band
-narrowed to the range noise seen behind the plates (noise_band_polish).
+narrowed to the range noise seen behind the plates (noise_band_polish). That band is in range
+error along each point's ray (its residual over the cosine of its incidence on its plate): lidar
+noise lies along the ray, so one band in plate-normal metres is too wide for a grazing point and
+too narrow for a head-on one, and foam points inside it pulled the plate (BENCHMARKS.md, session 29).
 
 The cost, its residuals and the descent (batched over starts): radcal.frontend.plate_descent.
 """
