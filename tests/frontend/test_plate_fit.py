@@ -111,26 +111,31 @@ def test_a_trihedral_is_fitted_to_its_apex_by_both_fits(rng):
         assert np.linalg.norm(T_mesh[:3, 3] - T[:3, 3]) < 0.005 and angle(T_mesh[:3, :3], T[:3, :3]) < 1.0 and rmse < 0.015
 
 
-def _seen_from(rng, foam, range_noise_m, n=600, step_rad=0.002):
+def _seen_from(rng, foam, range_noise_m, n=600, step_rad=0.002, stops=1):
     """A reflector (and its foam) as a lidar 6 m off sees it: the nearest surface along each ray (a
     step_rad grid; the plates inside the foam hidden), with range noise along the ray, and the rays'
-    origin: (T_scene_target, points, origins)."""
+    origin: (T_scene_target, points, origins). stops > 1: as many lidar positions (the first at a
+    random bearing, the others within 90 deg of it), n points each."""
     T = target_transform(np.array([0.0, 0.0, 1.0]), rng.uniform(-np.pi, np.pi))
     v, t, _ = reflector_mesh(A, foam)
     p, _, _ = sample_mesh_surface(v, t, 0.004, seed=1)
     for lo, hi in foam:
         p = p[~np.all((p > np.array(lo) * A + 1e-6) & (p < np.array(hi) * A - 1e-6), axis=1)]
     p = transform_points(T, p)
-    az = rng.uniform(0, 2 * np.pi)
-    s = np.array([6.0 * np.cos(az), 6.0 * np.sin(az), 1.3])
-    rho = np.linalg.norm(p - s, axis=1)
-    u = (p - s) / rho[:, None]
-    ray = np.round(np.arctan2(u[:, 1], u[:, 0]) / step_rad).astype(int) * 100000 + np.round(np.arcsin(u[:, 2]) / step_rad).astype(int)
-    order = np.lexsort((rho, ray))
-    first = order[np.r_[True, ray[order][1:] != ray[order][:-1]]]
-    first = rng.choice(first, min(n, len(first)), replace=False)
-    pts = s + u[first] * (rho[first] + rng.normal(0, range_noise_m, len(first)))[:, None]
-    return T, pts, np.broadcast_to(s, pts.shape).copy()
+    az0 = rng.uniform(0, 2 * np.pi)
+    points, origins = [], []
+    for stop in range(stops):
+        az = az0 if stop == 0 else az0 + rng.uniform(-0.5 * np.pi, 0.5 * np.pi)
+        s = np.array([6.0 * np.cos(az), 6.0 * np.sin(az), 1.3])
+        rho = np.linalg.norm(p - s, axis=1)
+        u = (p - s) / rho[:, None]
+        ray = np.round(np.arctan2(u[:, 1], u[:, 0]) / step_rad).astype(int) * 100000 + np.round(np.arcsin(u[:, 2]) / step_rad).astype(int)
+        order = np.lexsort((rho, ray))
+        first = order[np.r_[True, ray[order][1:] != ray[order][:-1]]]
+        first = rng.choice(first, min(n, len(first)), replace=False)
+        points.append(s + u[first] * (rho[first] + rng.normal(0, range_noise_m, len(first)))[:, None])
+        origins.append(np.broadcast_to(s, points[-1].shape))
+    return T, np.concatenate(points), np.concatenate(origins).copy()
 
 
 def test_the_noise_band_is_read_behind_the_plates_and_not_widened_by_foam_in_front():
@@ -166,3 +171,24 @@ def test_bare_plates_seen_from_their_sensor_keep_their_apex_through_the_noise_ba
     fit = fit_plates(pts, np.array([0.0, 0.0, 1.0]), A, TargetDetectConfig(fit_model="plates"), origins_scene=origins)
     assert np.linalg.norm(fit.T_scene_target[:3, 3] - T[:3, 3]) < 0.003
     assert symmetric_angle_deg(fit.T_scene_target[:3, :3], T[:3, :3]) < 1.5
+
+
+def test_the_noise_band_polish_keeps_the_apex_next_to_foam_faces_touching_the_plates():
+    """A foam block through two plates and on the third (issue16's first block, not declared), seen
+    from six lidar stops with 2 cm range noise: the foam faces at right angles to the plates touch
+    them, and their points near the contact line lie inside a band of two noise sigmas, always on the
+    sensor's side. Polished from the true pose, the apex stays within 2 mm (median of six draws;
+    measured 1.1 mm) because each point's band is its range noise along its ray (a foam point seen
+    along a plate must be h / cos off in range to be on it); the band in plate-normal metres moved it
+    2.0-3.9 mm (median 3.5), always off."""
+    from radcal.frontend.plate_fit import Plates, _Rays, noise_band_polish
+    from radcal.geometry import invert_transform
+
+    foam = (((0.0, -0.4, -0.3), (0.8, 0.4, 0.3)),)
+    errors = []
+    for seed in range(6):
+        T, pts, origins = _seen_from(np.random.default_rng(seed), foam, 0.02, n=400, stops=6)
+        rays = _Rays(pts, origins, np.zeros((0, 3)), np.zeros((0, 3)))
+        T_fit = invert_transform(noise_band_polish(rays, invert_transform(T), Plates(A), 0.05, np.array([0.0, 0.0, 1.0])))
+        errors.append(np.linalg.norm(T_fit[:3, 3] - T[:3, 3]))
+    assert np.median(errors) < 0.002
