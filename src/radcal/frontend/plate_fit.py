@@ -202,11 +202,16 @@ def fit_plates(
 
 
 def noise_band(rays: _Rays, T_ts: FloatArray, a: Plates, cap_m: float) -> float:
-    """The inlier band (m) that the points' own range noise sets: NOISE_BAND sigma, at most cap_m.
+    """The inlier band (m of range error along the ray) that the points' own range noise sets:
+    NOISE_BAND sigma, at most MAX_BAND cap_m; cap_m where the noise is not measured (no origins, or
+    under 20 points behind the plates).
 
     Why behind: a point whose ray crossed a plate before it ends can only be there by range noise
     (nothing is seen through metal), while in front of the plates foam and stands add their faces;
     so the residuals behind the plates are the noise alone, a half-normal whose median is 0.674 sigma.
+    Why along the ray: a residual off the plate is the range error times the cosine of incidence
+    (plate_descent.incidence_cos), so behind the plates the residuals over that cosine are one
+    normal, the residuals themselves a mixture (BENCHMARKS.md, session 29).
     """
     if rays.origins is None:
         return cap_m
@@ -232,7 +237,9 @@ def noise_band_polish(
     (_point_costs: the range error along its ray) it does not. The band changes the cost's
     landscape, so the grid first finds the narrowed cost's valley, and the runner-up poses of the
     wide band (a few degrees apart) are refitted too: the narrowed cost tells them apart where the
-    wide one, pulled by the foam, did not (session 29).
+    wide one, pulled by the foam, did not (session 29). Where noise_band has no measure (cap_m),
+    the polish is that of the fit's own band: without origins the same cost as the fit's (nothing
+    tells behind from in front), so only the grid and the runner-ups' descents are added.
     """
     band = noise_band(rays, T_ts, a, cap_m)
     if band >= MAX_BAND * cap_m:
