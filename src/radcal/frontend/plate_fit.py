@@ -15,13 +15,17 @@ plane triples segmented from the points (num_triple_starts) are each descended, 
 polished on more points; the plate cost decides. Next to foam the cost's minimum sits 1-2 cm off
 the apex, towards the foam and the sensor, at the plate_inlier_m band (BENCHMARKS.md, session 26):
 the cost, not only the search, is the limit there, so the pose is last refitted with the band
-narrowed to the range noise seen behind the plates (noise_band_polish).
+narrowed to the range noise seen behind the plates (noise_band_polish). That band is in range
+error along each point's ray (its residual over the cosine of its incidence on its plate): lidar
+noise lies along the ray, so one band in plate-normal metres is too wide for a grazing point and
+too narrow for a head-on one, and foam points inside it pulled the plate (BENCHMARKS.md, session 29).
 
 The cost, its residuals and the descent (batched over starts): radcal.frontend.plate_descent.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,6 +43,7 @@ from radcal.frontend.plate_descent import (
     _pose_costs,
     _Rays,
     as_plates,
+    incidence_cos,
     plate_residuals,
     sided_residuals,
 )
@@ -48,6 +53,7 @@ from radcal.reflector import ReflectorKind, mounting_rotation, yaw_matrix
 FloatArray = NDArray[np.float64]
 
 NOISE_BAND = 2.0  # the final polish's inlier band, in sigmas of the range noise seen behind the plates
+MAX_BAND = 2.0  # x plate_inlier_m: the widest polish band (range error along the ray; past it noise is not measured)
 
 
 @dataclass(frozen=True)
@@ -191,44 +197,62 @@ def fit_plates(
     # The best few on more points (descent on the subsample stops short by a few mm), chosen on those.
     final = rays.subsample(4 * config.max_fit_points, 4 * config.max_fit_points, seed=2)
     polished = _descend_all(final, [T for _, T in descended[: config.num_polish]], a, cap, up)
-    best = polished[int(np.argmin(_pose_costs(polished, final, a, cap)))]
-    return _figures(pts, noise_band_polish(final, best, a, cap, up), a, cap)
+    best = int(np.argmin(_pose_costs(polished, final, a, cap)))
+    return _figures(pts, noise_band_polish(final, polished[best], a, cap, up, polished[:best] + polished[best + 1 :]), a, cap)
 
 
 def noise_band(rays: _Rays, T_ts: FloatArray, a: Plates, cap_m: float) -> float:
-    """The inlier band (m) that the points' own range noise sets: NOISE_BAND sigma, at most cap_m.
+    """The inlier band (m of range error along the ray) that the points' own range noise sets:
+    NOISE_BAND sigma, at most MAX_BAND cap_m; cap_m where the noise is not measured (no origins, or
+    under 20 points behind the plates).
 
     Why behind: a point whose ray crossed a plate before it ends can only be there by range noise
     (nothing is seen through metal), while in front of the plates foam and stands add their faces;
     so the residuals behind the plates are the noise alone, a half-normal whose median is 0.674 sigma.
+    Why along the ray: a residual off the plate is the range error times the cosine of incidence
+    (plate_descent.incidence_cos), so behind the plates the residuals over that cosine are one
+    normal, the residuals themselves a mixture (BENCHMARKS.md, session 29).
     """
     if rays.origins is None:
         return cap_m
-    q = rays.points @ T_ts[:3, :3].T + T_ts[:3, 3]
-    r, _, valid = sided_residuals(q, rays.origins @ T_ts[:3, :3].T + T_ts[:3, 3], a, 0.5 * cap_m)
+    q, s = rays.points @ T_ts[:3, :3].T + T_ts[:3, 3], rays.origins @ T_ts[:3, :3].T + T_ts[:3, 3]
+    r, k, valid = sided_residuals(q, s, a, 0.5 * cap_m)
+    r = r / incidence_cos(q, s, k)  # the range error along the ray (the polish's residual)
     behind = -r[valid & (r < 0) & (r > -cap_m)]
     if len(behind) < 20:
         return cap_m
-    return float(min(cap_m, NOISE_BAND * np.median(behind) / 0.674))
+    return float(min(MAX_BAND * cap_m, NOISE_BAND * np.median(behind) / 0.674))
 
 
-def noise_band_polish(rays: _Rays, T_ts: FloatArray, a: Plates, cap_m: float, up_scene: FloatArray | None) -> FloatArray:
-    """The pose refitted with the inlier band narrowed to the range noise (noise_band), from the
-    best cell of a +-2 cm apex grid about T_ts (4 mm steps).
+def noise_band_polish(
+    rays: _Rays, T_ts: FloatArray, a: Plates, cap_m: float, up_scene: FloatArray | None, others: Sequence[FloatArray] = (),
+) -> FloatArray:
+    """The pose refitted with the inlier band narrowed to the range noise (noise_band, measured at
+    T_ts), from the best cell of a +-2 cm apex grid about T_ts and about each of `others` (4 mm
+    steps); the lowest narrowed cost wins.
 
     Why: at the fit's band (plate_inlier_m, 5 cm) a foam face 5-8 cm in front of a plate, blurred by
     2 cm of range noise, still pulls the plate 1-2 cm towards it (the cost's minimum, not only the
-    search, sits off the apex: BENCHMARKS.md, session 26); at two sigmas of the noise it does not.
-    The band changes the cost's landscape, so the grid first finds the narrowed cost's valley.
+    search, sits off the apex: BENCHMARKS.md, session 26); at two sigmas of each point's own noise
+    (_point_costs: the range error along its ray) it does not. The band changes the cost's
+    landscape, so the grid first finds the narrowed cost's valley, and the runner-up poses of the
+    wide band (a few degrees apart) are refitted too: the narrowed cost tells them apart where the
+    wide one, pulled by the foam, did not (session 29). Where noise_band has no measure (cap_m),
+    the polish is that of the fit's own band: without origins the same cost as the fit's (nothing
+    tells behind from in front), so only the grid and the runner-ups' descents are added.
     """
     band = noise_band(rays, T_ts, a, cap_m)
-    if band >= cap_m:
+    if band >= MAX_BAND * cap_m:
         return T_ts
-    R, apex = invert_transform(T_ts)[:3, :3], invert_transform(T_ts)[:3, 3]
     g = np.arange(-5, 6) * 0.004
-    t = apex + np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
-    _, cost = _lowest_costs(np.broadcast_to(R, (len(t), 3, 3)), t, rays, a, cap_m, 1, band)
-    return _descend(rays, invert_transform(make_transform(R, t[int(np.argmin(cost))])), a, cap_m, up_scene, front_m=band)
+    grid = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+    starts = []
+    for T in [T_ts, *others]:
+        R, apex = invert_transform(T)[:3, :3], invert_transform(T)[:3, 3]
+        _, cost = _lowest_costs(np.broadcast_to(R, (len(grid), 3, 3)), apex + grid, rays, a, cap_m, 1, band)
+        starts.append(invert_transform(make_transform(R, apex + grid[int(np.argmin(cost))])))
+    ends = _descend_all(rays, starts, a, cap_m, up_scene, front_m=band)
+    return ends[int(np.argmin(_pose_costs(ends, rays, a, cap_m, band)))]
 
 
 def plate_cost(
