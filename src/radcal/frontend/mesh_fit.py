@@ -10,6 +10,8 @@ only). radcal.frontend.targets finds the candidates and picks between this and t
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
@@ -47,6 +49,15 @@ def candidate_rotations(num_yaw: int = 24) -> FloatArray:
     yaws = Rotation.from_euler("z", (np.arange(num_yaw) * 2 * np.pi / num_yaw)[:, None]).as_matrix()
     tilts = [np.eye(3), catch_rain_rotation()]
     return np.array([y @ t @ c for y in yaws for t in tilts for c in cube])
+
+
+def mesh_rmse(
+    T_scene_target: FloatArray, points_scene: FloatArray, circumradius_m: float, config: TargetDetectConfig, model: ReflectorModel | None = None,
+) -> float:
+    """fit_target's figure (the RMS point-to-model distance, truncated at fit_truncate_m) of a given pose."""
+    model_xyz, _ = target_model_points(circumradius_m, config.model_spacing_m, model)
+    local = transform_points(invert_transform(np.asarray(T_scene_target, float)), np.asarray(points_scene, float))
+    return float(np.sqrt(_score(cKDTree(model_xyz), local, config.fit_truncate_m)))
 
 
 def _score(tree: cKDTree, pts_target: FloatArray, truncate_m: float) -> float:
@@ -192,3 +203,152 @@ def _hung_icp(
 
         x = least_squares(residual, x, loss="soft_l1", f_scale=0.5 * trunc, x_scale=[0.1, 0.05, 0.05, 0.05]).x
     return x
+
+
+@dataclass(frozen=True)
+class RayFit:
+    """The ray-cast polish of a mesh pose (ray_polish): T_scene_target, the range noise measured on the
+    model's surface (robust std of the rays' range residuals), the apex standard error that noise and
+    the rays' geometry give, and the rays that hit the model within the robust band."""
+
+    T_scene_target: FloatArray
+    range_sigma_m: float
+    apex_sigma_m: float
+    num_rays: int
+
+
+TUKEY_C = 4.685  # Tukey's biweight constant, in robust sigmas: 95 % efficiency on Gaussian residuals
+
+
+def ray_polish(
+    T_scene_target: FloatArray, points_scene: FloatArray, origins_scene: FloatArray, up_scene: FloatArray | None,
+    circumradius_m: float, model: ReflectorModel | None = None, iterations: int = 12,
+) -> RayFit | None:
+    """The mesh pose refitted on range residuals: each point's measured range against the range at which
+    its ray (from its sensor origin) meets the model first; None where the origins are unknown or
+    fewer than 20 rays meet the model.
+
+    Why: the lidar's noise is along the ray, and the ray sees only the model's first surface. The nearest-
+    surface distance that fit_target scores is blind to which side of a surface a point lies: a point
+    pushed by noise into a foam block is nearer to the block's other faces than to the face its ray hit,
+    so the block's visible faces are fitted towards the sensor (under 4 cm of range noise the default
+    target's centre was 10 mm nearer the sensor on average, 10.7 mm in median: BENCHMARKS.md, session
+    29). Range residuals are the measurement itself, unbiased at any noise; the robust band (Tukey at
+    TUKEY_C sigmas) is scaled by the noise measured on them, not set in metres. Gauss-Newton on each
+    ray's hit plane, recast each iteration; up_scene: only the yaw about it and the apex move.
+    """
+    import open3d as o3d
+
+    pts = np.asarray(points_scene, float)
+    org = np.asarray(origins_scene, float)
+    known = np.isfinite(org).all(axis=1)
+    if known.sum() < 20:
+        return None
+    pts, org = pts[known], org[known]
+    v, t, _ = (model or ReflectorModel(circumradius_m=circumradius_m)).mesh()
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(_tensor(v.astype(np.float32)), _tensor(t.astype(np.uint32)))
+    ray = pts - org
+    rng_meas = np.linalg.norm(ray, axis=1)
+    d = ray / rng_meas[:, None]
+    T = np.array(T_scene_target, float)
+    up = None if up_scene is None else np.asarray(up_scene, float) / np.linalg.norm(up_scene)
+    r, _, hit = _cast(scene, T, org, d, rng_meas)
+    if hit.sum() < 20:
+        return None
+    for k in range(2):  # the noise measured at the start, then again at the pose it gave
+        sigma = max(float(1.4826 * np.median(np.abs(r[hit] - np.median(r[hit])))), 1e-4)
+        if k == 0:
+            T = _best_shift(scene, T, org, d, rng_meas, TUKEY_C * sigma)
+        T = _descend_rays(scene, T, org, d, rng_meas, pts, up, TUKEY_C * sigma, iterations)
+        r, N, hit = _cast(scene, T, org, d, rng_meas)
+    w = hit & (np.abs(r) < TUKEY_C * sigma)
+    if w.sum() < 20:
+        return None
+    J = _ray_jacobian(N[w], d[w], pts[w], T[:3, 3], up)
+    cov_t = sigma**2 * np.linalg.inv(J.T @ J + 1e-12 * np.eye(J.shape[1]))[-3:, -3:]
+    return RayFit(T, sigma, float(np.sqrt(np.trace(cov_t))), int(w.sum()))
+
+
+def _best_shift(scene, T: FloatArray, org: FloatArray, d: FloatArray, rng_meas: FloatArray, c: float) -> FloatArray:
+    """T moved to the lowest _ray_cost of a +-3 cm apex grid (1 cm steps) about it.
+
+    Why: the nearest-surface fit's bias (its centre up to 2.5 cm nearer the sensor) can leave the
+    start outside the range cost's basin, whose walls are rays leaving or reaching the model's edges.
+    """
+
+    g = np.arange(-3, 4) * 0.01
+    shifts = np.stack(np.meshgrid(g, g, g, indexing="ij"), axis=-1).reshape(-1, 3)
+    R, apex = T[:3, :3], T[:3, 3]
+    o_local = (org[None] - apex - shifts[:, None]) @ R  # (S, N, 3)
+    rays = np.concatenate([o_local, np.broadcast_to(d @ R, o_local.shape)], axis=-1).reshape(-1, 6)
+    t_hit = scene.cast_rays(_tensor(rays.astype(np.float32)))["t_hit"].numpy().astype(float).reshape(len(shifts), -1)
+    hit = np.isfinite(t_hit)
+    r = np.where(hit, rng_meas[None] - np.where(hit, t_hit, 0.0), 0.0)
+    u2 = np.where(hit, np.minimum((r / c) ** 2, 1.0), 1.0)
+    best = int(np.argmin(np.mean(1.0 - (1.0 - u2) ** 3, axis=1)))
+    return make_transform(R, apex + shifts[best])
+
+
+def _ray_cost(r: FloatArray, hit: NDArray[np.bool_], c: float) -> float:
+    """Mean Tukey biweight loss of the range residuals at scale c; a ray that misses the model costs
+    the loss's ceiling, as a residual beyond c does (a pose cannot gain by turning rays away)."""
+    u2 = np.where(hit, np.minimum((r / c) ** 2, 1.0), 1.0)
+    return float(np.mean(1.0 - (1.0 - u2) ** 3))
+
+
+def _ray_jacobian(N: FloatArray, d: FloatArray, pts: FloatArray, apex: FloatArray, up: FloatArray | None) -> FloatArray:
+    """d (range residual) / d (rotation about the apex (about `up` only, if given), translation) of rays
+    meeting planes of normal N (scene frame) at about pts."""
+    cos = np.sum(N * d, axis=1)
+    cos = np.where(np.abs(cos) < 0.1, np.where(cos < 0, -0.1, 0.1), cos)  # a grazing ray: its range is the plane's edge, not a slope
+    J = np.c_[np.cross(N, pts - apex) / cos[:, None], -N / cos[:, None]]
+    return np.c_[J[:, :3] @ up, J[:, 3:]] if up is not None else J
+
+
+def _descend_rays(
+    scene, T: FloatArray, org: FloatArray, d: FloatArray, rng_meas: FloatArray, pts: FloatArray, up: FloatArray | None,
+    c: float, iterations: int,
+) -> FloatArray:
+    """Gauss-Newton (IRLS, Tukey at c) on the rays' range residuals, each ray's hit plane recast every
+    step; a step is kept only where _ray_cost falls (halved up to six times)."""
+    r, N, hit = _cast(scene, T, org, d, rng_meas)
+    cost = _ray_cost(r, hit, c)
+    for _ in range(iterations):
+        w = np.where(hit, np.maximum(1.0 - (r / c) ** 2, 0.0) ** 2, 0.0)
+        J = _ray_jacobian(N, d, pts, T[:3, 3], up)
+        x = -np.linalg.solve(J.T @ (J * w[:, None]) + 1e-9 * np.eye(J.shape[1]), J.T @ (w * r))
+        for scale in 0.5 ** np.arange(7):
+            omega = scale * (x[0] * up if up is not None else x[:3])
+            T_new = make_transform(Rotation.from_rotvec(omega).as_matrix() @ T[:3, :3], T[:3, 3] + scale * x[-3:])
+            r_new, N_new, hit_new = _cast(scene, T_new, org, d, rng_meas)
+            cost_new = _ray_cost(r_new, hit_new, c)
+            if cost_new < cost:
+                break
+        else:
+            return T
+        T, r, N, hit, cost = T_new, r_new, N_new, hit_new, cost_new
+        if np.linalg.norm(scale * x[-3:]) < 1e-5 and np.linalg.norm(omega) < 1e-5:
+            break
+    return T
+
+
+def _cast(scene, T: FloatArray, org: FloatArray, d: FloatArray, rng_meas: FloatArray) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
+    """(range residual (N,), the hit surface's normal in the scene frame (N, 3), hit (N,)) of each ray
+    cast against the model at T_scene_target."""
+
+    R, c = T[:3, :3], T[:3, 3]
+    rays = np.c_[(org - c) @ R, d @ R].astype(np.float32)
+    ans = scene.cast_rays(_tensor(rays))
+    t_hit = ans["t_hit"].numpy().astype(float)
+    hit = np.isfinite(t_hit)
+    N = ans["primitive_normals"].numpy().astype(float) @ R.T
+    r = np.where(hit, rng_meas - np.where(hit, t_hit, 0.0), 0.0)
+    return r, N, hit
+
+
+def _tensor(x: NDArray[np.float32] | NDArray[np.uint32]) -> Any:
+    """An Open3D tensor of x (open3d imported lazily: heavy)."""
+    import open3d as o3d
+
+    return o3d.core.Tensor(x)  # type: ignore[call-overload]  # open3d's stub lacks Tensor(ndarray)

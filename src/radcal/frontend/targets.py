@@ -31,9 +31,12 @@ from numpy.typing import NDArray
 
 from radcal.config import TargetDetectConfig
 from radcal.frontend.mesh_fit import (  # noqa: F401  (public here before the split)
+    RayFit,
     candidate_rotations,
     fit_target,
     fit_target_hung,
+    mesh_rmse,
+    ray_polish,
     target_model_points,
 )
 from radcal.frontend.plate_fit import PlateFit, fit_plates, gate_failure, plate_cost
@@ -255,6 +258,11 @@ def _fit_candidate(
     plates = None
     if config.fit_model in ("plates", "both"):
         plates = fit_plates(pts, up, circumradius_m, config, origins_scene=origins, passing=passing, kind=kind)
+    ray = None  # the mesh pose refitted on range residuals, with its apex standard error
+    if mesh is not None:
+        ray = ray_polish(mesh[0], pts, origins, up, circumradius_m, model)
+        if ray is not None:
+            mesh = (ray.T_scene_target, mesh_rmse(ray.T_scene_target, pts, circumradius_m, config, model))
     declared = None  # the mesh pose set aside for the plate pose
     if mesh is not None and plates is not None:
         cost_mesh = plate_cost(mesh[0], pts, origins, passing, circumradius_m, config, kind)
@@ -264,14 +272,30 @@ def _fit_candidate(
         else:
             mesh, declared = None, mesh
     if mesh is not None:
-        if mesh[1] > config.max_mesh_rmse_m:
-            return f"reflector-and-foam RMSE {mesh[1]:.3f} m over max_mesh_rmse_m {config.max_mesh_rmse_m}"
-        return mesh[0], mesh[1], True
+        return _mesh_gate_failure(mesh[1], ray, config) or (mesh[0], mesh[1], True)
     assert plates is not None
     failure = gate_failure(plates, config)
     if failure is not None and declared is not None and _declared_model_explains_better(declared[1], len(pts), plates, config):
-        return declared[0], declared[1], True
+        return _mesh_gate_failure(declared[1], ray, config) or (declared[0], declared[1], True)
     return failure if failure is not None else (plates.T_scene_target, plates.plate_rmse_m, False)
+
+
+def _mesh_gate_failure(mesh_rmse_m: float, ray: RayFit | None, config: TargetDetectConfig) -> str | None:
+    """Why the declared model's pose is not a target (gate and figure), or None when it passes.
+
+    max_apex_sigma_m as for a plate pose (radcal.frontend.plate_fit.apex_sigma_m): the apex standard
+    error that the measured range noise and the rays' geometry give (mesh_fit.ray_polish). Why: a pose
+    the points cannot place to the centre aim is not a target whatever it fits (under 4 cm of range
+    noise a sparse sighting's centre is known to 5-6 mm, and its error is that size: BENCHMARKS.md,
+    session 29). Without the rays' origins no such figure exists and only the RMSE gate applies.
+    """
+    if mesh_rmse_m > config.max_mesh_rmse_m:
+        return f"reflector-and-foam RMSE {mesh_rmse_m:.3f} m over max_mesh_rmse_m {config.max_mesh_rmse_m}"
+    if ray is not None and ray.apex_sigma_m > config.max_apex_sigma_m:
+        sigma = f"{1000 * ray.apex_sigma_m:.1f} mm" if ray.apex_sigma_m < 1.0 else "over 1 m (the rays meet too few of its faces)"
+        return (f"declared model's apex standard error {sigma} over max_apex_sigma_m {config.max_apex_sigma_m} "
+                f"({ray.num_rays} rays on the model, range noise {1000 * ray.range_sigma_m:.0f} mm)")
+    return None
 
 
 def _declared_model_explains_better(mesh_rmse_m: float, num_points: int, plates: PlateFit, config: TargetDetectConfig) -> bool:

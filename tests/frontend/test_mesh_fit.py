@@ -1,0 +1,72 @@
+from __future__ import annotations
+
+import numpy as np
+
+from radcal.config import TargetDetectConfig
+from radcal.frontend.targets import _fit_candidate
+from radcal.reflector import ReflectorModel, reflector_mesh, target_transform
+
+A = 0.2
+UP_PLANE = np.array([0.0, 0.0, 1.0, 0.0])  # the ground z = 0, normal up
+
+
+def _cast_sighting(seed: int, range_noise_m: float, step_rad: float = 0.003, range_m: float = 6.0):
+    """The declared default target (plates and the default foam) as a lidar `range_m` off sees it: rays
+    on a grid `step_rad` apart in azimuth and elevation, each ending at the first surface it meets
+    (Open3D ray casting) plus Gaussian range noise along the ray. (T_scene_target, points, origins)."""
+    import open3d as o3d
+
+    rng = np.random.default_rng(seed)
+    T = target_transform(np.array([0.0, 0.0, 1.2]), rng.uniform(-np.pi, np.pi))
+    v, t, _ = reflector_mesh(A)
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(o3d.core.Tensor((v @ T[:3, :3].T + T[:3, 3]).astype(np.float32)), o3d.core.Tensor(t.astype(np.uint32)))
+    az = rng.uniform(0, 2 * np.pi)
+    s = np.array([range_m * np.cos(az), range_m * np.sin(az), 1.0])
+    look = T[:3, 3] - s
+    a0, e0 = np.arctan2(look[1], look[0]), np.arcsin(look[2] / np.linalg.norm(look))
+    g = np.arange(-0.36, 0.36, step_rad * range_m) / range_m  # +-0.36 m about the target, step_rad apart
+    A_, E_ = np.meshgrid(a0 + g, e0 + g)
+    d = np.stack([np.cos(E_) * np.cos(A_), np.cos(E_) * np.sin(A_), np.sin(E_)], axis=-1).reshape(-1, 3)
+    t_hit = scene.cast_rays(o3d.core.Tensor(np.c_[np.broadcast_to(s, d.shape), d].astype(np.float32)))["t_hit"].numpy()
+    hit = np.isfinite(t_hit)
+    pts = s + d[hit] * (t_hit[hit] + rng.normal(0.0, range_noise_m, hit.sum()))[:, None]
+    return T, pts, np.broadcast_to(s, pts.shape).copy()
+
+
+def _fit(pts, origins, config):
+    empty = (np.zeros((0, 3)), np.zeros((0, 3)))
+    return _fit_candidate(pts, origins, empty, UP_PLANE, A, config, seed=0, model=ReflectorModel(circumradius_m=A))
+
+
+def test_the_declared_target_under_4cm_of_range_noise_keeps_its_apex_or_is_refused_with_its_apex_error():
+    """Issue 16's worst lidar noise (4 cm) on the declared default target (foam as declared), ~300
+    rays a sighting, 6 sightings: the nearest-surface fit put every centre 19-29 mm off, 18-24 mm
+    nearer the sensor (points pushed into a foam block lie nearer its other faces than the face their
+    ray hit). Now each is within 8 mm (measured 1.5-6.6 mm) or refused by its apex standard error
+    (one here sees only two of the plates' planes: its apex is not placed at all); at least 4 are
+    fitted, their mean error towards the sensor under 3 mm (2.2 mm; 0.7 +- 1.0 mm over 12 sightings)."""
+    config = TargetDetectConfig(fit_model="mesh")
+    errors, towards_sensor = [], []
+    for seed in range(6):
+        T, pts, origins = _cast_sighting(seed, 0.04)
+        fit = _fit(pts, origins, config)
+        if isinstance(fit, str):
+            assert fit.startswith("declared model's apex standard error ") and "over max_apex_sigma_m 0.005" in fit
+            continue
+        e = fit[0][:3, 3] - T[:3, 3]
+        los = (T[:3, 3] - origins[0]) / np.linalg.norm(T[:3, 3] - origins[0])
+        errors.append(np.linalg.norm(e))
+        towards_sensor.append(-e @ los)
+    assert len(errors) >= 4 and max(errors) < 0.008, errors
+    assert abs(np.mean(towards_sensor)) < 0.003, towards_sensor
+
+
+def test_a_sighting_too_sparse_for_the_centre_aim_under_4cm_noise_is_refused_with_its_apex_error():
+    """The same target 2.5x as far (53 rays): its apex cannot be placed to the 1 cm aim under 4 cm of
+    range noise (standard error 7.4 mm), and the declared model's pose is refused by max_apex_sigma_m
+    with the figure, not returned (before: returned, 37 mm off)."""
+    T, pts, origins = _cast_sighting(1, 0.04, range_m=15.0)
+    fit = _fit(pts, origins, TargetDetectConfig())
+    assert isinstance(fit, str), np.linalg.norm(fit[0][:3, 3] - T[:3, 3])
+    assert fit.startswith("declared model's apex standard error ") and "over max_apex_sigma_m 0.005" in fit
