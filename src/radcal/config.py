@@ -276,7 +276,7 @@ class TargetDetectConfig(StrictModel):
     max_fit_rmse_m: float = Field(0.025, gt=0, description='Gate: RMS distance of the points on the plates to the fitted plates (raised by its sampling spread for few points).')
     min_plate_inlier_fraction: float = Field(0.3, ge=0, le=1, description="Gate: share of a target's points on the fitted plates.")
     min_plate_points: int = Field(10, ge=1)  # gate: points on each plate (or a tenth of the target's plate points, if fewer)
-    max_apex_sigma_m: float = Field(0.005, gt=0, description="Gate: standard error of the plates' apex from each plate's inliers and the plate RMSE (half the 1 cm worst centre aim, a 2-sigma bound).")
+    max_apex_sigma_m: float = Field(0.005, gt=0, description="Gate: standard error of the fitted apex (half the 1 cm worst centre aim, a 2-sigma bound): a plate pose's from each plate's inliers and the plate RMSE, the declared model's from the range noise measured on its rays and their geometry (where the sensor origins are known).")
     num_plate_starts: int = Field(72, ge=1)  # plate fit: best cells of the yaw/apex grid descended (radcal.frontend.plate_fit)
     num_triple_starts: int = Field(6, ge=0)  # plate fit: starts at corners of orthogonal plane triples
     num_polish: int = Field(3, ge=1)  # plate fit: best descents refined on more points, the best of them kept

@@ -65,8 +65,9 @@ def test_the_declared_target_under_4cm_of_range_noise_keeps_its_apex_or_is_refus
 def test_a_sighting_too_sparse_for_the_centre_aim_under_4cm_noise_is_refused_with_its_apex_error():
     """The same target 2.5x as far (53 rays): its apex cannot be placed to the 1 cm aim under 4 cm of
     range noise (standard error 7.4 mm), and the declared model's pose is refused by max_apex_sigma_m
-    with the figure, not returned (before: returned, 37 mm off)."""
+    with the figure, not returned (before: returned, 37 mm off; under fit_model `both` the plate pose
+    was refused by its own apex gate, and is still)."""
     T, pts, origins = _cast_sighting(1, 0.04, range_m=15.0)
-    fit = _fit(pts, origins, TargetDetectConfig())
+    fit = _fit(pts, origins, TargetDetectConfig(fit_model="mesh"))
     assert isinstance(fit, str), np.linalg.norm(fit[0][:3, 3] - T[:3, 3])
     assert fit.startswith("declared model's apex standard error ") and "over max_apex_sigma_m 0.005" in fit

@@ -4,7 +4,12 @@ paper's two blocks) fitted to the raw points near a candidate.
 
 fit_target: point-to-plane ICP from many starting orientations (6 DoF), scored by the truncated
 data-to-model distance; fit_target_hung: the same for a reflector hung catch-rain (yaw and centre
-only). radcal.frontend.targets finds the candidates and picks between this and the plate fit.
+only). ray_polish then refits that pose on the rays' range residuals, where the points' sensor
+origins are known. Why both: the nearest-surface score finds the pose's basin from any start, but it
+is biased under range noise (a point pushed into a foam block is nearer the block's other faces than
+the face its ray hit). The range residual is the lidar's own measurement, unbiased at any noise, and
+it states the apex's standard error. radcal.frontend.targets finds the candidates and picks between
+this and the plate fit.
 """
 
 from __future__ import annotations

@@ -10,8 +10,11 @@ Two fits (TargetDetectConfig.fit_model). `mesh`: the reflector as dataset.yaml d
 (radcal.reflector.ReflectorModel: kind, circumradius, foam; by default the paper's two foam
 blocks) by point-to-plane ICP from many starting orientations, scored by the truncated
 data-to-model distance; the foam makes the orientation unique, and a reflector whose foam differs
-from the declared one fails it (issue 16). `plates`: the plates alone, robust to whatever else is
-on the target (radcal.frontend.plate_fit). `both` (the default): each, and the declared model's
+from the declared one fails it (issue 16). Where the sensor origins are known, that pose is refitted
+on the rays' range residuals and refused where they cannot place its apex to max_apex_sigma_m
+(radcal.frontend.mesh_fit.ray_polish: the nearest-surface score is biased under range noise).
+`plates`: the plates alone, robust to whatever else is on the target (radcal.frontend.plate_fit).
+`both` (the default): each, and the declared model's
 pose while its plates fit about as well as the plate fit's (_fit_candidate): on the simulator no
 worse than `mesh` where the foam is as declared, far better where it is not (BENCHMARKS.md,
 sessions 25-26).
