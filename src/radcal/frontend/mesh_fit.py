@@ -38,7 +38,7 @@ def target_model_points(circumradius_m: float, spacing_m: float = 0.01, model: R
     Foam faces inside the metal octant they cover are kept: the lidar sees the foam's outside
     only, and the truncated score does not mind unseen surface.
     """
-    v, t, _ = (model or ReflectorModel(circumradius_m=circumradius_m)).mesh()
+    v, t, part = (model or ReflectorModel(circumradius_m=circumradius_m)).mesh()
     points, normals, _ = sample_mesh_surface(v, t, spacing_m, seed=0)
     return points, normals
 
@@ -220,9 +220,21 @@ class RayFit:
     range_sigma_m: float
     apex_sigma_m: float
     num_rays: int
+    behind_sigma_m: float = float("nan")  # the range noise seen behind the metal (NaN: under 10 such rays)
+
+    def explains_rays(self) -> bool:
+        """Whether the declared model explains the rays: the noise of all their range residuals is within
+        MODEL_NOISE_RATIO of the noise behind the metal, where nothing but range noise can put a point
+        (the lidar does not see through a plate), whatever foam is or is not in front. Under 10 points
+        behind the metal there is no evidence either way, and the apex gate judges the pose alone."""
+        return not bool(self.range_sigma_m > MODEL_NOISE_RATIO * self.behind_sigma_m)
 
 
 TUKEY_C = 4.685  # Tukey's biweight constant, in robust sigmas: 95 % efficiency on Gaussian residuals
+MODEL_NOISE_RATIO = 1.5
+"""RayFit.explains_rays: where the declared model is right both noises are one (measured 0.9-1.2 on the
+default target at 1.5-4 cm of noise); foam not as declared put 70-100 mm of "noise" on the rays against
+2-3 cm behind the metal (BENCHMARKS.md, session 29)."""
 
 
 def ray_polish(
@@ -250,7 +262,7 @@ def ray_polish(
     if known.sum() < 20:
         return None
     pts, org = pts[known], org[known]
-    v, t, _ = (model or ReflectorModel(circumradius_m=circumradius_m)).mesh()
+    v, t, part = (model or ReflectorModel(circumradius_m=circumradius_m)).mesh()
     scene = o3d.t.geometry.RaycastingScene()
     scene.add_triangles(_tensor(v.astype(np.float32)), _tensor(t.astype(np.uint32)))
     ray = pts - org
@@ -272,7 +284,21 @@ def ray_polish(
         return None
     J = _ray_jacobian(N[w], d[w], pts[w], T[:3, 3], up)
     cov_t = sigma**2 * np.linalg.inv(J.T @ J + 1e-12 * np.eye(J.shape[1]))[-3:, -3:]
-    return RayFit(T, sigma, float(np.sqrt(np.trace(cov_t))), int(w.sum()))
+    return RayFit(T, sigma, float(np.sqrt(np.trace(cov_t))), int(w.sum()), _behind_metal_sigma(scene, T, org, d, rng_meas, part))
+
+
+def _behind_metal_sigma(scene, T: FloatArray, org: FloatArray, d: FloatArray, rng_meas: FloatArray, part: NDArray[np.int32]) -> float:
+    """The range noise (m) of the points measured beyond the plate their ray meets first (the median of a
+    half-normal is 0.674 sigma); NaN under 10 such points."""
+    R, c = T[:3, :3], T[:3, 3]
+    ans = scene.cast_rays(_tensor(np.c_[(org - c) @ R, d @ R].astype(np.float32)))
+    t_hit = ans["t_hit"].numpy().astype(float)
+    hit = np.isfinite(t_hit)
+    prim = ans["primitive_ids"].numpy().astype(np.int64)
+    metal = hit & (part[np.where(hit, prim, 0)] == 0)
+    behind = rng_meas[metal] - t_hit[metal]
+    behind = behind[behind > 0]
+    return float(np.median(behind) / 0.674) if len(behind) >= 10 else float("nan")
 
 
 def _best_shift(scene, T: FloatArray, org: FloatArray, d: FloatArray, rng_meas: FloatArray, c: float) -> FloatArray:

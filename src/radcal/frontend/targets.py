@@ -264,6 +264,7 @@ def _fit_candidate(
     ray = None  # the mesh pose refitted on range residuals, with its apex standard error
     if mesh is not None:
         ray = ray_polish(mesh[0], pts, origins, up, circumradius_m, model)
+        ray = ray if ray is not None and ray.explains_rays() else None  # foam not as declared: the rays say nothing exact
         if ray is not None:
             mesh = (ray.T_scene_target, mesh_rmse(ray.T_scene_target, pts, circumradius_m, config, model))
     declared = None  # the mesh pose set aside for the plate pose
