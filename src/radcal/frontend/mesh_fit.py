@@ -38,7 +38,7 @@ def target_model_points(circumradius_m: float, spacing_m: float = 0.01, model: R
     Foam faces inside the metal octant they cover are kept: the lidar sees the foam's outside
     only, and the truncated score does not mind unseen surface.
     """
-    v, t, part = (model or ReflectorModel(circumradius_m=circumradius_m)).mesh()
+    v, t, _ = (model or ReflectorModel(circumradius_m=circumradius_m)).mesh()
     points, normals, _ = sample_mesh_surface(v, t, spacing_m, seed=0)
     return points, normals
 
@@ -316,16 +316,21 @@ def _best_shift(scene, T: FloatArray, org: FloatArray, d: FloatArray, rng_meas: 
     t_hit = scene.cast_rays(_tensor(rays.astype(np.float32)))["t_hit"].numpy().astype(float).reshape(len(shifts), -1)
     hit = np.isfinite(t_hit)
     r = np.where(hit, rng_meas[None] - np.where(hit, t_hit, 0.0), 0.0)
-    u2 = np.where(hit, np.minimum((r / c) ** 2, 1.0), 1.0)
-    best = int(np.argmin(np.mean(1.0 - (1.0 - u2) ** 3, axis=1)))
+    best = int(np.argmin(_ray_costs(r, hit, c)))
     return make_transform(R, apex + shifts[best])
 
 
-def _ray_cost(r: FloatArray, hit: NDArray[np.bool_], c: float) -> float:
-    """Mean Tukey biweight loss of the range residuals at scale c; a ray that misses the model costs
-    the loss's ceiling, as a residual beyond c does (a pose cannot gain by turning rays away)."""
+def _ray_costs(r: FloatArray, hit: NDArray[np.bool_], c: float) -> FloatArray:
+    """Mean Tukey biweight loss of the range residuals (..., N) at scale c, over the last axis; a ray
+    that misses the model costs the loss's ceiling, as a residual beyond c does (a pose cannot gain by
+    turning rays away)."""
     u2 = np.where(hit, np.minimum((r / c) ** 2, 1.0), 1.0)
-    return float(np.mean(1.0 - (1.0 - u2) ** 3))
+    return np.mean(1.0 - (1.0 - u2) ** 3, axis=-1)
+
+
+def _ray_cost(r: FloatArray, hit: NDArray[np.bool_], c: float) -> float:
+    """_ray_costs of one pose's rays (N,)."""
+    return float(_ray_costs(r, hit, c))
 
 
 def _ray_jacobian(N: FloatArray, d: FloatArray, pts: FloatArray, apex: FloatArray, up: FloatArray | None) -> FloatArray:
