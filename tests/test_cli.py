@@ -227,10 +227,11 @@ def test_an_error_that_an_interrupt_caused_is_reported_as_the_interrupt(monkeypa
     import signal
 
     import radcal.cli as cli
+    from radcal import interrupts
     from radcal.errors import MissingDependencyError
 
     def cut_short(*args, **kwargs):
-        cli._SIGNALLED.append(signal.SIGINT)
+        interrupts.SIGNALLED.append(signal.SIGINT)
         raise MissingDependencyError("scene maps need open3d: pip install open3d-cpu (Linux x86_64) or open3d")
 
     monkeypatch.setattr(cli, "app", cut_short)
@@ -260,7 +261,7 @@ sys.exit(cli.main(["interrupt-me"]))
     'exec("import os, signal; os.kill(os.getpid(), signal.SIGINT); sum(range(10))")',
     # a library's bare except swallows the interrupt: the next progress callback raises it
     'try:\n        os.kill(os.getpid(), signal.SIGINT); sum(range(10))\n    except BaseException:\n        pass\n'
-    '    getattr(cli, "raise_if_interrupted", lambda: None)()\n    raise SystemExit("the swallowed interrupt went unnoticed")',
+    '    from radcal.interrupts import raise_if_interrupted; raise_if_interrupted()\n    raise SystemExit("the swallowed interrupt went unnoticed")',
 ], ids=["inside-exec", "swallowed"])
 def test_an_interrupt_inside_library_code_still_exits_130_with_the_line(body, tmp_path):
     (tmp_path / "interrupt_me.py").write_text(_INTERRUPTED_COMMAND.format(body=body))

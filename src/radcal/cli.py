@@ -16,6 +16,7 @@ from rich.console import Console, ConsoleDimensions
 from radcal import __version__
 from radcal.commands.help import RadcalApp
 from radcal.errors import RadcalError
+from radcal.interrupts import SIGNALLED, on_signal
 
 app = RadcalApp(
     name="radcal",
@@ -91,22 +92,6 @@ def _command_of(argv: list[str]) -> str:
     return next((a for a in argv if not a.startswith("-")), "")
 
 
-_SIGNALLED: list[int] = []  # the signals received while main() runs
-
-
-def _raise_interrupt(signum: int, frame: object) -> None:
-    _SIGNALLED.append(signum)
-    raise KeyboardInterrupt  # SIGTERM ends a command as Ctrl-C does: the same cleanup, line and code
-
-
-def raise_if_interrupted() -> None:
-    """Raise KeyboardInterrupt if a signal came while main() runs. The commands' progress callbacks
-    call it: an interrupt that lands in a library's bare `except:` (some imports have one) is
-    swallowed there, and the command would run on to its end."""
-    if _SIGNALLED:
-        raise KeyboardInterrupt
-
-
 def _forget_unhandled_interrupt() -> None:
     """An interrupt raised inside code run from a string (exec/eval: dataclasses and namedtuples
     make their methods so, e.g. in a lazy import) marks CPython's 'unhandled KeyboardInterrupt'
@@ -134,10 +119,10 @@ def main(argv: list[str] | None = None) -> int:
     handler = _note_handler()
     notes.addHandler(handler)
     notes.propagate = False
-    _SIGNALLED.clear()
+    SIGNALLED.clear()
     try:
-        previous = signal.signal(signal.SIGTERM, _raise_interrupt)
-        previous_int = signal.signal(signal.SIGINT, _raise_interrupt)
+        previous = signal.signal(signal.SIGTERM, on_signal)
+        previous_int = signal.signal(signal.SIGINT, on_signal)
     except ValueError:  # not the main thread (an embedding program): leave the signals alone
         previous = previous_int = None
     interrupted = False
@@ -153,7 +138,7 @@ def main(argv: list[str] | None = None) -> int:
         notes.removeHandler(handler)
         notes.propagate = True
         flush_manifests()
-        _SIGNALLED.clear()  # raise_if_interrupted: a library caller after main() is not interrupted
+        SIGNALLED.clear()  # raise_if_interrupted: a library caller after main() is not interrupted
     if code == EXIT_INTERRUPTED or interrupted:
         _forget_unhandled_interrupt()
         line = INTERRUPTED.get(_command_of(args), "interrupted")
@@ -165,7 +150,7 @@ def _run(args: list[str]) -> int:
     try:
         code = app(args=args, prog_name="radcal", standalone_mode=False)  # usage lines name radcal, also under python -m
     except RadcalError as exc:
-        if _SIGNALLED:  # raised by what the interrupt broke (e.g. an import cut short), not by the input
+        if SIGNALLED:  # raised by what the interrupt broke (e.g. an import cut short), not by the input
             return EXIT_INTERRUPTED
         err_console.print(f"radcal: error: {exc}", markup=False, highlight=False, soft_wrap=True)
         return EXIT_USER_ERROR
@@ -178,7 +163,7 @@ def _run(args: list[str]) -> int:
         if _is_click_exception(exc):  # a usage error: unknown command, bad option, missing file
             exc.show()  # type: ignore[attr-defined]
             return EXIT_USER_ERROR
-        if _SIGNALLED:
+        if SIGNALLED:
             return EXIT_INTERRUPTED
         raise
     # typer returns an exit code (130 for a KeyboardInterrupt) instead of raising in this mode

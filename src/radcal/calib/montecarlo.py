@@ -113,10 +113,8 @@ _WORKER: dict[str, object] = {}  # a worker's problem, sent once (not one subset
 
 def _one_thread(problem: CalibrationProblem | None = None) -> None:
     import torch
-    from threadpoolctl import threadpool_limits
 
-    torch.set_num_threads(1)
-    threadpool_limits(limits=1)  # one BLAS thread per worker: the workers fill the cores
+    torch.set_num_threads(1)  # one torch thread per worker (radcal.workers: one BLAS thread): the workers fill the cores
     _WORKER["problem"] = problem
 
 
@@ -162,13 +160,10 @@ def monte_carlo_sequential(
     budget = run_budget(mc)
     args: list[RunArgs] = [(r, config.model_copy(update={"seed": int(s)}), refit, budget) for r, s in zip(rows, seeds)]
     if jobs > 1:  # the runs are independent and deterministic: the same figures, over the cores
-        from concurrent.futures import ProcessPoolExecutor
-        from multiprocessing import get_context
+        from radcal.workers import run_in_pool
 
         # one run per task: 100 runs in chunks of 12 left a core idle for the last chunk's ~20 s
-        with ProcessPoolExecutor(jobs, mp_context=get_context("spawn"), initializer=_one_thread,
-                                 initargs=(problem,)) as pool:
-            results = list(pool.map(_calibrate_one, args))
+        results = run_in_pool(_calibrate_one, [(a,) for a in args], jobs, initializer=_one_thread, initargs=(problem,))
     else:
         results = [_calibrate_one(a, problem) for a in args]
     T = np.stack([T for T, _ in results])

@@ -73,7 +73,8 @@ def _calibrate_with_bar(problem: Any, names: list[str], calib: Any, mc: Any) -> 
     )
 
     from radcal.calib import calibrate_with_uncertainty
-    from radcal.cli import err_console, raise_if_interrupted
+    from radcal.cli import err_console
+    from radcal.interrupts import raise_if_interrupted
 
     results = {}
     with Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),

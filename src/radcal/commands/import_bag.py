@@ -92,7 +92,8 @@ def _progress(description: str) -> Iterator[Callable[[int, str, int], None]]:
     """A rich progress bar as the importers' progress(advance, description, total) callback."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-    from radcal.cli import err_console, raise_if_interrupted
+    from radcal.cli import err_console
+    from radcal.interrupts import raise_if_interrupted
 
     with Progress(
         TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),

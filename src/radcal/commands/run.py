@@ -83,7 +83,7 @@ def _stage_progress(err_console: Any) -> Iterator[tuple[Callable[[str, str], Non
     """run_pipeline's progress and on_stage callbacks, drawing one line per stage on a terminal's stderr."""
     from rich.progress import Progress, SpinnerColumn, TextColumn, TimeElapsedColumn
 
-    from radcal.cli import raise_if_interrupted
+    from radcal.interrupts import raise_if_interrupted
 
     columns = (SpinnerColumn(finished_text="-"), TextColumn("{task.description}"), TimeElapsedColumn())
     with Progress(*columns, console=err_console, transient=False, disable=not err_console.is_terminal) as bar:

@@ -63,7 +63,8 @@ def register(app: typer.Typer) -> None:
         """Simulate a radar-lidar-IMU recording of corner reflectors with known truth."""
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-        from radcal.cli import console, err_console, raise_if_interrupted
+        from radcal.cli import console, err_console
+        from radcal.interrupts import raise_if_interrupted
 
         preset = preset_choice.value
         from radcal.io.atomic import prepare_output_dir
