@@ -71,3 +71,27 @@ def test_a_sighting_too_sparse_for_the_centre_aim_under_4cm_noise_is_refused_wit
     fit = _fit(pts, origins, TargetDetectConfig(fit_model="mesh"))
     assert isinstance(fit, str), np.linalg.norm(fit[0][:3, 3] - T[:3, 3])
     assert fit.startswith("declared model's apex standard error ") and "over max_apex_sigma_m 0.005" in fit
+
+
+def test_the_rays_are_explained_unless_their_noise_is_over_the_noise_behind_the_metal_beyond_its_spread():
+    """RayFit.explains_rays compares the rays' range noise with the noise behind the metal, measured on
+    10-40 points. 3 cm of noise on both, 16 points behind, 2000 seeded draws: the old rule (1.5x the
+    estimate) set 9 % of such sightings aside by chance (dev `three_small`: 3 of 29, whose ray fits were
+    2.4-3.4 mm off and the poses kept 2.4-11.1 mm); now at most 3 %. Rays with 100 mm of noise (foam not
+    as declared) are still set aside on at least 98 % of draws, with 40 points behind on all."""
+    from radcal.frontend.mesh_fit import RayFit
+
+    rng = np.random.default_rng(0)
+
+    def behind(n: int, sigma_m: float = 0.03) -> float:
+        return float(np.median(np.abs(rng.normal(0.0, sigma_m, n))) / 0.674)
+
+    def explained(range_sigma_m: float, n: int) -> bool:
+        return RayFit(np.eye(4), range_sigma_m, 0.003, 200, behind(n), n).explains_rays()
+
+    same = [explained(0.03, 16) for _ in range(2000)]
+    old_rule = [0.03 > 1.5 * behind(16) for _ in range(2000)]
+    assert np.mean(old_rule) > 0.07 and 1.0 - np.mean(same) < 0.03, (np.mean(old_rule), np.mean(same))
+    assert np.mean([explained(0.10, 16) for _ in range(2000)]) < 0.02
+    assert not any(explained(0.10, 40) for _ in range(500))
+    assert RayFit(np.eye(4), 0.10, 0.003, 200).explains_rays()  # nothing measured behind the metal: no evidence

@@ -221,13 +221,23 @@ class RayFit:
     apex_sigma_m: float
     num_rays: int
     behind_sigma_m: float = float("nan")  # the range noise seen behind the metal (NaN: under 10 such rays)
+    num_behind: int = 0  # the points behind the metal that behind_sigma_m is measured on
 
     def explains_rays(self) -> bool:
         """Whether the declared model explains the rays: the noise of all their range residuals is within
         MODEL_NOISE_RATIO of the noise behind the metal, where nothing but range noise can put a point
         (the lidar does not see through a plate), whatever foam is or is not in front. Under 10 points
-        behind the metal there is no evidence either way, and the apex gate judges the pose alone."""
-        return not bool(self.range_sigma_m > MODEL_NOISE_RATIO * self.behind_sigma_m)
+        behind the metal there is no evidence either way, and the apex gate judges the pose alone.
+
+        The noise behind the metal is compared at one standard error over its estimate (BEHIND_MEDIAN_REL_SE):
+        it is measured on 10-40 points, and on dev `three_small` it came out 18-20 mm on three sightings
+        against 30-40 mm on the others (the same 3 cm lidar), which set their ray fits aside (2.4-3.4 mm
+        off) for the nearest-surface poses (up to 11.1 mm off, with no apex gate). At the estimate alone
+        9 % of sightings with 16 points behind the metal are so judged by chance, at one standard error 2 %;
+        rays with 70 mm of noise against 30 mm behind are still caught on 75 % (two standard errors: 46 %).
+        """
+        spread = 1.0 + BEHIND_MEDIAN_REL_SE / np.sqrt(max(self.num_behind, 1))
+        return not bool(self.range_sigma_m > MODEL_NOISE_RATIO * spread * self.behind_sigma_m)
 
 
 TUKEY_C = 4.685  # Tukey's biweight constant, in robust sigmas: 95 % efficiency on Gaussian residuals
@@ -235,6 +245,9 @@ MODEL_NOISE_RATIO = 1.5
 """RayFit.explains_rays: where the declared model is right both noises are one (measured 0.9-1.2 on the
 default target at 1.5-4 cm of noise); foam not as declared put 70-100 mm of "noise" on the rays against
 2-3 cm behind the metal (BENCHMARKS.md, session 29)."""
+BEHIND_MEDIAN_REL_SE = 1.17
+"""Relative standard error of sigma from the median of n half-normal residuals, times sqrt(n): the
+median's 1 / (2 f(m) sqrt(n)) with f(m) = 0.636 at m = 0.674 sigma, over m."""
 
 
 def ray_polish(
@@ -284,12 +297,14 @@ def ray_polish(
         return None
     J = _ray_jacobian(N[w], d[w], pts[w], T[:3, 3], up)
     cov_t = sigma**2 * np.linalg.inv(J.T @ J + 1e-12 * np.eye(J.shape[1]))[-3:, -3:]
-    return RayFit(T, sigma, float(np.sqrt(np.trace(cov_t))), int(w.sum()), _behind_metal_sigma(scene, T, org, d, rng_meas, part))
+    return RayFit(T, sigma, float(np.sqrt(np.trace(cov_t))), int(w.sum()), *_behind_metal_sigma(scene, T, org, d, rng_meas, part))
 
 
-def _behind_metal_sigma(scene, T: FloatArray, org: FloatArray, d: FloatArray, rng_meas: FloatArray, part: NDArray[np.int32]) -> float:
-    """The range noise (m) of the points measured beyond the plate their ray meets first (the median of a
-    half-normal is 0.674 sigma); NaN under 10 such points."""
+def _behind_metal_sigma(
+    scene, T: FloatArray, org: FloatArray, d: FloatArray, rng_meas: FloatArray, part: NDArray[np.int32],
+) -> tuple[float, int]:
+    """(the range noise (m) of the points measured beyond the plate their ray meets first (the median of a
+    half-normal is 0.674 sigma), NaN under 10 such points; how many there are)."""
     R, c = T[:3, :3], T[:3, 3]
     ans = scene.cast_rays(_tensor(np.c_[(org - c) @ R, d @ R].astype(np.float32)))
     t_hit = ans["t_hit"].numpy().astype(float)
@@ -298,7 +313,7 @@ def _behind_metal_sigma(scene, T: FloatArray, org: FloatArray, d: FloatArray, rn
     metal = hit & (part[np.where(hit, prim, 0)] == 0)
     behind = rng_meas[metal] - t_hit[metal]
     behind = behind[behind > 0]
-    return float(np.median(behind) / 0.674) if len(behind) >= 10 else float("nan")
+    return (float(np.median(behind) / 0.674) if len(behind) >= 10 else float("nan")), len(behind)
 
 
 def _best_shift(scene, T: FloatArray, org: FloatArray, d: FloatArray, rng_meas: FloatArray, c: float) -> FloatArray:
