@@ -265,3 +265,27 @@ def test_a_trihedrals_mast_is_measured_apart_from_the_shape_gates_neck():
     narrow = _on_the_stand(mast, h, cand, model, TargetDetectConfig(neck_height_m=0.15))
     np.testing.assert_array_equal(wide, narrow)
     assert wide.sum() > 0
+
+
+def test_fit_model_both_keeps_no_plate_pose_beyond_the_ray_fits_stated_apex_error():
+    """A plate pose kept by its plate cost gives way to the declared model's ray fit where the two apexes
+    lie more than RAY_APEX_SIGMAS of the ray fit's apex standard error apart (that error is the honest one).
+    The figures are two dev `trihedral` candidates (BENCHMARKS.md, session 30): apexes 11.4 mm apart at a
+    ray-fit error of 4.6 mm (the plate pose was 13.2 mm off, the ray pose 4.5 mm), and 4.9 mm apart at
+    4.7 mm (kept); no ray fit, or one that cannot place its apex, sets no plate pose aside."""
+    from radcal.frontend.mesh_fit import RayFit
+    from radcal.frontend.plate_fit import PlateFit
+    from radcal.frontend.targets import _apart_from_the_rays
+
+    config = TargetDetectConfig(fit_model="both")
+
+    def at(x_m: float) -> np.ndarray:
+        T = np.eye(4)
+        T[:3, 3] = [x_m, 0.0, 1.2]
+        return T
+
+    plates = PlateFit(at(0.0), 0.012, 0.8, (30, 28, 25), 88)
+    assert _apart_from_the_rays(plates, RayFit(at(0.0114), 0.014, 0.0046, 83), config)
+    assert not _apart_from_the_rays(plates, RayFit(at(0.0049), 0.014, 0.0047, 79), config)
+    assert not _apart_from_the_rays(plates, RayFit(at(0.0300), 0.014, 0.0056, 59), config)  # over max_apex_sigma_m
+    assert not _apart_from_the_rays(plates, None, config)

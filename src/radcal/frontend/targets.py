@@ -70,6 +70,10 @@ STAND_NECK_M = 0.3
 gates' neck_height_m: that was cut to 0.15 m for low tripods (session 28), and measuring the mast on
 half as many points moved held-out trihedral fits (fresh_trihedral_post worst 8.0 -> 14.0 mm)."""
 
+RAY_APEX_SIGMAS = 2.0
+"""fit_model `both`: a plate pose farther than this many of the ray fit's apex standard errors from the ray
+fit's apex is not kept over it (_apart_from_the_rays): two sigmas, the centre aim's own bound."""
+
 DECLARED_MODEL_LEVEL = 0.001
 """fit_model `both`: where the plate pose is refused by its apex gate alone, the declared model's pose
 is kept if its RMSE (all points) is under max_mesh_rmse_m and below the plate RMSE (the plates'
@@ -248,7 +252,8 @@ def _fit_candidate(
     fit's pose; the winner passes its own fit's gates (a plate pose also max_apex_sigma_m: sparse
     clutter fits plates closely but cannot place their apex; radcal.frontend.plate_fit.apex_sigma_m).
     A plate pose refused by that gate alone gives way to the mesh pose where the declared model
-    explains the points better (_declared_model_explains_better).
+    explains the points better (_declared_model_explains_better). A plate pose whose apex is beyond the
+    declared model's ray fit's stated error of it gives way to that pose (_apart_from_the_rays).
     """
     up = plane[:3] if config.mounting == "catch_rain" else None
     kind = model.kind if model is not None else "octahedral"
@@ -271,7 +276,7 @@ def _fit_candidate(
     if mesh is not None and plates is not None:
         cost_mesh = plate_cost(mesh[0], pts, origins, passing, circumradius_m, config, kind)
         cost_plates = plate_cost(plates.T_scene_target, pts, origins, passing, circumradius_m, config, kind)
-        if cost_mesh <= MESH_PLATE_COST_RATIO * cost_plates:
+        if cost_mesh <= MESH_PLATE_COST_RATIO * cost_plates or _apart_from_the_rays(plates, ray, config):
             plates = None
         else:
             mesh, declared = None, mesh
@@ -282,6 +287,20 @@ def _fit_candidate(
     if failure is not None and declared is not None and _declared_model_explains_better(declared[1], len(pts), plates, config):
         return _mesh_gate_failure(declared[1], ray, config) or (declared[0], declared[1], True)
     return failure if failure is not None else (plates.T_scene_target, plates.plate_rmse_m, False)
+
+
+def _apart_from_the_rays(plates: PlateFit, ray: RayFit | None, config: TargetDetectConfig) -> bool:
+    """Whether the plate pose's apex lies more than RAY_APEX_SIGMAS of the ray fit's apex standard error
+    from the ray fit's, where the declared model explains the rays and that error passes max_apex_sigma_m.
+
+    Why: the ray fit's stated error is the honest one (dev `trihedral`: its errors 0.98 of it in median,
+    at most 2.3x), the plate fit's is not (1.1 in median, 90th percentile 2.6x, at most 6.3x: a plate's
+    RMSE is the range noise times the cosine of incidence, and the fit has wrong minima); such a plate
+    pose kept by its plate cost was 13.2 mm off, the ray pose 4.5 mm (BENCHMARKS.md, session 30).
+    """
+    if ray is None or ray.apex_sigma_m > config.max_apex_sigma_m:
+        return False
+    return bool(np.linalg.norm(plates.T_scene_target[:3, 3] - ray.T_scene_target[:3, 3]) > RAY_APEX_SIGMAS * ray.apex_sigma_m)
 
 
 def _mesh_gate_failure(mesh_rmse_m: float, ray: RayFit | None, config: TargetDetectConfig) -> str | None:
