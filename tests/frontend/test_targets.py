@@ -272,10 +272,17 @@ def test_fit_model_both_keeps_no_plate_pose_beyond_the_ray_fits_stated_apex_erro
     lie more than RAY_APEX_SIGMAS of the ray fit's apex standard error apart (that error is the honest one).
     The figures are two dev `trihedral` candidates (BENCHMARKS.md, session 30): apexes 11.4 mm apart at a
     ray-fit error of 4.6 mm (the plate pose was 13.2 mm off, the ray pose 4.5 mm), and 4.9 mm apart at
-    4.7 mm (kept); no ray fit, or one that cannot place its apex, sets no plate pose aside."""
+    4.7 mm (kept); no ray fit, or one that cannot place its apex, sets no plate pose aside. Only where the
+    declared model is the plates alone (a trihedral declared without foam), not the default octahedral's
+    declared foam (dev `issue16` with the rule for every model: worst centre 97.6 mm)."""
+    from radcal.config import TargetSpec
     from radcal.frontend.mesh_fit import RayFit
     from radcal.frontend.plate_fit import PlateFit
-    from radcal.frontend.targets import _apart_from_the_rays
+    from radcal.frontend.target_model import reflector_model
+    from radcal.frontend.targets import _apart_from_the_rays, _plates_alone
+
+    assert _plates_alone(reflector_model(TargetSpec(kind="trihedral", circumradius_m=A)))
+    assert not _plates_alone(reflector_model(TargetSpec(kind="octahedral", circumradius_m=A)))
 
     config = TargetDetectConfig(fit_model="both")
 

@@ -252,8 +252,9 @@ def _fit_candidate(
     fit's pose; the winner passes its own fit's gates (a plate pose also max_apex_sigma_m: sparse
     clutter fits plates closely but cannot place their apex; radcal.frontend.plate_fit.apex_sigma_m).
     A plate pose refused by that gate alone gives way to the mesh pose where the declared model
-    explains the points better (_declared_model_explains_better). A plate pose whose apex is beyond the
-    declared model's ray fit's stated error of it gives way to that pose (_apart_from_the_rays).
+    explains the points better (_declared_model_explains_better). Where the declared model is the plates
+    alone, a plate pose whose apex is beyond the ray fit's stated error of it gives way to the ray fit's
+    pose (_apart_from_the_rays).
     """
     up = plane[:3] if config.mounting == "catch_rain" else None
     kind = model.kind if model is not None else "octahedral"
@@ -276,7 +277,7 @@ def _fit_candidate(
     if mesh is not None and plates is not None:
         cost_mesh = plate_cost(mesh[0], pts, origins, passing, circumradius_m, config, kind)
         cost_plates = plate_cost(plates.T_scene_target, pts, origins, passing, circumradius_m, config, kind)
-        if cost_mesh <= MESH_PLATE_COST_RATIO * cost_plates or _apart_from_the_rays(plates, ray, config):
+        if cost_mesh <= MESH_PLATE_COST_RATIO * cost_plates or (_plates_alone(model) and _apart_from_the_rays(plates, ray, config)):
             plates = None
         else:
             mesh, declared = None, mesh
@@ -289,6 +290,11 @@ def _fit_candidate(
     return failure if failure is not None else (plates.T_scene_target, plates.plate_rmse_m, False)
 
 
+def _plates_alone(model: ReflectorModel | None) -> bool:
+    """Whether the declared model is the plates with no body (a trihedral declared without foam)."""
+    return model is not None and not model.foam_blocks and len(model.body_triangles) == 0
+
+
 def _apart_from_the_rays(plates: PlateFit, ray: RayFit | None, config: TargetDetectConfig) -> bool:
     """Whether the plate pose's apex lies more than RAY_APEX_SIGMAS of the ray fit's apex standard error
     from the ray fit's, where the declared model explains the rays and that error passes max_apex_sigma_m.
@@ -297,6 +303,9 @@ def _apart_from_the_rays(plates: PlateFit, ray: RayFit | None, config: TargetDet
     at most 2.3x), the plate fit's is not (1.1 in median, 90th percentile 2.6x, at most 6.3x: a plate's
     RMSE is the range noise times the cosine of incidence, and the fit has wrong minima); such a plate
     pose kept by its plate cost was 13.2 mm off, the ray pose 4.5 mm (BENCHMARKS.md, session 30).
+    Only where the declared model is the plates alone (_plates_alone): with a body, the ray fit's error is
+    that of its own basin, and a body not quite as declared can hold it there while the rays' noise
+    still looks right (dev `issue16` with this rule for every model: worst centre 97.6 mm, orientation 44 deg).
     """
     if ray is None or ray.apex_sigma_m > config.max_apex_sigma_m:
         return False
