@@ -71,17 +71,19 @@ def test_rejected_candidates_are_read_back_with_their_gate():
 
 
 def test_the_more_candidates_note_is_dropped_beside_the_full_list_only():
+    from radcal.frontend.rejection import MORE_REJECTED_NOTE
     from radcal.frontend.target_check import scene_rejections
     from radcal.types import SceneTargets
 
     named = "scene_00: candidate at (6.12, -3.76, 1.15) not fitted: plate RMSE 0.027 m over max_fit_rmse_m 0.025"
     other = "scene_00: candidate at (1.00, 2.00, 0.50) not fitted: 15 points, under min_points 30"
-    more = "1 more candidates not fitted (fewer points: clutter, or a target seen too sparsely)"
+    more = "1 more candidates not fitted (fewer points: clutter, or a target seen too sparsely)"  # the wording before session 31
     found = "scene_00: found 2 of 3 targets (4 candidates passed the shape gates)"
-    full = SceneTargets("scene_00", (), 3, 4, (named, more, found), (named, other))
-    rejected, notes = scene_rejections(full)
-    assert [r.reason for r in rejected] == ["plate RMSE 0.027 m over max_fit_rmse_m 0.025", "15 points, under min_points 30"]
-    assert notes == [found]
+    for note in (more, f"1{MORE_REJECTED_NOTE}"):
+        full = SceneTargets("scene_00", (), 3, 4, (named, note, found), (named, other))
+        rejected, notes = scene_rejections(full)
+        assert [r.reason for r in rejected] == ["plate RMSE 0.027 m over max_fit_rmse_m 0.025", "15 points, under min_points 30"]
+        assert notes == [found]
     old = SceneTargets("scene_00", (), 3, 4, (named, more, found), ())  # a run from before the full list was kept
     rejected, notes = scene_rejections(old)
     assert len(rejected) == 1 and notes == [more, found]

@@ -1,9 +1,11 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from radcal.config import TargetDetectConfig
 from radcal.frontend.plate_fit import fit_plates, gate_failure
+from radcal.frontend.rejection import Stage
 from radcal.frontend.targets import find_targets
 from radcal.geometry import transform_points
 from radcal.reflector import (
@@ -55,11 +57,19 @@ def test_gates_allow_for_few_points_but_not_for_many():
     sparse = PlateFit(T, 0.026, 0.5, (9, 20, 15), 88)  # a 32-beam target: the quick preset's (4.12, -1.40) one
     assert gate_failure(sparse, cfg.model_copy(update={"max_apex_sigma_m": 1.0})) is None  # the RMSE limit allows for few points
     # ...but its apex is known to 0.026 * sqrt(1/9 + 1/20 + 1/15) = 12.4 mm only: not within the centre aim.
-    assert gate_failure(sparse, cfg) == "apex standard error 12.4 mm over max_apex_sigma_m 0.005 (inliers per plate [9, 20, 15], plate RMSE 0.026 m)"  # noqa: E501
+    apex = gate_failure(sparse, cfg)
+    assert apex is not None and apex.message == "apex standard error 12.4 mm over max_apex_sigma_m 0.005 (inliers per plate [9, 20, 15], plate RMSE 0.026 m)"  # noqa: E501
+    assert (apex.gate, apex.stage, apex.limit) == ("max_apex_sigma_m", Stage.APEX, 0.005) and apex.shortfall == pytest.approx(0.0124 / 0.005, rel=0.01)
     dense = PlateFit(T, 0.026, 0.5, (900, 2000, 1500), 8800)
-    assert gate_failure(dense, cfg) == "plate RMSE 0.026 m over max_fit_rmse_m 0.025 (0.026 m for 4400 points)"
+    rmse = gate_failure(dense, cfg)
+    assert rmse is not None and rmse.message == "plate RMSE 0.026 m over max_fit_rmse_m 0.025 (0.026 m for 4400 points)"
+    assert (rmse.gate, rmse.stage, rmse.figure) == ("max_fit_rmse_m", Stage.RESIDUAL, 0.026) and 0.025 < rmse.limit < 0.026  # the limit for 4400 points
     one_plate_bare = PlateFit(T, 0.015, 0.5, (2, 20, 15), 74)
-    assert gate_failure(one_plate_bare, cfg) == "plates seen 2 of 3 (inliers per plate [2, 20, 15], min_plate_points 10, 4 at this density)"
+    bare = gate_failure(one_plate_bare, cfg)
+    assert bare is not None and bare.message == "plates seen 2 of 3 (inliers per plate [2, 20, 15], min_plate_points 10, 4 at this density)"
+    assert (bare.gate, bare.stage, bare.figure, bare.limit, bare.shortfall) == ("min_plate_points", Stage.PLATES_SEEN, 2, 4, 2.0)
+    few = gate_failure(PlateFit(T, 0.015, 0.2, (20, 20, 15), 275), cfg)
+    assert few is not None and (few.gate, few.stage, few.shortfall) == ("min_plate_inlier_fraction", Stage.ON_PLATES, pytest.approx(1.5))
 
 
 def test_sparse_clutter_that_the_plates_fit_is_refused_by_its_apex_error():

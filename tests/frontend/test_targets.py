@@ -236,12 +236,12 @@ def test_fit_model_both_gives_a_plate_pose_refused_by_its_apex_back_to_the_decla
 
     config = TargetDetectConfig(fit_model="both")
     r015 = PlateFit(np.eye(4), 0.02339, 0.633, (42, 55, 48), 229)
-    assert gate_failure(r015, config).startswith("apex standard error 5.9 mm")
+    assert gate_failure(r015, config).message.startswith("apex standard error 5.9 mm")
     assert _declared_model_explains_better(0.01128, 229, r015, config)  # p 4e-23
     assert not _declared_model_explains_better(0.01974, 139, PlateFit(np.eye(4), 0.02498, 0.597, (24, 28, 31), 139), config)  # p 0.007
     assert not _declared_model_explains_better(0.01617, 36, PlateFit(np.eye(4), 0.01736, 0.722, (10, 8, 8), 36), config)
     few_on_plates = PlateFit(np.eye(4), 0.02339, 0.25, (42, 55, 48), 229)
-    assert gate_failure(few_on_plates, config).startswith("25% of 229 points on the plates")
+    assert gate_failure(few_on_plates, config).message.startswith("25% of 229 points on the plates")
     assert not _declared_model_explains_better(0.01128, 229, few_on_plates, config)
     assert not _declared_model_explains_better(0.026, 229, r015, config)
 

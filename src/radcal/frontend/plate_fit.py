@@ -47,6 +47,7 @@ from radcal.frontend.plate_descent import (
     plate_residuals,
     sided_residuals,
 )
+from radcal.frontend.rejection import GateFailure, Stage
 from radcal.geometry import invert_transform, make_transform
 from radcal.reflector import ReflectorKind, mounting_rotation, yaw_matrix
 
@@ -285,7 +286,7 @@ def _figures(pts: FloatArray, T_ts: FloatArray, a: Plates, cap: float) -> PlateF
     return PlateFit(invert_transform(T_ts), rmse, float(inlier.mean()), per_plate, len(pts))
 
 
-def gate_failure(fit: PlateFit, config: TargetDetectConfig) -> str | None:
+def gate_failure(fit: PlateFit, config: TargetDetectConfig) -> GateFailure | None:
     """Why a plate fit is not a reflector (which gate, which figure), or None when it passes.
 
     Why the scaling: a sparse target (32 beams, far) has few points, so its RMSE is a noisy estimate
@@ -296,16 +297,20 @@ def gate_failure(fit: PlateFit, config: TargetDetectConfig) -> str | None:
     n_in = int(sum(fit.plate_inliers))
     rmse_limit = config.max_fit_rmse_m * float(np.sqrt(1.0 + 2.0 * np.sqrt(2.0 / max(n_in, 1))))
     if fit.plate_rmse_m > rmse_limit:
-        return f"plate RMSE {fit.plate_rmse_m:.3f} m over max_fit_rmse_m {config.max_fit_rmse_m} ({rmse_limit:.3f} m for {n_in} points)"
+        return GateFailure("max_fit_rmse_m", fit.plate_rmse_m, rmse_limit, Stage.RESIDUAL,
+                           f"plate RMSE {fit.plate_rmse_m:.3f} m over max_fit_rmse_m {config.max_fit_rmse_m} ({rmse_limit:.3f} m for {n_in} points)")  # noqa: E501
     if fit.inlier_fraction < config.min_plate_inlier_fraction:
-        return f"{fit.inlier_fraction:.0%} of {fit.num_points} points on the plates, under min_plate_inlier_fraction {config.min_plate_inlier_fraction}"  # noqa: E501
+        return GateFailure("min_plate_inlier_fraction", fit.inlier_fraction, config.min_plate_inlier_fraction, Stage.ON_PLATES,
+                           f"{fit.inlier_fraction:.0%} of {fit.num_points} points on the plates, under min_plate_inlier_fraction {config.min_plate_inlier_fraction}")  # noqa: E501
     min_plate = min(config.min_plate_points, max(3, round(0.1 * n_in)))
     seen = sum(c >= min_plate for c in fit.plate_inliers)
-    if seen < 3:
-        return f"plates seen {seen} of 3 (inliers per plate {list(fit.plate_inliers)}, min_plate_points {config.min_plate_points}, {min_plate} at this density)"  # noqa: E501
+    if seen < 3:  # the figure: the sparsest plate's inliers (fewer than min_plate exactly when a plate is not seen)
+        return GateFailure("min_plate_points", min(fit.plate_inliers), min_plate, Stage.PLATES_SEEN,
+                           f"plates seen {seen} of 3 (inliers per plate {list(fit.plate_inliers)}, min_plate_points {config.min_plate_points}, {min_plate} at this density)")  # noqa: E501
     sigma = apex_sigma_m(fit)
     if sigma > config.max_apex_sigma_m:
-        return f"apex standard error {1000 * sigma:.1f} mm over max_apex_sigma_m {config.max_apex_sigma_m} (inliers per plate {list(fit.plate_inliers)}, plate RMSE {fit.plate_rmse_m:.3f} m)"  # noqa: E501
+        return GateFailure("max_apex_sigma_m", sigma, config.max_apex_sigma_m, Stage.APEX,
+                           f"apex standard error {1000 * sigma:.1f} mm over max_apex_sigma_m {config.max_apex_sigma_m} (inliers per plate {list(fit.plate_inliers)}, plate RMSE {fit.plate_rmse_m:.3f} m)")  # noqa: E501
     return None
 
 

@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 from radcal.config import TargetDetectConfig
 from radcal.errors import PipelineError
 from radcal.frontend.plate_fit import plate_figures, refine_plates
-from radcal.frontend.targets import MORE_REJECTED_NOTE
+from radcal.frontend.rejection import MORE_REJECTED_NOTE, OLD_MORE_REJECTED_NOTES
 from radcal.reflector import ReflectorKind, mounting_rotation
 from radcal.types import SceneTargets
 
@@ -210,7 +210,7 @@ def scene_rejections(st: SceneTargets) -> tuple[list[RejectedCandidate], list[st
 
 def _is_more_rejected_note(warning: str) -> bool:
     head, _, tail = warning.partition(" ")
-    return head.isdigit() and f" {tail}" == MORE_REJECTED_NOTE
+    return head.isdigit() and f" {tail}" in (MORE_REJECTED_NOTE, *OLD_MORE_REJECTED_NOTES)
 
 
 def check_run_targets(run_dir: str | Path, progress: Callable[[str], None] | None = None) -> TargetsCheck:

@@ -254,7 +254,7 @@ def _refit(
     )
     failure = gate_failure(fit, config)
     if failure is not None:
-        return _kept(s, f"pass 1 kept: the refit without {removed} body points fails a gate: {failure}")
+        return _kept(s, f"pass 1 kept: the refit without {removed} body points fails a gate: {failure.message}")
     kept_inputs = (s.points[keep], s.origins[keep], (s.passing_points, s.passing_origins), circumradius_m, config, kind)
     if plate_cost(fit.T_scene_target, *kept_inputs) > plate_cost(s.T_scene_target, *kept_inputs):
         return _kept(s, "pass 1 kept: it fits the points outside the body better than the refit (its search missed)")

@@ -18,7 +18,8 @@ on the rays' range residuals and refused where they cannot place its apex to max
 pose while its plates fit about as well as the plate fit's (_fit_candidate): on the simulator no
 worse than `mesh` where the foam is as declared, far better where it is not (BENCHMARKS.md,
 sessions 25-26).
-A candidate that is not fitted is named in the warnings with the gate and the figure.
+A candidate that is not fitted is named in the warnings with the gate and the figure (where targets
+are missing, the likeliest refused targets first: radcal.frontend.rejection).
 After all scenes, the plate poses are refitted without the body learnt from every target's
 sightings (radcal.frontend.target_template; find_targets_with_inputs returns what it needs).
 """
@@ -43,6 +44,7 @@ from radcal.frontend.mesh_fit import (  # noqa: F401  (public here before the sp
     target_model_points,
 )
 from radcal.frontend.plate_fit import PlateFit, fit_plates, gate_failure, plate_cost
+from radcal.frontend.rejection import GateFailure, Stage, likeliest_rejections
 from radcal.frontend.target_template import Sighting
 from radcal.reflector import ReflectorModel
 from radcal.types import (
@@ -51,8 +53,6 @@ from radcal.types import (
 )
 
 log = logging.getLogger(__name__)
-MORE_REJECTED_NOTE = " more candidates not fitted (fewer points: clutter, or a target seen too sparsely)"
-"""How the stage's warnings count the rejected candidates they do not name (after the count)."""
 
 FloatArray = NDArray[np.float64]
 
@@ -243,7 +243,7 @@ def gather_points(sweeps_scene: Iterable[Sweep], centres: FloatArray, radius_m: 
 def _fit_candidate(
     pts: FloatArray, origins: FloatArray, passing: tuple[FloatArray, FloatArray], plane: FloatArray,
     circumradius_m: float, config: TargetDetectConfig, seed: int, model: ReflectorModel | None = None,
-) -> tuple[FloatArray, float, bool] | str:
+) -> tuple[FloatArray, float, bool] | GateFailure:
     """(T_scene_target, fit RMSE, whether the pose is the declared model's (the mesh fit's)) of one
     candidate, or why it is not a reflector (gate and figure).
 
@@ -312,7 +312,7 @@ def _apart_from_the_rays(plates: PlateFit, ray: RayFit | None, config: TargetDet
     return bool(np.linalg.norm(plates.T_scene_target[:3, 3] - ray.T_scene_target[:3, 3]) > RAY_APEX_SIGMAS * ray.apex_sigma_m)
 
 
-def _mesh_gate_failure(mesh_rmse_m: float, ray: RayFit | None, config: TargetDetectConfig) -> str | None:
+def _mesh_gate_failure(mesh_rmse_m: float, ray: RayFit | None, config: TargetDetectConfig) -> GateFailure | None:
     """Why the declared model's pose is not a target (gate and figure), or None when it passes.
 
     max_apex_sigma_m as for a plate pose (radcal.frontend.plate_fit.apex_sigma_m): the apex standard
@@ -322,11 +322,13 @@ def _mesh_gate_failure(mesh_rmse_m: float, ray: RayFit | None, config: TargetDet
     session 29). Without the rays' origins no such figure exists and only the RMSE gate applies.
     """
     if mesh_rmse_m > config.max_mesh_rmse_m:
-        return f"reflector-and-foam RMSE {mesh_rmse_m:.3f} m over max_mesh_rmse_m {config.max_mesh_rmse_m}"
+        return GateFailure("max_mesh_rmse_m", mesh_rmse_m, config.max_mesh_rmse_m, Stage.RESIDUAL,
+                           f"reflector-and-foam RMSE {mesh_rmse_m:.3f} m over max_mesh_rmse_m {config.max_mesh_rmse_m}")
     if ray is not None and ray.apex_sigma_m > config.max_apex_sigma_m:
         sigma = f"{1000 * ray.apex_sigma_m:.1f} mm" if ray.apex_sigma_m < 1.0 else "over 1 m (the rays meet too few of its faces)"
-        return (f"declared model's apex standard error {sigma} over max_apex_sigma_m {config.max_apex_sigma_m} "
-                f"({ray.num_rays} rays on the model, range noise {1000 * ray.range_sigma_m:.0f} mm)")
+        return GateFailure("max_apex_sigma_m", ray.apex_sigma_m, config.max_apex_sigma_m, Stage.APEX,
+                           f"declared model's apex standard error {sigma} over max_apex_sigma_m {config.max_apex_sigma_m} "
+                           f"({ray.num_rays} rays on the model, range noise {1000 * ray.range_sigma_m:.0f} mm)")
     return None
 
 
@@ -403,7 +405,7 @@ def find_targets_with_inputs(
     fit_depth_m = min(head_m, model.mounted_height_m() + config.fit_truncate_m) if config.mounting == "catch_rain" else head_m
     fits: list[tuple[float, FloatArray, int, Sighting]] = []
     warnings: list[str] = []
-    rejected: list[tuple[int, str]] = []  # (points, why): named only when targets are missing
+    rejected: list[tuple[int, GateFailure, str]] = []  # (points, why, line): named only when targets are missing
     for k, (cand, got) in enumerate(zip(cands, near)):
         pts, origins = got.points, got.origins
         h = pts @ plane[:3] + plane[3]
@@ -413,11 +415,12 @@ def find_targets_with_inputs(
         pts, origins = pts[above], origins[above]
         where = f"{scene}: candidate at ({cand.centre[0]:.2f}, {cand.centre[1]:.2f}, {cand.centre[2]:.2f}) not fitted"
         if len(pts) < config.min_points:
-            rejected.append((len(pts), f"{where}: {len(pts)} points, under min_points {config.min_points}"))
+            few = GateFailure("min_points", len(pts), config.min_points, Stage.POINTS, f"{len(pts)} points, under min_points {config.min_points}")
+            rejected.append((len(pts), few, f"{where}: {few.message}"))
             continue
         fit = _fit_candidate(pts, origins, (got.passing_points, got.passing_origins), plane, circumradius_m, config, seed=k, model=model)
-        if isinstance(fit, str):
-            rejected.append((len(pts), f"{where}: {fit}"))
+        if isinstance(fit, GateFailure):
+            rejected.append((len(pts), fit, f"{where}: {fit.message}"))
             continue
         fits.append((fit[1], fit[0], len(pts), Sighting(fit[0], pts, origins, got.passing_points, got.passing_origins, plane, fit[2])))
     fits.sort(key=lambda f: _rank_cost(config, f[0], f[2]))  # one measure for every candidate, whichever fit it kept
@@ -425,17 +428,17 @@ def find_targets_with_inputs(
         warnings.append(f"{scene}: {len(fits)} reflector-like objects found, kept the {expected} best fits")
         fits = fits[:expected]
     if len(fits) < expected:
-        warnings += _likeliest_rejections(rejected, expected - len(fits))
+        warnings += likeliest_rejections(rejected, expected - len(fits))
         warnings.append(f"{scene}: found {len(fits)} of {expected} targets ({len(cands)} candidates passed the shape gates)")
     else:
-        for _, why in rejected:  # clutter that passed the shape gates: not worth a warning
+        for _, _, why in rejected:  # clutter that passed the shape gates: not worth a warning
             log.debug(why)
     # Stable ids: order by position (x, then y) so the id does not depend on fit order.
     fits.sort(key=lambda f: (round(float(f[1][0, 3]), 1), float(f[1][1, 3])))
     targets = tuple(TargetPose(scene, i, T, rmse, n) for i, (rmse, T, n, _) in enumerate(fits))
     for w in warnings:  # info, not warning: they travel in the result, and the CLI prints them once
         log.info(w)
-    found = SceneTargets(scene, targets, expected, len(cands), tuple(warnings), tuple(why for _, why in rejected))
+    found = SceneTargets(scene, targets, expected, len(cands), tuple(warnings), tuple(why for _, _, why in rejected))
     return found, tuple(f[3] for f in fits)
 
 
@@ -467,12 +470,3 @@ def _on_the_stand(pts: FloatArray, h: FloatArray, cand: TargetCandidate, model: 
     lowest_h = float(h.max()) - model.mounted_height_m()
     return (np.linalg.norm(pts[:, :2] - axis_xy, axis=1) < radius) & (h < lowest_h)
 
-
-def _likeliest_rejections(rejected: list[tuple[int, str]], missing: int) -> list[str]:
-    """The reasons of the `missing` rejected candidates with the most points (the likeliest
-    targets), and how many more were rejected."""
-    ranked = sorted(rejected, key=lambda r: -r[0])
-    lines = [why for _, why in ranked[:missing]]
-    if len(ranked) > missing:
-        lines.append(f"{len(ranked) - missing}{MORE_REJECTED_NOTE}")
-    return lines
