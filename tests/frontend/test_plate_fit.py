@@ -59,11 +59,13 @@ def test_gates_allow_for_few_points_but_not_for_many():
     # ...but its apex is known to 0.026 * sqrt(1/9 + 1/20 + 1/15) = 12.4 mm only: not within the centre aim.
     apex = gate_failure(sparse, cfg)
     assert apex is not None and apex.message == "apex standard error 12.4 mm over max_apex_sigma_m 0.005 (inliers per plate [9, 20, 15], plate RMSE 0.026 m)"  # noqa: E501
-    assert (apex.gate, apex.stage, apex.limit) == ("max_apex_sigma_m", Stage.APEX, 0.005) and apex.shortfall == pytest.approx(0.0124 / 0.005, rel=0.01)
+    assert (apex.gate, apex.stage, apex.limit) == ("max_apex_sigma_m", Stage.APEX, 0.005)
+    assert apex.shortfall == pytest.approx(0.0124 / 0.005, rel=0.01)
     dense = PlateFit(T, 0.026, 0.5, (900, 2000, 1500), 8800)
     rmse = gate_failure(dense, cfg)
     assert rmse is not None and rmse.message == "plate RMSE 0.026 m over max_fit_rmse_m 0.025 (0.026 m for 4400 points)"
-    assert (rmse.gate, rmse.stage, rmse.figure) == ("max_fit_rmse_m", Stage.RESIDUAL, 0.026) and 0.025 < rmse.limit < 0.026  # the limit for 4400 points
+    assert (rmse.gate, rmse.stage, rmse.figure) == ("max_fit_rmse_m", Stage.RESIDUAL, 0.026)
+    assert 0.025 < rmse.limit < 0.026  # max_fit_rmse_m raised by the sampling spread of 4400 points
     one_plate_bare = PlateFit(T, 0.015, 0.5, (2, 20, 15), 74)
     bare = gate_failure(one_plate_bare, cfg)
     assert bare is not None and bare.message == "plates seen 2 of 3 (inliers per plate [2, 20, 15], min_plate_points 10, 4 at this density)"

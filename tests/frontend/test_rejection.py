@@ -23,8 +23,8 @@ def test_a_candidate_refused_at_a_later_gate_is_named_before_one_with_more_point
     assert likeliest_rejections(rejected, 1) == [_line("2.48, -3.10, 0.19", TARGET), f"2{MORE_REJECTED_NOTE}"]
     assert likeliest_rejections(rejected, 2) == [_line("2.48, -3.10, 0.19", TARGET), _line("0.10, 4.00, 2.85", CLUTTER),
                                                  f"1{MORE_REJECTED_NOTE}"]  # fmt: skip
-    assert likeliest_rejections(rejected, 3) == [_line(w, g) for w, g in
-                                                 (("2.48, -3.10, 0.19", TARGET), ("0.10, 4.00, 2.85", CLUTTER), ("9.00, 1.00, 0.50", SPARSE))]  # fmt: skip
+    everyone = (("2.48, -3.10, 0.19", TARGET), ("0.10, 4.00, 2.85", CLUTTER), ("9.00, 1.00, 0.50", SPARSE))
+    assert likeliest_rejections(rejected, 3) == [_line(w, g) for w, g in everyone]
     assert likeliest_rejections([], 2) == []
 
 
@@ -43,3 +43,4 @@ def test_at_one_gate_the_nearest_to_passing_is_named_first_then_the_one_with_mor
 
 def test_the_stages_run_in_the_gates_order():
     assert Stage.POINTS < Stage.RESIDUAL < Stage.ON_PLATES < Stage.PLATES_SEEN < Stage.APEX
+
