@@ -3,6 +3,7 @@ from __future__ import annotations
 import numpy as np
 
 from radcal.config import TargetDetectConfig
+from radcal.frontend.rejection import GateFailure, Stage
 from radcal.frontend.targets import _fit_candidate
 from radcal.reflector import ReflectorModel, reflector_mesh, target_transform
 
@@ -51,8 +52,8 @@ def test_the_declared_target_under_4cm_of_range_noise_keeps_its_apex_or_is_refus
     for seed in range(6):
         T, pts, origins = _cast_sighting(seed, 0.04)
         fit = _fit(pts, origins, config)
-        if isinstance(fit, str):
-            assert fit.startswith("declared model's apex standard error ") and "over max_apex_sigma_m 0.005" in fit
+        if isinstance(fit, GateFailure):
+            assert fit.message.startswith("declared model's apex standard error ") and "over max_apex_sigma_m 0.005" in fit.message
             continue
         e = fit[0][:3, 3] - T[:3, 3]
         los = (T[:3, 3] - origins[0]) / np.linalg.norm(T[:3, 3] - origins[0])
@@ -69,8 +70,9 @@ def test_a_sighting_too_sparse_for_the_centre_aim_under_4cm_noise_is_refused_wit
     was refused by its own apex gate, and is still)."""
     T, pts, origins = _cast_sighting(1, 0.04, range_m=15.0)
     fit = _fit(pts, origins, TargetDetectConfig(fit_model="mesh"))
-    assert isinstance(fit, str), np.linalg.norm(fit[0][:3, 3] - T[:3, 3])
-    assert fit.startswith("declared model's apex standard error ") and "over max_apex_sigma_m 0.005" in fit
+    assert isinstance(fit, GateFailure), np.linalg.norm(fit[0][:3, 3] - T[:3, 3])
+    assert fit.message.startswith("declared model's apex standard error ") and "over max_apex_sigma_m 0.005" in fit.message
+    assert (fit.gate, fit.stage) == ("max_apex_sigma_m", Stage.APEX)
 
 
 def test_the_rays_are_explained_unless_their_noise_is_over_the_noise_behind_the_metal_beyond_its_spread():
