@@ -29,6 +29,8 @@ from radcal.geometry import invert_transform, make_transform, transform_points
 from radcal.reflector import ReflectorModel, catch_rain_rotation, mounting_rotation, sample_mesh_surface
 
 FloatArray = NDArray[np.float64]
+Cast = tuple[FloatArray, FloatArray, NDArray[np.bool_], NDArray[np.int64]]
+"""_cast's (range residual (N,), hit surface's normal in the scene frame (N, 3), hit (N,), primitive id (N,))."""
 
 
 def target_model_points(circumradius_m: float, spacing_m: float = 0.01, model: ReflectorModel | None = None) -> tuple[FloatArray, FloatArray]:
@@ -283,35 +285,28 @@ def ray_polish(
     d = ray / rng_meas[:, None]
     T = np.array(T_scene_target, float)
     up = None if up_scene is None else np.asarray(up_scene, float) / np.linalg.norm(up_scene)
-    r, _, hit = _cast(scene, T, org, d, rng_meas)
+    r, _, hit, _ = _cast(scene, T, org, d, rng_meas)
     if hit.sum() < 20:
         return None
     for k in range(2):  # the noise measured at the start, then again at the pose it gave
         sigma = max(float(1.4826 * np.median(np.abs(r[hit] - np.median(r[hit])))), 1e-4)
         if k == 0:
             T = _best_shift(scene, T, org, d, rng_meas, TUKEY_C * sigma)
-        T = _descend_rays(scene, T, org, d, rng_meas, pts, up, TUKEY_C * sigma, iterations)
-        r, N, hit = _cast(scene, T, org, d, rng_meas)
+        T, (r, N, hit, prim) = _descend_rays(scene, T, org, d, rng_meas, pts, up, TUKEY_C * sigma, iterations)
     w = hit & (np.abs(r) < TUKEY_C * sigma)
     if w.sum() < 20:
         return None
     J = _ray_jacobian(N[w], d[w], pts[w], T[:3, 3], up)
     cov_t = sigma**2 * np.linalg.inv(J.T @ J + 1e-12 * np.eye(J.shape[1]))[-3:, -3:]
-    return RayFit(T, sigma, float(np.sqrt(np.trace(cov_t))), int(w.sum()), *_behind_metal_sigma(scene, T, org, d, rng_meas, part))
+    return RayFit(T, sigma, float(np.sqrt(np.trace(cov_t))), int(w.sum()), *_behind_metal_sigma(r, hit, prim, part))
 
 
-def _behind_metal_sigma(
-    scene, T: FloatArray, org: FloatArray, d: FloatArray, rng_meas: FloatArray, part: NDArray[np.int32],
-) -> tuple[float, int]:
+def _behind_metal_sigma(r: FloatArray, hit: NDArray[np.bool_], prim: NDArray[np.int64], part: NDArray[np.int32]) -> tuple[float, int]:
     """(the range noise (m) of the points measured beyond the plate their ray meets first (the median of a
-    half-normal is 0.674 sigma), NaN under 10 such points; how many there are)."""
-    R, c = T[:3, :3], T[:3, 3]
-    ans = scene.cast_rays(_tensor(np.c_[(org - c) @ R, d @ R].astype(np.float32)))
-    t_hit = ans["t_hit"].numpy().astype(float)
-    hit = np.isfinite(t_hit)
-    prim = ans["primitive_ids"].numpy().astype(np.int64)
+    half-normal is 0.674 sigma), NaN under 10 such points; how many there are), from _cast's range
+    residuals r, hits and primitive ids at the final pose."""
     metal = hit & (part[np.where(hit, prim, 0)] == 0)
-    behind = rng_meas[metal] - t_hit[metal]
+    behind = r[metal]
     behind = behind[behind > 0]
     return (float(np.median(behind) / 0.674) if len(behind) >= 10 else float("nan")), len(behind)
 
@@ -360,10 +355,11 @@ def _ray_jacobian(N: FloatArray, d: FloatArray, pts: FloatArray, apex: FloatArra
 def _descend_rays(
     scene, T: FloatArray, org: FloatArray, d: FloatArray, rng_meas: FloatArray, pts: FloatArray, up: FloatArray | None,
     c: float, iterations: int,
-) -> FloatArray:
-    """Gauss-Newton (IRLS, Tukey at c) on the rays' range residuals, each ray's hit plane recast every
-    step; a step is kept only where _ray_cost falls (halved up to six times)."""
-    r, N, hit = _cast(scene, T, org, d, rng_meas)
+) -> tuple[FloatArray, Cast]:
+    """(T, _cast at T) by Gauss-Newton (IRLS, Tukey at c) on the rays' range residuals, each ray's hit plane recast every
+    step; a step is kept only where _ray_cost falls (halved up to six times). The cast at the pose
+    returned comes back with it: ray_polish's figures are taken there."""
+    r, N, hit, prim = _cast(scene, T, org, d, rng_meas)
     cost = _ray_cost(r, hit, c)
     for _ in range(iterations):
         w = np.where(hit, np.maximum(1.0 - (r / c) ** 2, 0.0) ** 2, 0.0)
@@ -372,21 +368,21 @@ def _descend_rays(
         for scale in 0.5 ** np.arange(7):
             omega = scale * (x[0] * up if up is not None else x[:3])
             T_new = make_transform(Rotation.from_rotvec(omega).as_matrix() @ T[:3, :3], T[:3, 3] + scale * x[-3:])
-            r_new, N_new, hit_new = _cast(scene, T_new, org, d, rng_meas)
+            r_new, N_new, hit_new, prim_new = _cast(scene, T_new, org, d, rng_meas)
             cost_new = _ray_cost(r_new, hit_new, c)
             if cost_new < cost:
                 break
         else:
-            return T
-        T, r, N, hit, cost = T_new, r_new, N_new, hit_new, cost_new
+            return T, (r, N, hit, prim)
+        T, r, N, hit, prim, cost = T_new, r_new, N_new, hit_new, prim_new, cost_new
         if np.linalg.norm(scale * x[-3:]) < 1e-5 and np.linalg.norm(omega) < 1e-5:
             break
-    return T
+    return T, (r, N, hit, prim)
 
 
-def _cast(scene, T: FloatArray, org: FloatArray, d: FloatArray, rng_meas: FloatArray) -> tuple[FloatArray, FloatArray, NDArray[np.bool_]]:
-    """(range residual (N,), the hit surface's normal in the scene frame (N, 3), hit (N,)) of each ray
-    cast against the model at T_scene_target."""
+def _cast(scene, T: FloatArray, org: FloatArray, d: FloatArray, rng_meas: FloatArray) -> Cast:
+    """(range residual (N,), the hit surface's normal in the scene frame (N, 3), hit (N,), the hit
+    triangle's id (N,), meaningless where not hit) of each ray cast against the model at T_scene_target."""
 
     R, c = T[:3, :3], T[:3, 3]
     rays = np.c_[(org - c) @ R, d @ R].astype(np.float32)
@@ -395,7 +391,7 @@ def _cast(scene, T: FloatArray, org: FloatArray, d: FloatArray, rng_meas: FloatA
     hit = np.isfinite(t_hit)
     N = ans["primitive_normals"].numpy().astype(float) @ R.T
     r = np.where(hit, rng_meas - np.where(hit, t_hit, 0.0), 0.0)
-    return r, N, hit
+    return r, N, hit, ans["primitive_ids"].numpy().astype(np.int64)
 
 
 def _tensor(x: NDArray[np.float32] | NDArray[np.uint32]) -> Any:
