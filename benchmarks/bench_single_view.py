@@ -58,6 +58,7 @@ def sighting(cfg: Any, seed: int, range_m: tuple[float, float], frames: int) -> 
 
 def run_seed(cfg: Any, seed: int, range_m: tuple[float, float], frames: int) -> dict[str, Any]:
     """One seed's row: kept or why not, which fit, apex error, stated apex error (mm), orientation error (deg)."""
+    import radcal.frontend.fit_choice as fit_choice
     import radcal.frontend.targets as targets
     from radcal.config import TargetDetectConfig, TargetSpec
     from radcal.frontend.plate_fit import apex_sigma_m as plate_apex_sigma_m
@@ -67,8 +68,8 @@ def run_seed(cfg: Any, seed: int, range_m: tuple[float, float], frames: int) -> 
     T_true, sweeps, map_points = sighting(cfg, seed, range_m, frames)
     spec = TargetSpec(kind=_kind(cfg), circumradius_m=cfg.scene.circumradius_m)
     seen: dict[str, Any] = {}
-    # What each fit stated is internal to _fit_candidate: record it at the two calls that take it.
-    fit_plates, mesh_gate = targets.fit_plates, targets._mesh_gate_failure
+    # What each fit stated is internal to fit_choice.fit_candidate: record it at the two calls that take it.
+    fit_plates, mesh_gate = fit_choice.fit_plates, fit_choice._mesh_gate_failure
 
     def record_plates(*a: Any, **k: Any) -> Any:
         seen["plates"] = fit_plates(*a, **k)
@@ -78,12 +79,12 @@ def run_seed(cfg: Any, seed: int, range_m: tuple[float, float], frames: int) -> 
         seen["ray"] = ray
         return mesh_gate(mesh_rmse_m, ray, config)
 
-    targets.fit_plates, targets._mesh_gate_failure = record_plates, record_ray  # type: ignore[assignment]
+    fit_choice.fit_plates, fit_choice._mesh_gate_failure = record_plates, record_ray  # type: ignore[assignment]
     try:
         found, sightings = targets.find_targets_with_inputs("single_view", map_points, sweeps, cfg.scene.circumradius_m, 1,
                                                             TargetDetectConfig(), model=reflector_model(spec))  # fmt: skip
     finally:
-        targets.fit_plates, targets._mesh_gate_failure = fit_plates, mesh_gate  # type: ignore[assignment]
+        fit_choice.fit_plates, fit_choice._mesh_gate_failure = fit_plates, mesh_gate  # type: ignore[assignment]
     row: dict[str, Any] = {"seed": seed, "range_m": round(float(np.linalg.norm(sweeps[0][1][:2] - T_true[:2, 3])), 2)}
     if not found.targets:
         return {**row, "kept": False, "why": list(found.rejected)}

@@ -3,8 +3,8 @@ from __future__ import annotations
 import numpy as np
 
 from radcal.config import TargetDetectConfig
+from radcal.frontend.fit_choice import fit_candidate
 from radcal.frontend.rejection import GateFailure, Stage
-from radcal.frontend.targets import _fit_candidate
 from radcal.reflector import ReflectorModel, reflector_mesh, target_transform
 
 A = 0.2
@@ -37,7 +37,7 @@ def _cast_sighting(seed: int, range_noise_m: float, step_rad: float = 0.003, ran
 
 def _fit(pts, origins, config):
     empty = (np.zeros((0, 3)), np.zeros((0, 3)))
-    return _fit_candidate(pts, origins, empty, UP_PLANE, A, config, seed=0, model=ReflectorModel(circumradius_m=A))
+    return fit_candidate(pts, origins, empty, UP_PLANE, A, config, seed=0, model=ReflectorModel(circumradius_m=A))
 
 
 def test_the_declared_target_under_4cm_of_range_noise_keeps_its_apex_or_is_refused_with_its_apex_error():

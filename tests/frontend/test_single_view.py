@@ -46,26 +46,27 @@ def _sighting(seed: int) -> tuple[Any, np.ndarray, list[tuple[np.ndarray, np.nda
     return cfg, T_target, sweeps, voxel(np.concatenate([voxel(p, 0.2) for p, _ in sweeps]), 0.1)
 
 
-@pytest.mark.xfail(strict=True, reason="open (BENCHMARKS.md, session 31): the rays' own minimum lies 13.9 mm off at a stated 4.0 mm")
+@pytest.mark.xfail(strict=True, raises=AssertionError, reason="open (BENCHMARKS.md, session 31): the rays' own minimum lies 13.9 mm off at a stated 4.0 mm")
 def test_a_single_sparse_view_of_a_bare_trihedral_is_kept_within_its_stated_apex_error_or_refused(monkeypatch):
     """Seed 87 of bench_single_view (88 rays on the plates, 14 mm of range noise): the declared model's ray
     fit is kept 13.9 mm off (5.1 deg) at a stated apex error of 4.0 mm, 3.5 of them: a confident wrong
     answer. Not the nearest-surface fit's wrong basin: the ray fits from the mesh pose, from the plate pose
     and from the true pose all end 13.9-14.2 mm off, and the true pose's ray loss is the higher.
     Wanted: the pose within 3 stated errors and 1 cm of the truth, or refused with the reason."""
+    import radcal.frontend.fit_choice as fit_choice
     import radcal.frontend.targets as targets
     from radcal.config import TargetDetectConfig, TargetSpec
     from radcal.frontend.target_model import reflector_model
 
     cfg, T_true, sweeps, map_points = _sighting(87)
     stated: list[Any] = []
-    gate = targets._mesh_gate_failure
+    gate = fit_choice._mesh_gate_failure
 
     def record(mesh_rmse_m: float, ray: Any, config: TargetDetectConfig) -> str | None:
         stated.append(ray)
         return gate(mesh_rmse_m, ray, config)
 
-    monkeypatch.setattr(targets, "_mesh_gate_failure", record)
+    monkeypatch.setattr(fit_choice, "_mesh_gate_failure", record)
     model = reflector_model(TargetSpec(kind="trihedral", circumradius_m=cfg.scene.circumradius_m))
     found, _ = targets.find_targets_with_inputs("single_view", map_points, sweeps, cfg.scene.circumradius_m, 1, TargetDetectConfig(), model=model)
     if not found.targets:

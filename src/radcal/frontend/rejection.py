@@ -1,7 +1,7 @@
 """Why a target candidate was not fitted, and which refused candidates a scene's warnings name (issue 16).
 
 Every gate of the targets stage (min_points in radcal.frontend.targets, the plate gates of
-radcal.frontend.plate_fit.gate_failure, the declared model's of targets._mesh_gate_failure) says
+radcal.frontend.plate_fit.gate_failure, the declared model's of fit_choice._mesh_gate_failure) says
 why it refuses a candidate as a GateFailure: the gate (its config field), the figure against its
 limit, how far through the gates the candidate got, and the line the stage saves and prints.
 

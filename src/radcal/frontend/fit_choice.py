@@ -1,0 +1,146 @@
+"""The choice of fit_model `both` for one candidate (fit_candidate): the declared model's pose (radcal.frontend.mesh_fit,
+refitted on the rays) or the plate fit's (radcal.frontend.plate_fit), and the gates the chosen pose passes.
+
+Why a module of its own: the choice is a handful of rules, each measured on the target builds (BENCHMARKS.md,
+sessions 24-30); radcal.frontend.targets finds the candidates and keeps the fits.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numpy.typing import NDArray
+
+from radcal.config import TargetDetectConfig
+from radcal.frontend.mesh_fit import RayFit, fit_target, fit_target_hung, mesh_rmse, ray_polish
+from radcal.frontend.plate_fit import PlateFit, fit_plates, gate_failure, plate_cost
+from radcal.frontend.rejection import GateFailure, Stage
+from radcal.reflector import ReflectorModel
+
+FloatArray = NDArray[np.float64]
+
+MESH_PLATE_COST_RATIO = 1.5
+"""fit_model `both`: the mesh fit's pose is kept while its plate cost is at most this times the plate
+fit's. Why not the lower cost: next to foam the plate cost is flat (foam faces are planes at right
+angles too), so where the foam is as declared the plate fit finds poses 2-8 cm off at a cost 0-30 %
+under the true pose's, and the mesh fit, which the foam pins, is right (measured on the tuned
+`default` and `specular` builds: the mesh pose's cost at most 1.33 times the plate fit's). Where the
+foam is not as declared, the mesh pose is 7-13 cm off and its plate cost 2.5-6 times the plate fit's
+(the dev build `issue16`). BENCHMARKS.md, session 24."""
+
+RAY_APEX_SIGMAS = 2.0
+"""fit_model `both`: a plate pose farther than this many of the ray fit's apex standard errors from the ray
+fit's apex is not kept over it (_apart_from_the_rays): two sigmas, the centre aim's own bound."""
+
+DECLARED_MODEL_LEVEL = 0.001
+"""fit_model `both`: where the plate pose is refused by its apex gate alone, the declared model's pose
+is kept if its RMSE (all points) is under max_mesh_rmse_m and below the plate RMSE (the plates'
+inliers) by an F-test of the two mean squares at this level. Why: a plate fit in a wrong minimum
+next to declared foam can cost less on the plates than the right pose and not place its apex (dev
+`default_r015`: plate pose 5.4 cm off, plate RMSE 0.023 m on 145 inliers; declared model 8 mm off,
+0.011 m on 229 points: p 4e-23), while sparse clutter and foam not as declared fit the declared model
+about as closely as the plates or worse (p 0.007 and over on every tuned and dev build). A test, not
+a ratio: the ratio of two residuals of a few dozen points varies widely by chance. BENCHMARKS.md, session 26."""
+
+
+def fit_candidate(
+    pts: FloatArray, origins: FloatArray, passing: tuple[FloatArray, FloatArray], plane: FloatArray,
+    circumradius_m: float, config: TargetDetectConfig, seed: int, model: ReflectorModel | None = None,
+) -> tuple[FloatArray, float, bool] | GateFailure:
+    """(T_scene_target, fit RMSE, whether the pose is the declared model's (the mesh fit's)) of one
+    candidate, or why it is not a reflector (gate and figure).
+
+    `both`: the mesh fit and the plate fit; the mesh pose is kept while its plate cost (radcal.frontend.plate_fit:
+    it knows nothing of the foam) is within MESH_PLATE_COST_RATIO of the plate fit's, else the plate
+    fit's pose; the winner passes its own fit's gates (a plate pose also max_apex_sigma_m: sparse
+    clutter fits plates closely but cannot place their apex; radcal.frontend.plate_fit.apex_sigma_m).
+    A plate pose refused by that gate alone gives way to the mesh pose where the declared model
+    explains the points better (_declared_model_explains_better). Where the declared model is the plates
+    alone, a plate pose whose apex is beyond the ray fit's stated error of it gives way to the ray fit's
+    pose (_apart_from_the_rays).
+    """
+    up = plane[:3] if config.mounting == "catch_rain" else None
+    kind = model.kind if model is not None else "octahedral"
+    mesh: tuple[FloatArray, float] | None = None
+    if config.fit_model in ("mesh", "both"):
+        if up is not None:
+            mesh = fit_target_hung(pts, up, circumradius_m, config, model)
+        else:
+            mesh = fit_target(pts, None, circumradius_m, config, seed=seed, model=model)
+    plates = None
+    if config.fit_model in ("plates", "both"):
+        plates = fit_plates(pts, up, circumradius_m, config, origins_scene=origins, passing=passing, kind=kind)
+    ray = None  # the mesh pose refitted on range residuals, with its apex standard error
+    if mesh is not None:
+        ray = ray_polish(mesh[0], pts, origins, up, circumradius_m, model)
+        ray = ray if ray is not None and ray.explains_rays() else None  # foam not as declared: the rays say nothing exact
+        if ray is not None:
+            mesh = (ray.T_scene_target, mesh_rmse(ray.T_scene_target, pts, circumradius_m, config, model))
+    declared = None  # the mesh pose set aside for the plate pose
+    if mesh is not None and plates is not None:
+        cost_mesh = plate_cost(mesh[0], pts, origins, passing, circumradius_m, config, kind)
+        cost_plates = plate_cost(plates.T_scene_target, pts, origins, passing, circumradius_m, config, kind)
+        if cost_mesh <= MESH_PLATE_COST_RATIO * cost_plates or (_plates_alone(model) and _apart_from_the_rays(plates, ray, config)):
+            plates = None
+        else:
+            mesh, declared = None, mesh
+    if mesh is not None:
+        return _mesh_gate_failure(mesh[1], ray, config) or (mesh[0], mesh[1], True)
+    assert plates is not None
+    failure = gate_failure(plates, config)
+    if failure is not None and declared is not None and _declared_model_explains_better(declared[1], len(pts), plates, config):
+        return _mesh_gate_failure(declared[1], ray, config) or (declared[0], declared[1], True)
+    return failure if failure is not None else (plates.T_scene_target, plates.plate_rmse_m, False)
+
+
+def _plates_alone(model: ReflectorModel | None) -> bool:
+    """Whether the declared model is the plates with no body (a trihedral declared without foam)."""
+    return model is not None and not model.foam_blocks and len(model.body_triangles) == 0
+
+
+def _apart_from_the_rays(plates: PlateFit, ray: RayFit | None, config: TargetDetectConfig) -> bool:
+    """Whether the plate pose's apex lies more than RAY_APEX_SIGMAS of the ray fit's apex standard error
+    from the ray fit's, where the declared model explains the rays and that error passes max_apex_sigma_m.
+
+    Why: the ray fit's stated error is the honest one (dev `trihedral`: its errors 0.98 of it in median,
+    at most 2.3x), the plate fit's is not (1.1 in median, 90th percentile 2.6x, at most 6.3x: a plate's
+    RMSE is the range noise times the cosine of incidence, and the fit has wrong minima); such a plate
+    pose kept by its plate cost was 13.2 mm off, the ray pose 4.5 mm (BENCHMARKS.md, session 30).
+    Only where the declared model is the plates alone (_plates_alone): with a body, the ray fit's error is
+    that of its own basin, and a body not quite as declared can hold it there while the rays' noise
+    still looks right (dev `issue16` with this rule for every model: worst centre 97.6 mm, orientation 44 deg).
+    """
+    if ray is None or ray.apex_sigma_m > config.max_apex_sigma_m:
+        return False
+    return bool(np.linalg.norm(plates.T_scene_target[:3, 3] - ray.T_scene_target[:3, 3]) > RAY_APEX_SIGMAS * ray.apex_sigma_m)
+
+
+def _mesh_gate_failure(mesh_rmse_m: float, ray: RayFit | None, config: TargetDetectConfig) -> GateFailure | None:
+    """Why the declared model's pose is not a target (gate and figure), or None when it passes.
+
+    max_apex_sigma_m as for a plate pose (radcal.frontend.plate_fit.apex_sigma_m): the apex standard
+    error that the measured range noise and the rays' geometry give (mesh_fit.ray_polish). Why: a pose
+    the points cannot place to the centre aim is not a target whatever it fits (under 4 cm of range
+    noise a sparse sighting's centre is known to 5-6 mm, and its error is that size: BENCHMARKS.md,
+    session 29). Without the rays' origins no such figure exists and only the RMSE gate applies.
+    """
+    if mesh_rmse_m > config.max_mesh_rmse_m:
+        return GateFailure("max_mesh_rmse_m", mesh_rmse_m, config.max_mesh_rmse_m, Stage.RESIDUAL,
+                           f"reflector-and-foam RMSE {mesh_rmse_m:.3f} m over max_mesh_rmse_m {config.max_mesh_rmse_m}")
+    if ray is not None and ray.apex_sigma_m > config.max_apex_sigma_m:
+        sigma = f"{1000 * ray.apex_sigma_m:.1f} mm" if ray.apex_sigma_m < 1.0 else "over 1 m (the rays meet too few of its faces)"
+        return GateFailure("max_apex_sigma_m", ray.apex_sigma_m, config.max_apex_sigma_m, Stage.APEX,
+                           f"declared model's apex standard error {sigma} over max_apex_sigma_m {config.max_apex_sigma_m} "
+                           f"({ray.num_rays} rays on the model, range noise {1000 * ray.range_sigma_m:.0f} mm)")
+    return None
+
+
+def _declared_model_explains_better(mesh_rmse_m: float, num_points: int, plates: PlateFit, config: TargetDetectConfig) -> bool:
+    """Whether `both` keeps the declared model's pose where the plate pose is refused (DECLARED_MODEL_LEVEL):
+    the plate fit fails its apex gate only, the mesh fit passes its gate, and the declared model fits all
+    the points more closely than the plates fit their inliers, beyond chance."""
+    from scipy.stats import f as f_distribution
+
+    if mesh_rmse_m > config.max_mesh_rmse_m or gate_failure(plates, config.model_copy(update={"max_apex_sigma_m": np.inf})) is not None:
+        return False
+    variance_ratio = (plates.plate_rmse_m / max(mesh_rmse_m, 1e-9)) ** 2
+    return float(f_distribution.sf(variance_ratio, sum(plates.plate_inliers), num_points)) < DECLARED_MODEL_LEVEL
