@@ -46,7 +46,8 @@ def _sighting(seed: int) -> tuple[Any, np.ndarray, list[tuple[np.ndarray, np.nda
     return cfg, T_target, sweeps, voxel(np.concatenate([voxel(p, 0.2) for p, _ in sweeps]), 0.1)
 
 
-@pytest.mark.xfail(strict=True, raises=AssertionError, reason="open (BENCHMARKS.md, session 31): the rays' own minimum lies 13.9 mm off at a stated 4.0 mm")
+@pytest.mark.xfail(strict=True, raises=AssertionError,
+                   reason="open (BENCHMARKS.md, session 31): the rays' own minimum lies 13.9 mm off at a stated 4.0 mm")
 def test_a_single_sparse_view_of_a_bare_trihedral_is_kept_within_its_stated_apex_error_or_refused(monkeypatch):
     """Seed 87 of bench_single_view (88 rays on the plates, 14 mm of range noise): the declared model's ray
     fit is kept 13.9 mm off (5.1 deg) at a stated apex error of 4.0 mm, 3.5 of them: a confident wrong
