@@ -1,4 +1,5 @@
-"""Target-stage benchmark over reflector builds (issue 16): found %, false targets, centre and orientation error.
+"""Target-stage benchmark over reflector builds (issue 16): found %, false targets, centre and orientation error,
+and how honest each kept target's stated centre error is (err_over_sigma, per fit that kept it).
 
     .venv/bin/python benchmarks/bench_targets.py --set tuned|held_out|all|NAME[,NAME] --seeds 5 [--preset paper]
         [--columns 2048 --beam-stride 1] [--frames-per-stop 2]
@@ -101,7 +102,7 @@ def evaluate(scene, found) -> dict[str, Any]:
 
     truth = scene.T_scene_target
     fits = [t.T_scene_target for t in found.targets]
-    centre_err, rot_err, matched = [], [], set()
+    centre_err, rot_err, matched, over_sigma = [], [], set(), []
     for T in truth:
         d = [np.linalg.norm(F[:3, 3] - T[:3, 3]) for F in fits]
         if d and min(d) < MATCH_M:
@@ -109,8 +110,23 @@ def evaluate(scene, found) -> dict[str, Any]:
             matched.add(j)
             centre_err.append(float(d[j]))
             rot_err.append(symmetric_angle_deg(fits[j][:3, :3], T[:3, :3], scene.target_kind))
+            over_sigma.append((found.targets[j].fit, float(d[j]) / found.targets[j].apex_sigma_m))  # NaN: no stated figure
     return {"expected": len(truth), "found": len(centre_err), "false": len(fits) - len(matched),
-            "centre_err_m": centre_err, "rot_err_deg": rot_err, "warnings": list(found.warnings)}  # fmt: skip
+            "centre_err_m": centre_err, "rot_err_deg": rot_err, "over_sigma": over_sigma, "warnings": list(found.warnings)}  # fmt: skip
+
+
+def sigma_honesty(over_sigma: list[tuple[str, float]]) -> dict[str, dict[str, Any]]:
+    """Per fit that kept the targets (TargetPose.fit) and for all: how many, how many state no centre
+    error, and centre error / stated apex_sigma_m (median, 90th percentile, worst) of the others."""
+    out: dict[str, dict[str, Any]] = {}
+    for fit in sorted({f for f, _ in over_sigma}) + ["all"]:
+        r = np.array([x for f, x in over_sigma if fit in (f, "all")])
+        ok = r[np.isfinite(r)]
+        out[fit] = {"n": len(r), "no_sigma": int(len(r) - len(ok))}
+        if len(ok):
+            out[fit].update({"median": round(float(np.median(ok)), 2), "p90": round(float(np.quantile(ok, 0.9)), 2),
+                             "worst": round(float(ok.max()), 2)})  # fmt: skip
+    return out
 
 
 def bench_build(name: str, args) -> dict[str, Any]:
@@ -143,6 +159,7 @@ def bench_build(name: str, args) -> dict[str, Any]:
         "centre_worst_mm": round(float(ce.max()), 2) if len(ce) else None,
         "orientation_median_deg": round(float(np.median(re)), 3) if len(re) else None,
         "orientation_worst_deg": round(float(re.max()), 3) if len(re) else None,
+        "err_over_sigma": sigma_honesty([x for r in rows for x in r["over_sigma"]]),
         "cpu_s": round(time.process_time() - t0, 1),
         "warnings": [w for r in rows for w in r["warnings"]][:12],
     }

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, cast
+from typing import Any, Literal, cast
 
 import numpy as np
 from numpy.typing import NDArray
@@ -115,15 +115,24 @@ class Stop:
         return f"{self.scene}/stop_{self.index:03d}"
 
 
+TargetFit = Literal["", "ray", "mesh", "plates", "template"]
+"""Which fit kept a target's pose: the declared model refitted on the rays, the declared model alone,
+the plate fit, the template pass's plate refit (radcal.frontend.target_template); "": not recorded."""
+
+
 @dataclass(frozen=True)
 class TargetPose:
-    """A reflector found in a scene map: T_scene_target, its fit quality and its point count."""
+    """A reflector found in a scene map: T_scene_target, its fit quality and its point count, the kept
+    fit's own stated standard error of its centre (apex_sigma_m, m; NaN: no such figure, e.g. the sensor
+    origins unknown) and which fit kept it (fit: "ray", "mesh", "plates", "template"; docs/formats.md)."""
 
     scene: str
     target_id: int
     T_scene_target: FloatArray  # (4, 4)
     fit_rmse_m: float = float("nan")
     num_points: int = 0
+    apex_sigma_m: float = float("nan")
+    fit: TargetFit = ""
 
 
 Window = tuple[int, int]  # (start_us, end_us)

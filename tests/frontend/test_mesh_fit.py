@@ -63,6 +63,27 @@ def test_the_declared_target_under_4cm_of_range_noise_keeps_its_apex_or_is_refus
     assert abs(np.mean(towards_sensor)) < 0.003, towards_sensor
 
 
+def test_the_kept_pose_carries_its_own_fits_stated_centre_error_and_names_that_fit():
+    """fit_candidate's KeptFit: the ray refit's apex standard error for the declared model's pose (that of
+    ray_polish on the same pose), the plate fit's for a plate pose, none without the sensor origins."""
+    from radcal.frontend.mesh_fit import ray_polish
+    from radcal.frontend.plate_fit import apex_sigma_m, fit_plates
+
+    T, pts, origins = _cast_sighting(0, 0.02)
+    mesh = _fit(pts, origins, TargetDetectConfig(fit_model="mesh"))
+    assert not isinstance(mesh, GateFailure) and (mesh.fit, mesh.declared_model) == ("ray", True)
+    assert 0.0005 < mesh.apex_sigma_m < 0.005 and np.linalg.norm(mesh.T_scene_target[:3, 3] - T[:3, 3]) < 0.01
+    again = ray_polish(mesh.T_scene_target, pts, origins, UP_PLANE[:3], A, ReflectorModel(circumradius_m=A))
+    assert again is not None and abs(again.apex_sigma_m - mesh.apex_sigma_m) < 0.2 * mesh.apex_sigma_m
+    no_origins = _fit(pts, np.full_like(origins, np.nan), TargetDetectConfig(fit_model="mesh"))
+    assert not isinstance(no_origins, GateFailure) and no_origins.fit == "mesh" and np.isnan(no_origins.apex_sigma_m)
+    config = TargetDetectConfig(fit_model="plates", max_apex_sigma_m=0.05)  # the foam in the plates' band: 5.5 mm, over the gate
+    plates = _fit(pts, origins, config)
+    assert not isinstance(plates, GateFailure) and (plates.fit, plates.declared_model) == ("plates", False)
+    own = fit_plates(pts, UP_PLANE[:3], A, config, origins_scene=origins, passing=(np.zeros((0, 3)), np.zeros((0, 3))))
+    assert plates.apex_sigma_m == apex_sigma_m(own) and 0 < plates.apex_sigma_m <= config.max_apex_sigma_m
+
+
 def test_a_sighting_too_sparse_for_the_centre_aim_under_4cm_noise_is_refused_with_its_apex_error():
     """The same target 2.5x as far (53 rays): its apex cannot be placed to the 1 cm aim under 4 cm of
     range noise (standard error 7.4 mm), and the declared model's pose is refused by max_apex_sigma_m

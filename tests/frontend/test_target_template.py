@@ -131,3 +131,24 @@ def test_scene_targets_are_unchanged_without_a_template_pass():
     assert refine_scene_targets(found, sightings, A, TargetDetectConfig(fit_model="mesh")) == found
     assert refine_scene_targets(found, sightings, A, TargetDetectConfig(template_refit=False)) == found
     assert refine_scene_targets(found[:-1], sightings[:-1], A, TargetDetectConfig()) == found[:-1]  # too few sightings
+
+
+def test_a_refitted_pose_carries_its_refits_own_stated_centre_error():
+    """A pose the template pass refits takes that plate refit's apex standard error and is named a
+    template fit; a pose it keeps keeps pass 1's figure and fit (eight sightings of the issue16 foam)."""
+    from radcal.frontend.plate_fit import apex_sigma_m, fit_plates
+
+    rng = np.random.default_rng(3)
+    drawn = [_sighting(rng, FOAM) for _ in range(8)]
+    found = [SceneTargets(f"s{i}", (TargetPose(f"s{i}", 0, s.T_scene_target, 0.01, len(s.points), 0.0123, "plates"),), 1, 1)
+             for i, (s, _) in enumerate(drawn)]  # fmt: skip
+    config = TargetDetectConfig()
+    refined = [st.targets[0] for st in refine_scene_targets(found, [[s] for s, _ in drawn], A, config)]
+    masks, _ = learn_body([s for s, _ in drawn], A, config)
+    refitted = [i for i, t in enumerate(refined) if t.fit == "template"]
+    assert refitted and all((t.apex_sigma_m, t.fit) == (0.0123, "plates") for i, t in enumerate(refined) if i not in refitted)
+    for i in refitted:
+        s, keep = drawn[i][0], ~masks[i]
+        own = fit_plates(s.points[keep], s.plane[:3], A, config, origins_scene=s.origins[keep], passing=(s.passing_points, s.passing_origins))
+        np.testing.assert_array_equal(refined[i].T_scene_target, own.T_scene_target)
+        assert refined[i].apex_sigma_m == apex_sigma_m(own) <= config.max_apex_sigma_m

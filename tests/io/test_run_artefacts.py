@@ -58,6 +58,27 @@ def test_stops_maps_and_targets_read_back_bit_for_bit(tmp_path: Path) -> None:
     np.testing.assert_array_equal(t.targets[0].T_scene_target, targets["s0"].targets[0].T_scene_target)
 
 
+def test_targets_json_keeps_each_targets_stated_centre_error_and_fit(tmp_path: Path) -> None:
+    poses = (TargetPose("s0", 0, _T(4), 0.011, 250, 0.0031, "ray"), TargetPose("s0", 1, _T(5), 0.02, 90, float("nan"), "mesh"),
+             TargetPose("s0", 2, _T(6), 0.015, 120, 0.0042, "template"))  # fmt: skip
+    art.save_targets(tmp_path, {"s0": SceneTargets("s0", poses, 3, 5)})
+    doc = json.loads((tmp_path / art.TARGETS_JSON).read_text())  # strict JSON: no NaN
+    assert [t["apex_sigma_m"] for t in doc["s0"]["targets"]] == [0.0031, None, 0.0042]
+    back = art.load_targets(tmp_path)["s0"].targets
+    assert [(t.apex_sigma_m, t.fit) for t in back if t.target_id != 1] == [(0.0031, "ray"), (0.0042, "template")]
+    assert math.isnan(back[1].apex_sigma_m) and back[1].fit == "mesh"
+    assert [(t.target_id, t.fit_rmse_m, t.num_points) for t in back] == [(0, 0.011, 250), (1, 0.02, 90), (2, 0.015, 120)]
+
+
+def test_a_targets_json_from_before_the_stated_centre_error_reads_as_no_figure(tmp_path: Path) -> None:
+    old = {"s0": {"expected": 1, "candidates": 2, "warnings": [],
+                  "targets": [{"target_id": 0, "T_scene_target": _T(7).tolist(), "fit_rmse_m": 0.012, "num_points": 80}]}}  # fmt: skip
+    (tmp_path / art.TARGETS_JSON).write_text(json.dumps(old))
+    (t,) = art.load_targets(tmp_path)["s0"].targets
+    assert math.isnan(t.apex_sigma_m) and t.fit == "" and (t.fit_rmse_m, t.num_points) == (0.012, 80)
+    np.testing.assert_array_equal(t.T_scene_target, _T(7))
+
+
 def test_a_damaged_artefact_is_a_pipeline_error_naming_it(tmp_path: Path) -> None:
     (tmp_path / art.STOPS_JSON).write_text("{not json")
     with pytest.raises(PipelineError, match="stops.json: cannot read artefact .*re-run with --from"):

@@ -7,14 +7,17 @@ sessions 24-30); radcal.frontend.targets finds the candidates and keeps the fits
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 from numpy.typing import NDArray
 
 from radcal.config import TargetDetectConfig
 from radcal.frontend.mesh_fit import RayFit, fit_target, fit_target_hung, mesh_rmse, ray_polish
-from radcal.frontend.plate_fit import PlateFit, fit_plates, gate_failure, plate_cost
+from radcal.frontend.plate_fit import PlateFit, apex_sigma_m, fit_plates, gate_failure, plate_cost
 from radcal.frontend.rejection import GateFailure, Stage
 from radcal.reflector import ReflectorModel
+from radcal.types import TargetFit
 
 FloatArray = NDArray[np.float64]
 
@@ -42,12 +45,30 @@ about as closely as the plates or worse (p 0.007 and over on every tuned and dev
 a ratio: the ratio of two residuals of a few dozen points varies widely by chance. BENCHMARKS.md, session 26."""
 
 
+class KeptFit(NamedTuple):
+    """The pose fit_candidate keeps: T_scene_target (4, 4), its fit RMSE (m), whether it is the declared
+    model's (the mesh fit's), and the kept fit's own stated apex standard error (m): the ray refit's
+    (mesh_fit.RayFit.apex_sigma_m) or the plate fit's (plate_fit.apex_sigma_m); NaN for a declared-model
+    pose not refitted on the rays (no sensor origins, or the rays not explained)."""
+
+    T_scene_target: FloatArray
+    rmse_m: float
+    declared_model: bool
+    apex_sigma_m: float
+
+    @property
+    def fit(self) -> TargetFit:
+        """Which fit kept the pose: "ray" (the declared model refitted on the rays), "mesh" (the declared
+        model, not refitted) or "plates" (radcal.types.TargetPose.fit)."""
+        return ("ray" if self.apex_sigma_m == self.apex_sigma_m else "mesh") if self.declared_model else "plates"
+
+
 def fit_candidate(
     pts: FloatArray, origins: FloatArray, passing: tuple[FloatArray, FloatArray], plane: FloatArray,
     circumradius_m: float, config: TargetDetectConfig, seed: int, model: ReflectorModel | None = None,
-) -> tuple[FloatArray, float, bool] | GateFailure:
-    """(T_scene_target, fit RMSE, whether the pose is the declared model's (the mesh fit's)) of one
-    candidate, or why it is not a reflector (gate and figure).
+) -> KeptFit | GateFailure:
+    """The kept pose of one candidate (KeptFit: pose, fit RMSE, whether it is the declared model's, its
+    stated apex standard error), or why it is not a reflector (gate and figure).
 
     `both`: the mesh fit and the plate fit; the mesh pose is kept while its plate cost (radcal.frontend.plate_fit:
     it knows nothing of the foam) is within MESH_PLATE_COST_RATIO of the plate fit's, else the plate
@@ -83,13 +104,14 @@ def fit_candidate(
             plates = None
         else:
             mesh, declared = None, mesh
+    ray_sigma = ray.apex_sigma_m if ray is not None else float("nan")
     if mesh is not None:
-        return _mesh_gate_failure(mesh[1], ray, config) or (mesh[0], mesh[1], True)
+        return _mesh_gate_failure(mesh[1], ray, config) or KeptFit(mesh[0], mesh[1], True, ray_sigma)
     assert plates is not None
     failure = gate_failure(plates, config)
     if failure is not None and declared is not None and _declared_model_explains_better(declared[1], len(pts), plates, config):
-        return _mesh_gate_failure(declared[1], ray, config) or (declared[0], declared[1], True)
-    return failure if failure is not None else (plates.T_scene_target, plates.plate_rmse_m, False)
+        return _mesh_gate_failure(declared[1], ray, config) or KeptFit(declared[0], declared[1], True, ray_sigma)
+    return failure if failure is not None else KeptFit(plates.T_scene_target, plates.plate_rmse_m, False, apex_sigma_m(plates))
 
 
 def _plates_alone(model: ReflectorModel | None) -> bool:

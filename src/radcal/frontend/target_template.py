@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 
 from radcal.config import TargetDetectConfig
 from radcal.frontend.plate_descent import _NORMAL_AXIS, as_plates, sided_residuals
-from radcal.frontend.plate_fit import fit_plates, gate_failure, plate_cost
+from radcal.frontend.plate_fit import apex_sigma_m, fit_plates, gate_failure, plate_cost
 from radcal.geometry import invert_transform
 from radcal.reflector import ReflectorKind, mounting_rotation, symmetry_rotations
 from radcal.types import SceneTargets
@@ -82,7 +82,8 @@ class Sighting:
 @dataclass(frozen=True)
 class SightingRefit:
     """The template pass's answer for one sighting: its pose (refitted, or pass 1's), whether it was
-    refitted, how many of its points the body removed, and why (a line)."""
+    refitted, how many of its points the body removed, and why (a line); a refit's own stated apex
+    standard error (plate_fit.apex_sigma_m; NaN where not refitted)."""
 
     T_scene_target: FloatArray
     refitted: bool
@@ -90,6 +91,7 @@ class SightingRefit:
     plate_rmse_m: float | None
     note: str
     agrees: bool = True  # False: its off-plate points are mostly not where the others' body is
+    apex_sigma_m: float = float("nan")
 
 
 @dataclass(frozen=True)
@@ -258,7 +260,8 @@ def _refit(
     kept_inputs = (s.points[keep], s.origins[keep], (s.passing_points, s.passing_origins), circumradius_m, config, kind)
     if plate_cost(fit.T_scene_target, *kept_inputs) > plate_cost(s.T_scene_target, *kept_inputs):
         return _kept(s, "pass 1 kept: it fits the points outside the body better than the refit (its search missed)")
-    return SightingRefit(fit.T_scene_target, True, removed, fit.plate_rmse_m, f"refitted without {removed} body points")
+    return SightingRefit(fit.T_scene_target, True, removed, fit.plate_rmse_m, f"refitted without {removed} body points",
+                         apex_sigma_m=apex_sigma_m(fit))
 
 
 def _kept(s: Sighting, note: str, agrees: bool = True) -> SightingRefit:
@@ -293,7 +296,8 @@ def refine_scene_targets(
     notes: list[list[str]] = [[] for _ in found]
     for (k, i, _), r in zip(flat, result.refits):
         if r.refitted:
-            poses[k][i] = replace(poses[k][i], T_scene_target=r.T_scene_target, fit_rmse_m=float(r.plate_rmse_m or np.nan))
+            poses[k][i] = replace(poses[k][i], T_scene_target=r.T_scene_target, fit_rmse_m=float(r.plate_rmse_m or np.nan),
+                                  apex_sigma_m=r.apex_sigma_m, fit="template")
         if not r.agrees:  # logged, not a warning: one line says the template was not used; this says where
             log.info(f"{found[k].scene}: target {poses[k][i].target_id}: {r.note}")
     if result.warnings and found:

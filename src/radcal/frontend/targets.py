@@ -34,7 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from radcal.config import TargetDetectConfig
-from radcal.frontend.fit_choice import fit_candidate
+from radcal.frontend.fit_choice import KeptFit, fit_candidate
 from radcal.frontend.mesh_fit import (  # noqa: F401  (public here before the split)
     RayFit,
     candidate_rotations,
@@ -278,7 +278,7 @@ def find_targets_with_inputs(
     # trihedral (a quarter of the octahedral's plate area) drowns in it (BENCHMARKS.md, session 23).
     head_m = head_gates(model, config).height_m
     fit_depth_m = min(head_m, model.mounted_height_m() + config.fit_truncate_m) if config.mounting == "catch_rain" else head_m
-    fits: list[tuple[float, FloatArray, int, Sighting]] = []
+    fits: list[tuple[float, FloatArray, int, Sighting, KeptFit]] = []
     warnings: list[str] = []
     rejected: list[tuple[int, GateFailure, str]] = []  # (points, why, line): named only when targets are missing
     for k, (cand, got) in enumerate(zip(cands, near)):
@@ -297,7 +297,8 @@ def find_targets_with_inputs(
         if isinstance(fit, GateFailure):
             rejected.append((len(pts), fit, f"{where}: {fit.message}"))
             continue
-        fits.append((fit[1], fit[0], len(pts), Sighting(fit[0], pts, origins, got.passing_points, got.passing_origins, plane, fit[2])))
+        sighting = Sighting(fit.T_scene_target, pts, origins, got.passing_points, got.passing_origins, plane, fit.declared_model)
+        fits.append((fit.rmse_m, fit.T_scene_target, len(pts), sighting, fit))
     fits.sort(key=lambda f: _rank_cost(config, f[0], f[2]))  # one measure for every candidate, whichever fit it kept
     if len(fits) > expected:
         warnings.append(f"{scene}: {len(fits)} reflector-like objects found, kept the {expected} best fits")
@@ -310,7 +311,7 @@ def find_targets_with_inputs(
             log.debug(why)
     # Stable ids: order by position (x, then y) so the id does not depend on fit order.
     fits.sort(key=lambda f: (round(float(f[1][0, 3]), 1), float(f[1][1, 3])))
-    targets = tuple(TargetPose(scene, i, T, rmse, n) for i, (rmse, T, n, _) in enumerate(fits))
+    targets = tuple(TargetPose(scene, i, T, rmse, n, kept.apex_sigma_m, kept.fit) for i, (rmse, T, n, _, kept) in enumerate(fits))
     for w in warnings:  # info, not warning: they travel in the result, and the CLI prints them once
         log.info(w)
     found = SceneTargets(scene, targets, expected, len(cands), tuple(warnings), tuple(why for _, _, why in rejected))

@@ -2,7 +2,7 @@
 
     RUN/stops/stops.json          per scene: static windows, stops (radar and lidar timestamps)
     RUN/map/maps.json, <scene>.npy  T_scene_lidar, fitness, RMSE per stop; dense map points
-    RUN/targets/targets.json      T_scene_target per scene and target
+    RUN/targets/targets.json      T_scene_target, fit RMSE, stated centre error per scene and target
     RUN/radar/detections.json     per stop and target: detection or the reason for none
     RUN/<stage>/stage.json        the stage's summary, config hash and elapsed time (written last)
     RUN/run.yaml                  the dataset and the RunConfig of the run
@@ -113,7 +113,8 @@ def save_targets(folder: Path, targets: dict[str, SceneTargets]) -> None:
             "warnings": list(st.warnings),
             "rejected": list(st.rejected),
             "targets": [
-                {"target_id": t.target_id, "T_scene_target": _mat(t.T_scene_target), "fit_rmse_m": t.fit_rmse_m, "num_points": t.num_points}
+                {"target_id": t.target_id, "T_scene_target": _mat(t.T_scene_target), "fit_rmse_m": t.fit_rmse_m, "num_points": t.num_points,
+                 "apex_sigma_m": t.apex_sigma_m if np.isfinite(t.apex_sigma_m) else None, "fit": t.fit}
                 for t in st.targets
             ],
         }
@@ -127,7 +128,7 @@ def load_targets(folder: Path) -> dict[str, SceneTargets]:
     return {
         scene: SceneTargets(
             scene,
-            tuple(TargetPose(scene, t["target_id"], np.asarray(t["T_scene_target"]), t["fit_rmse_m"], t["num_points"]) for t in d["targets"]),
+            tuple(_target_pose(scene, t) for t in d["targets"]),
             d["expected"],
             d["candidates"],
             tuple(d["warnings"]),
@@ -135,6 +136,13 @@ def load_targets(folder: Path) -> dict[str, SceneTargets]:
         )
         for scene, d in doc.items()
     }
+
+
+def _target_pose(scene: str, t: dict[str, Any]) -> TargetPose:
+    # apex_sigma_m: null where the fit states none; it and fit are absent from a targets.json written before session 31
+    sigma = t.get("apex_sigma_m")
+    return TargetPose(scene, t["target_id"], np.asarray(t["T_scene_target"]), t["fit_rmse_m"], t["num_points"],
+                      float("nan") if sigma is None else float(sigma), t.get("fit", ""))
 
 
 def save_detections(folder: Path, detections: list[Detection]) -> None:
