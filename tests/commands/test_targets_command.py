@@ -38,6 +38,11 @@ def test_targets_json_lists_every_fitted_target_with_finite_figures(targets_run,
         assert 0 < t["inlier_fraction"] <= 1 and t["num_points"] > 0
         if t["stops_seen"] >= 2:
             assert t["centre_spread_mm"] is not None and 0 <= t["centre_spread_mm"] < 100
+        pose = known[(t["scene"], t["target_id"])]
+        assert t["fit"] == pose.fit in ("ray", "mesh", "plates", "template")
+        assert t["apex_sigma_m"] == (pose.apex_sigma_m if np.isfinite(pose.apex_sigma_m) else None)
+    stated = [t["apex_sigma_m"] for t in doc["targets"] if t["fit"] != "mesh"]  # the quick preset's rays are known: every fit states one
+    assert stated and all(s is not None and 0 < s <= 0.005 for s in stated)  # within max_apex_sigma_m, the gate they passed
     assert doc["rejected"] and all(r["gate"] in GATES for r in doc["rejected"])
 
 
@@ -47,6 +52,12 @@ def test_targets_table_names_each_target_and_rejected_gate(targets_run, capsys):
     assert main(["check-targets", str(targets_run)]) == 0
     out = capsys.readouterr().out
     assert "scene_00" in out and "spread" in out and "rejected scene_" in out and "gate min_points" in out
+    rows = [line for line in out.splitlines() if line.startswith("  scene_")]
+    poses = [t for st in load_targets(targets_run / "targets").values() for t in st.targets]
+    assert len(rows) == len(poses) and out.splitlines()[1].endswith("   spread     sigma  fit")
+    for row, t in zip(rows, poses):  # each target's stated centre error and its fit close its row
+        sigma = "-" if np.isnan(t.apex_sigma_m) else f"{1000 * t.apex_sigma_m:.1f} mm"
+        assert row.endswith(f" {sigma:>9}  {t.fit}"), row
     assert "more candidates not fitted" not in out  # every rejected candidate is listed, so no count beside them
     listed = sum(len(st.rejected) for st in load_targets(targets_run / "targets").values())
     assert out.count("\n  rejected ") == listed

@@ -2,7 +2,7 @@
 targets` is the stage command that finds them).
 
 Per scene and target: the plates' RMSE and inlier share, the spread of the centre across the stops
-that saw it, and every rejected candidate with the gate it failed (radcal.frontend.target_check).
+that saw it, the centre standard error its fit stated (and which fit), and every rejected candidate with the gate it failed (radcal.frontend.target_check).
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ def register(app: typer.Typer) -> None:
         run: Path = typer.Argument(..., metavar="RUN", help="Run folder whose targets stage is done (radcal run ... --to targets or further)."),
         as_json: bool = typer.Option(False, "--json", help="Print one JSON document instead of the table."),
     ) -> None:
-        """Check each fitted reflector: fit residual on the plates and the spread of its centre across stops."""
+        """Check each fitted reflector: fit residual on the plates, the spread of its centre across stops, its stated centre error."""
         from radcal.cli import console
         from radcal.frontend.target_check import check_run_targets
 
@@ -47,12 +47,13 @@ def register(app: typer.Typer) -> None:
 
 def check_lines(check: TargetsCheck) -> list[str]:
     lines = [f"targets of {check.run_dir}", f"  {'scene':<12} {'id':>3} {'centre (m)':<24} {'points':>7} {'stops':>5} "
-             f"{'plate RMSE':>10} {'on plates':>9} {'spread':>9}"]  # fmt: skip
+             f"{'plate RMSE':>10} {'on plates':>9} {'spread':>9} {'sigma':>9}  fit"]  # fmt: skip
     for t in check.targets:
         c = ", ".join(f"{x:.3f}" for x in t.centre_scene)
         spread = "-" if t.centre_spread_mm != t.centre_spread_mm else f"{t.centre_spread_mm:.1f} mm"
+        sigma = "-" if t.apex_sigma_m != t.apex_sigma_m else f"{1000 * t.apex_sigma_m:.1f} mm"  # the kept fit's stated centre error
         lines.append(f"  {t.scene:<12} {t.target_id:>3} ({c}){'':<{max(0, 22 - len(c))}} {t.num_points:>7} {len(t.stops):>5} "
-                     f"{1000 * t.plate_rmse_m:>7.1f} mm {t.inlier_fraction:>9.0%} {spread:>9}")  # fmt: skip
+                     f"{1000 * t.plate_rmse_m:>7.1f} mm {t.inlier_fraction:>9.0%} {spread:>9} {sigma:>9}  {t.fit or '-'}")  # fmt: skip
     if not check.targets:
         lines.append("  no fitted target")
     for r in check.rejected:

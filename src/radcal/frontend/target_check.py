@@ -1,7 +1,7 @@
 """The reflector-centre check of a run folder (`radcal check-targets RUN`, issue 16).
 
-Per scene and fitted target: the fit on the plates (RMSE, share of points on them), and the spread
-of the centre across the stops that saw it. Why per-stop: the run fits each target once on every
+Per scene and fitted target: the fit on the plates (RMSE, share of points on them), the spread
+of the centre across the stops that saw it, and the centre standard error the run's fit stated. Why per-stop: the run fits each target once on every
 stop's points together, so its residual alone cannot tell a sound apex from one that a few stops
 pull; the apex refitted on each stop's points alone (radcal.frontend.plate_fit.refine_plates, from
 the joint pose) scatters by the lidar's noise when the fit is sound, and by centimetres when it
@@ -24,7 +24,7 @@ from radcal.errors import PipelineError
 from radcal.frontend.plate_fit import plate_figures, refine_plates
 from radcal.frontend.rejection import MORE_REJECTED_NOTE, OLD_MORE_REJECTED_NOTES
 from radcal.reflector import ReflectorKind, mounting_rotation
-from radcal.types import SceneTargets
+from radcal.types import SceneTargets, TargetFit
 
 FloatArray = NDArray[np.float64]
 MIN_STOP_POINTS = 15  # a stop with fewer points on the target says nothing about its apex
@@ -52,6 +52,8 @@ class TargetCheck:
     inlier_fraction: float
     num_points: int
     stops: tuple[StopApex, ...]  # the stops with at least MIN_STOP_POINTS on the target
+    apex_sigma_m: float = float("nan")  # the run's stated centre standard error (targets.json; NaN: none)
+    fit: TargetFit = ""  # the fit that kept the pose (targets.json; "": not recorded)
 
     @property
     def centre_spread_mm(self) -> float:
@@ -84,6 +86,7 @@ class TargetsCheck:
                 {"scene": t.scene, "target_id": t.target_id, "centre_m": [round(float(x), 4) for x in t.centre_scene],
                  "fit_rmse_m": t.fit_rmse_m, "plate_rmse_m": t.plate_rmse_m, "inlier_fraction": t.inlier_fraction,
                  "num_points": t.num_points, "stops_seen": len(t.stops), "centre_spread_mm": _finite_or_none(t.centre_spread_mm),
+                 "apex_sigma_m": t.apex_sigma_m if np.isfinite(t.apex_sigma_m) else None, "fit": t.fit,
                  "per_stop_offset_mm": {str(s.stop_index): [round(1000 * float(x), 2) for x in s.offset_m] for s in t.stops}}
                 for t in self.targets
             ],
@@ -114,10 +117,11 @@ def parse_rejected(warnings: Iterable[str]) -> tuple[list[RejectedCandidate], li
 def check_target(
     scene: str, target_id: int, T_scene_target: FloatArray, fit_rmse_m: float,
     stop_points: Iterable[tuple[int, FloatArray, FloatArray]], circumradius_m: float, config: TargetDetectConfig,
-    kind: ReflectorKind = "octahedral",
+    kind: ReflectorKind = "octahedral", apex_sigma_m: float = float("nan"), fit: TargetFit = "",
 ) -> TargetCheck:
     """The check of one fitted target from each stop's points in the scene frame and the sensor
-    origin, (stop index, points (N, 3), origin (3,)): only points near the target are used."""
+    origin, (stop index, points (N, 3), origin (3,)): only points near the target are used.
+    apex_sigma_m, fit: what the run stated of the target (TargetPose), carried to the table."""
     T = np.asarray(T_scene_target, float)
     apex = T[:3, 3]
     up = T[:3, :3] @ mounting_rotation(kind).T @ np.array([0.0, 0.0, 1.0]) if config.mounting == "catch_rain" else None
@@ -136,7 +140,7 @@ def check_target(
     return TargetCheck(
         scene, target_id, apex, float(fit_rmse_m),
         figures.plate_rmse_m if figures else float("nan"), figures.inlier_fraction if figures else float("nan"),
-        len(pts), tuple(stops),
+        len(pts), tuple(stops), float(apex_sigma_m), fit,
     )
 
 
@@ -226,5 +230,5 @@ def check_run_targets(run_dir: str | Path, progress: Callable[[str], None] | Non
             if progress is not None:
                 progress(f"{scene} target {t.target_id}")
             checks.append(check_target(scene, t.target_id, t.T_scene_target, t.fit_rmse_m, run.stop_points[scene],
-                                       run.circumradius_m, run.config, run.kind))
+                                       run.circumradius_m, run.config, run.kind, t.apex_sigma_m, t.fit))
     return TargetsCheck(run.run_dir, tuple(checks), tuple(rejected), tuple(notes))
