@@ -57,7 +57,15 @@ def sighting(cfg: Any, seed: int, range_m: tuple[float, float], frames: int) -> 
 
 
 def run_seed(cfg: Any, seed: int, range_m: tuple[float, float], frames: int) -> dict[str, Any]:
-    """One seed's row: kept or why not, which fit, apex error, stated apex error (mm), orientation error (deg)."""
+    """One seed's row: kept or why not, which fit, apex error, stated apex error (mm), orientation error (deg).
+    Open3D on one thread, as the pipeline runs it: on more its RANSAC is not reproducible (bench_targets.run_scene)."""
+    from radcal.frontend.registration import open3d_threads
+
+    with open3d_threads(1):
+        return _run_seed(cfg, seed, range_m, frames)
+
+
+def _run_seed(cfg: Any, seed: int, range_m: tuple[float, float], frames: int) -> dict[str, Any]:
     import radcal.frontend.fit_choice as fit_choice
     import radcal.frontend.targets as targets
     from radcal.config import TargetDetectConfig, TargetSpec

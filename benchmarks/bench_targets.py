@@ -73,6 +73,20 @@ def _voxel(points: np.ndarray, size_m: float) -> np.ndarray:
 
 
 def run_scene(cfg, name: str, seed: int, k: int, frames_per_stop: int, fit_model: str, detect: dict[str, Any] | None = None):
+    """(scene, SceneTargets, the fit inputs, the config) of one simulated scene, Open3D on one thread.
+
+    Why one thread, as the pipeline's targets stage runs it (MapConfig.num_threads): Open3D >= 0.20
+    ignores OMP_NUM_THREADS, and on two threads its RANSAC plane segmentation (plate fit starts) is not
+    reproducible; run on the same code, `small_offset`'s centre median came out 2.43, 2.56 and 2.64 mm
+    and `issue16`'s 2.37, 2.42 and 2.71 mm (BENCHMARKS.md, session 31).
+    """
+    from radcal.frontend.registration import open3d_threads
+
+    with open3d_threads(1):
+        return _run_scene(cfg, name, seed, k, frames_per_stop, fit_model, detect)
+
+
+def _run_scene(cfg, name: str, seed: int, k: int, frames_per_stop: int, fit_model: str, detect: dict[str, Any] | None):
     from radcal.config import TargetDetectConfig, TargetSpec
     from radcal.frontend.target_model import reflector_model
     from radcal.frontend.targets import find_targets_with_inputs

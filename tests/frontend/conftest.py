@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 
 import numpy as np
 import pytest
@@ -81,3 +81,13 @@ def make_imu() -> Callable[..., ImuData]:
 @pytest.fixture(scope="session")
 def pose() -> Callable[..., np.ndarray]:
     return transform_from_xyz_rpy
+
+
+@pytest.fixture
+def one_open3d_thread() -> Iterator[None]:
+    """Open3D on one thread, as the pipeline's targets stage runs it: on more its RANSAC plane
+    segmentation (the plate fit's starts) is not reproducible run to run (BENCHMARKS.md, session 31)."""
+    from radcal.frontend.registration import open3d_threads
+
+    with open3d_threads(1):
+        yield

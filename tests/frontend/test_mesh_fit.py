@@ -1,11 +1,14 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from radcal.config import TargetDetectConfig
 from radcal.frontend.fit_choice import fit_candidate
 from radcal.frontend.rejection import GateFailure, Stage
 from radcal.reflector import ReflectorModel, reflector_mesh, target_transform
+
+pytestmark = pytest.mark.usefixtures("one_open3d_thread")  # reproducible fits (conftest)
 
 A = 0.2
 UP_PLANE = np.array([0.0, 0.0, 1.0, 0.0])  # the ground z = 0, normal up

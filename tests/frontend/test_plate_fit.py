@@ -16,6 +16,8 @@ from radcal.reflector import (
     target_transform,
 )
 
+pytestmark = pytest.mark.usefixtures("one_open3d_thread")  # reproducible fits (conftest)
+
 A = 0.2
 
 

@@ -8,6 +8,8 @@ from typing import Any
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.usefixtures("one_open3d_thread")  # reproducible fits (conftest)
+
 
 def _sighting(seed: int) -> tuple[Any, np.ndarray, list[tuple[np.ndarray, np.ndarray]], np.ndarray]:
     """(sim config, T_scene_target, two static frames [(points in the scene frame, lidar origin)], the

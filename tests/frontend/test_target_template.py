@@ -3,12 +3,15 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from radcal.config import TargetDetectConfig
 from radcal.frontend.target_template import MIN_SIGHTINGS, Sighting, learn_body, learn_template_refits, mounting_symmetries, refine_scene_targets
 from radcal.geometry import invert_transform
 from radcal.reflector import reflector_mesh, sample_mesh_surface, target_transform
 from radcal.types import SceneTargets, TargetPose
+
+pytestmark = pytest.mark.usefixtures("one_open3d_thread")  # reproducible fits (conftest)
 
 A = 0.2
 FOAM = (((0.0, -0.4, -0.3), (0.8, 0.4, 0.3)), ((-0.6, -0.9, -0.4), (0.3, -0.5, 0.4)))  # bench_targets' issue16 build, not declared

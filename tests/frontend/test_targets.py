@@ -8,6 +8,8 @@ from radcal.frontend.targets import find_targets, fit_target, target_model_point
 from radcal.geometry import rotation_angle_deg, transform_points
 from radcal.sim.targets import target_transform
 
+pytestmark = pytest.mark.usefixtures("one_open3d_thread")  # reproducible fits (conftest)
+
 A = 0.2
 
 
