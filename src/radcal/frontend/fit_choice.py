@@ -60,7 +60,7 @@ class KeptFit(NamedTuple):
     def fit(self) -> TargetFit:
         """Which fit kept the pose: "ray" (the declared model refitted on the rays), "mesh" (the declared
         model, not refitted) or "plates" (radcal.types.TargetPose.fit)."""
-        return ("ray" if self.apex_sigma_m == self.apex_sigma_m else "mesh") if self.declared_model else "plates"
+        return ("ray" if np.isfinite(self.apex_sigma_m) else "mesh") if self.declared_model else "plates"
 
 
 def fit_candidate(
