@@ -278,7 +278,7 @@ def find_targets_with_inputs(
     # trihedral (a quarter of the octahedral's plate area) drowns in it (BENCHMARKS.md, session 23).
     head_m = head_gates(model, config).height_m
     fit_depth_m = min(head_m, model.mounted_height_m() + config.fit_truncate_m) if config.mounting == "catch_rain" else head_m
-    fits: list[tuple[float, FloatArray, int, Sighting, KeptFit]] = []
+    fits: list[tuple[KeptFit, int, Sighting]] = []  # (the kept fit, its points, what it was fitted on)
     warnings: list[str] = []
     rejected: list[tuple[int, GateFailure, str]] = []  # (points, why, line): named only when targets are missing
     for k, (cand, got) in enumerate(zip(cands, near)):
@@ -298,8 +298,8 @@ def find_targets_with_inputs(
             rejected.append((len(pts), fit, f"{where}: {fit.message}"))
             continue
         sighting = Sighting(fit.T_scene_target, pts, origins, got.passing_points, got.passing_origins, plane, fit.declared_model)
-        fits.append((fit.rmse_m, fit.T_scene_target, len(pts), sighting, fit))
-    fits.sort(key=lambda f: _rank_cost(config, f[0], f[2]))  # one measure for every candidate, whichever fit it kept
+        fits.append((fit, len(pts), sighting))
+    fits.sort(key=lambda f: _rank_cost(config, f[0].rmse_m, f[1]))  # one measure for every candidate, whichever fit it kept
     if len(fits) > expected:
         warnings.append(f"{scene}: {len(fits)} reflector-like objects found, kept the {expected} best fits")
         fits = fits[:expected]
@@ -310,12 +310,12 @@ def find_targets_with_inputs(
         for _, _, why in rejected:  # clutter that passed the shape gates: not worth a warning
             log.debug(why)
     # Stable ids: order by position (x, then y) so the id does not depend on fit order.
-    fits.sort(key=lambda f: (round(float(f[1][0, 3]), 1), float(f[1][1, 3])))
-    targets = tuple(TargetPose(scene, i, T, rmse, n, kept.apex_sigma_m, kept.fit) for i, (rmse, T, n, _, kept) in enumerate(fits))
+    fits.sort(key=lambda f: (round(float(f[0].T_scene_target[0, 3]), 1), float(f[0].T_scene_target[1, 3])))
+    targets = tuple(TargetPose(scene, i, kept.T_scene_target, kept.rmse_m, n, kept.apex_sigma_m, kept.fit) for i, (kept, n, _) in enumerate(fits))
     for w in warnings:  # info, not warning: they travel in the result, and the CLI prints them once
         log.info(w)
     found = SceneTargets(scene, targets, expected, len(cands), tuple(warnings), tuple(why for _, _, why in rejected))
-    return found, tuple(f[3] for f in fits)
+    return found, tuple(f[2] for f in fits)
 
 
 def _on_the_stand(pts: FloatArray, h: FloatArray, cand: TargetCandidate, model: ReflectorModel, config: TargetDetectConfig) -> NDArray[np.bool_]:
