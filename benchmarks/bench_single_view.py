@@ -66,42 +66,22 @@ def run_seed(cfg: Any, seed: int, range_m: tuple[float, float], frames: int) -> 
 
 
 def _run_seed(cfg: Any, seed: int, range_m: tuple[float, float], frames: int) -> dict[str, Any]:
-    import radcal.frontend.fit_choice as fit_choice
     import radcal.frontend.targets as targets
     from radcal.config import TargetDetectConfig, TargetSpec
-    from radcal.frontend.plate_fit import apex_sigma_m as plate_apex_sigma_m
     from radcal.frontend.target_model import reflector_model
     from radcal.reflector import symmetric_angle_deg
 
     T_true, sweeps, map_points = sighting(cfg, seed, range_m, frames)
     spec = TargetSpec(kind=_kind(cfg), circumradius_m=cfg.scene.circumradius_m)
-    seen: dict[str, Any] = {}
-    # What each fit stated is internal to fit_choice.fit_candidate: record it at the two calls that take it.
-    fit_plates, mesh_gate = fit_choice.fit_plates, fit_choice._mesh_gate_failure
-
-    def record_plates(*a: Any, **k: Any) -> Any:
-        seen["plates"] = fit_plates(*a, **k)
-        return seen["plates"]
-
-    def record_ray(mesh_rmse_m: float, ray: Any, config: Any) -> Any:
-        seen["ray"] = ray
-        return mesh_gate(mesh_rmse_m, ray, config)
-
-    fit_choice.fit_plates, fit_choice._mesh_gate_failure = record_plates, record_ray  # type: ignore[assignment]
-    try:
-        found, sightings = targets.find_targets_with_inputs("single_view", map_points, sweeps, cfg.scene.circumradius_m, 1,
-                                                            TargetDetectConfig(), model=reflector_model(spec))  # fmt: skip
-    finally:
-        fit_choice.fit_plates, fit_choice._mesh_gate_failure = fit_plates, mesh_gate  # type: ignore[assignment]
+    found, sightings = targets.find_targets_with_inputs("single_view", map_points, sweeps, cfg.scene.circumradius_m, 1,
+                                                        TargetDetectConfig(), model=reflector_model(spec))  # fmt: skip
     row: dict[str, Any] = {"seed": seed, "range_m": round(float(np.linalg.norm(sweeps[0][1][:2] - T_true[:2, 3])), 2)}
     if not found.targets:
         return {**row, "kept": False, "why": list(found.rejected)}
-    T = found.targets[0].T_scene_target
-    ray, plates = seen.get("ray"), seen.get("plates")
-    by_ray = ray is not None and np.allclose(ray.T_scene_target, T)
-    sigma = ray.apex_sigma_m if by_ray else (plate_apex_sigma_m(plates) if plates is not None else float("nan"))
+    kept = found.targets[0]
+    T, sigma = kept.T_scene_target, kept.apex_sigma_m  # what the kept fit stated (NaN: none)
     err = float(np.linalg.norm(T[:3, 3] - T_true[:3, 3]))
-    return {**row, "kept": True, "fit": "ray" if by_ray else "plates",
+    return {**row, "kept": True, "fit": kept.fit,
             "apex_err_mm": round(1000 * err, 2), "stated_sigma_mm": round(1000 * sigma, 2), "err_over_sigma": round(err / sigma, 2),
             "rot_err_deg": round(symmetric_angle_deg(T[:3, :3], T_true[:3, :3], _kind(cfg)), 3)}  # fmt: skip
 
