@@ -1,5 +1,7 @@
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
@@ -97,6 +99,51 @@ def test_a_sighting_too_sparse_for_the_centre_aim_under_4cm_noise_is_refused_wit
     assert isinstance(fit, GateFailure), np.linalg.norm(fit[0][:3, 3] - T[:3, 3])
     assert fit.message.startswith("declared model's apex standard error ") and "over max_apex_sigma_m 0.005" in fit.message
     assert (fit.gate, fit.stage) == ("max_apex_sigma_m", Stage.APEX)
+
+
+def test_a_refusal_by_the_apex_gate_says_how_many_times_the_points_would_pass_and_that_many_do():
+    """The sparse sighting above (15 m, 4 cm noise, 53 rays), 6 noise draws: each is refused with its apex
+    error and the factor of points from the same views that would bring it under max_apex_sigma_m,
+    (figure / limit)^2 at the noise measured (2.2-5.1x here) and at that noise two standard errors up
+    (on 53 rays it is known to 16 %). Seen that upper many times over (static sweeps of the same stop, the
+    noise drawn anew each), every one passes the gate with its stated error under the limit (measured
+    3.3-4.5 mm), and 5 of the 6 centres are within 1 cm (1.3-8.7 mm; one 13.9 mm off at a stated 4.0 mm:
+    one sparse view, the known limit of docs/target.md)."""
+    T, clean, origins = _cast_sighting(1, 0.0, range_m=15.0)
+    along = (clean - origins) / np.linalg.norm(clean - origins, axis=1)[:, None]
+    config = TargetDetectConfig(fit_model="mesh")
+    errors = []
+    for draw in range(6):
+        rng = np.random.default_rng(draw)
+
+        def sweeps(n: int, rng: np.random.Generator = rng) -> tuple[np.ndarray, np.ndarray]:  # n static sweeps: the same rays, new 4 cm noise
+            return np.concatenate([clean + along * rng.normal(0.0, 0.04, (len(clean), 1)) for _ in range(n)]), np.concatenate([origins] * n)
+
+        refused = _fit(*sweeps(1), config)
+        assert isinstance(refused, GateFailure) and refused.gate == "max_apex_sigma_m"
+        factor = (refused.figure / refused.limit) ** 2
+        m = re.search(r"; (\d+\.\d)x its points from the same views would bring it under the limit, (\d+\.\d)x at two standard errors "
+                      r"of its noise \(more static sweeps per stop\)$", refused.message)  # fmt: skip
+        assert m is not None, refused.message
+        assert float(m[1]) == round(factor, 1) and 1.0 < factor < float(m[2]) < 2.0 * factor
+        kept = _fit(*sweeps(int(np.ceil(float(m[2])))), config)
+        assert not isinstance(kept, GateFailure), kept.message
+        assert kept.apex_sigma_m < config.max_apex_sigma_m
+        errors.append(float(np.linalg.norm(kept.T_scene_target[:3, 3] - T[:3, 3])))
+    assert sum(e < 0.01 for e in errors) >= 5, errors
+
+
+def test_only_the_apex_gate_is_given_a_factor_of_points():
+    """The factor's arithmetic, and other gates or an apex not placed at all (figure over 1 m: the rays
+    meet too few faces) returned as they are: more of the same views would not pass them."""
+    from radcal.frontend.fit_choice import MAD_REL_SE, with_points_needed
+
+    rmse = GateFailure("max_mesh_rmse_m", 0.03, 0.025, Stage.RESIDUAL, "reflector-and-foam RMSE 0.030 m over max_mesh_rmse_m 0.025")
+    unplaced = GateFailure("max_apex_sigma_m", 3.0, 0.005, Stage.APEX, "declared model's apex standard error over 1 m")
+    assert with_points_needed(rmse, 50, MAD_REL_SE) is rmse and with_points_needed(unplaced, 50, MAD_REL_SE) is unplaced
+    near = with_points_needed(GateFailure("max_apex_sigma_m", 0.0055, 0.005, Stage.APEX, "x"), 100, MAD_REL_SE)  # 1.21, 1.21 x 1.2332^2
+    assert near.message == "x; 1.2x its points from the same views would bring it under the limit, 1.8x at two standard errors of its noise (more static sweeps per stop)"  # noqa: E501
+    assert (near.gate, near.figure, near.limit, near.stage) == ("max_apex_sigma_m", 0.0055, 0.005, Stage.APEX)
 
 
 def test_the_rays_are_explained_unless_their_noise_is_over_the_noise_behind_the_metal_beyond_its_spread():

@@ -7,6 +7,7 @@ sessions 24-30); radcal.frontend.targets finds the candidates and keeps the fits
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import NamedTuple
 
 import numpy as np
@@ -68,7 +69,8 @@ def fit_candidate(
     circumradius_m: float, config: TargetDetectConfig, seed: int, model: ReflectorModel | None = None,
 ) -> KeptFit | GateFailure:
     """The kept pose of one candidate (KeptFit: pose, fit RMSE, whether it is the declared model's, its
-    stated apex standard error), or why it is not a reflector (gate and figure).
+    stated apex standard error), or why it is not a reflector (gate and figure; a refusal by the apex
+    gate also says how many times its points would pass it: with_points_needed).
 
     `both`: the mesh fit and the plate fit; the mesh pose is kept while its plate cost (radcal.frontend.plate_fit:
     it knows nothing of the foam) is within MESH_PLATE_COST_RATIO of the plate fit's, else the plate
@@ -109,9 +111,39 @@ def fit_candidate(
         return _mesh_gate_failure(mesh[1], ray, config) or KeptFit(mesh[0], mesh[1], True, ray_sigma)
     assert plates is not None
     failure = gate_failure(plates, config)
+    if failure is not None:
+        failure = with_points_needed(failure, sum(plates.plate_inliers), PLATE_RMSE_REL_SE)
     if failure is not None and declared is not None and _declared_model_explains_better(declared[1], len(pts), plates, config):
         return _mesh_gate_failure(declared[1], ray, config) or KeptFit(declared[0], declared[1], True, ray_sigma)
     return failure if failure is not None else KeptFit(plates.T_scene_target, plates.plate_rmse_m, False, apex_sigma_m(plates))
+
+
+MAD_REL_SE = 1.166
+"""Relative standard error of a noise measured as 1.4826 x the median absolute deviation of n normal residuals,
+times sqrt(n) (its asymptotic efficiency is 0.37 of the standard deviation's): the ray refit's range noise."""
+PLATE_RMSE_REL_SE = 0.7071
+"""The same for an RMS of n normal residuals, sqrt(1/2): the plate fit's plate RMSE."""
+
+
+def with_points_needed(failure: GateFailure, num_residuals: int, rel_se: float) -> GateFailure:
+    """A refusal by max_apex_sigma_m with how many times its points, seen from the same views, would bring
+    its apex standard error under the limit: (figure / limit)^2, and that at the noise's estimate two
+    standard errors up (the noise is measured on the fit's own num_residuals residuals; rel_se: MAD_REL_SE
+    or PLATE_RMSE_REL_SE); any other refusal unchanged.
+
+    Why that factor: either fit's apex error is the measured noise through the points' geometry, sigma^2
+    (J^T J)^-1 for the ray refit, plate RMSE^2 sum 1/n_k for the plate fit; m times the points from the
+    same views (m times the static sweeps of each stop: the targets stage fits all of them) scale J^T J and
+    each n_k by m, so the error by 1/sqrt(m). Why the upper figure: on 50 rays the noise is known to 16 %
+    and the factor to about a third (BENCHMARKS.md, session 32). Not where the rays meet too few faces to
+    place the apex at all (figure over 1 m): more of the same views do not.
+    """
+    if failure.gate != "max_apex_sigma_m" or not failure.figure < 1.0:
+        return failure
+    factor = (failure.figure / failure.limit) ** 2
+    upper = factor * (1.0 + 2.0 * rel_se / np.sqrt(max(num_residuals, 1))) ** 2
+    note = f"; {factor:.1f}x its points from the same views would bring it under the limit, {upper:.1f}x at two standard errors of its noise"
+    return replace(failure, message=f"{failure.message}{note} (more static sweeps per stop)")
 
 
 def _plates_alone(model: ReflectorModel | None) -> bool:
@@ -150,9 +182,10 @@ def _mesh_gate_failure(mesh_rmse_m: float, ray: RayFit | None, config: TargetDet
                            f"reflector-and-foam RMSE {mesh_rmse_m:.3f} m over max_mesh_rmse_m {config.max_mesh_rmse_m}")
     if ray is not None and ray.apex_sigma_m > config.max_apex_sigma_m:
         sigma = f"{1000 * ray.apex_sigma_m:.1f} mm" if ray.apex_sigma_m < 1.0 else "over 1 m (the rays meet too few of its faces)"
-        return GateFailure("max_apex_sigma_m", ray.apex_sigma_m, config.max_apex_sigma_m, Stage.APEX,
-                           f"declared model's apex standard error {sigma} over max_apex_sigma_m {config.max_apex_sigma_m} "
-                           f"({ray.num_rays} rays on the model, range noise {1000 * ray.range_sigma_m:.0f} mm)")
+        failure = GateFailure("max_apex_sigma_m", ray.apex_sigma_m, config.max_apex_sigma_m, Stage.APEX,
+                              f"declared model's apex standard error {sigma} over max_apex_sigma_m {config.max_apex_sigma_m} "
+                              f"({ray.num_rays} rays on the model, range noise {1000 * ray.range_sigma_m:.0f} mm)")
+        return with_points_needed(failure, ray.num_rays, MAD_REL_SE)
     return None
 
 
