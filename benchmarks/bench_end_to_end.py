@@ -4,6 +4,7 @@ is within 1.5x of the direct problem's error per axis", 5 seeds of a paper-size 
     PYTHONPATH=src:benchmarks .venv/bin/python benchmarks/bench_end_to_end.py --build default --seeds 5 \
         [--sim JSON] [--fit-model mesh|plates|both] [--jobs 1] --out e2e_default.json [--resume]
     PYTHONPATH=src:benchmarks .venv/bin/python benchmarks/bench_end_to_end.py --rescore e2e_default.json
+    ... --build tripod --seed-list 3 --keep /tmp/e2e_tripod  # one seed; keep its run folder and direct problem
 
 For each seed, bench_frontend.frontend_report with --direct: simulate the build, run the pipeline to
 the calibration, calibrate the simulator's direct problem of the same seed. The JSON (rewritten
@@ -13,6 +14,8 @@ and median |error| of `radcal run` and of the direct problem over the seeds, the
 check: <= 1.5), the run's mean signed error (a bias shows there), the median of the direct problem's
 stated 1-sigma and the run's RMSE over it (reads a ratio over tiny direct errors), and the targets
 found. A seed whose run ended without a calibration is counted and left out of the axes.
+--keep DIR keeps each seed's run folder (DIR/seed_N/run, its calibration problem in run/problem) and
+direct problem (DIR/seed_N/direct_problem), so the calibration alone can be rerun on them in seconds.
 """
 
 from __future__ import annotations
@@ -124,6 +127,8 @@ def main() -> None:
     ap.add_argument("--build", default="default", help="a target build of bench_targets.BUILDS")
     ap.add_argument("--preset", default="paper")
     ap.add_argument("--seeds", type=int, default=5, help="seeds 0..N-1")
+    ap.add_argument("--seed-list", default=None, help="these seeds instead, comma separated (e.g. 3 or 0,2)")
+    ap.add_argument("--keep", type=Path, default=None, help="keep each seed's run folder and direct problem under this folder")
     ap.add_argument("--sim", default="{}", help="more simulator overrides, JSON (merged over the build's)")
     ap.add_argument("--fit-model", choices=("mesh", "plates", "both"), default=None)
     ap.add_argument("--jobs", type=int, default=None, help="stops/map/targets.jobs (default: the run config's)")
@@ -143,10 +148,14 @@ def main() -> None:
                "sim_overrides": overrides, "fit_model": args.fit_model, "jobs": args.jobs, "runs": []}  # fmt: skip
         if args.resume and args.out is not None and args.out.exists():
             doc["runs"] = json.loads(args.out.read_text())["runs"]
-        for seed in range(args.seeds):
+        seeds = range(args.seeds) if args.seed_list is None else [int(s) for s in args.seed_list.split(",")]
+        for seed in seeds:
             if any(r["seed"] == seed for r in doc["runs"]):
                 continue
-            report = frontend_report(args.preset, seed, overrides, direct=True, fit_model=args.fit_model, jobs=args.jobs)
+            kept = None if args.keep is None else args.keep / f"seed_{seed}"
+            report = frontend_report(args.preset, seed, overrides, run=None if kept is None else kept / "run", direct=True,
+                                     fit_model=args.fit_model, jobs=args.jobs,
+                                     direct_out=None if kept is None else kept / "direct_problem")  # fmt: skip
             doc["runs"].append(report)
             doc["summary"] = summarise(doc["runs"])
             if args.out is not None:

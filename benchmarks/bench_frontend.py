@@ -120,8 +120,9 @@ def _calibration_error(result, T_true) -> dict:
 
 def frontend_report(preset: str = "paper", seed: int = 0, overrides: dict | None = None, dataset: Path | None = None,
                     run: Path | None = None, direct: bool = False, icp_pairs: int = 0, fit_model: str | None = None,
-                    jobs: int | None = None) -> dict:  # fmt: skip
-    """Simulate (unless `dataset`), run the pipeline to the calibration, check it; the report main prints."""
+                    jobs: int | None = None, direct_out: Path | None = None) -> dict:  # fmt: skip
+    """Simulate (unless `dataset`), run the pipeline to the calibration, check it; the report main prints.
+    direct_out: where the direct problem is written too (problem format v1; replaced if there)."""
     overrides = overrides or {}
     from radcal.config import RunConfig
     from radcal.frontend.check import check_run
@@ -181,7 +182,7 @@ def frontend_report(preset: str = "paper", seed: int = 0, overrides: dict | None
             from radcal.calib.optimize import calibrate
             from radcal.sim import simulate_problem
 
-            problem = simulate_problem(None, preset, seed, **overrides)
+            problem = simulate_problem(direct_out, preset, seed, force=True, **overrides)
             res = calibrate(problem, config.calib)
             report["direct_problem"] = {"observations": problem.num_observations, **_calibration_error(res, problem.T_radar_lidar_true)}
         if icp_pairs:
