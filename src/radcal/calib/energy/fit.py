@@ -40,6 +40,7 @@ from radcal.calib.energy.solver import (
     to_reporting_units,
     transform_of,
 )
+from radcal.calib.energy.starts import better_of_two, robust_cost
 from radcal.calib.energy.torch_model import beam_gain_db, geometry
 from radcal.calib.energy.warm import WarmStart, refit_peaks
 from radcal.calib.energy.warm import start as warm_start
@@ -272,6 +273,26 @@ def _joint_passes(problem: CalibrationProblem, layout: EnergyLayout, data: Energ
     return theta, w, nfev, ob
 
 
+def _joint_passes_best_start(problem: CalibrationProblem, layout: EnergyLayout, data: EnergyData, cfg: EnergyConfig,
+                             theta: np.ndarray, w: Weights, free: np.ndarray, plumbing: Plumbing, *, cold: bool,
+                             learnt: bool) -> tuple[np.ndarray, Weights, int, OutsideBeam | None, dict]:
+    """_joint_passes; from a cold start (not warm) with a learnt spline pattern (not a given one)
+    and cfg.free_start, also without the stiff first pass, keeping the lower cost
+    (radcal.calib.energy.starts). A warm start runs the last pass only. Returns _joint_passes'
+    and {"start": the choice's figures} (or {})."""
+    if not cold:
+        return *_joint_passes(problem, layout, data, cfg, theta, w, free, plumbing, first_pass=cfg.passes - 1), {}
+    staged = _joint_passes(problem, layout, data, cfg, theta.copy(), w, free, plumbing)
+    if not (cfg.free_start and cfg.stiff_first_pass and learnt) or layout.gaussian:  # a Gaussian has no stiffness to free
+        return *staged, {}
+    loose = _joint_passes(problem, layout, data, cfg.model_copy(update={"stiff_first_pass": False}), theta.copy(), w,
+                          free, plumbing)
+    model = plumbing.binding(None).model(layout, data, cfg)
+    robust = robust_losses(cfg)
+    (theta, w, nfev, ob), info = better_of_two(staged, loose, lambda th, ww: robust_cost(model(th, ww)[0], robust))
+    return theta, w, nfev, ob, {"start": info}
+
+
 def _range_offset_mode(problem: CalibrationProblem, config: CalibConfig, data: EnergyData, layout: EnergyLayout,
                        plumbing: Plumbing) -> tuple[dict, tuple[np.ndarray, Weights, np.ndarray] | None]:
     """Whether the fit estimates the range offset and why, and (auto, estimated) the reprojection
@@ -364,8 +385,8 @@ def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None, t
     free[layout.slices()["amplitude"]] = seen
     if pattern is not None:
         free = hold_fixed(free, layout)
-    theta, w, nfev, ob = _joint_passes(problem, layout, data, cfg, theta, w, free, plumbing,
-                                       first_pass=0 if warm is None else cfg.passes - 1)
+    theta, w, nfev, ob, start_info = _joint_passes_best_start(problem, layout, data, cfg, theta, w, free, plumbing,
+                                                              cold=warm is None, learnt=pattern is None)
     theta_ref, cov_ref, T_ref = theta_rep, cov_rep, T_rep
     if ob is not None and ob.keep is not None:  # the guard's reference: reprojection on the same observations
         theta_ref, _, cov_ref = _fit_rep(problem, data, cfg, layout, plumbing, keep=ob.keep)
@@ -378,8 +399,8 @@ def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None, t
     mainlobe = int((peaks.valid & (G >= -cfg.mainlobe_db)).sum())
     fit = EnergyFit(transform_of(theta), T_ref, True, None, to_reporting_units(cov), to_reporting_units(cov_ref), sigmas,
                     theta, layout, data, nfev, info={"mainlobe_observations": mainlobe,
-                                                     "valid_peaks": int(peaks.valid.sum())}, outside_beam=ob,
-                    weights=w)
+                                                     "valid_peaks": int(peaks.valid.sum()), **start_info},
+                    outside_beam=ob, weights=w)
     if lack_of_fit:
         apply_lack_of_fit(fit, cfg)
     ml_rows = np.flatnonzero(peaks.valid & (G >= -cfg.mainlobe_db))
