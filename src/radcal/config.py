@@ -340,7 +340,7 @@ class EnergyConfig(StrictModel):
     robust: bool = True  # Cauchy on the energy residuals (False: least squares)
     rep_first: bool = True  # staging: reprojection alone first, then the joint fit
     stiff_first_pass: bool = True  # the first joint pass holds the whole pattern at beam_mainlobe_smoothness
-    free_start: bool = Field(True, description="From a cold start with a learnt pattern: also run the joint passes without the stiff first pass, and keep that fit where its robust cost is lower under both fits' noise levels (radcal.calib.energy.starts; the objective has local minima in the pattern that moved z 3-5 mm). False: the staged fit alone, at half the time.")
+    free_start: bool = Field(False, description="From a cold start with a learnt pattern: also run the joint passes without the stiff first pass, and keep that fit where its robust cost is lower under both fits' noise levels (radcal.calib.energy.starts; the objective has local minima in the pattern that moved z 3-5 mm on tuned tripod seed 3). Off by default: on the moved-target outlier test the lower-cost fit was 0.8 mm worse in z with a smaller stated std (BENCHMARKS.md, session 32); on, the energy fit takes about twice as long.")
     beam_from_data: bool = True  # initialise the beam's centre and width from the data
     guard: bool = True  # fall back to reprojection where the energy is uninformative
     reject_outliers_std: float = Field(6.0, ge=0)  # refit without observations whose range/azimuth residual exceeds this many robust std (0: off; radcal.calib.outliers)

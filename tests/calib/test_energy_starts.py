@@ -54,6 +54,7 @@ def test_a_staged_fit_stuck_in_a_worse_minimum_is_replaced_by_the_free_starts(pr
     """The stiff-first-pass run is made to end 3 cm off in z (a worse local minimum: its cost is
     higher); the fit returns the free start's, as close to the truth as the unperturbed fit."""
     config = CalibConfig()
+    config = config.model_copy(update={"energy": config.energy.model_copy(update={"free_start": True})})
     reference = fit_energy(problem, config)
     original = fit_module._joint_passes
 
@@ -69,6 +70,6 @@ def test_a_staged_fit_stuck_in_a_worse_minimum_is_replaced_by_the_free_starts(pr
     fit = fit_energy(problem, config)
     assert fit.info["start"]["kept"] == "free"
     assert _z_error(fit, problem) < max(2 * _z_error(reference, problem), 0.005)
-    # with the second start off, the stuck fit is what comes back
+    # with the second start off (the default), the stuck fit is what comes back
     off = fit_energy(problem, config.model_copy(update={"energy": config.energy.model_copy(update={"free_start": False})}))
     assert _z_error(off, problem) > 0.02 and "start" not in off.info

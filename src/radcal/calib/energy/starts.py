@@ -9,6 +9,10 @@ start (it keeps the pattern from bending to the reprojection fit's roll/pitch er
 is the other, and the objective itself chooses: the free start's fit is kept only where its cost is
 lower under both fits' final noise levels (each fit re-estimates them, so one set alone would
 favour the fit it came from).
+
+Off by default (`calib.energy.free_start`): a lower cost is not always a better z. On the outlier
+tests' moved target (paper seed 0) the free start's fit had the lower cost and was 9.6 mm off in
+z with a stated std of 3.1 mm, the staged one 8.9 mm with 4.2 mm.
 """
 
 from __future__ import annotations
