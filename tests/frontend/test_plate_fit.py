@@ -94,7 +94,7 @@ def test_sparse_clutter_that_the_plates_fit_is_refused_by_its_apex_error():
     cfg = TargetDetectConfig(fit_model="plates")
     found = find_targets("yard", cloud, [cloud], A, expected=1, config=cfg)
     assert found.targets == ()
-    assert found.warnings[0].startswith("yard: candidate at (2.11, 1.10, 1.06) not fitted: apex standard error 10.0 mm over max_apex_sigma_m 0.005")  # noqa: E501
+    assert found.warnings[0].startswith("yard: candidate at (2.11, 1.10, 1.06) not fitted: apex standard error 9.9 mm over max_apex_sigma_m 0.005")  # noqa: E501
     without = find_targets("yard", cloud, [cloud], A, expected=1, config=cfg.model_copy(update={"max_apex_sigma_m": 1.0}))
     assert len(without.targets) == 1  # what the plate gates let through before
 
@@ -206,3 +206,27 @@ def test_the_noise_band_polish_keeps_the_apex_next_to_foam_faces_touching_the_pl
         T_fit = invert_transform(noise_band_polish(rays, invert_transform(T), Plates(A), 0.05, np.array([0.0, 0.0, 1.0])))
         errors.append(np.linalg.norm(T_fit[:3, 3] - T[:3, 3]))
     assert np.median(errors) < 0.002
+
+
+def test_the_noise_band_polish_turns_a_pose_4_deg_off_in_yaw_back_next_to_foam():
+    """issue16's first block (not declared) seen from three stops under 2 cm range noise, the polish
+    started 4 deg off in yaw at the true apex: with the yaw scanned (plate_fit._yaw_scanned) every one of
+    six draws ends within 1 deg (measured 0.18-0.68) and the apex within 2.5 mm at the median. The
+    narrowed cost's descent alone left them 0.1-4.0 deg off (3 of 6 over 2 deg) and its apex 3.4 mm off
+    at the median: that cost is stepped in yaw (BENCHMARKS.md, session 32)."""
+    from scipy.spatial.transform import Rotation
+
+    from radcal.frontend.plate_fit import Plates, _Rays, noise_band_polish
+    from radcal.geometry import invert_transform, make_transform
+
+    foam = (((0.0, -0.4, -0.3), (0.8, 0.4, 0.3)),)
+    angles, errors = [], []
+    for seed in range(6):
+        T, pts, origins = _seen_from(np.random.default_rng(seed), foam, 0.02, n=400, stops=3)
+        rays = _Rays(pts, origins, np.zeros((0, 3)), np.zeros((0, 3)))
+        T0 = make_transform(Rotation.from_euler("z", 4.0, degrees=True).as_matrix() @ T[:3, :3], T[:3, 3])
+        T_fit = invert_transform(noise_band_polish(rays, invert_transform(T0), Plates(A), 0.05, np.array([0.0, 0.0, 1.0])))
+        angles.append(symmetric_angle_deg(T_fit[:3, :3], T[:3, :3]))
+        errors.append(np.linalg.norm(T_fit[:3, 3] - T[:3, 3]))
+    assert max(angles) < 1.0
+    assert np.median(errors) < 0.0025

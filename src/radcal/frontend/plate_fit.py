@@ -230,7 +230,8 @@ def noise_band_polish(
 ) -> FloatArray:
     """The pose refitted with the inlier band narrowed to the range noise (noise_band, measured at
     T_ts), from the best cell of a +-2 cm apex grid about T_ts and about each of `others` (4 mm
-    steps); the lowest narrowed cost wins.
+    steps), the yaw scanned before and after the grid (_yaw_scanned, standard mounting only); the
+    lowest narrowed cost wins.
 
     Why: at the fit's band (plate_inlier_m, 5 cm) a foam face 5-8 cm in front of a plate, blurred by
     2 cm of range noise, still pulls the plate 1-2 cm towards it (the cost's minimum, not only the
@@ -250,10 +251,34 @@ def noise_band_polish(
     starts = []
     for T in [T_ts, *others]:
         R, apex = invert_transform(T)[:3, :3], invert_transform(T)[:3, 3]
+        R = _yaw_scanned(rays, R, apex, a, cap_m, band, up_scene)
         _, cost = _lowest_costs(np.broadcast_to(R, (len(grid), 3, 3)), apex + grid, rays, a, cap_m, 1, band)
-        starts.append(invert_transform(make_transform(R, apex + grid[int(np.argmin(cost))])))
+        apex = apex + grid[int(np.argmin(cost))]
+        starts.append(invert_transform(make_transform(_yaw_scanned(rays, R, apex, a, cap_m, band, up_scene), apex)))
     ends = _descend_all(rays, starts, a, cap_m, up_scene, front_m=band)
     return ends[int(np.argmin(_pose_costs(ends, rays, a, cap_m, band)))]
+
+
+YAW_SCAN_DEG = np.arange(-24, 25) * 0.25
+"""noise_band_polish's yaw offsets (deg) about the apex, for the standard mounting (up_scene given)."""
+
+
+def _yaw_scanned(
+    rays: _Rays, R: FloatArray, apex: FloatArray, a: Plates, cap_m: float, band_m: float, up_scene: FloatArray | None,
+) -> FloatArray:
+    """R_scene_target turned about up_scene through the apex to the lowest narrowed cost over YAW_SCAN_DEG
+    (R itself where up_scene is None: any mounting).
+
+    Why: the descent does not turn the plates out of a yaw a few degrees off. The narrowed cost has steps
+    (a passing ray crossing a plate's edge, points leaving a plate or its band), so Gauss-Newton's steps
+    are refused there, and the apex grid alone kept its start's yaw: dev `issue16` kept a pose 4.6 deg off
+    whose narrowed cost was 1.55 times the true pose's, and descending from either pose did not move it
+    (BENCHMARKS.md, session 32)."""
+    if up_scene is None:
+        return R
+    turns = Rotation.from_rotvec(np.radians(YAW_SCAN_DEG)[:, None] * up_scene[None]).as_matrix()
+    _, cost = _lowest_costs(turns @ R, np.broadcast_to(apex, (len(turns), 3)), rays, a, cap_m, 1, band_m)
+    return turns[int(np.argmin(cost))] @ R
 
 
 def plate_cost(
