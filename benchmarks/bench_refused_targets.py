@@ -36,11 +36,7 @@ def main() -> None:
     from radcal.sim.presets import make_config
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--set", default="trihedral", help="build names of bench_targets.BUILDS, separated by commas")
-    ap.add_argument("--seeds", type=int, default=2)
-    ap.add_argument("--columns", type=int, default=1024)
-    ap.add_argument("--beam-stride", type=int, default=2)
-    ap.add_argument("--frames-per-stop", type=int, default=1)
+    bt.add_reduced_scene_args(ap)
     ap.add_argument("--only", default="", help='JSON {build: [[seed, scene], ...]}: only those scenes')
     args = ap.parse_args()
     only = json.loads(args.only) if args.only else None

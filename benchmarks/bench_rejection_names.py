@@ -42,11 +42,7 @@ def main() -> None:
     from radcal.sim.presets import make_config
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--set", default="trihedral", help="build names of bench_targets.BUILDS, separated by commas")
-    ap.add_argument("--seeds", type=int, default=2)
-    ap.add_argument("--columns", type=int, default=1024)
-    ap.add_argument("--beam-stride", type=int, default=2)
-    ap.add_argument("--frames-per-stop", type=int, default=1)
+    bt.add_reduced_scene_args(ap)
     args = ap.parse_args()
     seen: list[tuple[list[Any], int]] = []
 

@@ -143,6 +143,16 @@ def sigma_honesty(over_sigma: list[tuple[str, float]]) -> dict[str, dict[str, An
     return out
 
 
+def add_reduced_scene_args(ap: argparse.ArgumentParser) -> None:
+    """The builds, seeds and reduced lidar (1024 columns, every other beam, one frame a stop) of the
+    benchmarks that look into bench_targets' scenes one candidate at a time."""
+    ap.add_argument("--set", default="trihedral", help="build names of bench_targets.BUILDS, separated by commas")
+    ap.add_argument("--seeds", type=int, default=2)
+    ap.add_argument("--columns", type=int, default=1024)
+    ap.add_argument("--beam-stride", type=int, default=2)
+    ap.add_argument("--frames-per-stop", type=int, default=1)
+
+
 def bench_build(name: str, args) -> dict[str, Any]:
     from radcal.frontend.registration import open3d_threads
     from radcal.frontend.target_template import refine_scene_targets
