@@ -32,6 +32,14 @@ def robust_rho(kind: str, z: np.ndarray) -> np.ndarray:
     return rho
 
 
+def scaled_rho(kind: str, scale: float, z: np.ndarray) -> np.ndarray:
+    """robust_rho of squared residuals z for a loss of that scale (in the residuals' units):
+    scale^2 rho(z / scale^2) and its first two derivatives in z."""
+    c2 = scale**2
+    r = robust_rho(kind, z / c2)
+    return np.stack([c2 * r[0], r[1], r[2] / c2])
+
+
 Robust = dict[str, tuple[str, float]]
 """Residual part -> (loss kind: "cauchy", "huber" or "linear", scale in that part's std)."""
 
@@ -71,10 +79,7 @@ def solve(theta0: np.ndarray, layout: EnergyLayout, data: EnergyData, cfg: Energ
         rho = np.empty((3, len(z)))
         rho[0], rho[1], rho[2] = z, 1.0, 0.0
         for name, (kind, scale) in robust.items():
-            seg = segments[name]
-            c2 = scale**2
-            r = robust_rho(kind, z[seg] / c2)
-            rho[0, seg], rho[1, seg], rho[2, seg] = c2 * r[0], r[1], r[2] / c2
+            rho[:, segments[name]] = scaled_rho(kind, scale, z[segments[name]])
         return rho
 
     def f_np(x: np.ndarray) -> np.ndarray:

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from radcal.calib.energy.model import Weights
-from radcal.calib.energy.solver import Robust, robust_rho
+from radcal.calib.energy.solver import Robust, scaled_rho
 
 # theta, the final weights, nfev, what was left out of range/azimuth (fit._joint_passes' return)
 Passes = tuple[np.ndarray, Weights, int, Any]
@@ -36,8 +36,7 @@ def robust_cost(residuals: dict[str, np.ndarray], robust: Robust) -> float:
     for name, r in residuals.items():
         z = np.square(np.asarray(r, dtype=float))
         if name in robust and robust[name][0] != "linear":
-            kind, scale = robust[name]
-            total += float(np.sum(scale**2 * robust_rho(kind, z / scale**2)[0]))
+            total += float(np.sum(scaled_rho(*robust[name], z)[0]))
         else:
             total += float(np.sum(z))
     return total
