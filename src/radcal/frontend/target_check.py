@@ -23,6 +23,7 @@ from radcal.config import TargetDetectConfig
 from radcal.errors import PipelineError
 from radcal.frontend.plate_fit import plate_figures, refine_plates
 from radcal.frontend.rejection import MORE_REJECTED_NOTE, OLD_MORE_REJECTED_NOTES
+from radcal.io.jsonio import plain
 from radcal.reflector import ReflectorKind, mounting_rotation
 from radcal.types import SceneTargets, TargetFit
 
@@ -86,7 +87,7 @@ class TargetsCheck:
                 {"scene": t.scene, "target_id": t.target_id, "centre_m": [round(float(x), 4) for x in t.centre_scene],
                  "fit_rmse_m": t.fit_rmse_m, "plate_rmse_m": t.plate_rmse_m, "inlier_fraction": t.inlier_fraction,
                  "num_points": t.num_points, "stops_seen": len(t.stops), "centre_spread_mm": _finite_or_none(t.centre_spread_mm),
-                 "apex_sigma_m": t.apex_sigma_m if np.isfinite(t.apex_sigma_m) else None, "fit": t.fit,
+                 "apex_sigma_m": plain(t.apex_sigma_m), "fit": t.fit,
                  "per_stop_offset_mm": {str(s.stop_index): [round(1000 * float(x), 2) for x in s.offset_m] for s in t.stops}}
                 for t in self.targets
             ],

@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from radcal.io.atomic import write_text_atomic, write_with_atomic
-from radcal.io.jsonio import dump_json, load_json
+from radcal.io.jsonio import dump_json, load_json, plain
 from radcal.types import SceneMap, SceneTargets, Stop, StopsResult, TargetPose
 
 STAGE_FILE = "stage.json"
@@ -114,7 +114,7 @@ def save_targets(folder: Path, targets: dict[str, SceneTargets]) -> None:
             "rejected": list(st.rejected),
             "targets": [
                 {"target_id": t.target_id, "T_scene_target": _mat(t.T_scene_target), "fit_rmse_m": t.fit_rmse_m, "num_points": t.num_points,
-                 "apex_sigma_m": t.apex_sigma_m if np.isfinite(t.apex_sigma_m) else None, "fit": t.fit}
+                 "apex_sigma_m": plain(t.apex_sigma_m), "fit": t.fit}
                 for t in st.targets
             ],
         }
