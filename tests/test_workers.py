@@ -1,9 +1,11 @@
 """An interrupt (Ctrl-C, SIGTERM) while the worker pool runs ends its workers at once, whatever each
 is doing, and the command's last line is its own: no worker traceback and no resource tracker
-warning after it (CI caught one: a worker still starting when the main process exited)."""
+warning after it (CI caught one: a worker still starting when the main process exited). A main
+process killed outright (SIGKILL) leaves no worker, nor resource tracker, behind."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import subprocess
 import sys
@@ -45,14 +47,133 @@ DRIVER = textwrap.dedent("""
 """)
 
 
+def _env_with_src() -> dict[str, str]:
+    src = str(Path(__file__).parents[1] / "src")
+    return {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": os.pathsep.join([src, os.environ.get("PYTHONPATH", "")])}
+
+
 @pytest.mark.slow
 def test_an_interrupt_while_a_worker_starts_ends_it_and_the_last_line_is_the_commands(tmp_path: Path):
     driver = tmp_path / "driver.py"
     driver.write_text(DRIVER)
-    src = str(Path(__file__).parents[1] / "src")
-    env = {**os.environ, "OMP_NUM_THREADS": "1", "PYTHONPATH": os.pathsep.join([src, os.environ.get("PYTHONPATH", "")])}
-    done = subprocess.run([sys.executable, str(driver), str(tmp_path / "first-worker")], env=env,
+    done = subprocess.run([sys.executable, str(driver), str(tmp_path / "first-worker")], env=_env_with_src(),
                           capture_output=True, text=True, timeout=40)  # worker 2 sleeps 60 s: waited for, this fails
     assert done.returncode == 130, done.stderr
     assert done.stderr.strip().splitlines()[-1] == "driver: interrupted", done.stderr
     assert "Traceback" not in done.stderr and "resource_tracker" not in done.stderr, done.stderr
+
+
+# --- the main process killed (SIGKILL, the OOM killer): no worker outlives it ---------------------
+
+# Task 0 keeps one worker busy; the other does task 1 and then waits for a task that never comes,
+# blocked reading the call queue, whose write end it holds itself (before the fix it stayed for good).
+KILLED_DRIVER = textwrap.dedent("""
+    import os, sys, time
+    from pathlib import Path
+
+    def work(x):
+        Path(sys.argv[1], f"worker-{os.getpid()}").touch()
+        if x == 0:
+            time.sleep(600)
+        return x
+
+    if __name__ == "__main__":
+        from radcal.workers import run_in_pool
+
+        run_in_pool(work, [(0,), (1,)], 2)
+""")
+
+# The fallback where prctl is not there: a spawned process that watches its parent's sentinel.
+WATCHED_DRIVER = textwrap.dedent("""
+    import os, sys, time
+    from multiprocessing import get_context
+    from pathlib import Path
+
+    def child():
+        from multiprocessing import parent_process
+        from radcal.workers import _exit_with_parent_thread
+
+        _exit_with_parent_thread(parent_process().sentinel)
+        Path(sys.argv[1], f"worker-{os.getpid()}").touch()
+        time.sleep(600)
+
+    if __name__ == "__main__":
+        get_context("spawn").Process(target=child).start()
+        time.sleep(600)
+""")
+
+
+def _proc_stat(pid: int) -> list[str]:
+    """/proc/PID/stat's fields after the command name: [state, ppid, ...]; [] once the pid is gone."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return []
+
+
+def _children(pid: int) -> list[int]:
+    pids = [int(d.name) for d in Path("/proc").iterdir() if d.name.isdigit()]
+    return [child for child in pids if _proc_stat(child)[1:2] == [str(pid)]]
+
+
+def _alive(pid: int) -> bool:
+    # a dead child of a dead parent may stay a zombie where nothing reaps orphans (a container's pid 1)
+    return _proc_stat(pid)[:1] not in ([], ["Z"])
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc (Linux)")
+@pytest.mark.parametrize(("driver", "workers"), [(KILLED_DRIVER, 2), (WATCHED_DRIVER, 1)], ids=["pool", "thread-fallback"])
+def test_workers_and_resource_tracker_end_soon_after_the_main_process_is_killed(tmp_path: Path, driver: str, workers: int):
+    import time
+
+    script = tmp_path / "driver.py"
+    script.write_text(driver)
+    proc = subprocess.Popen([sys.executable, str(script), str(tmp_path)], env=_env_with_src(),
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.monotonic() + 60
+        while len(list(tmp_path.glob("worker-*"))) < workers and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        time.sleep(0.3)  # the idle worker back in the call queue's read
+    finally:
+        children = _children(proc.pid)
+        proc.kill()
+        proc.wait(timeout=30)
+    try:
+        started = {int(p.name.split("-")[1]) for p in tmp_path.glob("worker-*")}
+        assert len(started) == workers, "the workers never started"
+        assert started < set(children) and len(children) == workers + 1  # and the resource tracker
+        deadline = time.monotonic() + 5  # "promptly": a worker holds up to 1.2 GB at the paper's size
+        while any(_alive(pid) for pid in children) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        left = [pid for pid in children if _alive(pid)]
+        assert not left, f"{len(left)} of {len(children)} child processes outlived the killed main process"
+    finally:
+        _kill(children)
+
+
+def _kill(pids: list[int]) -> None:
+    """Not to leave them to the next tests: the workers first, so that a resource tracker left
+    ends by itself and unlinks the pool's semaphores (killed, it leaves them in /dev/shm)."""
+    import signal
+    import time
+
+    def kill(pid: int) -> None:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(pid, signal.SIGKILL)
+
+    trackers = [pid for pid in pids if b"resource_tracker" in _cmdline(pid)]
+    for pid in set(pids) - set(trackers):
+        kill(pid)
+    deadline = time.monotonic() + 5
+    while any(_alive(pid) for pid in trackers) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    for pid in trackers:
+        kill(pid)
+
+
+def _cmdline(pid: int) -> bytes:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return b""

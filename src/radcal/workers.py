@@ -6,12 +6,15 @@ fork of a process that may hold Open3D/BLAS/torch threads) with one BLAS thread 
 not the threads, fill the cores, and the figures do not depend on a thread count. A Ctrl-C or
 SIGTERM ends every worker at once, whatever it is doing (starting, working, exiting), so the
 command's own last line is the last line: no worker traceback, no resource tracker warning.
+A main process killed outright (SIGKILL, the OOM killer) takes its workers with it (_end_with_parent).
 """
 
 from __future__ import annotations
 
 import logging
+import os
 import signal
+import sys
 from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from typing import Any, TypeVar
@@ -29,9 +32,59 @@ def _worker_start(initializer: Callable[..., None] | None, initargs: tuple[Any, 
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the main process's to handle: it ends the workers
     if hasattr(signal, "pthread_sigmask"):  # started with them held (_signals_held): a pending SIGTERM ends it here
         signal.pthread_sigmask(signal.SIG_UNBLOCK, _STOP_SIGNALS)
+    _end_with_parent()
     threadpool_limits(limits=1)
     if initializer is not None:
         initializer(*initargs)
+
+
+def _end_with_parent() -> None:
+    """The worker ends within moments of the main process, however that ends.
+
+    Why: a SIGKILLed main process cannot stop its pool, and a worker waiting for its next task
+    reads the call queue, whose write end it holds itself: it waited for good, and so did the
+    resource tracker, which ends (unlinking the pool's semaphores) once no process holds its pipe.
+    """
+    from multiprocessing import parent_process
+
+    parent = parent_process()
+    if parent is None:  # the main process: nothing to watch
+        return
+    if not _parent_death_signal():
+        _exit_with_parent_thread(parent.sentinel)
+    if os.getppid() != parent.pid:  # it died before the watch began
+        os._exit(1)
+
+
+def _parent_death_signal() -> bool:
+    """Linux: the kernel sends this process SIGKILL when its parent ends; False where it cannot.
+
+    The kernel's signal rather than a thread: it lands even while the worker is in C code that
+    holds the GIL. It is sent when the thread that started the worker ends: run_in_pool's caller,
+    which outlives the pool.
+    """
+    if not sys.platform.startswith("linux"):
+        return False
+    import ctypes
+
+    pr_set_pdeathsig = 1  # <linux/prctl.h>
+    try:
+        return ctypes.CDLL(None, use_errno=True).prctl(pr_set_pdeathsig, int(signal.SIGKILL), 0, 0, 0) == 0
+    except (OSError, AttributeError):  # no prctl in this C library
+        return False
+
+
+def _exit_with_parent_thread(parent_sentinel: int) -> None:
+    """Elsewhere, a daemon thread ends this process once the parent's sentinel (multiprocessing's
+    pipe from the parent, whose end there closes as the parent dies) is ready."""
+    import threading
+    from multiprocessing.connection import wait
+
+    def watch() -> None:
+        wait([parent_sentinel])
+        os._exit(1)
+
+    threading.Thread(target=watch, name="radcal-parent-watch", daemon=True).start()
 
 
 @contextmanager
