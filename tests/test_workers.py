@@ -5,7 +5,6 @@ process killed outright (SIGKILL) leaves no worker, nor resource tracker, behind
 
 from __future__ import annotations
 
-import contextlib
 import os
 import subprocess
 import sys
@@ -13,6 +12,8 @@ import textwrap
 from pathlib import Path
 
 import pytest
+
+import process_group
 
 # Worker 1 starts at once and does both tasks; worker 2 sleeps in its start-up (spawn imports the
 # main script as __mp_main__), as a loaded machine importing radcal does. The interrupt comes 1 s
@@ -103,77 +104,27 @@ WATCHED_DRIVER = textwrap.dedent("""
 """)
 
 
-def _proc_stat(pid: int) -> list[str]:
-    """/proc/PID/stat's fields after the command name: [state, ppid, ...]; [] once the pid is gone."""
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    except (OSError, IndexError):
-        return []
-
-
-def _children(pid: int) -> list[int]:
-    pids = [int(d.name) for d in Path("/proc").iterdir() if d.name.isdigit()]
-    return [child for child in pids if _proc_stat(child)[1:2] == [str(pid)]]
-
-
-def _alive(pid: int) -> bool:
-    # a dead child of a dead parent may stay a zombie where nothing reaps orphans (a container's pid 1)
-    return _proc_stat(pid)[:1] not in ([], ["Z"])
-
-
-@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="reads /proc (Linux)")
+@pytest.mark.skipif(not process_group.HAS_PROC, reason="reads /proc (Linux)")
 @pytest.mark.parametrize(("driver", "workers"), [(KILLED_DRIVER, 2), (WATCHED_DRIVER, 1)], ids=["pool", "thread-fallback"])
 def test_workers_and_resource_tracker_end_soon_after_the_main_process_is_killed(tmp_path: Path, driver: str, workers: int):
     import time
 
     script = tmp_path / "driver.py"
     script.write_text(driver)
-    proc = subprocess.Popen([sys.executable, str(script), str(tmp_path)], env=_env_with_src(),
+    proc = subprocess.Popen([sys.executable, str(script), str(tmp_path)], env=_env_with_src(), start_new_session=True,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
         deadline = time.monotonic() + 60
         while len(list(tmp_path.glob("worker-*"))) < workers and proc.poll() is None and time.monotonic() < deadline:
             time.sleep(0.02)
         time.sleep(0.3)  # the idle worker back in the call queue's read
-    finally:
-        children = _children(proc.pid)
+        started = process_group.members(proc.pid)
         proc.kill()
         proc.wait(timeout=30)
-    try:
-        started = {int(p.name.split("-")[1]) for p in tmp_path.glob("worker-*")}
-        assert len(started) == workers, "the workers never started"
-        assert started < set(children) and len(children) == workers + 1  # and the resource tracker
-        deadline = time.monotonic() + 5  # "promptly": a worker holds up to 1.2 GB at the paper's size
-        while any(_alive(pid) for pid in children) and time.monotonic() < deadline:
-            time.sleep(0.05)
-        left = [pid for pid in children if _alive(pid)]
-        assert not left, f"{len(left)} of {len(children)} child processes outlived the killed main process"
+        assert len(list(tmp_path.glob("worker-*"))) == workers, "the workers never started"
+        assert len(started) == 1 + workers + 1  # the main process, its workers and the resource tracker
+        left = process_group.left_after(proc.pid, 5)  # "promptly": a worker holds up to 1.2 GB at the paper's size
+        assert not left, f"{len(left)} of the {len(started) - 1} processes it started outlived the killed main process"
     finally:
-        _kill(children)
-
-
-def _kill(pids: list[int]) -> None:
-    """Not to leave them to the next tests: the workers first, so that a resource tracker left
-    ends by itself and unlinks the pool's semaphores (killed, it leaves them in /dev/shm)."""
-    import signal
-    import time
-
-    def kill(pid: int) -> None:
-        with contextlib.suppress(ProcessLookupError):
-            os.kill(pid, signal.SIGKILL)
-
-    trackers = [pid for pid in pids if b"resource_tracker" in _cmdline(pid)]
-    for pid in set(pids) - set(trackers):
-        kill(pid)
-    deadline = time.monotonic() + 5
-    while any(_alive(pid) for pid in trackers) and time.monotonic() < deadline:
-        time.sleep(0.05)
-    for pid in trackers:
-        kill(pid)
-
-
-def _cmdline(pid: int) -> bytes:
-    try:
-        return Path(f"/proc/{pid}/cmdline").read_bytes()
-    except OSError:
-        return b""
+        proc.kill()
+        process_group.end(proc.pid)

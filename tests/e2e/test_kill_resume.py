@@ -1,6 +1,6 @@
 """A `radcal run` killed (SIGKILL) in the middle of a stage and started again with the same
 command resumes and reaches the same result as an uninterrupted run, and leaves nothing
-half-written (issue 9: never lose work)."""
+half-written (issue 9: never lose work), nor any of its processes running."""
 
 from __future__ import annotations
 
@@ -14,6 +14,8 @@ import time
 from pathlib import Path
 
 import pytest
+
+import process_group
 
 TO_STAGE = "radar"  # the problem: what the calibration reads (the later stages are the same machinery)
 
@@ -45,15 +47,22 @@ def test_a_run_killed_in_a_stage_resumes_to_the_same_result(quick_dataset, tmp_p
     subprocess.run(_cmd(quick_dataset, reference), env=_env(), check=True, capture_output=True)
 
     run = tmp_path / "killed"
-    proc = subprocess.Popen(_cmd(quick_dataset, run), env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    first = run / "stops" / "stage.json"
-    deadline = time.monotonic() + 120
-    while not first.exists() and proc.poll() is None and time.monotonic() < deadline:
-        time.sleep(0.02)
-    assert proc.poll() is None, "the run ended before it could be killed"
-    proc.send_signal(signal.SIGKILL)  # in the map stage: the first stage's artefact has just appeared
-    proc.wait(timeout=30)
-    assert proc.returncode == -signal.SIGKILL
+    proc = subprocess.Popen(_cmd(quick_dataset, run), env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                            start_new_session=True)  # its workers in its process group: found after it died
+    try:
+        first = run / "stops" / "stage.json"
+        deadline = time.monotonic() + 120
+        while not first.exists() and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert proc.poll() is None, "the run ended before it could be killed"
+        proc.send_signal(signal.SIGKILL)  # in the map stage: the first stage's artefact has just appeared
+        proc.wait(timeout=30)
+        assert proc.returncode == -signal.SIGKILL
+        if process_group.HAS_PROC:  # the map stage's workers and the resource tracker end with it
+            assert not process_group.left_after(proc.pid, 5), "processes outlived the killed run"
+    finally:
+        proc.kill()
+        process_group.end(proc.pid)
     assert not (run / "map" / "stage.json").exists() and not (run / "radar" / "stage.json").exists()
     (run / "map").mkdir(exist_ok=True)
     (run / "map" / ".maps.json.k1ll3d.tmp").write_text('{"half": ')  # what a kill inside a write leaves
