@@ -136,7 +136,7 @@ def test_a_refusal_by_the_apex_gate_says_how_many_times_the_points_would_pass_an
 def test_only_the_apex_gate_is_given_a_factor_of_points():
     """The factor's arithmetic, and other gates or an apex not placed at all (figure over 1 m: the rays
     meet too few faces) returned as they are: more of the same views would not pass them."""
-    from radcal.frontend.fit_choice import MAD_REL_SE, with_points_needed
+    from radcal.frontend.rejection import MAD_REL_SE, with_points_needed
 
     rmse = GateFailure("max_mesh_rmse_m", 0.03, 0.025, Stage.RESIDUAL, "reflector-and-foam RMSE 0.030 m over max_mesh_rmse_m 0.025")
     unplaced = GateFailure("max_apex_sigma_m", 3.0, 0.005, Stage.APEX, "declared model's apex standard error over 1 m")

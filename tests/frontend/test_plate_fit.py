@@ -60,7 +60,10 @@ def test_gates_allow_for_few_points_but_not_for_many():
     assert gate_failure(sparse, cfg.model_copy(update={"max_apex_sigma_m": 1.0})) is None  # the RMSE limit allows for few points
     # ...but its apex is known to 0.026 * sqrt(1/9 + 1/20 + 1/15) = 12.4 mm only: not within the centre aim.
     apex = gate_failure(sparse, cfg)
-    assert apex is not None and apex.message == "apex standard error 12.4 mm over max_apex_sigma_m 0.005 (inliers per plate [9, 20, 15], plate RMSE 0.026 m)"  # noqa: E501
+    # and (12.41 / 5)^2 = 6.16 times its 44 plate points would place it, 6.16 x (1 + 2 x 0.7071 / sqrt(44))^2 = 9.07 at the upper noise
+    assert apex is not None and apex.message == (
+        "apex standard error 12.4 mm over max_apex_sigma_m 0.005 (inliers per plate [9, 20, 15], plate RMSE 0.026 m); 6.2x its points "
+        "from the same views would bring it under the limit, 9.1x at two standard errors of its noise (more static sweeps per stop)")
     assert (apex.gate, apex.stage, apex.limit) == ("max_apex_sigma_m", Stage.APEX, 0.005)
     assert apex.shortfall == pytest.approx(0.0124 / 0.005, rel=0.01)
     dense = PlateFit(T, 0.026, 0.5, (900, 2000, 1500), 8800)

@@ -155,3 +155,30 @@ def test_a_refitted_pose_carries_its_refits_own_stated_centre_error():
         own = fit_plates(s.points[keep], s.plane[:3], A, config, origins_scene=s.origins[keep], passing=(s.passing_points, s.passing_origins))
         np.testing.assert_array_equal(refined[i].T_scene_target, own.T_scene_target)
         assert refined[i].apex_sigma_m == apex_sigma_m(own) <= config.max_apex_sigma_m
+
+
+@pytest.mark.slow
+def test_a_refit_refused_by_its_apex_error_says_how_many_times_its_points_would_pass():
+    """The template pass keeps pass 1 where its refit fails a gate, and says why as pass 1's refusals
+    do: a refit refused by max_apex_sigma_m ends with the factor of points from the same views that
+    would place its apex, (error / limit)^2, and that at the plate RMSE two standard errors up."""
+    from radcal.frontend.plate_fit import apex_sigma_m, fit_plates
+
+    rng = np.random.default_rng(3)
+    drawn = [_sighting(rng, FOAM) for _ in range(5)]
+    config = TargetDetectConfig(max_apex_sigma_m=0.001)
+    out = learn_template_refits([s for s, _ in drawn], A, config)
+    masks, _ = learn_body([s for s, _ in drawn], A, config)
+    refused = [i for i, r in enumerate(out.refits) if "fails a gate: apex standard error" in r.note]
+    assert len(refused) >= 3 and not any(out.refits[i].refitted for i in refused)
+    for i in refused:
+        s, keep = drawn[i][0], ~masks[i]
+        own = fit_plates(s.points[keep], s.plane[:3], A, config, origins_scene=s.origins[keep], passing=(s.passing_points, s.passing_origins))
+        sigma, n = apex_sigma_m(own), sum(own.plate_inliers)
+        factor = (sigma / 0.001) ** 2
+        upper = factor * (1 + 2 * np.sqrt(0.5) / np.sqrt(n)) ** 2
+        assert out.refits[i].note == (
+            f"pass 1 kept: the refit without {int(masks[i].sum())} body points fails a gate: apex standard error {1000 * sigma:.1f} mm "
+            f"over max_apex_sigma_m 0.001 (inliers per plate {list(own.plate_inliers)}, plate RMSE {own.plate_rmse_m:.3f} m); "
+            f"{factor:.1f}x its points from the same views would bring it under the limit, {upper:.1f}x at two standard errors "
+            "of its noise (more static sweeps per stop)")

@@ -7,7 +7,6 @@ sessions 24-30); radcal.frontend.targets finds the candidates and keeps the fits
 
 from __future__ import annotations
 
-from dataclasses import replace
 from typing import NamedTuple
 
 import numpy as np
@@ -16,7 +15,7 @@ from numpy.typing import NDArray
 from radcal.config import TargetDetectConfig
 from radcal.frontend.mesh_fit import RayFit, fit_target, fit_target_hung, mesh_rmse, ray_polish
 from radcal.frontend.plate_fit import PlateFit, apex_sigma_m, fit_plates, gate_failure, plate_cost
-from radcal.frontend.rejection import GateFailure, Stage
+from radcal.frontend.rejection import MAD_REL_SE, GateFailure, Stage, with_points_needed
 from radcal.reflector import ReflectorModel
 from radcal.types import TargetFit
 
@@ -70,7 +69,7 @@ def fit_candidate(
 ) -> KeptFit | GateFailure:
     """The kept pose of one candidate (KeptFit: pose, fit RMSE, whether it is the declared model's, its
     stated apex standard error), or why it is not a reflector (gate and figure; a refusal by the apex
-    gate also says how many times its points would pass it: with_points_needed).
+    gate also says how many times its points would pass it: rejection.with_points_needed).
 
     `both`: the mesh fit and the plate fit; the mesh pose is kept while its plate cost (radcal.frontend.plate_fit:
     it knows nothing of the foam) is within MESH_PLATE_COST_RATIO of the plate fit's, else the plate
@@ -111,39 +110,9 @@ def fit_candidate(
         return _mesh_gate_failure(mesh[1], ray, config) or KeptFit(mesh[0], mesh[1], True, ray_sigma)
     assert plates is not None
     failure = gate_failure(plates, config)
-    if failure is not None:
-        failure = with_points_needed(failure, sum(plates.plate_inliers), PLATE_RMSE_REL_SE)
     if failure is not None and declared is not None and _declared_model_explains_better(declared[1], len(pts), plates, config):
         return _mesh_gate_failure(declared[1], ray, config) or KeptFit(declared[0], declared[1], True, ray_sigma)
     return failure if failure is not None else KeptFit(plates.T_scene_target, plates.plate_rmse_m, False, apex_sigma_m(plates))
-
-
-MAD_REL_SE = 1.166
-"""Relative standard error of a noise measured as 1.4826 x the median absolute deviation of n normal residuals,
-times sqrt(n) (its asymptotic efficiency is 0.37 of the standard deviation's): the ray refit's range noise."""
-PLATE_RMSE_REL_SE = 0.7071
-"""The same for an RMS of n normal residuals, sqrt(1/2): the plate fit's plate RMSE."""
-
-
-def with_points_needed(failure: GateFailure, num_residuals: int, rel_se: float) -> GateFailure:
-    """A refusal by max_apex_sigma_m with how many times its points, seen from the same views, would bring
-    its apex standard error under the limit: (figure / limit)^2, and that at the noise's estimate two
-    standard errors up (the noise is measured on the fit's own num_residuals residuals; rel_se: MAD_REL_SE
-    or PLATE_RMSE_REL_SE); any other refusal unchanged.
-
-    Why that factor: either fit's apex error is the measured noise through the points' geometry, sigma^2
-    (J^T J)^-1 for the ray refit, plate RMSE^2 sum 1/n_k for the plate fit; m times the points from the
-    same views (m times the static sweeps of each stop: the targets stage fits all of them) scale J^T J and
-    each n_k by m, so the error by 1/sqrt(m). Why the upper figure: on 50 rays the noise is known to 16 %
-    and the factor to about a third (BENCHMARKS.md, session 32). Not where the rays meet too few faces to
-    place the apex at all (figure over 1 m): more of the same views do not.
-    """
-    if failure.gate != "max_apex_sigma_m" or not failure.figure < 1.0:
-        return failure
-    factor = (failure.figure / failure.limit) ** 2
-    upper = factor * (1.0 + 2.0 * rel_se / np.sqrt(max(num_residuals, 1))) ** 2
-    note = f"; {factor:.1f}x its points from the same views would bring it under the limit, {upper:.1f}x at two standard errors of its noise"
-    return replace(failure, message=f"{failure.message}{note} (more static sweeps per stop)")
 
 
 def _plates_alone(model: ReflectorModel | None) -> bool:

@@ -47,7 +47,7 @@ from radcal.frontend.plate_descent import (
     plate_residuals,
     sided_residuals,
 )
-from radcal.frontend.rejection import GateFailure, Stage
+from radcal.frontend.rejection import PLATE_RMSE_REL_SE, GateFailure, Stage, with_points_needed
 from radcal.geometry import invert_transform, make_transform
 from radcal.reflector import ReflectorKind, mounting_rotation, yaw_matrix
 
@@ -309,8 +309,9 @@ def gate_failure(fit: PlateFit, config: TargetDetectConfig) -> GateFailure | Non
                            f"plates seen {seen} of 3 (inliers per plate {list(fit.plate_inliers)}, min_plate_points {config.min_plate_points}, {min_plate} at this density)")  # noqa: E501
     sigma = apex_sigma_m(fit)
     if sigma > config.max_apex_sigma_m:
-        return GateFailure("max_apex_sigma_m", sigma, config.max_apex_sigma_m, Stage.APEX,
-                           f"apex standard error {1000 * sigma:.1f} mm over max_apex_sigma_m {config.max_apex_sigma_m} (inliers per plate {list(fit.plate_inliers)}, plate RMSE {fit.plate_rmse_m:.3f} m)")  # noqa: E501
+        failure = GateFailure("max_apex_sigma_m", sigma, config.max_apex_sigma_m, Stage.APEX,
+                              f"apex standard error {1000 * sigma:.1f} mm over max_apex_sigma_m {config.max_apex_sigma_m} (inliers per plate {list(fit.plate_inliers)}, plate RMSE {fit.plate_rmse_m:.3f} m)")  # noqa: E501
+        return with_points_needed(failure, n_in, PLATE_RMSE_REL_SE)  # here, for every plate fit: pass 1's and the template pass's
     return None
 
 
