@@ -76,7 +76,8 @@ def _parent_death_signal() -> bool:
 
 def _exit_with_parent_thread(parent_sentinel: int) -> None:
     """Elsewhere, a daemon thread ends this process once the parent's sentinel (multiprocessing's
-    pipe from the parent, whose end there closes as the parent dies) is ready."""
+    pipe from the parent, whose end there closes as the parent dies, or as the pool lets go of
+    the worker's Process, which it does only once the worker has ended) is ready."""
     import threading
     from multiprocessing.connection import wait
 
