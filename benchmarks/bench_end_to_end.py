@@ -70,7 +70,7 @@ def summarise(seeds: list[dict]) -> dict:
     found = sum(int(r["frontend"]["targets_found"]) for r in seeds)
     expected = sum(int(r["frontend"]["targets_expected"]) for r in seeds)
     summary: dict = {"seeds": [r["seed"] for r in seeds], "seeds_without_calibration": [r["seed"] for r in seeds if r not in done],
-                     "targets_found": found, "targets_expected": expected}  # fmt: skip
+                     "targets_found": found, "targets_expected": expected, **_target_checks(seeds)}  # fmt: skip
     if done:
         stds = [r["direct_problem"]["std"] for r in done]
         direct_std = np.array(stds) if all(s is not None for s in stds) else None
@@ -79,6 +79,19 @@ def summarise(seeds: list[dict]) -> dict:
         ratios = [a["ratio"] for a in summary["axes"].values()]
         summary["within_1_5x"] = all(r is not None and r <= RATIO_LIMIT for r in ratios)
     return summary
+
+
+def _target_checks(seeds: list[dict]) -> dict:
+    """Issue 16's target checks over the seeds: false targets, the largest per-seed centre median,
+    the worst centre and orientation errors (None where a record predates them)."""
+    fes = [r["frontend"] for r in seeds]
+
+    def most(key: str) -> float | None:
+        values = [fe.get(key) for fe in fes]
+        return None if not values or any(v is None for v in values) else float(max(values))
+
+    return {"false_targets": most("false_targets"), "target_median_m_max": most("target_median_m"),
+            "target_worst_m": most("target_worst_m"), "target_worst_deg": most("target_worst_deg")}
 
 
 def table(summary: dict) -> str:
@@ -99,17 +112,23 @@ def table(summary: dict) -> str:
 
 def seed_table(seeds: list[dict]) -> str:
     """One row per seed: targets found, centre median, observations, signed errors of run and direct."""
-    lines = ["| seed | targets found | centre median (mm) | obs. run / direct | run roll / pitch / yaw (deg) | run x / y / z (mm) | "
-             "direct roll / pitch / yaw (deg) | direct x / y / z (mm) |", "| ---: | ---: | ---: | ---: | --- | --- | --- | --- |"]  # fmt: skip
+    lines = ["| seed | targets found | false | centre median / worst (mm) | orientation median / worst (deg) | obs. run / direct | "
+             "run roll / pitch / yaw (deg) | run x / y / z (mm) | direct roll / pitch / yaw (deg) | direct x / y / z (mm) |",
+             "| ---: | ---: | ---: | ---: | ---: | ---: | --- | --- | --- | --- |"]  # fmt: skip
+
+    def pair(fe: dict, keys: tuple[str, str], scale: float, digits: int) -> str:
+        return " / ".join("-" if fe.get(k) is None else f"{fe[k] * scale:.{digits}f}" for k in keys)
 
     def errs(entry: dict | None, scale: float, key: str) -> str:
         return "-" if entry is None else " / ".join(f"{v * scale:+.4f}" if scale == 1 else f"{v * scale:+.2f}" for v in entry[key])
 
     for r in seeds:
         fe, run, direct = r["frontend"], r.get("calibration"), r.get("direct_problem")
-        centre = "-" if fe["target_median_m"] is None else f"{fe['target_median_m'] * 1000:.2f}"
+        centre = pair(fe, ("target_median_m", "target_worst_m"), 1000, 2)
+        orientation = pair(fe, ("target_median_deg", "target_worst_deg"), 1, 2)
         obs = f"{fe['observations']} / {direct['observations'] if direct else '-'}"
-        lines.append(f"| {r['seed']} | {fe['targets_found']} of {fe['targets_expected']} | {centre} | {obs} | {errs(run, 1, 'signed_rpy_deg')} | "
+        lines.append(f"| {r['seed']} | {fe['targets_found']} of {fe['targets_expected']} | {fe.get('false_targets', '-')} | {centre} | "
+                     f"{orientation} | {obs} | {errs(run, 1, 'signed_rpy_deg')} | "
                      f"{errs(run, 1000, 'signed_xyz_m')} | {errs(direct, 1, 'signed_rpy_deg')} | {errs(direct, 1000, 'signed_xyz_m')} |")  # fmt: skip
     return "\n".join(lines)
 

@@ -71,3 +71,26 @@ def test_a_target_orientation_is_checked_modulo_the_plates_symmetry() -> None:
     assert abs(rotation_angle_deg(turn, np.eye(3)) - 120.0) < 1e-9  # the fitted frame is a third of a turn off
     assert out.targets_found == 2
     assert out.target_err_deg[0] < 1e-6 and abs(out.target_err_deg[1] - 2.0) < 1e-6
+
+
+def test_the_summary_gives_the_worst_target_and_counts_a_false_one() -> None:
+    """Issue 16's target checks are on the worst target and on false ones, not only on medians."""
+    from types import SimpleNamespace
+
+    from scipy.spatial.transform import Rotation
+
+    from radcal.frontend.check import FrontendErrors, check_maps_and_targets
+
+    stops, _, gt = _world([0.2, 0.5])
+    T0, T1 = (np.asarray(gt.T_scene_target["s"][k]) for k in (0, 1))
+    tilt = Rotation.from_rotvec(np.radians([0.0, 0.0, 0.7])).as_matrix()
+    fitted = (TargetPose("s", 0, make_transform(T0[:3, :3], T0[:3, 3] + [0.004, 0.0, 0.0])),
+              TargetPose("s", 1, make_transform(T1[:3, :3] @ tilt, T1[:3, 3] + [0.0, 0.009, 0.0])),
+              TargetPose("s", 2, make_transform(np.eye(3), [5.0, 5.0, 0.0])))  # fmt: skip
+    maps = {"s": SimpleNamespace(stop_index=np.array([0]), T_scene_lidar=np.eye(4)[None])}
+    out = FrontendErrors()
+    check_maps_and_targets(stops, maps, {"s": SceneTargets("s", fitted, 2, 3)}, gt, out, "octahedral")
+    s = out.summary()
+    assert (s["targets_found"], s["false_targets"]) == (2, 1)
+    assert abs(s["target_worst_m"] - 0.009) < 1e-9 and abs(s["target_median_m"] - 0.0065) < 1e-9
+    assert abs(s["target_worst_deg"] - 0.7) < 1e-6

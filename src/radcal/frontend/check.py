@@ -42,6 +42,7 @@ class FrontendErrors:
     pose_err_deg: list[float] = field(default_factory=list)
     targets_expected: int = 0
     targets_found: int = 0
+    false_targets: int = 0  # found targets over 0.2 m from every true one
     target_err_m: list[float] = field(default_factory=list)
     target_err_deg: list[float] = field(default_factory=list)
     radar_err_range_m: list[float] = field(default_factory=list)
@@ -54,6 +55,9 @@ class FrontendErrors:
         def med(x: list[float]) -> float | None:
             return float(np.median(np.abs(x))) if x else None
 
+        def worst(x: list[float]) -> float | None:
+            return float(np.max(np.abs(x))) if x else None
+
         return {
             "stops_found_fraction": self.stops_found / max(self.stops_true, 1),
             "stops_true": self.stops_true,
@@ -64,6 +68,9 @@ class FrontendErrors:
             "targets_expected": self.targets_expected,
             "target_median_m": med(self.target_err_m),
             "target_median_deg": med(self.target_err_deg),
+            "target_worst_m": worst(self.target_err_m),
+            "target_worst_deg": worst(self.target_err_deg),
+            "false_targets": self.false_targets,
             "radar_median_range_m": med(self.radar_err_range_m),
             "radar_median_azimuth_deg": med(self.radar_err_azimuth_deg),
             "false_association_fraction": self.false_associations / max(self.observations, 1),
@@ -123,6 +130,7 @@ def check_maps_and_targets(stops: dict, maps: dict, targets: dict | None, gt: Gr
             err = float(np.linalg.norm(Tt[:3, 3] - Ta[:3, 3]))
             if err > 0.2:
                 out.notes.append(f"{scene}: target {tgt.target_id} is {err:.2f} m from any true target (a false target)")
+                out.false_targets += 1
                 continue
             out.targets_found += 1
             out.target_err_m.append(err)
