@@ -51,9 +51,10 @@ def test_quick_harness_runs_every_benchmark(tmp_path):
     target.write_text("# Benchmarks\n\n" + FOREIGN)
     # stages: the quick preset's pipeline with one configuration and a 4-run Monte Carlo, to keep CI short
     stages = "stages=--preset quick --configs rep --mc rep:4 --set iterations=20"
-    # accuracy: the quick set without the MLP configurations (a third of the test's time); the
-    # harness and bench_accuracy's method table are the same for them, and tests/calib runs them
-    accuracy = ("accuracy=--preset quick --seeds 1 --variants paper,beam_3deg --methods initial,rep,rep+ray,"
+    # accuracy: the quick set without the MLP configurations (a third of the test's time) and on one
+    # variant; the harness and bench_accuracy's method table are the same for them, tests/calib runs
+    # the configurations, and accuracy_variants runs the variant columns
+    accuracy = ("accuracy=--preset quick --seeds 1 --variants paper --methods initial,rep,rep+ray,"
                 "baseline-2d,baseline-persic --set iterations=40 --set rep_warmup_iterations=20")
     proc = subprocess.run(
         [sys.executable, str(RUN_ALL), "--quick", "--write", str(target), "--json-dir", str(tmp_path / "json"),

@@ -41,13 +41,31 @@ def quick_dataset(tmp_path_factory):
     return simulate_dataset(tmp_path_factory.mktemp("sim") / "quick", preset="quick", seed=0)
 
 
-@pytest.mark.slow
-def test_a_run_killed_in_a_stage_resumes_to_the_same_result(quick_dataset, tmp_path):
-    reference = tmp_path / "reference"
-    subprocess.run(_cmd(quick_dataset, reference), env=_env(), check=True, capture_output=True)
+@pytest.fixture(scope="module")
+def four_declared(quick_dataset, tmp_path_factory) -> Path:
+    """The quick dataset with 4 targets declared where its scenes hold 3."""
+    import shutil
 
+    dataset = tmp_path_factory.mktemp("four") / "four"
+    shutil.copytree(quick_dataset, dataset)
+    yml = dataset / "dataset.yaml"
+    yml.write_text(yml.read_text().replace("count: 3", "count: 4"))
+    return dataset
+
+
+@pytest.fixture(scope="module")
+def reference_run(four_declared, tmp_path_factory) -> tuple[Path, subprocess.CompletedProcess[str]]:
+    """An uninterrupted run of `four_declared` and its output: one run serves as the resume test's
+    reference and as the warning test's subject (a run to the radar stage is this file's costliest step)."""
+    run = tmp_path_factory.mktemp("reference") / "run"
+    return run, subprocess.run(_cmd(four_declared, run), env=_env(), check=True, capture_output=True, text=True)
+
+
+@pytest.mark.slow
+def test_a_run_killed_in_a_stage_resumes_to_the_same_result(four_declared, reference_run, tmp_path):
+    reference, _ = reference_run
     run = tmp_path / "killed"
-    proc = subprocess.Popen(_cmd(quick_dataset, run), env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    proc = subprocess.Popen(_cmd(four_declared, run), env=_env(), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                             start_new_session=True)  # its workers in its process group: found after it died
     try:
         first = run / "stops" / "stage.json"
@@ -67,7 +85,7 @@ def test_a_run_killed_in_a_stage_resumes_to_the_same_result(quick_dataset, tmp_p
     (run / "map").mkdir(exist_ok=True)
     (run / "map" / ".maps.json.k1ll3d.tmp").write_text('{"half": ')  # what a kill inside a write leaves
 
-    again = subprocess.run(_cmd(quick_dataset, run), env=_env(), capture_output=True, text=True)
+    again = subprocess.run(_cmd(four_declared, run), env=_env(), capture_output=True, text=True)
     assert again.returncode == 0, again.stderr
     assert "ran map, targets, radar" in again.stdout  # stops loaded, the killed stage and the rest run
     assert _artefacts(run) == _artefacts(reference)
@@ -77,18 +95,9 @@ def test_a_run_killed_in_a_stage_resumes_to_the_same_result(quick_dataset, tmp_p
 
 
 @pytest.mark.slow
-def test_fewer_targets_found_than_declared_is_a_warning_naming_the_scene(quick_dataset, tmp_path):
-    import re
-    import shutil
-
-    dataset = tmp_path / "four"
-    shutil.copytree(quick_dataset, dataset)
-    yml = dataset / "dataset.yaml"
-    yml.write_text(yml.read_text().replace("count: 3", "count: 4"))  # the scenes hold 3
-    out = subprocess.run([sys.executable, "-m", "radcal.cli", "run", str(dataset), "--out", str(tmp_path / "run"),
-                          "--to", "targets"], env=_env(), capture_output=True, text=True)
-    assert out.returncode == 0, out.stderr
-    found = re.findall(r"warning: (scene_0[01]): found (\d) of 4 targets \(\d+ candidates passed the shape gates\)", out.stderr)
+def test_fewer_targets_found_than_declared_is_a_warning_naming_the_scene(reference_run):
+    err = reference_run[1].stderr
+    found = re.findall(r"warning: (scene_0[01]): found (\d) of 4 targets \(\d+ candidates passed the shape gates\)", err)
     assert [s for s, _ in found] == ["scene_00", "scene_01"] and all(int(n) <= 3 for _, n in found)
 
 
