@@ -40,7 +40,7 @@ from radcal.calib.energy.solver import (
     to_reporting_units,
     transform_of,
 )
-from radcal.calib.energy.starts import better_of_two, robust_cost
+from radcal.calib.energy.starts import Passes, better_of_two, combine_ends, robust_cost
 from radcal.calib.energy.torch_model import beam_gain_db, geometry
 from radcal.calib.energy.warm import WarmStart, refit_peaks
 from radcal.calib.energy.warm import start as warm_start
@@ -70,9 +70,12 @@ class EnergyFit:
     range_offset: dict = field(default_factory=dict)
     # the lack-of-fit guard's factor on each extrinsic std (radcal.calib.energy.guard; 1: none)
     inflation: np.ndarray = field(default_factory=lambda: np.ones(6))
+    # the two starts' factor on each extrinsic std: their spread (radcal.calib.energy.starts; 1: one start)
+    start_spread: np.ndarray = field(default_factory=lambda: np.ones(6))
     # the observations left out of the range/azimuth terms (radcal.calib.energy.outside_beam)
     outside_beam: OutsideBeam | None = None
     weights: Weights | None = None  # the joint passes' final weights (None: not run; radcal.calib.energy.warm)
+    other_start: tuple[np.ndarray, Weights] | None = None  # the other start's end and weights (starts.py; None: one)
     peaks: PeakEnergies | None = None  # every observation's peak (radcal.calib.energy.peaks)
 
 
@@ -275,22 +278,31 @@ def _joint_passes(problem: CalibrationProblem, layout: EnergyLayout, data: Energ
 
 def _joint_passes_best_start(problem: CalibrationProblem, layout: EnergyLayout, data: EnergyData, cfg: EnergyConfig,
                              theta: np.ndarray, w: Weights, free: np.ndarray, plumbing: Plumbing, *, cold: bool,
-                             learnt: bool) -> tuple[np.ndarray, Weights, int, OutsideBeam | None, dict]:
+                             learnt: bool, warm_other: tuple[np.ndarray, Weights] | None = None
+                             ) -> tuple[Passes, Passes | None, dict]:
     """_joint_passes; from a cold start (not warm) with a learnt spline pattern (not a given one)
-    and cfg.free_start, also without the stiff first pass, keeping the lower cost
-    (radcal.calib.energy.starts). A warm start runs the last pass only. Returns _joint_passes'
-    and {"start": the choice's figures} (or {})."""
+    and cfg.free_start, also without the stiff first pass (radcal.calib.energy.starts). A warm
+    start runs the last pass only, from both of the earlier fit's ends where it had two
+    (warm_other: the other's state). Returns the lower-cost start's passes (nfev: both starts'), the
+    other start's (None: one start; fit_energy combines the two) and {"start": the costs} (or {})."""
+    last = cfg.passes - 1
     if not cold:
-        return *_joint_passes(problem, layout, data, cfg, theta, w, free, plumbing, first_pass=cfg.passes - 1), {}
-    staged = _joint_passes(problem, layout, data, cfg, theta.copy(), w, free, plumbing)
-    if not (cfg.free_start and cfg.stiff_first_pass and learnt) or layout.gaussian:  # a Gaussian has no stiffness to free
-        return *staged, {}
-    loose = _joint_passes(problem, layout, data, cfg.model_copy(update={"stiff_first_pass": False}), theta.copy(), w,
-                          free, plumbing)
+        staged = _joint_passes(problem, layout, data, cfg, theta, w, free, plumbing, first_pass=last)
+        if warm_other is None:
+            return staged, None, {}
+        # the earlier fit's two ends, each refitted: a warm refit combines them as the cold one does
+        loose = _joint_passes(problem, layout, data, cfg, warm_other[0], warm_other[1], free, plumbing, first_pass=last)
+    else:
+        staged = _joint_passes(problem, layout, data, cfg, theta.copy(), w, free, plumbing)
+        if not (cfg.free_start and cfg.stiff_first_pass and learnt) or layout.gaussian:  # a Gaussian has no stiffness
+            return staged, None, {}
+        loose = _joint_passes(problem, layout, data, cfg.model_copy(update={"stiff_first_pass": False}), theta.copy(),
+                              w, free, plumbing)
     model = plumbing.binding(None).model(layout, data, cfg)
     robust = robust_losses(cfg)
-    (theta, w, nfev, ob), info = better_of_two(staged, loose, lambda th, ww: robust_cost(model(th, ww)[0], robust))
-    return theta, w, nfev, ob, {"start": info}
+    kept, info = better_of_two(staged, loose, lambda th, ww: robust_cost(model(th, ww)[0], robust))
+    other = loose if info["kept"] == "staged" else staged
+    return kept, other, {"start": info}
 
 
 def _range_offset_mode(problem: CalibrationProblem, config: CalibConfig, data: EnergyData, layout: EnergyLayout,
@@ -342,6 +354,8 @@ def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None, t
     def finish(fit: EnergyFit, theta: np.ndarray, rows: np.ndarray | None, how: str, note: str | None = None
                ) -> EnergyFit:
         fit.range_offset_m = float(theta[-1]) if plumbing.offset else None
+        if fit.used_energy and plumbing.offset:  # the returned one (theta_out), where the energy fit is returned
+            fit.range_offset_m = float(theta_out[-1])
         fit.peaks = peaks
         fit.range_offset = offset_info
         fit.beam_constraint = beam_summary(plumbing.binding(rows).model(layout, data, cfg), theta, plumbing.beam,
@@ -366,8 +380,12 @@ def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None, t
         return fallback(f"only {int(peaks.valid.sum())} observations have a usable peak")
 
     data = make_energy_data(problem, peaks, T_rep)  # aspects seen from the reprojection fit
+    warm_other = None
     if warm is not None:
         theta, w = warm_start(warm, layout, group_keys(problem), theta_rep)
+        if warm.other is not None:
+            warm_other = warm_start(dataclasses.replace(warm, theta=warm.other[0], weights=warm.other[1]), layout,
+                                    group_keys(problem), theta_rep)
         G0 = _gain_at_observations(theta, layout, data, cfg)  # the hinge binds as the last pass's would
         plumbing = plumbing.binding(np.flatnonzero(peaks.valid & (G0 >= -cfg.mainlobe_db)))
     else:
@@ -385,8 +403,9 @@ def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None, t
     free[layout.slices()["amplitude"]] = seen
     if pattern is not None:
         free = hold_fixed(free, layout)
-    theta, w, nfev, ob, start_info = _joint_passes_best_start(problem, layout, data, cfg, theta, w, free, plumbing,
-                                                              cold=warm is None, learnt=pattern is None)
+    (theta, w, nfev, ob), other, start_info = _joint_passes_best_start(problem, layout, data, cfg, theta, w, free,
+                                                                       plumbing, cold=warm is None,
+                                                                       learnt=pattern is None, warm_other=warm_other)
     theta_ref, cov_ref, T_ref = theta_rep, cov_rep, T_rep
     if ob is not None and ob.keep is not None:  # the guard's reference: reprojection on the same observations
         theta_ref, _, cov_ref = _fit_rep(problem, data, cfg, layout, plumbing, keep=ob.keep)
@@ -394,15 +413,24 @@ def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None, t
     # final curvature with the final weights
     _, out = _solve(theta, layout, data, cfg, w, free, plumbing, robust=robust_losses(cfg), max_nfev=1)
     cov = _covariance(out)
+    # what is returned: the kept end, or with start_choice "mean" its extrinsic halfway to the other
+    # end's; everything checked below (lack of fit, guard, beam) is checked at the kept end, a minimum
+    theta_out, spread = theta, np.ones(6)
+    if other is not None:  # the other start's end and curvature: how far apart the minima are (starts.py)
+        _, out_o = _solve(other[0], layout, data, cfg, other[1], free, plumbing, robust=robust_losses(cfg), max_nfev=1)
+        theta_out, spread, ends_info = combine_ends(theta, to_reporting_units(cov), other[0],
+                                                to_reporting_units(_covariance(out_o)), cfg, plumbing.offset)
+        start_info["start"].update(ends_info)
     sigmas.update(range_m=w.sigma_range_m, azimuth_deg=math.degrees(w.sigma_azimuth_rad), energy_db=w.sigma_energy_db)
     G = _gain_at_observations(theta, layout, data, cfg)
     mainlobe = int((peaks.valid & (G >= -cfg.mainlobe_db)).sum())
-    fit = EnergyFit(transform_of(theta), T_ref, True, None, to_reporting_units(cov), to_reporting_units(cov_ref), sigmas,
+    fit = EnergyFit(transform_of(theta_out), T_ref, True, None, to_reporting_units(cov), to_reporting_units(cov_ref), sigmas,
                     theta, layout, data, nfev, info={"mainlobe_observations": mainlobe,
                                                      "valid_peaks": int(peaks.valid.sum()), **start_info},
-                    outside_beam=ob, weights=w)
+                    outside_beam=ob, weights=w, other_start=None if other is None else (other[0], other[1]))
     if lack_of_fit:
         apply_lack_of_fit(fit, cfg)
+    fit.start_spread = spread
     ml_rows = np.flatnonzero(peaks.valid & (G >= -cfg.mainlobe_db))
     how = "the observations the learnt beam puts in its main lobe"
     if not cfg.guard:
@@ -411,5 +439,6 @@ def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None, t
     if reason is not None:
         fb = fallback(reason, **fit.info)
         fb.theta, fb.layout, fb.data, fb.nfev, fb.weights = theta, layout, data, nfev, w
+        fb.other_start = fit.other_start
         return fb
     return finish(fit, theta, ml_rows, how)

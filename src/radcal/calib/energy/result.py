@@ -48,7 +48,8 @@ def honest_covariance(fit: EnergyFit) -> tuple[np.ndarray, np.ndarray, dict[str,
     three widened to at least reprojection's std and the difference (the fit is coupled: wrong in
     one, suspect in all; docs/method.md has the measurements).
     Returns (cov, std, {parameter: why it was widened}, parameters to flag whatever their std)."""
-    cov = np.array(fit.covariance, dtype=float) * np.outer(fit.inflation, fit.inflation)  # lack of fit (guard.py)
+    factor = fit.inflation * fit.start_spread  # lack of fit (guard.py), the two starts' spread (starts.py)
+    cov = np.array(fit.covariance, dtype=float) * np.outer(factor, factor)
     std = np.sqrt(np.clip(np.diag(cov), 0.0, None))
     notes: dict[str, str] = {}
     if not fit.used_energy:
@@ -118,7 +119,7 @@ def _fit_without_outliers(problem: CalibrationProblem, config: CalibConfig, tol:
         fit_problem = problem.subset(kept)
         start = None
         if warm and fit.theta is not None and fit.layout is not None and fit.weights is not None:
-            start = WarmStart(fit.theta, fit.layout, group_keys(problem), fit.weights, kept, fit.peaks)
+            start = WarmStart(fit.theta, fit.layout, group_keys(problem), fit.weights, kept, fit.peaks, fit.other_start)
         fit = fit_energy(fit_problem, config, tol, max_nfev, warm=start, lack_of_fit=lack_of_fit)
         dr, daz = rep_residuals(problem, fit)  # every observation's, the rejected ones included
     return fit, fit_problem, rejection, dr, daz
@@ -196,6 +197,12 @@ def _warnings(problem: CalibrationProblem, fit: EnergyFit, rejection: Rejection,
         ids += ", ..." if len(rejection.observations) > 20 else ""
         warnings.append(f"energy: rejected {len(rejection.observations)} outlier observations and refitted without "
                         f"them (obs_id {ids}; the report lists why)")
+    start = fit.info.get("start") or {}
+    if fit.used_energy and start.get("disagree"):
+        name, diff = start["apart_parameter"], start["apart_difference"]
+        value = f"{diff * 1e3:.2g} mm" if name in ("x", "y", "z") else f"{diff:.2g} deg"
+        warnings.append(f"energy: the fit's two starts ended in different local minima ({name} {value} apart, "
+                        f"{start['apart_std']:.1f} times the larger of their std); the stated std covers both")
     far = initial_guess_warning(problem.T_radar_lidar_initial, fit.T_radar_lidar)
     if far:
         warnings.append(far)

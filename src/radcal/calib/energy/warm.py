@@ -30,6 +30,7 @@ class WarmStart:
     weights: Weights
     rows: np.ndarray  # the refit's observations, as rows of the fitted problem
     peaks: PeakEnergies | None = None  # the fitted problem's (None: the refit reads its own)
+    other: tuple[np.ndarray, Weights] | None = None  # the fit's other start's end and weights (energy.starts)
 
 
 def refit_peaks(warm: WarmStart, groups: list[tuple[str, int]]) -> PeakEnergies | None:
