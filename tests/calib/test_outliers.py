@@ -14,6 +14,8 @@ rejection at 6 robust std; the clean run itself rejects 4-5 of the simulator's c
             ghost   0.006 0.004 0.015  0.074 0.043 0.600   (28 ghosts, all rejected)
             moved   0.006 0.000 0.015  0.088 0.038 0.878   (15 observations of the moved target, all rejected)
     without rejection (Cauchy loss alone), seed 0: assoc z 0.796 cm (1.6x the rejected fit's).
+    both starts combined (session 33; the table above is the staged start alone), seed 0 z:
+            clean 0.476, assoc 0.404, ghost 0.595, moved 0.924 cm (clean 1-sigma 0.399).
 
 Not met on seed 2 (not tested here, reported): with 10% wrong associations all 26 are rejected,
 yet z is 3.6 cm off (clean 0.31 cm) because the clean problem without those 26 observations gives
