@@ -58,6 +58,10 @@ def honest_covariance(fit: EnergyFit) -> tuple[np.ndarray, np.ndarray, dict[str,
     xyz_e, rpy_e = transform_to_xyz_rpy(fit.T_radar_lidar)
     xyz_r, rpy_r = transform_to_xyz_rpy(fit.T_rep)
     diff = np.abs(np.concatenate([rpy_e - rpy_r, xyz_e - xyz_r]))
+    start = fit.info.get("start") or {}
+    for end in ("kept_params", "other_params"):  # two starts: as wide as either end would have been
+        if end in start:
+            diff = np.maximum(diff, np.abs(np.asarray(start[end]) - np.concatenate([rpy_r, xyz_r])))
     scale = np.ones(6)
     disagree = [i for i in (0, 1, 5) if np.isfinite(std_rep[i]) and diff[i] > DISAGREE_STD * std_rep[i]]
     if disagree:  # a coupled fit that is wrong in one of them is suspect in all three
