@@ -46,7 +46,8 @@ def honest_covariance(fit: EnergyFit) -> tuple[np.ndarray, np.ndarray, dict[str,
     """The energy fit's covariance, with roll, pitch or z flagged where the energy fit and
     reprojection alone disagree on it by more than DISAGREE_STD of reprojection's std, and then all
     three widened to at least reprojection's std and the difference (the fit is coupled: wrong in
-    one, suspect in all; docs/method.md has the measurements).
+    one, suspect in all; docs/method.md has the measurements). With two starts (starts.py) the
+    difference is the larger of either end's, so the returned point is flagged where either end is.
     Returns (cov, std, {parameter: why it was widened}, parameters to flag whatever their std)."""
     factor = fit.inflation * fit.start_spread  # lack of fit (guard.py), the two starts' spread (starts.py)
     cov = np.array(fit.covariance, dtype=float) * np.outer(factor, factor)
