@@ -66,6 +66,18 @@ def test_fixed_threshold_and_scans_are_averaged(rng):
     assert abs(found.range_m - 12.0) < 0.02
 
 
+def test_a_return_only_one_of_a_stops_scans_shows_is_refused_as_weak(rng):
+    """A stop's scans repeat one view: a return that three of four do not show is at the noise
+    threshold (its centre the noise's); three of four showing it is a return."""
+    one = [_scan([(12.0, -1.0, 50.0)], rng)] + [_scan([], rng) for _ in range(3)]
+    found, agree, rejected = detect_in_scans(one, 12.2, -1.01, RadarDetectConfig())
+    assert found is None and agree == []
+    assert rejected[-1].reason == "weak" and rejected[-1].detail == "found in only 1 of the stop's 4 scans"
+    three = [_scan([(12.0, -1.0, 50.0)], rng) for _ in range(3)] + [_scan([], rng)]
+    found, agree, _ = detect_in_scans(three, 12.2, -1.01, RadarDetectConfig())
+    assert found is not None and len(agree) == 3 and abs(found.range_m - 12.0) < 0.02
+
+
 def test_predict_polar_follows_design_conventions():
     T_radar_lidar = transform_from_xyz_rpy([0.5, -0.25, 0.0], [0, 0, 0])
     T_lidar_target = transform_from_xyz_rpy([9.5, 10.25, 0.0], [0, 0, 0])  # at (10, 10, 0) in the radar frame

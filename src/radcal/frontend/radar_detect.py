@@ -7,7 +7,8 @@ cells within `centroid_drop_db` of the peak (default), or a parabola through the
 two neighbours on the log-power values (exact for a Gaussian lobe, but it sticks to the first
 cell of a flat top, which the half-dB encoding of a Navtech value makes common).
 
-A return is rejected (with the reason) when it is too weak (no cell above threshold), saturated
+A return is rejected (with the reason) when it is too weak (no cell above threshold, or in no more
+than half of a stop's scans: detect_in_scans), saturated
 (the peak is clipped, so its shape and centre are wrong), on the window's edge (the true peak
 may be outside it), or ambiguous (a second, separate return almost as strong in the window).
 """  # noqa: E501
@@ -236,7 +237,10 @@ def detect_in_scans(
     """Detect in every scan of a stop; the centre is the mean of the scans that agree.
 
     Scans of one stop see the same geometry, so their centres should agree to noise; one that
-    differs by more than a range bin or a fifth of a beamwidth from the median is dropped.
+    differs by more than a range bin or a fifth of a beamwidth from the median is dropped. The
+    centre needs more than half of the stop's scans: a static return that most repeats of the
+    same view do not show is at the noise threshold, and its centre is the noise's (measured on
+    tuned `tripod`: none inside the beam, |azimuth error| median 0.11-0.22 deg against 0.01-0.02).
     """
     found: list[RadarReturn] = []
     rejected: list[Rejection] = []
@@ -255,6 +259,8 @@ def detect_in_scans(
     if not agree:  # two scans' detections far apart (a stripe, a ghost): the median lies between them
         spread = ", ".join(f"{f.range_m:.2f} m" for f in found)
         return None, [], [*rejected, Rejection("ambiguous", f"the stop's {len(found)} detections disagree ({spread})")]
+    if 2 * len(agree) <= len(scans):  # not repeated by most of the stop's scans: a peak at the threshold
+        return None, [], [*rejected, Rejection("weak", f"found in only {len(agree)} of the stop's {len(scans)} scans")]
     r = float(np.mean([f.range_m for f in agree]))  # type: ignore[assignment]  # r now the mean range (m)
     az = float(wrap_angle(med_a + np.mean([wrap_angle(f.azimuth_rad - med_a) for f in agree])))
     best = max(agree, key=lambda f: f.snr_db)
