@@ -94,7 +94,7 @@ def _with(config: CalibConfig, **energy) -> CalibConfig:
 
 @pytest.fixture(scope="module")
 def reference_fits(problem):
-    return {c: fit_energy(problem, _with(CalibConfig(), start_choice=c)) for c in ("mean", "lower_cost")}
+    return {c: fit_energy(problem, _with(CalibConfig(), free_start=True, start_choice=c)) for c in ("mean", "lower_cost")}
 
 
 SHIFT_M = 0.05  # the stuck end's z offset: 1.6 of the larger curvature std here (3 cm was 0.96)
@@ -106,7 +106,7 @@ def test_a_staged_fit_stuck_in_a_worse_minimum_is_covered_by_the_stated_std(prob
     """The stiff-first-pass run is made to end 5 cm off in z (a worse local minimum: its cost is
     higher). lower_cost returns the free start's, where the unperturbed fit is; mean returns
     halfway; either way the stated z std covers the spread and the disagreement is flagged."""
-    config = _with(CalibConfig(), start_choice=choice)
+    config = _with(CalibConfig(), free_start=True, start_choice=choice)  # off by default
     reference = reference_fits[choice]
     original = fit_module._joint_passes
 

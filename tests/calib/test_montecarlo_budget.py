@@ -88,17 +88,14 @@ def _with_outliers(problem, rows=(3, 17), shift_m=0.6):
     return dataclasses.replace(problem, radar_range_m=rng)
 
 
-def _recording_warm_starts(monkeypatch, fits: list | None = None) -> list:
-    """The warm start (None: cold) of every fit_energy call from here on (and its fit, into fits)."""
+def _recording_warm_starts(monkeypatch) -> list:
+    """The warm start (None: cold) of every fit_energy call from here on."""
     calls: list = []
     fit = energy_result.fit_energy
 
     def recorded(*args, **kwargs):
         calls.append(kwargs.get("warm"))
-        out = fit(*args, **kwargs)
-        if fits is not None:
-            fits.append(out)
-        return out
+        return fit(*args, **kwargs)
 
     monkeypatch.setattr(energy_result, "fit_energy", recorded)
     return calls
@@ -106,28 +103,21 @@ def _recording_warm_starts(monkeypatch, fits: list | None = None) -> list:
 
 def test_a_warm_started_outlier_refit_lands_where_the_cold_one_does(problem, monkeypatch):
     """The Monte Carlo's outlier refit starts from the run's first fit and runs the last joint pass
-    only (from both of its starts' ends); at the Monte Carlo's budget it lands within
-    WARM_ANGLE_TOL_DEG / WARM_TRANSLATION_TOL_M of the cold refit (the whole staged fit again) at
-    calibrate's budget, or of one of that refit's two starts' ends, and leaves the outliers out.
-    Measured (session 33): the cold refit's ends 0.042 deg apart in roll (it returns their mean), the
-    warm refit's both ends within 0.003 deg of the cold one's lower-cost end (0.024 from the mean)."""
+    only; at the Monte Carlo's budget it lands within WARM_ANGLE_TOL_DEG / WARM_TRANSLATION_TOL_M of
+    the cold refit (the whole staged fit again) at calibrate's budget, and leaves the outliers out."""
     bad = _with_outliers(problem)
     config = CalibConfig(loss="energy")
     budget = run_budget(MonteCarloConfig())
     assert budget["warm_refit"] is True  # the Monte Carlo's default
-    fits: list = []
-    starts = _recording_warm_starts(monkeypatch, fits)
+    starts = _recording_warm_starts(monkeypatch)
     cold = refit_energy(bad, config)  # calibrate's budget, cold: the jackknife's refit
     assert starts == [None, None]  # the first fit and the cold refit
-    start = fits[1].info.get("start") or {}
-    cold_ends = [_params(cold)] + [np.array(start[k]) for k in ("kept_params", "other_params") if k in start]
     starts.clear()
     warm = refit_energy(bad, config, **budget)
     assert len(starts) == 2 and starts[0] is None and isinstance(starts[1], WarmStart)
     assert not {3, 17} & set(starts[1].rows.tolist())  # the refit left the outliers out
-    d = np.array([np.abs(_params(warm) - end) for end in cold_ends])
-    near = (d[:, :3].max(1) <= WARM_ANGLE_TOL_DEG) & (d[:, 3:].max(1) <= WARM_TRANSLATION_TOL_M)
-    assert near.any(), d
+    d = np.abs(_params(warm) - _params(cold))
+    assert d[:3].max() <= WARM_ANGLE_TOL_DEG and d[3:].max() <= WARM_TRANSLATION_TOL_M, d
 
 
 def test_the_warm_start_matches_amplitudes_by_reflector_and_restricts_the_masks():

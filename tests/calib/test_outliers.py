@@ -14,8 +14,6 @@ rejection at 6 robust std; the clean run itself rejects 4-5 of the simulator's c
             ghost   0.006 0.004 0.015  0.074 0.043 0.600   (28 ghosts, all rejected)
             moved   0.006 0.000 0.015  0.088 0.038 0.878   (15 observations of the moved target, all rejected)
     without rejection (Cauchy loss alone), seed 0: assoc z 0.796 cm (1.6x the rejected fit's).
-    both starts combined (session 33; the table above is the staged start alone), seed 0 z:
-            clean 0.476, assoc 0.404, ghost 0.595, moved 0.924 cm (clean 1-sigma 0.399).
 
 Not met on seed 2 (not tested here, reported): with 10% wrong associations all 26 are rejected,
 yet z is 3.6 cm off (clean 0.31 cm) because the clean problem without those 26 observations gives
@@ -88,10 +86,9 @@ def test_every_axis_stays_within_twice_its_clean_error(clean, corrupted, kind):
 
 @pytest.mark.slow
 def test_without_rejection_wrong_associations_pull_z(clean, corrupted):
-    """The rejection takes out the pull the robust loss leaves (seed 0: z 0.56 cm without it, 0.40
-    cm with it since both starts are combined (session 33); 0.74 and 0.51 with the staged start
-    alone, 0.80 and 0.49 before peaks were read on the scan grid (issue 17); 1.39 cm before the
-    learnt pattern could bend into sidelobes)."""
+    """The rejection takes out the pull the robust loss leaves (seed 0: z 0.74 cm without it, 0.51
+    cm with it since peaks are read on the scan grid (issue 17; 0.80 and 0.49 before); 1.39 cm
+    before the learnt pattern could bend into sidelobes)."""
     problem, clean_result = clean
     q, _, _ = corrupted["wrong_associations"]
     cfg = CalibConfig()
@@ -99,7 +96,7 @@ def test_without_rejection_wrong_associations_pull_z(clean, corrupted):
     result = calibrate(q, cfg)
     assert result.extras["rejected_observations"] == []
     with_rejection = corrupted["wrong_associations"][2]
-    assert _abs_errors(result, q)[5] > 1.3 * _abs_errors(with_rejection, q)[5]
+    assert _abs_errors(result, q)[5] > 1.4 * _abs_errors(with_rejection, q)[5]
 
 
 @pytest.mark.slow
