@@ -11,8 +11,9 @@ then 0.1 m) and radcal.frontend.targets.find_targets runs on it with the default
 maps are not under test (bench_frontend covers them). Prints one JSON object.
 
 The split (BUILDS' first field; BENCHMARKS.md's sections on target builds): `tuned` and `dev` builds
-may be looked at while the fit is developed; `held_out` builds (fixed 2026-12-17 09:53 UTC, session
-24, before any tuning of that session) are run once with the code as committed, and reported apart.
+may be looked at while the fit is developed; `held_out` builds (fixed before any tuning of the session
+that added them: session 24, 2026-12-17 09:53 UTC; session 34, 2026-12-18 14:14 UTC) are run once with
+the code as committed, and reported apart.
 """
 
 from __future__ import annotations
@@ -57,10 +58,24 @@ BUILDS: dict[str, tuple[str, dict[str, Any]]] = {
     # Fresh held-out builds, session 24 (fixed 2026-12-17 09:53 UTC, before any tuning): a foam layout
     # and a stand used nowhere else (one block in a cup, off the apex; an 8 cm post), a circumradius
     # and lidar noise not used elsewhere; a trihedral of another size on that post.
-    "fresh_cup_post": ("held_out", {"targets": {"build": "foam_cup_post"}, "scene": {"circumradius_m": 0.22},
-                                    "lidar": {"range_noise_m": 0.025, "range_noise_weak_m": 0.035}}),
+    # Session 34 moved fresh_cup_post to dev: run once per change for ten sessions, and its misses are
+    # now diagnosed (BENCHMARKS.md, session 34).
+    "fresh_cup_post": ("dev", {"targets": {"build": "foam_cup_post"}, "scene": {"circumradius_m": 0.22},
+                               "lidar": {"range_noise_m": 0.025, "range_noise_weak_m": 0.035}}),
     "fresh_trihedral_post": ("held_out", {"targets": {"build": "trihedral_post"}, "scene": {"circumradius_m": 0.25},
                                           "lidar": {"range_noise_m": 0.012, "range_noise_weak_m": 0.025}}),
+    # Fresh held-out builds, session 34 (fixed 2026-12-18 14:14 UTC, before any tuning of that session):
+    # foam layouts used nowhere else, and radar physics other than the home model on both: the Navtech
+    # artefacts of benchmarks/sim_realism.py on one, physical-optics RCS with reflector gains N(0, 2 dB)
+    # on the other.
+    "fresh_collar_tripod": ("held_out", {"targets": {"build": "foam_collar_tripod"}, "scene": {"circumradius_m": 0.18},
+                                         "lidar": {"range_noise_m": 0.018, "range_noise_weak_m": 0.03},
+                                         "radar": {"artefacts": {"occlusion_loss_db": 30.0, "noise_texture_db": 3.0,
+                                                                 "interference_rows_per_scan": 2.0,
+                                                                 "interference_level_db": 8.0, "saturation_db": 68.0}}}),
+    "fresh_trihedral_backed": ("held_out", {"targets": {"build": "trihedral_backed"}, "scene": {"circumradius_m": 0.28},
+                                            "lidar": {"range_noise_m": 0.03, "range_noise_weak_m": 0.04},
+                                            "radar": {"rcs_model": "physical_optics", "target_gain_spread_db": 2.0}}),
 }  # fmt: skip
 MATCH_M = 0.1  # a fit within this of a true centre found that target
 

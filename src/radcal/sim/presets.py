@@ -138,7 +138,7 @@ class TargetBuildSpec(StrictModel):
     build: Literal[
         "default", "no_foam", "foam_small_offset", "foam_one_large", "foam_two_other", "foam_three",
         "tripod", "foam_two_other_tripod", "foam_one_large_tripod", "trihedral", "trihedral_tripod",
-        "foam_cup_post", "trihedral_post",
+        "foam_cup_post", "trihedral_post", "foam_collar_tripod", "trihedral_backed",
     ] = "default"  # fmt: skip
     specular_plates: bool = False  # polished metal: the lidar gets returns only near normal incidence
 

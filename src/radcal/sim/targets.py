@@ -52,6 +52,9 @@ _ONE_LARGE: tuple[Box, ...] = (((-0.2, -0.6, -0.6), (1.1, 0.6, 0.6)),)  # swallo
 _TWO_OTHER: tuple[Box, ...] = (((0.0, -0.4, -0.3), (0.8, 0.4, 0.3)), ((-0.6, -0.9, -0.4), (0.3, -0.5, 0.4)))
 _THREE: tuple[Box, ...] = (*DEFAULT_FOAM_BLOCKS, ((-0.9, -0.3, -0.3), (-0.4, 0.3, 0.3)))
 _CUP: tuple[Box, ...] = (((-0.75, 0.05, 0.05), (-0.05, 0.8, 0.55)),)  # one block in a cup, off the apex (session 24)
+# Session 34, for fresh held-out builds: a small block round the -x axis and one deep in a lower cup.
+_COLLAR: tuple[Box, ...] = (((-0.9, -0.25, -0.25), (-0.35, 0.25, 0.25)), ((0.25, 0.25, -0.85), (0.65, 0.65, -0.3)))
+_TRIHEDRAL_BASE: tuple[Box, ...] = (((0.05, 0.05, -0.3), (0.75, 0.75, 0.0)),)  # a foam base behind the xy plate
 
 TARGET_BUILDS: dict[str, TargetBuild] = {
     "default": TargetBuild(DEFAULT_FOAM_BLOCKS),
@@ -68,6 +71,9 @@ TARGET_BUILDS: dict[str, TargetBuild] = {
     # Session 24, for fresh held-out builds (benchmarks/bench_targets.py): a new foam layout and stand.
     "foam_cup_post": TargetBuild(_CUP, "post"),
     "trihedral_post": TargetBuild((), "post", "trihedral"),
+    # Session 34, for fresh held-out builds: two more foam layouts.
+    "foam_collar_tripod": TargetBuild(_COLLAR, "tripod"),
+    "trihedral_backed": TargetBuild(_TRIHEDRAL_BASE, "mast", "trihedral"),
 }
 """The `targets.build` choices of radcal.sim.presets.TargetBuildSpec (issue 16: targets as people build them)."""
 
