@@ -82,15 +82,20 @@ def summarise(seeds: list[dict]) -> dict:
 
 
 def _target_checks(seeds: list[dict]) -> dict:
-    """Issue 16's target checks over the seeds: false targets, the largest per-seed centre median,
-    the worst centre and orientation errors (None where a record predates them)."""
+    """Issue 16's target checks over the seeds: false targets (all seeds'), the largest per-seed centre
+    median, the worst centre and orientation errors (None where a record predates them)."""
     fes = [r["frontend"] for r in seeds]
 
-    def most(key: str) -> float | None:
-        values = [fe.get(key) for fe in fes]
-        return None if not values or any(v is None for v in values) else float(max(values))
+    def values(key: str) -> list | None:
+        found = [fe.get(key) for fe in fes]
+        return None if not found or any(v is None for v in found) else found
 
-    return {"false_targets": most("false_targets"), "target_median_m_max": most("target_median_m"),
+    def most(key: str) -> float | None:
+        v = values(key)
+        return None if v is None else float(max(v))
+
+    false = values("false_targets")
+    return {"false_targets": None if false is None else int(sum(false)), "target_median_m_max": most("target_median_m"),
             "target_worst_m": most("target_worst_m"), "target_worst_deg": most("target_worst_deg")}
 
 

@@ -79,15 +79,16 @@ def test_summarise_counts_targets_and_leaves_out_a_seed_without_calibration():
     assert "| roll_deg | 5 | 2 | **2.5** |" in m.table(s)
 
 
-def test_target_checks_take_the_worst_over_seeds_and_say_none_for_records_without_them():
+def test_target_checks_count_false_targets_over_all_seeds_take_the_worst_and_say_none_for_records_without_them():
     m = _load()
     reports = [_report(0, RUN[0], DIRECT[0], 15), _report(1, RUN[1], DIRECT[1], 14)]
     for r in reports:
         r["frontend"]["observations"], r["direct_problem"]["observations"] = 270, 268
-    reports[0]["frontend"].update(false_targets=0, target_median_m=0.0011, target_worst_m=0.0042, target_worst_deg=0.31)
+    reports[0]["frontend"].update(false_targets=2, target_median_m=0.0011, target_worst_m=0.0042, target_worst_deg=0.31)
     reports[1]["frontend"].update(false_targets=1, target_median_m=0.0023, target_worst_m=0.0087, target_worst_deg=0.12)
     s = m.summarise(reports)
-    assert (s["false_targets"], s["target_median_m_max"], s["target_worst_m"], s["target_worst_deg"]) == (1, 0.0023, 0.0087, 0.31)
+    assert (s["false_targets"], s["target_median_m_max"], s["target_worst_m"], s["target_worst_deg"]) == (3, 0.0023, 0.0087, 0.31)
+    assert isinstance(s["false_targets"], int)
     assert "| 1 | 14 of 15 | 1 | 2.30 / 8.70 | - / 0.12 |" in m.seed_table(reports)  # no orientation median recorded
     del reports[1]["frontend"]["target_worst_m"]  # a record of an older run
     assert m.summarise(reports)["target_worst_m"] is None

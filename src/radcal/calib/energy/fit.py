@@ -351,11 +351,10 @@ def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None, t
     T_rep = transform_of(theta_rep)
     sigmas = {"range_m": w_rep.sigma_range_m, "azimuth_deg": math.degrees(w_rep.sigma_azimuth_rad)}
 
-    def finish(fit: EnergyFit, theta: np.ndarray, rows: np.ndarray | None, how: str, note: str | None = None
-               ) -> EnergyFit:
-        fit.range_offset_m = float(theta[-1]) if plumbing.offset else None
-        if fit.used_energy and plumbing.offset:  # the returned one (theta_out), where the energy fit is returned
-            fit.range_offset_m = float(theta_out[-1])
+    def finish(fit: EnergyFit, theta: np.ndarray, rows: np.ndarray | None, how: str, note: str | None = None,
+               returned: np.ndarray | None = None) -> EnergyFit:
+        """returned: the parameters whose extrinsic is returned (start_choice mean: not theta); its offset is reported."""
+        fit.range_offset_m = float((theta if returned is None else returned)[-1]) if plumbing.offset else None
         fit.peaks = peaks
         fit.range_offset = offset_info
         fit.beam_constraint = beam_summary(plumbing.binding(rows).model(layout, data, cfg), theta, plumbing.beam,
@@ -434,11 +433,11 @@ def fit_energy(problem: CalibrationProblem, config: CalibConfig | None = None, t
     ml_rows = np.flatnonzero(peaks.valid & (G >= -cfg.mainlobe_db))
     how = "the observations the learnt beam puts in its main lobe"
     if not cfg.guard:
-        return finish(fit, theta, ml_rows, how)
+        return finish(fit, theta, ml_rows, how, returned=theta_out)
     reason = fallback_reason(fit, theta_ref, cov, cov_ref, mainlobe, cfg)
     if reason is not None:
         fb = fallback(reason, **fit.info)
         fb.theta, fb.layout, fb.data, fb.nfev, fb.weights = theta, layout, data, nfev, w
         fb.other_start = fit.other_start
         return fb
-    return finish(fit, theta, ml_rows, how)
+    return finish(fit, theta, ml_rows, how, returned=theta_out)
