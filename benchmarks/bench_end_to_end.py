@@ -67,10 +67,12 @@ def _signed(entry: dict) -> list[float]:
 def summarise(seeds: list[dict]) -> dict:
     """The summary of bench_frontend reports (with --direct), one per seed."""
     done = [r for r in seeds if "calibration" in r and "direct_problem" in r]
-    found = sum(int(r["frontend"]["targets_found"]) for r in seeds)
-    expected = sum(int(r["frontend"]["targets_expected"]) for r in seeds)
+    counted = [r["frontend"] for r in seeds if r["frontend"]["targets_found"] is not None]  # a run stopped at the radar: not counted
+    found = sum(int(fe["targets_found"]) for fe in counted)
+    expected = sum(int(fe["targets_expected"]) for fe in counted)
     summary: dict = {"seeds": [r["seed"] for r in seeds], "seeds_without_calibration": [r["seed"] for r in seeds if r not in done],
-                     "targets_found": found, "targets_expected": expected, **_target_checks(seeds)}  # fmt: skip
+                     "targets_found": found, "targets_expected": expected, **_target_checks(seeds),
+                     "stopped": {str(r["seed"]): r["stopped"] for r in seeds if "stopped" in r}}  # fmt: skip
     if done:
         stds = [r["direct_problem"]["std"] for r in done]
         direct_std = np.array(stds) if all(s is not None for s in stds) else None
@@ -84,7 +86,7 @@ def summarise(seeds: list[dict]) -> dict:
 def _target_checks(seeds: list[dict]) -> dict:
     """Issue 16's target checks over the seeds: false targets (all seeds'), the largest per-seed centre
     median, the worst centre and orientation errors (None where a record predates them)."""
-    fes = [r["frontend"] for r in seeds]
+    fes = [r["frontend"] for r in seeds if "stopped" not in r]  # a stopped run has no fitted target to measure
 
     def values(key: str) -> list | None:
         found = [fe.get(key) for fe in fes]
@@ -128,6 +130,11 @@ def seed_table(seeds: list[dict]) -> str:
         return "-" if entry is None else " / ".join(f"{v * scale:+.4f}" if scale == 1 else f"{v * scale:+.2f}" for v in entry[key])
 
     for r in seeds:
+        if "stopped" in r:
+            found = "-" if r["frontend"]["targets_found"] is None else r["frontend"]["targets_found"]
+            lines.append(f"| {r['seed']} | {found} of {r['frontend']['targets_expected']} | stopped at {r['stopped']['stage']}: "
+                         f"{r['stopped']['reason']} |  |  |  |  |  |  |  |")
+            continue
         fe, run, direct = r["frontend"], r.get("calibration"), r.get("direct_problem")
         centre = pair(fe, ("target_median_m", "target_worst_m"), 1000, 2)
         orientation = pair(fe, ("target_median_deg", "target_worst_deg"), 1, 2)

@@ -118,6 +118,17 @@ def _calibration_error(result, T_true) -> dict:
             "std_source": None if unc is None else unc.source}  # fmt: skip
 
 
+def _stopped_report(error: Exception, stage: str, preset: str, overrides: dict) -> dict:
+    """The report of a run that stopped at `stage` (radcal.errors.PipelineError): its reason, and no target
+    found where it stopped before the radar stage (each of those stages stops only when it has none)."""
+    from radcal.sim.presets import make_config
+
+    scene = make_config(preset, overrides).scene
+    found = 0 if stage in ("stops", "map", "targets") else None
+    return {"stopped": {"stage": stage, "reason": getattr(error, "reason", str(error))},
+            "frontend": {"targets_found": found, "targets_expected": scene.scenes * scene.targets, "observations": 0}}
+
+
 def frontend_report(preset: str = "paper", seed: int = 0, overrides: dict | None = None, dataset: Path | None = None,
                     run: Path | None = None, direct: bool = False, icp_pairs: int = 0, fit_model: str | None = None,
                     jobs: int | None = None, direct_out: Path | None = None) -> dict:  # fmt: skip
@@ -125,6 +136,7 @@ def frontend_report(preset: str = "paper", seed: int = 0, overrides: dict | None
     direct_out: where the direct problem is written too (problem format v1; replaced if there)."""
     overrides = overrides or {}
     from radcal.config import RunConfig
+    from radcal.errors import PipelineError
     from radcal.frontend.check import check_run
     from radcal.io.dataset import open_dataset
     from radcal.pipeline import run_pipeline
@@ -162,7 +174,10 @@ def frontend_report(preset: str = "paper", seed: int = 0, overrides: dict | None
         config = _with_fit_and_jobs(RunConfig(), fit_model, jobs)
         report["fit_model"] = config.targets.fit_model
         t0 = time.perf_counter()
-        result = run_pipeline(dataset_root, run_dir, config, to_stage="calibrate", on_stage=on_stage)
+        try:
+            result = run_pipeline(dataset_root, run_dir, config, to_stage="calibrate", on_stage=on_stage)
+        except PipelineError as e:  # the run stopped with its reason: a figure of the build, not a crash of the bench
+            return {**report, **_stopped_report(e, next((s for s in marks if s not in stage_s), "?"), preset, overrides)}
         report["total_s"] = round(time.perf_counter() - t0, 1)
         report["stage_s"] = stage_s
         report["stage_cpu_s"] = stage_cpu_s

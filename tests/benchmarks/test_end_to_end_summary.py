@@ -92,3 +92,34 @@ def test_target_checks_count_false_targets_over_all_seeds_take_the_worst_and_say
     assert "| 1 | 14 of 15 | 1 | 2.30 / 8.70 | - / 0.12 |" in m.seed_table(reports)  # no orientation median recorded
     del reports[1]["frontend"]["target_worst_m"]  # a record of an older run
     assert m.summarise(reports)["target_worst_m"] is None
+
+
+def test_a_run_that_stopped_counts_its_targets_as_not_found_is_listed_and_leaves_the_other_seeds_figures():
+    m = _load()
+    reports = [_report(0, RUN[0], DIRECT[0], 15)]
+    reports[0]["frontend"].update(observations=270, false_targets=0, target_median_m=0.0011, target_worst_m=0.0042,
+                                  target_worst_deg=0.31)
+    reports[0]["direct_problem"]["observations"] = 268
+    reason = "no target found in any scene map (check targets.circumradius_m and the targets gates)"
+    reports.append({"seed": 1, "stopped": {"stage": "targets", "reason": reason},
+                    "frontend": {"targets_found": 0, "targets_expected": 15, "observations": 0}})
+    s = m.summarise(reports)
+    assert (s["targets_found"], s["targets_expected"], s["seeds_without_calibration"]) == (15, 30, [1])
+    assert s["stopped"] == {"1": {"stage": "targets", "reason": reason}}
+    assert (s["false_targets"], s["target_worst_m"]) == (0, 0.0042)
+    assert f"| 1 | 0 of 15 | stopped at targets: {reason} |" in m.seed_table(reports)
+
+
+def test_bench_frontend_reports_a_run_stopped_before_the_radar_with_no_target_found_and_its_reason(monkeypatch):
+    from radcal.errors import PipelineError
+
+    monkeypatch.syspath_prepend(str(ROOT / "benchmarks"))
+    spec = importlib.util.spec_from_file_location("bench_frontend", ROOT / "benchmarks" / "bench_frontend.py")
+    module = importlib.util.module_from_spec(spec)
+    assert spec.loader is not None
+    spec.loader.exec_module(module)
+    error = PipelineError("no target found in any scene map (check targets.circumradius_m and the targets gates)", "/data/set")
+    stopped = module._stopped_report(error, "targets", "paper", {"scene": {"targets": 4}})
+    assert stopped == {"stopped": {"stage": "targets", "reason": error.reason},
+                       "frontend": {"targets_found": 0, "targets_expected": 20, "observations": 0}}  # the paper preset: 5 scenes
+    assert module._stopped_report(error, "radar", "paper", {})["frontend"]["targets_found"] is None
