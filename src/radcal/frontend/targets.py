@@ -152,8 +152,8 @@ def head_of(
 
 
 def _is_a_mast(head: FloatArray, neck: FloatArray, max_radius_m: float, offset_m: float) -> bool:
-    """Whether what lies just under the head is a mast: thin about its own vertical axis (the neck's
-    median), that axis under the head's middle. Only the neck is tested, so that a tripod's legs,
+    """Whether what lies just under the head is a mast: thin about the head's vertical axis, or about
+    its own (the neck's median) with that axis under the head's middle. Only the neck is tested, so that a tripod's legs,
     splayed lower down, pass; a bush does not.
 
     Why its own axis: the head's mean is pulled off the mast by a body on one side (dev `fresh_cup_post`:
@@ -164,9 +164,12 @@ def _is_a_mast(head: FloatArray, neck: FloatArray, max_radius_m: float, offset_m
     radius (90 % of the neck within it) and the axis's distance from the head's mean.
     """
     limit = max_radius_m + offset_m
+    centre_xy = head[:, :2].mean(axis=0)
+    if np.quantile(np.linalg.norm(neck[:, :2] - centre_xy, axis=1), 0.9) <= limit:
+        return True  # the old test: never refuse what it passed (a median of 3-8 points can spread more than about the mean)
     axis_xy = np.median(neck[:, :2], axis=0)
     radius = float(np.quantile(np.linalg.norm(neck[:, :2] - axis_xy, axis=1), 0.9))
-    return radius <= limit and float(np.linalg.norm(axis_xy - head[:, :2].mean(axis=0))) <= limit
+    return radius <= limit and float(np.linalg.norm(axis_xy - centre_xy)) <= limit
 
 
 def detect_candidates(
