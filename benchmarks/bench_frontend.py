@@ -29,10 +29,14 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from _common import machine_info
+
+if TYPE_CHECKING:
+    from radcal.errors import RadcalError
 
 
 def _extrinsic_error(T, T_true) -> dict:
@@ -118,14 +122,14 @@ def _calibration_error(result, T_true) -> dict:
             "std_source": None if unc is None else unc.source}  # fmt: skip
 
 
-def _stopped_report(error: Exception, stage: str, preset: str, overrides: dict) -> dict:
+def _stopped_report(error: RadcalError, stage: str, preset: str, overrides: dict) -> dict:
     """The report of a run that stopped at `stage` (radcal.errors.PipelineError): its reason, and no target
     found where it stopped before the radar stage (each of those stages stops only when it has none)."""
     from radcal.sim.presets import make_config
 
     scene = make_config(preset, overrides).scene
     found = 0 if stage in ("stops", "map", "targets") else None
-    return {"stopped": {"stage": stage, "reason": getattr(error, "reason", str(error))},
+    return {"stopped": {"stage": stage, "reason": error.reason},
             "frontend": {"targets_found": found, "targets_expected": scene.scenes * scene.targets, "observations": 0}}
 
 
