@@ -2,7 +2,7 @@
 and how honest each kept target's stated centre error is (err_over_sigma, per fit that kept it).
 
     .venv/bin/python benchmarks/bench_targets.py --set tuned|held_out|all|NAME[,NAME] --seeds 5 [--preset paper]
-        [--columns 2048 --beam-stride 1] [--frames-per-stop 2]
+        [--columns 2048 --beam-stride 1] [--frames-per-stop 2] [--seed-list 3]
 
 Per build and seed: every scene of the preset is built by radcal.sim.scene with that build, the
 lidar is cast from each stop's true pose (`--frames-per-stop` static frames, independent noise),
@@ -180,7 +180,9 @@ def bench_build(name: str, args) -> dict[str, Any]:
     cfg = make_config(args.preset, overrides)
     rows = []
     t0 = time.process_time()
-    for seed in range(args.seeds):  # a seed is one dataset: the template pass runs over its scenes, as stage_targets does
+    seed_list = getattr(args, "seed_list", None)
+    seeds = range(args.seeds) if not seed_list else [int(s) for s in seed_list.split(",")]
+    for seed in seeds:  # a seed is one dataset: the template pass runs over its scenes, as stage_targets does
         runs = [run_scene(cfg, f"scene_{k:02d}", seed, k, args.frames_per_stop, args.fit_model, json.loads(args.detect))
                 for k in range(cfg.scene.scenes)]  # fmt: skip
         with open3d_threads(1):
@@ -207,7 +209,8 @@ def bench_build(name: str, args) -> dict[str, Any]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--set", default="tuned", help="tuned, dev, held_out, all, or build names separated by commas")
-    ap.add_argument("--seeds", type=int, default=5)
+    ap.add_argument("--seeds", type=int, default=5, help="seeds 0..N-1")
+    ap.add_argument("--seed-list", default=None, help="these seeds instead, comma separated (e.g. 3 or 0,2)")
     ap.add_argument("--preset", default="paper")
     ap.add_argument("--scenes", type=int, default=0, help="scenes per seed (0: the preset's)")
     ap.add_argument("--columns", type=int, default=2048)
@@ -222,7 +225,7 @@ def main() -> None:
         names = list(BUILDS)
     else:
         names = args.set.split(",")
-    report = {"benchmark": "targets", "preset": args.preset, "seeds": args.seeds, "columns": args.columns,
+    report = {"benchmark": "targets", "preset": args.preset, "seeds": args.seed_list or args.seeds, "columns": args.columns,
               "beam_stride": args.beam_stride, "frames_per_stop": args.frames_per_stop, "fit_model": args.fit_model, "detect": json.loads(args.detect), "machine": machine_info(), "builds": {}}  # fmt: skip  # noqa: E501
     for name in names:
         report["builds"][name] = bench_build(name, args)

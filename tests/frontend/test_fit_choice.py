@@ -61,3 +61,50 @@ def test_fit_model_both_keeps_no_plate_pose_beyond_the_ray_fits_stated_apex_erro
     assert not _apart_from_the_rays(plates, RayFit(at(0.0049), 0.014, 0.0047, 79), config)
     assert not _apart_from_the_rays(plates, RayFit(at(0.0300), 0.014, 0.0056, 59), config)  # over max_apex_sigma_m
     assert not _apart_from_the_rays(plates, None, config)
+
+
+def test_fit_model_both_sets_the_declared_pose_aside_where_the_declared_model_is_not_the_target_as_built(monkeypatch):
+    """The declared model's pose, kept by its plate cost (within MESH_PLATE_COST_RATIO of the plate fit's),
+    gives way to the plate pose where the rays refute the declared model or its RMSE fails max_mesh_rmse_m,
+    and the plate pose passes its gates. The figures are dev `fresh_cup_post` seed 3 scene_02's target at
+    the issue's size (BENCHMARKS.md, session 34): declared pose 22.7 mm off, RMSE 0.0230 m, plate cost
+    ratio 1.31, rays 90 mm of range noise against 30 mm behind the metal (450 points), plate pose 1.9 mm
+    off, 2181 inliers. With the rays explained, or the plate pose failing a gate, the declared pose stays
+    (the RMSE case: refused by its gate, as before)."""
+    import radcal.frontend.fit_choice as fc
+    from radcal.frontend.mesh_fit import RayFit
+    from radcal.frontend.plate_fit import PlateFit
+
+    def at(x_m: float) -> np.ndarray:
+        T = np.eye(4)
+        T[:3, 3] = [x_m, 0.0, 1.2]
+        return T
+
+    declared, truth = at(0.0227), at(0.0)
+    config = TargetDetectConfig(fit_model="both")
+    plane = np.array([0.0, 0.0, 1.0, 0.0])
+    pts, origins = np.zeros((2989, 3)), np.zeros((2989, 3))
+    passing = (np.zeros((0, 3)), np.zeros((0, 3)))
+
+    def choose(mesh_rmse_m: float, range_sigma_m: float, plate_rmse_m: float) -> fc.KeptFit | fc.GateFailure:
+        plates = PlateFit(at(0.0019), plate_rmse_m, 0.73, (928, 808, 445), 2989)
+        ray = RayFit(at(0.0038), range_sigma_m, 0.0028, 1500, behind_sigma_m=0.030, num_behind=450)
+        monkeypatch.setattr(fc, "fit_target_hung", lambda *a, **k: (declared, mesh_rmse_m))
+        monkeypatch.setattr(fc, "ray_polish", lambda *a, **k: ray)
+        monkeypatch.setattr(fc, "mesh_rmse", lambda *a, **k: mesh_rmse_m)
+        monkeypatch.setattr(fc, "fit_plates", lambda *a, **k: plates)
+        monkeypatch.setattr(fc, "plate_cost", lambda T, *a, **k: 1.309 if T is declared else 1.0)
+        return fc.fit_candidate(pts, origins, passing, plane, A, config, seed=0)
+
+    refuted = choose(0.0230, 0.090, 0.0164)
+    assert isinstance(refuted, fc.KeptFit) and refuted.fit == "plates"
+    assert np.linalg.norm(refuted.T_scene_target[:3, 3] - truth[:3, 3]) < 0.002
+    over_rmse = choose(0.034, 0.090, 0.0164)
+    assert isinstance(over_rmse, fc.KeptFit) and over_rmse.fit == "plates"
+    explained = choose(0.0230, 0.030, 0.0164)  # the rays explained: the ray refit's pose
+    assert isinstance(explained, fc.KeptFit) and explained.fit == "ray"
+    assert explained.T_scene_target[0, 3] == 0.0038
+    unexplained_plates_fail = choose(0.0230, 0.090, 0.060)  # the plate pose fails max_fit_rmse_m: the declared pose
+    assert isinstance(unexplained_plates_fail, fc.KeptFit) and unexplained_plates_fail.fit == "mesh"
+    refused = choose(0.034, 0.090, 0.060)
+    assert isinstance(refused, fc.GateFailure) and refused.gate == "max_mesh_rmse_m"

@@ -245,3 +245,26 @@ def test_a_trihedrals_mast_is_measured_apart_from_the_shape_gates_neck():
     narrow = _on_the_stand(mast, h, cand, model, TargetDetectConfig(neck_height_m=0.15))
     np.testing.assert_array_equal(wide, narrow)
     assert wide.sum() > 0
+
+
+def test_the_mast_test_measures_a_post_about_its_own_axis_not_the_heads_mean():
+    """The neck's thickness is measured about its own axis (_is_a_mast): a body on one side pulls the
+    head's mean off the mast (dev `fresh_cup_post`, an 8 cm post under a head whose mean lay up to 5 cm
+    off it: three true targets no candidates at full resolution, BENCHMARKS.md, session 34). Here the
+    head's mean lies 8 cm off a post of 5 cm radius: about the head's mean the neck spreads over
+    max_mast_radius_m (0.1 m), about its axis 0.05 m. A neck as wide as a bush, or a thin pole 0.13 m off the
+    head's middle, is still no mast."""
+    from radcal.frontend.targets import _is_a_mast, head_of
+
+    rng = np.random.default_rng(5)
+    plane = np.array([0.0, 0.0, 1.0, 0.0])
+    head = np.column_stack([rng.uniform(-0.12, 0.28, 800), rng.uniform(-0.2, 0.2, 800), rng.uniform(1.17, 1.6, 800)])
+    angle = rng.uniform(0, 2 * np.pi, 12)
+    post = np.column_stack([0.05 * np.cos(angle), 0.05 * np.sin(angle), rng.uniform(1.02, 1.15, 12)])
+    assert np.quantile(np.linalg.norm(post[:, :2] - head[:, :2].mean(axis=0), axis=1), 0.9) > 0.1  # the old test's figure
+    cand = head_of(np.concatenate([head, post]), plane, A, TargetDetectConfig())
+    assert cand is not None and cand.num_points == 800
+    bush = np.column_stack([rng.uniform(-0.2, 0.2, 12), rng.uniform(-0.2, 0.2, 12), post[:, 2]])
+    assert head_of(np.concatenate([head, bush]), plane, A, TargetDetectConfig()) is None
+    assert not _is_a_mast(head, post + [0.21, 0.0, 0.0], 0.1, 0.0)  # a thin pole 0.13 m off the head's mean
+    assert _is_a_mast(head, post, 0.1, 0.0)

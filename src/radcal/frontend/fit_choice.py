@@ -75,7 +75,9 @@ def fit_candidate(
     it knows nothing of the foam) is within MESH_PLATE_COST_RATIO of the plate fit's, else the plate
     fit's pose; the winner passes its own fit's gates (a plate pose also max_apex_sigma_m: sparse
     clutter fits plates closely but cannot place their apex; radcal.frontend.plate_fit.apex_sigma_m).
-    A plate pose refused by that gate alone gives way to the mesh pose where the declared model
+    The mesh pose gives way to a plate pose that passes its gates where the declared model is not the
+    target as built (_declared_model_set_aside: its RMSE gate fails, or the rays refute it). A plate pose
+    refused by its apex gate alone gives way to the mesh pose where the declared model
     explains the points better (_declared_model_explains_better). Where the declared model is the plates
     alone, a plate pose whose apex is beyond the ray fit's stated error of it gives way to the ray fit's
     pose (_apart_from_the_rays).
@@ -92,16 +94,19 @@ def fit_candidate(
     if config.fit_model in ("plates", "both"):
         plates = fit_plates(pts, up, circumradius_m, config, origins_scene=origins, passing=passing, kind=kind)
     ray = None  # the mesh pose refitted on range residuals, with its apex standard error
+    rays_refute = False  # the rays say the declared model is not the target as built
     if mesh is not None:
         ray = ray_polish(mesh[0], pts, origins, up, circumradius_m, model)
-        ray = ray if ray is not None and ray.explains_rays() else None  # foam not as declared: the rays say nothing exact
+        rays_refute = ray is not None and not ray.explains_rays()
+        ray = None if ray is None or rays_refute else ray  # foam not as declared: the rays say nothing exact
         if ray is not None:
             mesh = (ray.T_scene_target, mesh_rmse(ray.T_scene_target, pts, circumradius_m, config, model))
     declared = None  # the mesh pose set aside for the plate pose
     if mesh is not None and plates is not None:
         cost_mesh = plate_cost(mesh[0], pts, origins, passing, circumradius_m, config, kind)
         cost_plates = plate_cost(plates.T_scene_target, pts, origins, passing, circumradius_m, config, kind)
-        if cost_mesh <= MESH_PLATE_COST_RATIO * cost_plates or (_plates_alone(model) and _apart_from_the_rays(plates, ray, config)):
+        keep_mesh = cost_mesh <= MESH_PLATE_COST_RATIO * cost_plates or (_plates_alone(model) and _apart_from_the_rays(plates, ray, config))
+        if keep_mesh and not _declared_model_set_aside(mesh[1], rays_refute, plates, config):
             plates = None
         else:
             mesh, declared = None, mesh
@@ -113,6 +118,21 @@ def fit_candidate(
     if failure is not None and declared is not None and _declared_model_explains_better(declared[1], len(pts), plates, config):
         return _mesh_gate_failure(declared[1], ray, config) or KeptFit(declared[0], declared[1], True, ray_sigma)
     return failure if failure is not None else KeptFit(plates.T_scene_target, plates.plate_rmse_m, False, apex_sigma_m(plates))
+
+
+def _declared_model_set_aside(mesh_rmse_m: float, rays_refute: bool, plates: PlateFit, config: TargetDetectConfig) -> bool:
+    """Whether `both` takes the plate pose although the declared model's plate cost is within
+    MESH_PLATE_COST_RATIO: the points or the rays say the declared model is not the target as built (its
+    RMSE over max_mesh_rmse_m, or RayFit.explains_rays false), and the plate pose passes all its gates.
+
+    Why: the ratio keeps the declared pose because declared foam pins it where the plates alone do not;
+    foam not as built pins nothing and can hold the declared model off the apex with the plates still
+    near theirs (dev `fresh_cup_post`: declared pose 22.7 mm off at ratio 1.31, rays 90 mm of noise
+    against 30 mm behind the metal, the plate pose 1.9 mm). Without a passing plate pose, as before.
+    """
+    if not (mesh_rmse_m > config.max_mesh_rmse_m or rays_refute):
+        return False
+    return gate_failure(plates, config) is None
 
 
 def _plates_alone(model: ReflectorModel | None) -> bool:

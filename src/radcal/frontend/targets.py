@@ -146,14 +146,30 @@ def head_of(
         return None
     if np.linalg.norm(extent) > 2 * g.max_size_m:
         return None
-    if len(neck):
-        # What lies just under the head must be a mast: thin around the head's vertical axis. Only
-        # the neck is tested, so that a tripod's legs, splayed lower down, pass; a bush does not.
-        centre_xy = head[:, :2].mean(axis=0)
-        spread = np.linalg.norm(neck[:, :2] - centre_xy, axis=1)
-        if np.quantile(spread, 0.9) > config.max_mast_radius_m + g.mast_offset_m:
-            return None
+    if len(neck) and not _is_a_mast(head, neck, config.max_mast_radius_m, g.mast_offset_m):
+        return None
     return TargetCandidate(head.mean(axis=0), float(bottom), extent, len(head))
+
+
+def _is_a_mast(head: FloatArray, neck: FloatArray, max_radius_m: float, offset_m: float) -> bool:
+    """Whether what lies just under the head is a mast: thin about the head's vertical axis, or about
+    its own (the neck's median) with that axis under the head's middle. Only the neck is tested, so that a tripod's legs,
+    splayed lower down, pass; a bush does not.
+
+    Why its own axis: the head's mean is pulled off the mast by a body on one side (dev `fresh_cup_post`:
+    1.6-5.2 cm), and the neck's spread about it added that pull to the mast's radius (an 8 cm post at
+    2.5-3.5 cm noise: 0.101-0.124 m about the head's mean against 0.065-0.087 m about its own axis:
+    three true targets lost at full resolution, BENCHMARKS.md, session 34). Each part keeps the old
+    single bound, max_radius_m plus offset_m (the declared apex's offset from the plates' middle): the
+    radius (90 % of the neck within it) and the axis's distance from the head's mean.
+    """
+    limit = max_radius_m + offset_m
+    centre_xy = head[:, :2].mean(axis=0)
+    if np.quantile(np.linalg.norm(neck[:, :2] - centre_xy, axis=1), 0.9) <= limit:
+        return True  # the old test: never refuse what it passed (a median of 3-8 points can spread more than about the mean)
+    axis_xy = np.median(neck[:, :2], axis=0)
+    radius = float(np.quantile(np.linalg.norm(neck[:, :2] - axis_xy, axis=1), 0.9))
+    return radius <= limit and float(np.linalg.norm(axis_xy - centre_xy)) <= limit
 
 
 def detect_candidates(
