@@ -268,29 +268,3 @@ def test_the_mast_test_measures_a_post_about_its_own_axis_not_the_heads_mean():
     assert head_of(np.concatenate([head, bush]), plane, A, TargetDetectConfig()) is None
     assert not _is_a_mast(head, post + [0.21, 0.0, 0.0], 0.1, 0.0)  # a thin pole 0.13 m off the head's mean
     assert _is_a_mast(head, post, 0.1, 0.0)
-
-
-def test_a_fit_kept_because_the_declared_model_was_set_aside_ranks_after_every_other(rng, monkeypatch):
-    """find_targets ranks a plate pose kept only because the declared model was set aside
-    (KeptFit.declared_set_aside) after every other fit, whatever its points: clutter that passes that
-    way had more points than a true target and displaced it (tuned `specular`, `small_offset`,
-    BENCHMARKS.md, sessions 34-35). Here the fuller of two targets is marked set aside: with one
-    place it gives way to the other; with two it fills the second."""
-    import radcal.frontend.targets as targets_module
-
-    near, far = target_transform(np.array([2.0, 1.0, 1.2]), 0.7), target_transform(np.array([-3.0, -2.0, 1.1]), 2.0)
-    yard = _yard_with(near, _target_points(near, rng, n=1000), rng)
-    cloud = np.concatenate([yard, _yard_with(far, _target_points(far, rng, n=500), rng)[-540:]])
-    real_fit = targets_module.fit_candidate
-
-    def marked(pts, *args, **kwargs):
-        fit = real_fit(pts, *args, **kwargs)
-        fuller = np.linalg.norm(pts.mean(axis=0)[:2] - near[:2, 3]) < 0.5
-        return fit._replace(declared_set_aside=True) if fuller and not isinstance(fit, targets_module.GateFailure) else fit
-
-    monkeypatch.setattr(targets_module, "fit_candidate", marked)
-    config = TargetDetectConfig(fit_model="plates", template_refit=False)  # the ranking alone: the quicker fit
-    one = find_targets("yard", cloud, [cloud], A, expected=1, config=config)
-    assert len(one.targets) == 1 and np.linalg.norm(one.targets[0].T_scene_target[:3, 3] - far[:3, 3]) < 0.5  # which (6 m apart), not how close
-    two = find_targets("yard", cloud, [cloud], A, expected=2, config=config)
-    assert sorted(round(float(t.T_scene_target[0, 3])) for t in two.targets) == [-3, 2]

@@ -49,15 +49,12 @@ class KeptFit(NamedTuple):
     """The pose fit_candidate keeps: T_scene_target (4, 4), its fit RMSE (m), whether it is the declared
     model's (the mesh fit's), and the kept fit's own stated apex standard error (m): the ray refit's
     (mesh_fit.RayFit.apex_sigma_m) or the plate fit's (plate_fit.apex_sigma_m); NaN for a declared-model
-    pose not refitted on the rays (no sensor origins, or the rays not explained). declared_set_aside: a plate
-    pose kept only because the declared model was set aside (_declared_model_set_aside); find_targets ranks
-    such fits after every other."""
+    pose not refitted on the rays (no sensor origins, or the rays not explained)."""
 
     T_scene_target: FloatArray
     rmse_m: float
     declared_model: bool
     apex_sigma_m: float
-    declared_set_aside: bool = False
 
     @property
     def fit(self) -> TargetFit:
@@ -105,13 +102,11 @@ def fit_candidate(
         if ray is not None:
             mesh = (ray.T_scene_target, mesh_rmse(ray.T_scene_target, pts, circumradius_m, config, model))
     declared = None  # the mesh pose set aside for the plate pose
-    set_aside = False  # ... and only because the declared model is not the target as built
     if mesh is not None and plates is not None:
         cost_mesh = plate_cost(mesh[0], pts, origins, passing, circumradius_m, config, kind)
         cost_plates = plate_cost(plates.T_scene_target, pts, origins, passing, circumradius_m, config, kind)
         keep_mesh = cost_mesh <= MESH_PLATE_COST_RATIO * cost_plates or (_plates_alone(model) and _apart_from_the_rays(plates, ray, config))
-        set_aside = keep_mesh and _declared_model_set_aside(mesh[1], rays_refute, plates, config)
-        if keep_mesh and not set_aside:
+        if keep_mesh and not _declared_model_set_aside(mesh[1], rays_refute, plates, config):
             plates = None
         else:
             mesh, declared = None, mesh
@@ -122,7 +117,7 @@ def fit_candidate(
     failure = gate_failure(plates, config)
     if failure is not None and declared is not None and _declared_model_explains_better(declared[1], len(pts), plates, config):
         return _mesh_gate_failure(declared[1], ray, config) or KeptFit(declared[0], declared[1], True, ray_sigma)
-    return failure if failure is not None else KeptFit(plates.T_scene_target, plates.plate_rmse_m, False, apex_sigma_m(plates), set_aside)
+    return failure if failure is not None else KeptFit(plates.T_scene_target, plates.plate_rmse_m, False, apex_sigma_m(plates))
 
 
 def _declared_model_set_aside(mesh_rmse_m: float, rays_refute: bool, plates: PlateFit, config: TargetDetectConfig) -> bool:

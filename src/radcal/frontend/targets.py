@@ -249,12 +249,6 @@ def _rank_cost(config: TargetDetectConfig, fit_rmse_m: float, num_points: int) -
     `tripod` and `specular` builds; any residual rewards sparse clutter, which a model with many
     starts fits closely. The points count is the same for any fit, and on every tuned build it
     kept what the RMSE did (BENCHMARKS.md, session 25).
-
-    find_targets ranks every fit kept only because the declared model was set aside
-    (KeptFit.declared_set_aside) after all others, whatever this cost. Why: the set-aside lets clutter
-    that the declared model's RMSE gate refused pass on its plates, and clutter has more points than a
-    sparse true target (tuned `specular`, `small_offset`: 4 true targets displaced, BENCHMARKS.md,
-    session 34); ranked last, it can only fill a place no other fit claims.
     """
     return fit_rmse_m if config.fit_model == "mesh" else -float(num_points)
 
@@ -321,7 +315,7 @@ def find_targets_with_inputs(
             continue
         sighting = Sighting(fit.T_scene_target, pts, origins, got.passing_points, got.passing_origins, plane, fit.declared_model)
         fits.append((fit, len(pts), sighting))
-    fits.sort(key=lambda f: (f[0].declared_set_aside, _rank_cost(config, f[0].rmse_m, f[1])))  # set-asides last, then one measure for every fit
+    fits.sort(key=lambda f: _rank_cost(config, f[0].rmse_m, f[1]))  # one measure for every candidate, whichever fit it kept
     if len(fits) > expected:
         warnings.append(f"{scene}: {len(fits)} reflector-like objects found, kept the {expected} best fits")
         fits = fits[:expected]
