@@ -268,3 +268,21 @@ def test_the_mast_test_measures_a_post_about_its_own_axis_not_the_heads_mean():
     assert head_of(np.concatenate([head, bush]), plane, A, TargetDetectConfig()) is None
     assert not _is_a_mast(head, post + [0.21, 0.0, 0.0], 0.1, 0.0)  # a thin pole 0.13 m off the head's mean
     assert _is_a_mast(head, post, 0.1, 0.0)
+
+
+def test_a_post_cut_by_the_height_limit_is_no_candidate(rng):
+    """A post taller than max_target_height_m (3 m) is cut there: its top 0.44 m under the cut is as
+    wide as a reflector and stands on a thin neck, so it passed the shape gates and its plate fit every
+    gate (a pole 2.5-3.2 m up, kept as a target on tuned `specular`, BENCHMARKS.md, session 35). The map
+    goes on above the cut, so it is not the top of its object; the reflector on its mast stays."""
+    from radcal.frontend.targets import detect_candidates
+
+    T = target_transform(np.array([2.0, 1.0, 1.2]), 0.7)
+    yard = _yard_with(T, _target_points(T, rng, n=1500), rng)
+    z = rng.uniform(0.0, 5.0, 6000)
+    a = rng.uniform(-np.pi, np.pi, 6000)
+    post = np.column_stack([-3.0 + 0.07 * np.cos(a), -2.0 + 0.07 * np.sin(a), z]) + rng.normal(0, 0.02, (6000, 3))  # noise widens its head
+    candidates, _ = detect_candidates(np.concatenate([yard, post]), A, TargetDetectConfig())
+    assert [round(float(c.centre[0])) for c in candidates] == [2]
+    short, _ = detect_candidates(np.concatenate([yard, post[z < 2.9]]), A, TargetDetectConfig())
+    assert sorted(round(float(c.centre[0])) for c in short) == [-3, 2]  # a post that ends under the limit is its own top

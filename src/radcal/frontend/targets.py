@@ -180,13 +180,38 @@ def detect_candidates(
     gates = head_gates(model or ReflectorModel(circumradius_m=circumradius_m), config)
     above, plane = remove_ground(np.asarray(map_points, dtype=np.float64), config.ground_distance_m)
     height = above @ plane[:3] + plane[3]
+    over = above[(height >= config.max_target_height_m) & (height < config.max_target_height_m + config.cluster_eps_m)]
     above = above[height < config.max_target_height_m]
     out = []
     for c in cluster(above, config.cluster_eps_m, config.dbscan_min_points):
+        if _cut_by_the_height_limit(c, over, plane, config):
+            continue
         cand = head_of(c, plane, circumradius_m, config, gates)
         if cand is not None:
             out.append(cand)
     return out, plane
+
+
+def _cut_by_the_height_limit(cluster_points: FloatArray, over: FloatArray, plane: FloatArray, config: TargetDetectConfig) -> bool:
+    """Whether the cluster goes on above max_target_height_m: map points just over the limit lie within
+    cluster_eps_m of its top (DBSCAN would have joined them). over: the map's points up to cluster_eps_m
+    over the limit.
+
+    Why: a reflector's head is the top of its object; a post, lamp post or trunk cut by the limit has a
+    flat top at the cut and a thin neck under it, passes the shape gates, and its plate fit passed every
+    gate (tuned `specular`, `small_offset` and dev `fresh_cup_post`: a pole 2.5-3.2 m up, 6-19 m from the
+    targets, kept over a true target or in its place; BENCHMARKS.md, session 35).
+    """
+    if not len(over):
+        return False
+    height = cluster_points @ plane[:3] + plane[3]
+    top = cluster_points[height >= config.max_target_height_m - config.cluster_eps_m]
+    if not len(top):
+        return False
+    from scipy.spatial import cKDTree
+
+    distance, _ = cKDTree(over).query(top, distance_upper_bound=config.cluster_eps_m)
+    return bool(np.isfinite(distance).any())
 
 
 Sweep = FloatArray | tuple[FloatArray, FloatArray]
