@@ -247,7 +247,7 @@ class TargetDetectConfig(StrictModel):
     cluster_eps_m: float = Field(0.25, gt=0, description='DBSCAN neighbour distance of the off-ground clusters.')
     min_points: int = Field(30, ge=3)  # raw points on a target for a fit
     dbscan_min_points: int = Field(5, ge=1)  # on the voxelised map
-    max_target_height_m: float = Field(3.0, gt=0)  # points higher than this above ground are ignored
+    max_target_height_m: float = Field(3.0, gt=0)  # points higher than this above ground are ignored; a cluster that goes on above it is no candidate
     head_height_factor: float = Field(2.2, gt=0)  # head = top of a cluster, this many circumradii tall (octahedral with default foam; scaled by the declared target's height)
     min_size_factor: float = Field(1.0, gt=0)  # head's least horizontal size, in circumradii (octahedral; scaled by the declared kind's plate footprint)
     max_size_factor: float = Field(3.5, gt=0, description='Largest horizontal size of a head, in circumradii.')
