@@ -8,6 +8,11 @@ import resource
 import subprocess
 import time
 
+REAL_SCAN_ARTEFACTS = {"occlusion_loss_db": 30.0, "noise_texture_db": 3.0, "interference_rows_per_scan": 2.0,
+                       "interference_level_db": 8.0, "saturation_db": 68.0}  # fmt: skip
+"""radcal.sim.radar_artefacts switched on (issue 16) at the levels read off the Oxford scan (benchmarks/sim_realism.py,
+BENCHMARKS.md): the radar config's `artefacts` of every benchmark that simulates real-scan artefacts."""
+
 
 def machine_info() -> dict:
     """nproc, CPU model (lscpu "Model name"), UTC date and the 1-minute load average at the start."""

@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from _common import machine_info
+from _common import REAL_SCAN_ARTEFACTS, machine_info
 
 AXES = ("roll_deg", "pitch_deg", "yaw_deg", "x_cm", "y_cm", "z_cm")
 SCALE = np.array([1.0, 1.0, 1.0, 100.0, 100.0, 100.0])  # degrees, metres -> cm
@@ -69,8 +69,7 @@ _BEAMS = {
 _PO = {"rcs_model": "physical_optics"}
 _SPREAD = {"target_gain_spread_db": 2.0}
 _GROUND = {"ground": {"kind": "two_ray", "permittivity": 3.2, "permittivity_imag": 0.2, "roughness_m": 0.0005}}
-_ARTEFACTS = {"occlusion_loss_db": 30.0, "noise_texture_db": 3.0, "interference_rows_per_scan": 2.0,
-              "interference_level_db": 8.0, "saturation_db": 68.0}  # as benchmarks/sim_realism.py
+_ARTEFACTS = dict(REAL_SCAN_ARTEFACTS)
 HELD_OUT_VARIANTS: dict[str, tuple[str, Callable[[Any], dict]]] = {
     "po_rcs": ("physical-optics RCS of the plates (sinc beam)", lambda c: {"radar": _PO}),
     "po_rcs_triple_only": ("physical optics, cups only (no dihedral flashes, no plates): which part costs z",

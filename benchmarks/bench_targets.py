@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from _common import machine_info
+from _common import REAL_SCAN_ARTEFACTS, machine_info
 
 BUILDS: dict[str, tuple[str, dict[str, Any]]] = {
     # name: (set, overrides of the simulator config). Sets: "tuned" (developed on from the start),
@@ -70,10 +70,9 @@ BUILDS: dict[str, tuple[str, dict[str, Any]]] = {
     # on the other.
     "fresh_collar_tripod": ("held_out", {"targets": {"build": "foam_collar_tripod"}, "scene": {"circumradius_m": 0.18},
                                          "lidar": {"range_noise_m": 0.018, "range_noise_weak_m": 0.03},
-                                         "radar": {"artefacts": {"occlusion_loss_db": 30.0, "noise_texture_db": 3.0,
-                                                                 "interference_rows_per_scan": 2.0,
-                                                                 "interference_level_db": 8.0, "saturation_db": 68.0}}}),
-    "fresh_trihedral_backed": ("held_out", {"targets": {"build": "trihedral_backed"}, "scene": {"circumradius_m": 0.28},
+                                         "radar": {"artefacts": dict(REAL_SCAN_ARTEFACTS)}}),
+    # fresh_trihedral_backed is dev since session 34's diagnosis of its refusals (BENCHMARKS.md).
+    "fresh_trihedral_backed": ("dev", {"targets": {"build": "trihedral_backed"}, "scene": {"circumradius_m": 0.28},
                                             "lidar": {"range_noise_m": 0.03, "range_noise_weak_m": 0.04},
                                             "radar": {"rcs_model": "physical_optics", "target_gain_spread_db": 2.0}}),
 }  # fmt: skip

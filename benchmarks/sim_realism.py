@@ -15,6 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
+from _common import REAL_SCAN_ARTEFACTS
+
 REALDATA = Path(__file__).resolve().parents[1].parent / "shared" / "realdata"
 OXFORD = "oxford_radar_1547131046353776.png"
 THRESHOLDS = (20, 40, 60, 80, 100, 120)
@@ -74,12 +76,8 @@ def above(power: np.ndarray) -> dict[str, float]:
     return {f">{t}": round(float((power > t).mean()), 5) for t in THRESHOLDS}
 
 
-TEXTURE_DB = 3.0  # 2-5 dB tried: p99 rises 28 -> 34 while p90 passes Oxford's (BENCHMARKS.md)
-ARTEFACTS = {
-    # radcal.sim.radar_artefacts switched on (issue 16), at levels read off the Oxford scan below
-    "radar": {"artefacts": {"occlusion_loss_db": 30.0, "noise_texture_db": TEXTURE_DB, "interference_rows_per_scan": 2.0,
-                            "interference_level_db": 8.0, "saturation_db": 68.0}},
-}  # fmt: skip
+TEXTURE_DB = REAL_SCAN_ARTEFACTS["noise_texture_db"]  # 2-5 dB tried: p99 rises 28 -> 34 while p90 passes Oxford's (BENCHMARKS.md)
+ARTEFACTS = {"radar": {"artefacts": dict(REAL_SCAN_ARTEFACTS)}}  # at the levels read off the Oxford scan below
 
 
 def simulated(seed: int = 0, overrides: dict | None = None):
