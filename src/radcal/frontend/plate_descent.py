@@ -60,15 +60,46 @@ def as_plates(circumradius_m: float | Plates, kind: ReflectorKind = "octahedral"
 
 def plate_residuals(
     q: FloatArray, circumradius_m: float | Plates, margin_m: float, kind: ReflectorKind = "octahedral",
+    s: FloatArray | None = None,
 ) -> tuple[FloatArray, NDArray[np.int64], NDArray[np.bool_]]:
-    """(signed residual (N,), plate index (N,), valid (N,)) of target-frame points q (N, 3)."""
+    """(signed residual (N,), plate index (N,), valid (N,)) of target-frame points q (N, 3). s (N, 3),
+    each point's sensor origin (target frame, NaN rows where unknown): a trihedral's plate then holds
+    only the points its inner face can have been seen at (_ray_meets_plate)."""
     plates = as_plates(circumradius_m, kind)
     w = q[:, _NORMAL_AXIS]  # (N, 3): signed distance to each plate's plane
     on = plates.footprint(q[:, _U], q[:, _V], margin_m)  # (N, 3)
+    if s is not None and plates.one_octant:
+        on &= _ray_meets_plate(q, s, plates, margin_m)
     d = np.where(on, np.abs(w), np.inf)
     k = np.argmin(d, axis=1)
     i = np.arange(len(q))
     return w[i, k], k, np.isfinite(d[i, k])
+
+
+def _ray_meets_plate(q: FloatArray, s: FloatArray, a: Plates, margin_m: float) -> NDArray[np.bool_]:
+    """(N, 3) whether each point (target frame) can be a hit on each plate's inner face (a trihedral):
+    its sensor s lies on the cup's side of the plate's plane, and the line of its ray meets that plane
+    on the plate (footprint widened by margin_m; a ray grazing the plane, incidence cosine under
+    MIN_INCIDENCE_COS, passes that part: its meeting point is ill-defined). True where s is unknown.
+
+    Why: a lidar point on a plate is the plate's hit moved along its ray by range noise, so its ray
+    meets the plate's plane on the plate whatever the noise, and the plates the fit knows are the
+    cup's inner faces (the radar's side); behind them a build puts whatever holds it, which the fit
+    does not know. Without this, a foam base under the bottom plate (dev `fresh_trihedral_backed`)
+    was taken for it: seen from below and behind, its faces 4-8 cm under the plate and those seen
+    under the plate's front edge lie within the inlier band, and the fit put the plate 37-40 mm
+    low at a plate cost under the true pose's (BENCHMARKS.md, session 35). A bare trihedral's
+    outer faces are lost to the fit; its points from in front are enough (dev `trihedral`, same session).
+    """
+    d = q - s
+    with np.errstate(divide="ignore", invalid="ignore"):
+        dn = d[:, _NORMAL_AXIS]  # (N, 3): the ray's run along each plate's normal
+        t = -s[:, _NORMAL_AXIS] / dn  # the ray's parameter (0 at s, 1 at q) at each plate's plane
+        meets = (t > 0) & a.footprint(s[:, _U] + t * d[:, _U], s[:, _V] + t * d[:, _V], margin_m)
+        grazing = np.abs(dn) < MIN_INCIDENCE_COS * np.sqrt(np.add.reduce(d * d, axis=-1))[:, None]
+    inner = s[:, _NORMAL_AXIS] > 0  # the sensor sees the plate's inner face
+    known = np.isfinite(s).all(axis=1, keepdims=True)  # (N, 1)
+    return np.asarray(inner & (meets | grazing) | ~known)
 
 
 def seen_through(q: FloatArray, s: FloatArray, circumradius_m: float | Plates, margin_m: float) -> NDArray[np.bool_]:
@@ -124,7 +155,7 @@ def sided_residuals(q: FloatArray, s: FloatArray | None, a: Plates, margin_m: fl
     its residual is minus its distance from that plate's plane, and that plate is its plate. Every
     other point gets its unsigned distance to the nearest plate. Points with unknown s (NaN rows,
     or s None) are unsigned."""
-    r, k, valid = plate_residuals(q, a, margin_m)
+    r, k, valid = plate_residuals(q, a, margin_m, s=s)
     r = np.abs(r)
     if s is None:
         return r, k, valid
