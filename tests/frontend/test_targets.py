@@ -245,3 +245,44 @@ def test_a_trihedrals_mast_is_measured_apart_from_the_shape_gates_neck():
     narrow = _on_the_stand(mast, h, cand, model, TargetDetectConfig(neck_height_m=0.15))
     np.testing.assert_array_equal(wide, narrow)
     assert wide.sum() > 0
+
+
+def test_the_mast_test_measures_a_post_about_its_own_axis_not_the_heads_mean():
+    """The neck's thickness is measured about its own axis (_is_a_mast): a body on one side pulls the
+    head's mean off the mast (dev `fresh_cup_post`, an 8 cm post under a head whose mean lay up to 5 cm
+    off it: three true targets no candidates at full resolution, BENCHMARKS.md, session 34). Here the
+    head's mean lies 8 cm off a post of 5 cm radius: about the head's mean the neck spreads over
+    max_mast_radius_m (0.1 m), about its axis 0.05 m. A neck as wide as a bush, or a thin pole 0.13 m off the
+    head's middle, is still no mast."""
+    from radcal.frontend.targets import _is_a_mast, head_of
+
+    rng = np.random.default_rng(5)
+    plane = np.array([0.0, 0.0, 1.0, 0.0])
+    head = np.column_stack([rng.uniform(-0.12, 0.28, 800), rng.uniform(-0.2, 0.2, 800), rng.uniform(1.17, 1.6, 800)])
+    angle = rng.uniform(0, 2 * np.pi, 12)
+    post = np.column_stack([0.05 * np.cos(angle), 0.05 * np.sin(angle), rng.uniform(1.02, 1.15, 12)])
+    assert np.quantile(np.linalg.norm(post[:, :2] - head[:, :2].mean(axis=0), axis=1), 0.9) > 0.1  # the old test's figure
+    cand = head_of(np.concatenate([head, post]), plane, A, TargetDetectConfig())
+    assert cand is not None and cand.num_points == 800
+    bush = np.column_stack([rng.uniform(-0.2, 0.2, 12), rng.uniform(-0.2, 0.2, 12), post[:, 2]])
+    assert head_of(np.concatenate([head, bush]), plane, A, TargetDetectConfig()) is None
+    assert not _is_a_mast(head, post + [0.21, 0.0, 0.0], 0.1, 0.0)  # a thin pole 0.13 m off the head's mean
+    assert _is_a_mast(head, post, 0.1, 0.0)
+
+
+def test_a_post_cut_by_the_height_limit_is_no_candidate(rng):
+    """A post taller than max_target_height_m (3 m) is cut there: its top 0.44 m under the cut is as
+    wide as a reflector and stands on a thin neck, so it passed the shape gates and its plate fit every
+    gate (a pole 2.5-3.2 m up, kept as a target on tuned `specular`, BENCHMARKS.md, session 35). The map
+    goes on above the cut, so it is not the top of its object; the reflector on its mast stays."""
+    from radcal.frontend.targets import detect_candidates
+
+    T = target_transform(np.array([2.0, 1.0, 1.2]), 0.7)
+    yard = _yard_with(T, _target_points(T, rng, n=1500), rng)
+    z = rng.uniform(0.0, 5.0, 6000)
+    a = rng.uniform(-np.pi, np.pi, 6000)
+    post = np.column_stack([-3.0 + 0.07 * np.cos(a), -2.0 + 0.07 * np.sin(a), z]) + rng.normal(0, 0.02, (6000, 3))  # noise widens its head
+    candidates, _ = detect_candidates(np.concatenate([yard, post]), A, TargetDetectConfig())
+    assert [round(float(c.centre[0])) for c in candidates] == [2]
+    short, _ = detect_candidates(np.concatenate([yard, post[z < 2.9]]), A, TargetDetectConfig())
+    assert sorted(round(float(c.centre[0])) for c in short) == [-3, 2]  # a post that ends under the limit is its own top

@@ -146,14 +146,30 @@ def head_of(
         return None
     if np.linalg.norm(extent) > 2 * g.max_size_m:
         return None
-    if len(neck):
-        # What lies just under the head must be a mast: thin around the head's vertical axis. Only
-        # the neck is tested, so that a tripod's legs, splayed lower down, pass; a bush does not.
-        centre_xy = head[:, :2].mean(axis=0)
-        spread = np.linalg.norm(neck[:, :2] - centre_xy, axis=1)
-        if np.quantile(spread, 0.9) > config.max_mast_radius_m + g.mast_offset_m:
-            return None
+    if len(neck) and not _is_a_mast(head, neck, config.max_mast_radius_m, g.mast_offset_m):
+        return None
     return TargetCandidate(head.mean(axis=0), float(bottom), extent, len(head))
+
+
+def _is_a_mast(head: FloatArray, neck: FloatArray, max_radius_m: float, offset_m: float) -> bool:
+    """Whether what lies just under the head is a mast: thin about the head's vertical axis, or about
+    its own (the neck's median) with that axis under the head's middle. Only the neck is tested, so that a tripod's legs,
+    splayed lower down, pass; a bush does not.
+
+    Why its own axis: the head's mean is pulled off the mast by a body on one side (dev `fresh_cup_post`:
+    1.6-5.2 cm), and the neck's spread about it added that pull to the mast's radius (an 8 cm post at
+    2.5-3.5 cm noise: 0.101-0.124 m about the head's mean against 0.065-0.087 m about its own axis:
+    three true targets lost at full resolution, BENCHMARKS.md, session 34). Each part keeps the old
+    single bound, max_radius_m plus offset_m (the declared apex's offset from the plates' middle): the
+    radius (90 % of the neck within it) and the axis's distance from the head's mean.
+    """
+    limit = max_radius_m + offset_m
+    centre_xy = head[:, :2].mean(axis=0)
+    if np.quantile(np.linalg.norm(neck[:, :2] - centre_xy, axis=1), 0.9) <= limit:
+        return True  # the old test: never refuse what it passed (a median of 3-8 points can spread more than about the mean)
+    axis_xy = np.median(neck[:, :2], axis=0)
+    radius = float(np.quantile(np.linalg.norm(neck[:, :2] - axis_xy, axis=1), 0.9))
+    return radius <= limit and float(np.linalg.norm(axis_xy - centre_xy)) <= limit
 
 
 def detect_candidates(
@@ -164,13 +180,38 @@ def detect_candidates(
     gates = head_gates(model or ReflectorModel(circumradius_m=circumradius_m), config)
     above, plane = remove_ground(np.asarray(map_points, dtype=np.float64), config.ground_distance_m)
     height = above @ plane[:3] + plane[3]
+    over = above[(height >= config.max_target_height_m) & (height < config.max_target_height_m + config.cluster_eps_m)]
     above = above[height < config.max_target_height_m]
     out = []
     for c in cluster(above, config.cluster_eps_m, config.dbscan_min_points):
+        if _cut_by_the_height_limit(c, over, plane, config):
+            continue
         cand = head_of(c, plane, circumradius_m, config, gates)
         if cand is not None:
             out.append(cand)
     return out, plane
+
+
+def _cut_by_the_height_limit(cluster_points: FloatArray, over: FloatArray, plane: FloatArray, config: TargetDetectConfig) -> bool:
+    """Whether the cluster goes on above max_target_height_m: map points just over the limit lie within
+    cluster_eps_m of its top (DBSCAN would have joined them). over: the map's points up to cluster_eps_m
+    over the limit.
+
+    Why: a reflector's head is the top of its object; a post, lamp post or trunk cut by the limit has a
+    flat top at the cut and a thin neck under it, passes the shape gates, and its plate fit passed every
+    gate (tuned `specular`, `small_offset` and dev `fresh_cup_post`: a pole 2.5-3.2 m up, 6-19 m from the
+    targets, kept over a true target or in its place; BENCHMARKS.md, session 35).
+    """
+    if not len(over):
+        return False
+    height = cluster_points @ plane[:3] + plane[3]
+    top = cluster_points[height >= config.max_target_height_m - config.cluster_eps_m]
+    if not len(top):
+        return False
+    from scipy.spatial import cKDTree
+
+    distance, _ = cKDTree(over).query(top, distance_upper_bound=config.cluster_eps_m)
+    return bool(np.isfinite(distance).any())
 
 
 Sweep = FloatArray | tuple[FloatArray, FloatArray]
