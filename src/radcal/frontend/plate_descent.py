@@ -93,13 +93,20 @@ def _ray_meets_plate(q: FloatArray, s: FloatArray, a: Plates, margin_m: float) -
     """
     d = q - s
     with np.errstate(divide="ignore", invalid="ignore"):
-        dn = d[:, _NORMAL_AXIS]  # (N, 3): the ray's run along each plate's normal
-        t = -s[:, _NORMAL_AXIS] / dn  # the ray's parameter (0 at s, 1 at q) at each plate's plane
-        meets = (t > 0) & a.footprint(s[:, _U] + t * d[:, _U], s[:, _V] + t * d[:, _V], margin_m)
-        grazing = np.abs(dn) < MIN_INCIDENCE_COS * np.sqrt(np.add.reduce(d * d, axis=-1))[:, None]
+        t, u, v = _plane_crossings(s, d)  # t: 0 at s, 1 at q
+        meets = (t > 0) & a.footprint(u, v, margin_m)
+        grazing = np.abs(d[:, _NORMAL_AXIS]) < MIN_INCIDENCE_COS * np.sqrt(np.add.reduce(d * d, axis=-1))[:, None]
     inner = s[:, _NORMAL_AXIS] > 0  # the sensor sees the plate's inner face
     known = np.isfinite(s).all(axis=1, keepdims=True)  # (N, 1)
     return np.asarray(inner & (meets | grazing) | ~known)
+
+
+def _plane_crossings(s: FloatArray, d: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """(t, u, v), each (..., 3): where the line s + t d (target frame, (..., 3) each) meets each plate's
+    plane, t in units of d, and the in-plane coordinates there. Run under np.errstate(divide="ignore",
+    invalid="ignore"): t is infinite or NaN where d runs along a plane."""
+    t = -s[..., _NORMAL_AXIS] / d[..., _NORMAL_AXIS]
+    return t, s[..., _U] + t * d[..., _U], s[..., _V] + t * d[..., _V]
 
 
 def seen_through(q: FloatArray, s: FloatArray, circumradius_m: float | Plates, margin_m: float) -> NDArray[np.bool_]:
@@ -110,9 +117,7 @@ def seen_through(q: FloatArray, s: FloatArray, circumradius_m: float | Plates, m
     rho = np.sqrt(np.add.reduce(d * d, axis=-1))  # np.linalg.norm's own sum, without its call overhead
     d = d / np.maximum(rho, 1e-12)[..., None]
     with np.errstate(divide="ignore", invalid="ignore"):
-        t = -s[..., _NORMAL_AXIS] / d[..., _NORMAL_AXIS]  # (..., 3): ray parameter at each plate's plane
-        u = s[..., _U] + t * d[..., _U]  # the crossing's in-plane coordinates, plate by plate
-        v = s[..., _V] + t * d[..., _V]
+        t, u, v = _plane_crossings(s, d)  # t in metres along the ray
         first = np.where((t > 0) & as_plates(circumradius_m).footprint(u, v, 0.0), t, np.inf).min(axis=-1)
         return rho > first + margin_m
 
@@ -159,12 +164,10 @@ def sided_residuals(q: FloatArray, s: FloatArray | None, a: Plates, margin_m: fl
     r = np.abs(r)
     if s is None:
         return r, k, valid
+    qm = q[:, _NORMAL_AXIS]  # (N, 3)
     with np.errstate(divide="ignore", invalid="ignore"):
-        sm, qm = s[:, _NORMAL_AXIS], q[:, _NORMAL_AXIS]  # (N, 3)
-        f = sm / (sm - qm)  # where the ray crosses each plate's plane, as a fraction of the way to q
-        d = q - s
-        on = a.footprint(s[:, _U] + f * d[:, _U], s[:, _V] + f * d[:, _V], 0.0)  # (N, 3) at the crossing
-        crossed = (f > 0) & (f < 1) & on
+        f, u, v = _plane_crossings(s, q - s)  # where the ray crosses each plate's plane, as a fraction of the way to q
+        crossed = (f > 0) & (f < 1) & a.footprint(u, v, 0.0)
     first = np.argmin(np.where(crossed, f, np.inf), axis=1)
     blocked = crossed.any(axis=1)  # the first crossing is a crossing wherever there is one
     r = np.where(blocked, -np.abs(qm[np.arange(len(q)), first]), r)
