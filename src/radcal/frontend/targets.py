@@ -29,6 +29,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Iterable
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from numpy.typing import NDArray
@@ -51,6 +52,9 @@ from radcal.types import (
     SceneTargets,  # defined in radcal.types since issue 21 (io reads it back)
     TargetPose,
 )
+
+if TYPE_CHECKING:
+    from scipy.spatial import cKDTree
 
 log = logging.getLogger(__name__)
 
@@ -181,10 +185,11 @@ def detect_candidates(
     above, plane = remove_ground(np.asarray(map_points, dtype=np.float64), config.ground_distance_m)
     height = above @ plane[:3] + plane[3]
     over = above[(height >= config.max_target_height_m) & (height < config.max_target_height_m + config.cluster_eps_m)]
+    over_tree = _tree(over)
     above = above[height < config.max_target_height_m]
     out = []
     for c in cluster(above, config.cluster_eps_m, config.dbscan_min_points):
-        if _cut_by_the_height_limit(c, over, plane, config):
+        if over_tree is not None and _cut_by_the_height_limit(c, over_tree, plane, config):
             continue
         cand = head_of(c, plane, circumradius_m, config, gates)
         if cand is not None:
@@ -192,25 +197,28 @@ def detect_candidates(
     return out, plane
 
 
-def _cut_by_the_height_limit(cluster_points: FloatArray, over: FloatArray, plane: FloatArray, config: TargetDetectConfig) -> bool:
+def _tree(points: FloatArray) -> cKDTree | None:
+    """A KD-tree of the points (scipy), None for none."""
+    from scipy.spatial import cKDTree
+
+    return cKDTree(points) if len(points) else None
+
+
+def _cut_by_the_height_limit(cluster_points: FloatArray, over: cKDTree, plane: FloatArray, config: TargetDetectConfig) -> bool:
     """Whether the cluster goes on above max_target_height_m: map points just over the limit lie within
-    cluster_eps_m of its top (DBSCAN would have joined them). over: the map's points up to cluster_eps_m
-    over the limit.
+    cluster_eps_m of its top (DBSCAN would have joined them). over: a tree of the map's points up to
+    cluster_eps_m over the limit, built once for all clusters.
 
     Why: a reflector's head is the top of its object; a post, lamp post or trunk cut by the limit has a
     flat top at the cut and a thin neck under it, passes the shape gates, and its plate fit passed every
     gate (tuned `specular`, `small_offset` and dev `fresh_cup_post`: a pole 2.5-3.2 m up, 6-19 m from the
     targets, kept over a true target or in its place; BENCHMARKS.md, session 35).
     """
-    if not len(over):
-        return False
     height = cluster_points @ plane[:3] + plane[3]
     top = cluster_points[height >= config.max_target_height_m - config.cluster_eps_m]
     if not len(top):
         return False
-    from scipy.spatial import cKDTree
-
-    distance, _ = cKDTree(over).query(top, distance_upper_bound=config.cluster_eps_m)
+    distance, _ = over.query(top, distance_upper_bound=config.cluster_eps_m)
     return bool(np.isfinite(distance).any())
 
 
